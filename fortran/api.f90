@@ -1,0 +1,220 @@
+!> api: the f2py surface of the core (module starcrash._core), plain external
+!> subroutines with scalar and explicit-shape arguments. The communicator is a
+!> Fortran handle (mpi4py: comm.py2f()).
+!>
+!> Run control:  sc_set_input, sc_check_input, sc_start, sc_step, sc_finish, sc_energies
+!> State access: sc_npart, sc_get_particles, sc_load_particles
+!> Pieces for tests: sc_kernel, sc_tables, sc_nene, sc_rhos, sc_hydro, sc_adjust
+
+!> Set every run parameter (the &INPUT namelist plus the run-time sizes).
+subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
+     xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, &
+     nrelax, trelax, sep0, qdar, amns, rns, rp, vpeak, treloff, ngravrad, sol, &
+     ngrav, nnmax, nitch, dumpbytes, gravself, quiet)
+  use kinds, only: dp
+  use params, only: p_tf => tf, p_dtout => dtout, p_gam => gam, p_n => n_input, p_nnopt => nnopt, &
+       p_nav => nav, p_alpha => alpha, p_beta => beta, p_eta2 => eta2, p_ngr => ngr, &
+       p_xgrmin => xgrmin, p_xgrmax => xgrmax, p_ygrmin => ygrmin, p_ygrmax => ygrmax, &
+       p_zgrmin => zgrmin, p_zgrmax => zgrmax, p_xgrlim => xgrlim, p_ygrlim => ygrlim, &
+       p_zgrlim => zgrlim, p_hmin => hmin, p_hmax => hmax, p_nrelax => nrelax, p_trelax => trelax, &
+       p_sep0 => sep0, p_qdar => qdar, p_amns => amns, p_rns => rns, p_rp => rp, p_vpeak => vpeak, &
+       p_treloff => treloff, p_ngravrad => ngravrad, p_sol => sol, p_ngrav => ngrav, &
+       p_nnmax => nnmax, p_nitch => nitch, p_dumpbytes => dumpbytes, p_gravself => gravself, &
+       p_quiet => quiet
+  implicit none
+  real(dp), intent(in) :: tf, dtout, gam, alpha, beta, eta2, xgrmin, xgrmax, ygrmin, ygrmax, &
+       zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, trelax, sep0, qdar, amns, rns, rp, &
+       vpeak, treloff, sol
+  integer, intent(in) :: n, nnopt, nav, ngr, nrelax, ngravrad, ngrav, nnmax, nitch, dumpbytes, &
+       gravself, quiet
+  p_tf = tf; p_dtout = dtout; p_gam = gam; p_n = n; p_nnopt = nnopt; p_nav = nav
+  p_alpha = alpha; p_beta = beta; p_eta2 = eta2; p_ngr = ngr
+  p_xgrmin = xgrmin; p_xgrmax = xgrmax; p_ygrmin = ygrmin; p_ygrmax = ygrmax
+  p_zgrmin = zgrmin; p_zgrmax = zgrmax; p_xgrlim = xgrlim; p_ygrlim = ygrlim; p_zgrlim = zgrlim
+  p_hmin = hmin; p_hmax = hmax; p_nrelax = nrelax; p_trelax = trelax; p_sep0 = sep0
+  p_qdar = qdar; p_amns = amns; p_rns = rns; p_rp = rp; p_vpeak = vpeak; p_treloff = treloff
+  p_ngravrad = ngravrad; p_sol = sol; p_ngrav = ngrav; p_nnmax = nnmax; p_nitch = nitch
+  p_dumpbytes = dumpbytes; p_gravself = gravself; p_quiet = (quiet /= 0)
+end subroutine sc_set_input
+
+!> The core's own check of the parameters (the same as starcrash.x applies).
+subroutine sc_check_input(source, need_polytrope, ierr, errmsg)
+  use params, only: check_input
+  implicit none
+  character(len=*), intent(in) :: source
+  integer, intent(in) :: need_polytrope
+  integer, intent(out) :: ierr
+  character(len=256), intent(out) :: errmsg
+  !f2py intent(out) ierr, errmsg
+  call check_input(source, need_polytrope /= 0, ierr, errmsg)
+end subroutine sc_check_input
+
+!> INIT: code = INAME for a new run (restart_file = ''), or continue from restart_file.
+subroutine sc_start(fcomm, code, restart_file, ierr, errmsg)
+  use driver, only: driver_start
+  implicit none
+  integer, intent(in) :: fcomm
+  character(len=*), intent(in) :: code, restart_file
+  integer, intent(out) :: ierr
+  character(len=256), intent(out) :: errmsg
+  !f2py intent(out) ierr, errmsg
+  call driver_start(fcomm, code, restart_file, ierr, errmsg)
+end subroutine sc_start
+
+!> One iteration; done = 1 once T >= TF.
+subroutine sc_step(done, t, dt, nit)
+  use kinds, only: dp
+  use driver, only: driver_step
+  use state, only: s_t => t, s_dt => dt, s_nit => nit
+  implicit none
+  integer, intent(out) :: done, nit
+  real(dp), intent(out) :: t, dt
+  !f2py intent(out) done, t, dt, nit
+  logical :: fin
+  call driver_step(fin)
+  done = merge(1, 0, fin)
+  t = s_t; dt = s_dt; nit = s_nit
+end subroutine sc_step
+
+subroutine sc_finish()
+  use driver, only: driver_finish
+  implicit none
+  call driver_finish()
+end subroutine sc_finish
+
+!> Energies of the last OUTPUT (ENOUT): W, T, U, E and the virial sum.
+subroutine sc_energies(epot, ekin, eint, etot, vir)
+  use kinds, only: dp
+  use history_io, only: last_epot, last_ekin, last_eint, last_etot, last_vir
+  implicit none
+  real(dp), intent(out) :: epot, ekin, eint, etot, vir
+  !f2py intent(out) epot, ekin, eint, etot, vir
+  epot = last_epot; ekin = last_ekin; eint = last_eint; etot = last_etot; vir = last_vir
+end subroutine sc_energies
+
+subroutine sc_npart(n, nleft)
+  use state, only: npart, s_nleft => nleft
+  implicit none
+  integer, intent(out) :: n, nleft
+  !f2py intent(out) n, nleft
+  n = npart; nleft = s_nleft
+end subroutine sc_npart
+
+!> Copy of the particle state (arrays of length n = current N).
+subroutine sc_get_particles(n, x, y, z, vx, vy, vz, am, hp, a, rho, vxdot, vydot, vzdot, grpot, nn)
+  use kinds, only: dp
+  use state, only: sx => x, sy => y, sz => z, svx => vx, svy => vy, svz => vz, sam => am, &
+       shp => hp, sa => a, srho => rho, sax => vxdot, say => vydot, saz => vzdot, &
+       spot => grpot, snn => nn
+  implicit none
+  integer, intent(in) :: n
+  real(dp), intent(out), dimension(n) :: x, y, z, vx, vy, vz, am, hp, a, rho, vxdot, vydot, vzdot, grpot
+  integer, intent(out) :: nn(n)
+  !f2py intent(out) x, y, z, vx, vy, vz, am, hp, a, rho, vxdot, vydot, vzdot, grpot, nn
+  x = sx(1:n); y = sy(1:n); z = sz(1:n); vx = svx(1:n); vy = svy(1:n); vz = svz(1:n)
+  am = sam(1:n); hp = shp(1:n); a = sa(1:n); rho = srho(1:n)
+  vxdot = sax(1:n); vydot = say(1:n); vzdot = saz(1:n); grpot = spot(1:n); nn = snn(1:n)
+end subroutine sc_get_particles
+
+!> Put n particles into the state (for tests and Python-built initial conditions).
+subroutine sc_load_particles(fcomm, n, x, y, z, vx, vy, vz, am, hp, a)
+  use kinds, only: dp
+  use state, only: allocate_state, sx => x, sy => y, sz => z, svx => vx, svy => vy, svz => vz, &
+       sam => am, shp => hp, sa => a, sux => ux, suy => uy, suz => uz, nleft
+  use parallel, only: parallel_init, gravquant
+  use kernel, only: tabulinit
+  implicit none
+  integer, intent(in) :: fcomm, n
+  real(dp), intent(in), dimension(n) :: x, y, z, vx, vy, vz, am, hp, a
+  call parallel_init(fcomm)
+  call tabulinit()
+  call allocate_state(n)
+  sx = x; sy = y; sz = z; svx = vx; svy = vy; svz = vz; sux = vx; suy = vy; suz = vz
+  sam = am; shp = hp; sa = a
+  nleft = n
+  call gravquant(n)
+end subroutine sc_load_particles
+
+!> Analytic kernel W(u) and DW(u) = W'(u)/u.
+subroutine sc_kernel(n, u, wv, dwv)
+  use kinds, only: dp
+  use kernel, only: w, dw
+  implicit none
+  integer, intent(in) :: n
+  real(dp), intent(in) :: u(n)
+  real(dp), intent(out) :: wv(n), dwv(n)
+  !f2py intent(out) wv, dwv
+  wv = w(u); dwv = dw(u)
+end subroutine sc_kernel
+
+!> TABULINIT tables and CTAB.
+subroutine sc_tables(ntab, wt, dwt, ctab)
+  use kinds, only: dp
+  use kernel, only: tabulinit, wtab, dwtab, k_ntab => ntab, k_ctab => ctab
+  implicit none
+  integer, intent(in) :: ntab
+  real(dp), intent(out) :: wt(ntab), dwt(ntab), ctab
+  !f2py intent(out) wt, dwt, ctab
+  call tabulinit()
+  wt = wtab(1:min(ntab, k_ntab)); dwt = dwtab(1:min(ntab, k_ntab)); ctab = k_ctab
+end subroutine sc_tables
+
+!> NENE on the loaded particles; the lists of this rank's owners as a dense
+!> (maxnb, n) table of global indices (0-padded), and NN of every particle.
+subroutine sc_nene(n, maxnb, nn, lists)
+  use state, only: snn => nn
+  use parallel, only: n_lower, n_upper
+  use neighbours, only: nene, nbr_start, nbr_list
+  implicit none
+  integer, intent(in) :: n, maxnb
+  integer, intent(out) :: nn(n), lists(maxnb, n)
+  !f2py intent(out) nn, lists
+  integer :: i, ii, k
+  call nene(.false.)
+  nn = snn(1:n)
+  lists = 0
+  do i = n_lower, n_upper
+    ii = i - n_lower + 1
+    k = min(maxnb, nbr_start(ii + 1) - nbr_start(ii))
+    lists(1:k, i) = nbr_list(nbr_start(ii):nbr_start(ii) + k - 1)
+  end do
+end subroutine sc_nene
+
+!> RHOS on the current lists.
+subroutine sc_rhos(n, rho, por2)
+  use kinds, only: dp
+  use state, only: srho => rho, spor2 => por2
+  use density, only: rhos
+  implicit none
+  integer, intent(in) :: n
+  real(dp), intent(out) :: rho(n), por2(n)
+  !f2py intent(out) rho, por2
+  call rhos()
+  rho = srho(1:n); por2 = spor2(1:n)
+end subroutine sc_rhos
+
+!> Hydrodynamic accelerations on the current lists and densities.
+subroutine sc_hydro(n, ax, ay, az)
+  use kinds, only: dp
+  use state, only: vxdot, vydot, vzdot
+  use forces, only: hydro_accelerations
+  implicit none
+  integer, intent(in) :: n
+  real(dp), intent(out) :: ax(n), ay(n), az(n)
+  !f2py intent(out) ax, ay, az
+  call hydro_accelerations()
+  ax = vxdot(1:n); ay = vydot(1:n); az = vzdot(1:n)
+end subroutine sc_hydro
+
+!> ADJUST on the current NN; returns the new h.
+subroutine sc_adjust(n, hp)
+  use kinds, only: dp
+  use state, only: shp => hp
+  use neighbours, only: adjust
+  implicit none
+  integer, intent(in) :: n
+  real(dp), intent(out) :: hp(n)
+  !f2py intent(out) hp
+  call adjust()
+  hp = shp(1:n)
+end subroutine sc_adjust

@@ -1,0 +1,109 @@
+!> api_gravity: the f2py surface of the gravity solver (plain external subroutines with
+!> explicit-shape arguments; part of the extension starcrash._core).
+!>
+!>   sc_qgrav              QGRAV (spec §6) through gravity_fft, planning on first use
+!>   sc_qgrav_release      free the FFT plans and buffers
+!>   sc_direct_gravity     O(N^2) Plummer-softened direct summation (reference for tests)
+!>   sc_gravity_comm_world MPI_COMM_WORLD as a Fortran handle, initialising MPI if needed
+!>                         (for callers without mpi4py; with mpi4py use comm.py2f())
+!>   sc_gravity_finalize   MPI_Finalize if this process is still inside MPI
+!> Run-time parameters: NGRAV, NGR, the box, SELFCORR (params%gravself), VERBOSE.
+
+!> QGRAV on the communicator handle fcomm with NGRAV mass nodes per dimension.
+!> ngr and box come back updated (NGR > 1 moves the box; 21 -> 1, 29x -> 9x).
+!> selfcorr, verbose: 0 or 1. Collective: every rank passes the same particles.
+subroutine sc_qgrav(fcomm, ngrav, n, x, y, z, am, ngr, box, t, selfcorr, gx, gy, gz, grpot, &
+     npout, verbose)
+  use kinds, only: dp
+  use gravity_fft, only: qgrav_setup, qgrav, qgrav_is_setup
+  implicit none
+  integer,  intent(in)    :: fcomm, ngrav, n
+  real(dp), intent(in)    :: x(n), y(n), z(n), am(n)
+  integer,  intent(inout) :: ngr
+  real(dp), intent(inout) :: box(9)
+  real(dp), intent(in)    :: t
+  integer,  intent(in)    :: selfcorr
+  real(dp), intent(out)   :: gx(n), gy(n), gz(n), grpot(n)
+  integer,  intent(out)   :: npout
+  integer,  intent(in)    :: verbose
+!f2py intent(in) fcomm, ngrav, x, y, z, am, t, selfcorr
+!f2py integer intent(hide), depend(x) :: n = len(x)
+!f2py intent(in,out) ngr, box
+!f2py intent(out) gx, gy, gz, grpot, npout
+!f2py integer optional, intent(in) :: verbose = 0
+  if (.not. qgrav_is_setup(fcomm, ngrav)) call qgrav_setup(fcomm, ngrav)
+  call qgrav(n, x, y, z, am, ngr, box, t, gx, gy, gz, grpot, npout, selfcorr /= 0, &
+       verbose /= 0)
+end subroutine sc_qgrav
+
+!> Free the gravity plans and buffers (collective); the next sc_qgrav plans again.
+subroutine sc_qgrav_release()
+  use gravity_fft, only: qgrav_release
+  implicit none
+  call qgrav_release()
+end subroutine sc_qgrav_release
+
+!> Direct summation with Plummer softening eps (G = 1), the particle itself excluded:
+!>   pot_i = -sum_j m_j / sqrt(r_ij^2 + eps^2),  g_i = -sum_j m_j r_ij / (r_ij^2 + eps^2)^1.5
+!> with r_ij = r_i - r_j. Serial O(N^2); for tests only.
+subroutine sc_direct_gravity(n, x, y, z, am, eps, gx, gy, gz, pot)
+  use kinds, only: dp
+  implicit none
+  integer,  intent(in)  :: n
+  real(dp), intent(in)  :: x(n), y(n), z(n), am(n), eps
+  real(dp), intent(out) :: gx(n), gy(n), gz(n), pot(n)
+!f2py intent(in) x, y, z, am, eps
+!f2py integer intent(hide), depend(x) :: n = len(x)
+!f2py intent(out) gx, gy, gz, pot
+  integer :: i, j
+  real(dp) :: dx, dy, dz, r2, rinv, rinv3, e2
+  e2 = eps * eps
+  gx = 0.0_dp
+  gy = 0.0_dp
+  gz = 0.0_dp
+  pot = 0.0_dp
+  do i = 1, n
+    do j = 1, n
+      if (j == i) cycle
+      dx = x(i) - x(j)
+      dy = y(i) - y(j)
+      dz = z(i) - z(j)
+      r2 = dx * dx + dy * dy + dz * dz + e2
+      rinv = 1.0_dp / sqrt(r2)
+      rinv3 = rinv * rinv * rinv
+      pot(i) = pot(i) - am(j) * rinv
+      gx(i) = gx(i) - am(j) * dx * rinv3
+      gy(i) = gy(i) - am(j) * dy * rinv3
+      gz(i) = gz(i) - am(j) * dz * rinv3
+    end do
+  end do
+end subroutine sc_direct_gravity
+
+!> MPI_COMM_WORLD as a Fortran handle; initialises MPI (singleton when not under mpirun)
+!> if nobody did yet.
+subroutine sc_gravity_comm_world(fcomm)
+  use mpi
+  implicit none
+  integer, intent(out) :: fcomm
+!f2py intent(out) fcomm
+  logical :: up
+  integer :: ierr, provided
+  call MPI_Initialized(up, ierr)
+  if (.not. up) call MPI_Init_thread(MPI_THREAD_FUNNELED, provided, ierr)
+  fcomm = MPI_COMM_WORLD
+end subroutine sc_gravity_comm_world
+
+!> Release the gravity buffers and end MPI, unless MPI was never started or is finished.
+subroutine sc_gravity_finalize()
+  use mpi
+  use gravity_fft, only: qgrav_release
+  implicit none
+  logical :: up, down
+  integer :: ierr
+  call MPI_Initialized(up, ierr)
+  call MPI_Finalized(down, ierr)
+  if (up .and. .not. down) then
+    call qgrav_release()
+    call MPI_Finalize(ierr)
+  end if
+end subroutine sc_gravity_finalize

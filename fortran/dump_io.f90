@@ -1,0 +1,545 @@
+!> dump_io: the binary dumps restart.sph and outNNN.sph (DUMP, CHECKPT, DUOUT)
+!> and the restart read of INIT.
+!>
+!> Implements spec §10.4 (layout), §10.5 (CHECKPT), §10.6 (DUOUT) and the dump
+!> part of §9.13 (INIT restart), with §11 B22 / P1 taken the sane way.
+!>
+!> Layout (§10.4): Fortran unformatted sequential records framed by 4-byte
+!> length markers. Record 1 = header (10 int32 + 27 reals, order below), records
+!> 2..N+1 = one particle each (21 reals), last record = (N, NLEFT) as int32.
+!> The reals are float32 (REALSIZE = 4: the original's layout, byte-compatible)
+!> or float64 (REALSIZE = 8: exact restarts; the integers stay int32, so the
+!> header payload is 256 bytes and a particle record 168 bytes). T is written as
+!> a real of the same size, so an 8-byte dump keeps the float64 T (§11 P1).
+!> We write with access='stream' and explicit markers, so the bytes do not depend
+!> on compiler flags; the writer uses native byte order, the reader accepts both.
+!>
+!> Writes are atomic: the file is written to '.<name>.tmp.<pid>' in the same
+!> folder and renamed over the target (rename(2)), so a crash or a full disk
+!> never leaves a half-written restart.sph. No fsync is done (the rename
+!> protects against a killed process, not against a power cut).
+!>
+!> MPI: dump/checkpt/duout write from rank 0 only and use no communication, so
+!> they may be called by every rank or by rank 0 alone. read_restart is
+!> collective over `comm` (rank 0 reads and broadcasts) when nprocs > 1.
+!>
+!> Run-time parameters: DUMPBYTES (params; the REALSIZE of CHECKPT/DUOUT), NITCH.
+module dump_io
+  use, intrinsic :: iso_fortran_env, only: int8, int64, output_unit
+  use, intrinsic :: iso_c_binding, only: c_int, c_char, c_null_char
+  use mpi, only: MPI_Bcast, MPI_INTEGER, MPI_DOUBLE_PRECISION, MPI_CHARACTER
+  use kinds, only: dp, sp, i4
+  use params, only: tf, dtout, gam, nnopt, nav, alpha, beta, eta2, ngr, &
+       xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, &
+       hmin, hmax, nrelax, trelax, sep0, ngravrad, sol, nitch, dumpbytes
+  use state, only: npart, nleft, nit, nout, initgr, t, dt, omega2, q2, q3, allocate_state, &
+       x, y, z, am, hp, rho, vx, vy, vz, vxdot, vydot, vzdot, a, adot, gx, gy, gz, grpot, &
+       ux, uy, uz
+  use parallel, only: comm, nprocs, is_root, abort_run
+  implicit none
+  private
+
+  public :: dump, checkpt, duout, read_restart
+
+  !> Values of the last dump read by read_restart that sph.input overrides
+  !> (§9.13): the lead may compare them with params and warn.
+  real(dp), public, protected :: dump_box(6) = 0   !< XGRMIN,XGRMAX,YGRMIN,YGRMAX,ZGRMIN,ZGRMAX
+  integer,  public, protected :: dump_ngravrad = 0 !< NGRAVRAD of the dump (the original used it, B22)
+  real(dp), public, protected :: dump_sol = 0      !< SOL of the dump (the original used it, B22)
+  !> The whole header of the last dump read, in file order: integers
+  !> N,NNOPT,NOUT,NLEFT,NIT,NAV,NGR,NRELAX,INITGR,NGRAVRAD and reals
+  !> HMIN,HMAX,GAM,SEP0,TF,DTOUT,T,ALPHA,BETA,ETA2,XGRMIN..ZGRMAX,XGRLIM,YGRLIM,
+  !> ZGRLIM,TRELAX,SOL,Q2XX,Q2XY,Q2XZ,Q2YY,Q2YZ,Q2ZZ.
+  integer,  public, protected :: dump_hdr_i(10) = 0
+  real(dp), public, protected :: dump_hdr_r(27) = 0
+  integer,  public, protected :: dump_realsize = 0  !< 4 or 8: REALSIZE of the last dump read
+
+  integer, parameter :: nhdr = 37       !< header items
+  integer, parameter :: nfield = 21     !< reals per particle record
+  !> Header item types in file order (§10.4): 0 = int32, 1 = real.
+  integer, parameter :: hdr_is_real(nhdr) = [0, 0, 1, 1, 1, 1, 1, 1, 0, 0, 0, 1, 0, 1, 1, 1, 0, &
+       1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 1, 0, 0, 1, 1, 1, 1, 1, 1, 1]
+
+  interface
+    function c_rename(oldpath, newpath) bind(c, name='rename') result(r)
+      import :: c_int, c_char
+      character(kind=c_char), intent(in) :: oldpath(*), newpath(*)
+      integer(c_int) :: r
+    end function c_rename
+    function c_getpid() bind(c, name='getpid') result(r)
+      import :: c_int
+      integer(c_int) :: r
+    end function c_getpid
+  end interface
+
+contains
+
+  ! ------------------------------------------------------------------------------------------
+  ! Writing
+  ! ------------------------------------------------------------------------------------------
+
+  !> DUMP (§10.4): write the state to `filename` with reals of `realsize` bytes (4 or 8).
+  !> Only rank 0 writes. Header values come from params and state. Without `ierr` an
+  !> error ends the run (abort_run) with a one-line message naming the file; with it,
+  !> ierr /= 0 and errmsg are returned. An existing file is replaced only on success.
+  subroutine dump(filename, realsize, ierr, errmsg)
+    character(len=*), intent(in) :: filename
+    integer, intent(in) :: realsize
+    integer, intent(out), optional :: ierr
+    character(len=*), intent(out), optional :: errmsg
+    integer :: ios
+    character(len=512) :: msg
+
+    ios = 0
+    msg = ''
+    if (is_root()) call write_dump_file(filename, realsize, ios, msg)
+    if (present(ierr)) then
+      ierr = ios
+      if (present(errmsg)) errmsg = msg
+    else if (ios /= 0) then
+      call abort_run('DUMP: '//trim(msg), 3)
+    end if
+  end subroutine dump
+
+  !> CHECKPT (§10.5): every NITCH iterations, overwrite restart.sph (DUMPBYTES reals).
+  !> It runs before OUTPUT, so it stores the NOUT of before that iteration's dump.
+  subroutine checkpt()
+    if (nitch <= 0) return
+    if (mod(nit, nitch) /= 0) return
+    if (is_root()) then
+      write(output_unit, *) 'CHECKPT: writing local checkpt file at NIT=', nit
+      flush(output_unit)
+    end if
+    call dump('restart.sph', dumpbytes)
+  end subroutine checkpt
+
+  !> DUOUT (§10.6): write outNNN.sph for the current NOUT (the caller increments NOUT).
+  !> Deviation from StarCrash 1.0: for NOUT > 999 the number is written with as many
+  !> digits as it needs (out1000.sph) instead of the original's asterisks (out***.sph).
+  subroutine duout()
+    character(len=15) :: fname   ! 15 characters, as the original's message layout
+    if (nout >= 0 .and. nout <= 999) then
+      write(fname, '(a,i3.3,a)') 'out', nout, '.sph'
+    else
+      write(fname, '(a,i0,a)') 'out', nout, '.sph'
+    end if
+    if (is_root()) then
+      ! The original prints T as a default (4-byte) REAL list-directed; keep that look.
+      write(output_unit, *) 'DUOUT: writing file ', fname, ' at t=', real(t, sp)
+      flush(output_unit)
+    end if
+    call dump(trim(fname), dumpbytes)
+  end subroutine duout
+
+  !> Write the file through a temporary and rename it over `filename`.
+  subroutine write_dump_file(filename, realsize, ios, msg)
+    character(len=*), intent(in) :: filename
+    integer, intent(in) :: realsize
+    integer, intent(out) :: ios
+    character(len=*), intent(out) :: msg
+    character(len=:), allocatable :: tmpname
+    integer(int8), allocatable :: hbuf(:), pbuf(:)
+    integer :: unit, ios2, islash
+    character(len=256) :: iom
+    character(len=16) :: pidstr
+
+    ios = 0
+    msg = ''
+    if (realsize /= 4 .and. realsize /= 8) then
+      ios = 1
+      write(msg, '(a,i0,a)') trim(filename)//': REALSIZE must be 4 or 8, got ', realsize, ''
+      return
+    end if
+    if (.not. allocated(x)) then
+      ios = 1
+      msg = trim(filename)//': no particle state to dump'
+      return
+    end if
+
+    call build_header(realsize, hbuf)
+    call build_particles(realsize, pbuf)
+
+    ! Temporary name '.<name>.tmp.<pid>' in the target's folder, so rename(2) is atomic.
+    write(pidstr, '(i0)') c_getpid()
+    islash = index(filename, '/', back=.true.)
+    tmpname = filename(1:islash)//'.'//filename(islash+1:)//'.tmp.'//trim(pidstr)
+
+    open(newunit=unit, file=tmpname, access='stream', form='unformatted', status='replace', &
+         action='write', iostat=ios, iomsg=iom)
+    if (ios /= 0) then
+      msg = trim(filename)//': cannot create temporary file '//tmpname//': '//trim(iom)
+      return
+    end if
+    write(unit, iostat=ios, iomsg=iom) hbuf, pbuf, int(8, i4), int(npart, i4), int(nleft, i4), &
+         int(8, i4)
+    if (ios == 0) flush(unit, iostat=ios, iomsg=iom)
+    if (ios /= 0) then
+      msg = trim(filename)//': write failed (target left unchanged): '//trim(iom)
+      close(unit, status='delete', iostat=ios2)
+      return
+    end if
+    close(unit, status='keep', iostat=ios, iomsg=iom)
+    if (ios /= 0) then
+      msg = trim(filename)//': closing the temporary file failed (target left unchanged): ' &
+           //trim(iom)
+      call delete_file(tmpname)
+      return
+    end if
+    if (c_rename(tmpname//c_null_char, filename//c_null_char) /= 0) then
+      ios = 2
+      msg = trim(filename)//': cannot rename '//tmpname//' over it (target left unchanged)'
+      call delete_file(tmpname)
+    end if
+  end subroutine write_dump_file
+
+  subroutine delete_file(name)
+    character(len=*), intent(in) :: name
+    integer :: unit, ios
+    open(newunit=unit, file=name, status='old', iostat=ios)
+    if (ios == 0) close(unit, status='delete', iostat=ios)
+  end subroutine delete_file
+
+  !> Header record, markers included, as bytes in native order.
+  subroutine build_header(realsize, buf)
+    integer, intent(in) :: realsize
+    integer(int8), allocatable, intent(out) :: buf(:)
+    integer(i4) :: hi(10)
+    real(dp) :: hr(27)
+    integer :: k, ki, kr, o, plen
+    integer(int8) :: mold(1)
+
+    hi = [int(npart, i4), int(nnopt, i4), int(nout, i4), int(nleft, i4), int(nit, i4), &
+         int(nav, i4), int(ngr, i4), int(nrelax, i4), int(initgr, i4), int(ngravrad, i4)]
+    hr = [hmin, hmax, gam, sep0, tf, dtout, t, alpha, beta, eta2, &
+         xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, &
+         trelax, sol, q2(1), q2(2), q2(3), q2(4), q2(5), q2(6)]
+    plen = 10 * 4 + 27 * realsize
+    allocate(buf(plen + 8))
+    buf(1:4) = transfer(int(plen, i4), mold, 4)
+    o = 4
+    ki = 0
+    kr = 0
+    do k = 1, nhdr
+      if (hdr_is_real(k) == 0) then
+        ki = ki + 1
+        buf(o+1:o+4) = transfer(hi(ki), mold, 4)
+        o = o + 4
+      else
+        kr = kr + 1
+        if (realsize == 4) then
+          buf(o+1:o+4) = transfer(real(hr(kr), sp), mold, 4)
+        else
+          buf(o+1:o+8) = transfer(hr(kr), mold, 8)
+        end if
+        o = o + realsize
+      end if
+    end do
+    buf(o+1:o+4) = transfer(int(plen, i4), mold, 4)
+  end subroutine build_header
+
+  !> Particle records 2..N+1 (markers included) in one buffer, so that they are
+  !> written with a single statement.
+  subroutine build_particles(realsize, buf)
+    integer, intent(in) :: realsize
+    integer(int8), allocatable, intent(out) :: buf(:)
+    integer :: i, plen, rlen
+    integer(int64) :: o
+    integer(int8) :: mold(1), mk(4)
+    real(dp) :: rec(nfield)
+
+    plen = nfield * realsize
+    rlen = plen + 8
+    allocate(buf(int(rlen, int64) * npart))
+    mk = transfer(int(plen, i4), mold, 4)
+    do i = 1, npart
+      o = int(i - 1, int64) * rlen
+      rec = [x(i), y(i), z(i), am(i), hp(i), rho(i), vx(i), vy(i), vz(i), &
+           vxdot(i), vydot(i), vzdot(i), a(i), adot(i), gx(i), gy(i), gz(i), grpot(i), &
+           ux(i), uy(i), uz(i)]
+      buf(o+1:o+4) = mk
+      if (realsize == 4) then
+        buf(o+5:o+4+plen) = transfer(real(rec, sp), mold, plen)
+      else
+        buf(o+5:o+4+plen) = transfer(rec, mold, plen)
+      end if
+      buf(o+5+plen:o+8+plen) = mk
+    end do
+  end subroutine build_particles
+
+  ! ------------------------------------------------------------------------------------------
+  ! Reading
+  ! ------------------------------------------------------------------------------------------
+
+  !> Restart read of INIT (§9.13): read `filename` (4- or 8-byte reals, either byte
+  !> order), validate it, allocate the state and fill it. Taken from the dump: N, NOUT,
+  !> NLEFT, NIT, T, INITGR, Q2 and the 21 particle fields. Not taken (sph.input wins):
+  !> NNOPT, HMIN, HMAX, GAM, SEP0, TF, DTOUT, NAV, ALPHA, BETA, ETA2, NGR, the box and
+  !> limits, NRELAX, TRELAX, and -- unlike the original (B22) -- NGRAVRAD and SOL; those
+  !> stay available in dump_hdr_i/dump_hdr_r, dump_box, dump_ngravrad and dump_sol.
+  !> DT, OMEGA2 and Q3 are set to 0; arrays not in the dump are 0 (allocate_state).
+  !> Collective over `comm` when nprocs > 1: rank 0 reads and broadcasts; every rank
+  !> returns the same ierr (0 = success) and errmsg (one line naming the file).
+  subroutine read_restart(filename, ierr, errmsg)
+    character(len=*), intent(in) :: filename
+    integer, intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    character(len=256) :: msg
+    real(dp), allocatable :: pdata(:,:)
+    integer :: hi(10), rs, mpierr
+    real(dp) :: hr(27)
+
+    ierr = 0
+    msg = ''
+    hi = 0
+    hr = 0
+    rs = 0
+    if (is_root()) call read_dump_file(filename, hi, hr, rs, pdata, ierr, msg)
+    if (nprocs > 1) then
+      call MPI_Bcast(ierr, 1, MPI_INTEGER, 0, comm, mpierr)
+      call MPI_Bcast(msg, len(msg), MPI_CHARACTER, 0, comm, mpierr)
+    end if
+    errmsg = msg
+    if (ierr /= 0) return
+    if (nprocs > 1) then
+      call MPI_Bcast(hi, 10, MPI_INTEGER, 0, comm, mpierr)
+      call MPI_Bcast(hr, 27, MPI_DOUBLE_PRECISION, 0, comm, mpierr)
+      call MPI_Bcast(rs, 1, MPI_INTEGER, 0, comm, mpierr)
+      if (.not. is_root()) allocate(pdata(hi(1), nfield))
+      call MPI_Bcast(pdata, size(pdata), MPI_DOUBLE_PRECISION, 0, comm, mpierr)
+    end if
+
+    dump_hdr_i = hi
+    dump_hdr_r = hr
+    dump_realsize = rs
+    dump_box = hr(11:16)
+    dump_ngravrad = hi(10)
+    dump_sol = hr(21)
+
+    call allocate_state(hi(1))
+    nout = hi(3)
+    nleft = hi(4)
+    nit = hi(5)
+    initgr = hi(9)
+    t = hr(7)
+    q2 = hr(22:27)
+    dt = 0
+    omega2 = 0
+    q3 = 0
+    x = pdata(:, 1);      y = pdata(:, 2);      z = pdata(:, 3)
+    am = pdata(:, 4);     hp = pdata(:, 5);     rho = pdata(:, 6)
+    vx = pdata(:, 7);     vy = pdata(:, 8);     vz = pdata(:, 9)
+    vxdot = pdata(:, 10); vydot = pdata(:, 11); vzdot = pdata(:, 12)
+    a = pdata(:, 13);     adot = pdata(:, 14)
+    gx = pdata(:, 15);    gy = pdata(:, 16);    gz = pdata(:, 17)
+    grpot = pdata(:, 18)
+    ux = pdata(:, 19);    uy = pdata(:, 20);    uz = pdata(:, 21)
+  end subroutine read_restart
+
+  !> Read and validate a dump; pdata(N, 21) in the order of §10.4.
+  subroutine read_dump_file(filename, hi, hr, rs, pdata, ierr, msg)
+    character(len=*), intent(in) :: filename
+    integer, intent(out) :: hi(10), rs
+    real(dp), intent(out) :: hr(27)
+    real(dp), allocatable, intent(out) :: pdata(:,:)
+    integer, intent(out) :: ierr
+    character(len=*), intent(out) :: msg
+    integer(int64) :: fsize, expected, o, body
+    integer(int8), allocatable :: hbuf(:), buf(:)
+    integer(int8) :: b4(4)
+    integer :: unit, ios, m, plen, rlen, n, i, k, ki, kr, hoff
+    logical :: swap
+    character(len=256) :: iom
+
+    ierr = 0
+    msg = ''
+    hi = 0
+    hr = 0
+    rs = 0
+    open(newunit=unit, file=filename, access='stream', form='unformatted', status='old', &
+         action='read', iostat=ios, iomsg=iom)
+    if (ios /= 0) then
+      call fail(1, trim(filename)//': cannot open: '//trim(iom))
+      return
+    end if
+    inquire(unit=unit, size=fsize)
+
+    if (fsize < 4) then
+      call fail(2, trim(filename)//': not a StarCrash dump (file shorter than one record marker)')
+      close(unit)
+      return
+    end if
+    read(unit, pos=1, iostat=ios, iomsg=iom) b4
+    if (ios /= 0) then
+      call fail(3, trim(filename)//': read error: '//trim(iom))
+      close(unit)
+      return
+    end if
+    ! The first marker gives the real size and the byte order: 148 (4-byte reals) or
+    ! 256 (8-byte reals), possibly byte-swapped.
+    swap = .false.
+    m = transfer(b4, 0_i4)
+    if (m /= 148 .and. m /= 256) then
+      m = transfer(b4(4:1:-1), 0_i4)
+      swap = .true.
+    end if
+    if (m == 148) then
+      rs = 4
+    else if (m == 256) then
+      rs = 8
+    else
+      write(iom, '(a,i0,a)') ': not a StarCrash dump (first record marker ', &
+           transfer(b4, 0_i4), ', expected 148 or 256)'
+      call fail(2, trim(filename)//trim(iom))
+      close(unit)
+      return
+    end if
+
+    if (fsize < m + 8) then
+      write(iom, '(a,i0,a,i0)') ': truncated: header record needs ', m + 8, ' bytes, found ', &
+           fsize
+      call fail(4, trim(filename)//trim(iom))
+      close(unit)
+      return
+    end if
+    allocate(hbuf(m + 4))
+    read(unit, pos=5, iostat=ios, iomsg=iom) hbuf
+    if (ios /= 0) then
+      call fail(3, trim(filename)//': read error in the header: '//trim(iom))
+      close(unit)
+      return
+    end if
+    if (marker(hbuf(m+1:m+4), swap) /= m) then
+      call fail(5, trim(filename)//': bad record marker in record 1')
+      close(unit)
+      return
+    end if
+    ki = 0
+    kr = 0
+    hoff = 0
+    do k = 1, nhdr
+      if (hdr_is_real(k) == 0) then
+        ki = ki + 1
+        hi(ki) = marker(hbuf(hoff+1:hoff+4), swap)
+        hoff = hoff + 4
+      else
+        kr = kr + 1
+        hr(kr) = real_at(hbuf(hoff+1:hoff+rs), rs, swap)
+        hoff = hoff + rs
+      end if
+    end do
+
+    n = hi(1)
+    if (n < 1) then
+      write(iom, '(a,i0,a)') ': header N=', n, ' (must be at least 1)'
+      call fail(6, trim(filename)//trim(iom))
+      close(unit)
+      return
+    end if
+    if (hi(4) < 1 .or. hi(4) > n) then
+      write(iom, '(a,i0,a,i0)') ': header NLEFT=', hi(4), ' outside 1..N, N=', n
+      call fail(6, trim(filename)//trim(iom))
+      close(unit)
+      return
+    end if
+    plen = nfield * rs
+    rlen = plen + 8
+    body = int(rlen, int64) * n + 16
+    expected = m + 8 + body
+    if (fsize /= expected) then
+      if (fsize < expected) then
+        write(iom, '(a,i0,a,i0,a,i0)') ': truncated: expected ', expected, ' bytes for N=', n, &
+             ', found ', fsize
+      else
+        write(iom, '(a,i0,a,i0,a,i0)') ': wrong size: expected ', expected, ' bytes for N=', n, &
+             ', found ', fsize
+      end if
+      call fail(4, trim(filename)//trim(iom))
+      close(unit)
+      return
+    end if
+
+    allocate(buf(body))
+    read(unit, pos=m + 9, iostat=ios, iomsg=iom) buf
+    close(unit)
+    if (ios /= 0) then
+      call fail(3, trim(filename)//': read error in the particle records: '//trim(iom))
+      return
+    end if
+
+    allocate(pdata(n, nfield))
+    do i = 1, n
+      o = int(i - 1, int64) * rlen
+      if (marker(buf(o+1:o+4), swap) /= plen .or. marker(buf(o+5+plen:o+8+plen), swap) /= plen) &
+           then
+        write(iom, '(a,i0,a,i0,a)') ': bad record marker in record ', i + 1, ' (particle ', i, ')'
+        call fail(5, trim(filename)//trim(iom))
+        deallocate(pdata)
+        return
+      end if
+      do k = 1, nfield
+        pdata(i, k) = real_at(buf(o+5+(k-1)*rs:o+4+k*rs), rs, swap)
+      end do
+    end do
+    o = int(n, int64) * rlen
+    if (marker(buf(o+1:o+4), swap) /= 8 .or. marker(buf(o+13:o+16), swap) /= 8) then
+      write(iom, '(a,i0,a)') ': bad record marker in record ', n + 2, ' (trailer)'
+      call fail(5, trim(filename)//trim(iom))
+      deallocate(pdata)
+      return
+    end if
+    k = marker(buf(o+5:o+8), swap)
+    if (k /= n) then
+      write(iom, '(a,i0,a,i0)') ': trailer N=', k, ' disagrees with header N=', n
+      call fail(7, trim(filename)//trim(iom))
+      deallocate(pdata)
+      return
+    end if
+    k = marker(buf(o+9:o+12), swap)
+    if (k /= hi(4)) then
+      write(iom, '(a,i0,a,i0)') ': trailer NLEFT=', k, ' disagrees with header NLEFT=', hi(4)
+      call fail(7, trim(filename)//trim(iom))
+      deallocate(pdata)
+      return
+    end if
+
+  contains
+
+    subroutine fail(code, text)
+      integer, intent(in) :: code
+      character(len=*), intent(in) :: text
+      ierr = code
+      msg = text
+    end subroutine fail
+
+  end subroutine read_dump_file
+
+  !> An int32 from 4 bytes, optionally byte-swapped.
+  pure integer function marker(b, swap)
+    integer(int8), intent(in) :: b(4)
+    logical, intent(in) :: swap
+    if (swap) then
+      marker = transfer(b(4:1:-1), 0_i4)
+    else
+      marker = transfer(b, 0_i4)
+    end if
+  end function marker
+
+  !> A real of `rs` bytes (4 or 8), optionally byte-swapped, as real(dp).
+  pure real(dp) function real_at(b, rs, swap)
+    integer, intent(in) :: rs
+    integer(int8), intent(in) :: b(rs)
+    logical, intent(in) :: swap
+    integer(int8) :: c(rs)
+    if (swap) then
+      c = b(rs:1:-1)
+    else
+      c = b
+    end if
+    if (rs == 4) then
+      real_at = real(transfer(c, 0.0_sp), dp)
+    else
+      real_at = transfer(c, 0.0_dp)
+    end if
+  end function real_at
+
+end module dump_io

@@ -1,0 +1,188 @@
+!> forces: VDOTS and ADOTS, the accelerations dv/dt and the entropy rates dA/dt
+!> (spec §5.0, §5.3-5.5, and "After the hydro sums").
+!>
+!> One gather-scatter pair loop serves every scheme. For an owner i and j in L(i),
+!> with D_ij = DW(u_i)/h_i^5 and w_ij = r_ij . v_ij:
+!>   a_i  -= m_j/2 (POR2_i + POR2_j + Pi_ij) D_ij r_ij,  a_j += m_i/2 (...) D_ij r_ij
+!>   dA_i += m_j/2 S_ij / rho_i^(G-1),  dA_j += m_i/2 S_ij / rho_j^(G-1),
+!>   S_ij = (G-1)/2 Pi_ij D_ij w_ij,
+!> so momentum and angular momentum are conserved to round-off (Pi_ij is symmetric).
+!> Pi_ij = 0 for receding pairs (w_ij >= 0), otherwise
+!>   NAV=1 Balsara (1995):   mu = h_ij w (f_i+f_j) / ((c_i+c_j)(r^2 + eta2 h_ij^2)),
+!>                           Pi = (G/2)(POR2_i+POR2_j)(-alpha mu + beta mu^2)
+!>   NAV=2 Monaghan (1989):  mu = w / (h_ij (r^2/h_ij^2 + eta2)), c_ij = sqrt((c_i^2+c_j^2)/2),
+!>                           Pi = (-alpha mu c_ij + beta mu^2) / ((rho_i+rho_j)/2)
+!>   NAV=3 Hernquist & Katz (1989): Pi = q_i/rho_i^2 + q_j/rho_j^2
+!> AV acts only in dynamical runs (NRELAX = 0), as in the original. After the
+!> hydrodynamic sums VDOTS adds self-gravity (QGRAV, NGR > 0) and, while relaxing,
+!> the drag of RELAX. UIJMAX_i = max_j |mu_ij| feeds TSTEP for NAV = 1, 2.
+!> Run-time parameters: NAV, ALPHA, BETA, ETA2, GAM, NGR, NRELAX, GRAVSELF.
+module forces
+  use kinds, only: dp
+  use params, only: nav, ngr, nrelax, gravself, quiet, gam, alpha, beta, eta2, &
+       xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim
+  use state, only: npart, t, x, y, z, vx, vy, vz, am, hp, a, rho, por2, vxdot, vydot, vzdot, &
+       adot, gx, gy, gz, grpot, divv, curlv, uijmax
+  use parallel, only: n_lower, n_upper, sum_reduce, max_reduce, abort_run
+  use neighbours, only: nbr_start, nbr_list
+  use kernel, only: dwkern
+  use viscosity, only: calcdivv, sound_speed, balsara_factor, hk_pressure
+  use gravity_fft, only: qgrav
+  use relaxation, only: relax
+  implicit none
+  private
+
+  integer, public :: npout_grav = 0   !< particles off the gravity grid at the last QGRAV
+  real(dp), allocatable :: acc(:), cs(:), fac(:), rgm1(:)
+
+  public :: vdots, adots, hydro_accelerations, gravity
+
+contains
+
+  !> VDOTS: total acceleration into VXDOT, VYDOT, VZDOT.
+  subroutine vdots()
+    call hydro_accelerations()
+    if (ngr > 0) then
+      call gravity()
+      vxdot(1:npart) = vxdot(1:npart) + gx(1:npart)
+      vydot(1:npart) = vydot(1:npart) + gy(1:npart)
+      vzdot(1:npart) = vzdot(1:npart) + gz(1:npart)
+    end if
+    if (nrelax /= 0) call relax()
+  end subroutine vdots
+
+  !> Hydrodynamic (pressure + AV) accelerations, the BALVDOTS/CLAVDOTS/NEWVDOTS dispatch.
+  subroutine hydro_accelerations()
+    logical :: with_av
+    if (nav < 0 .or. nav > 3) call abort_run('VDOTS: ILLEGAL VALUE OF NAV', 2)
+    with_av = (nav /= 0 .and. nrelax == 0)
+    ! NEWVDOTS computes div v even while relaxing (TSTEP uses it for NAV = 3)
+    if (with_av .or. nav == 3) call calcdivv()
+    call pair_sums(with_av, .true., .false.)
+  end subroutine hydro_accelerations
+
+  !> ADOTS: dA/dt from the AV (only while NRELAX = 0; dA/dt = 0 for GAM = 1, fixing B28).
+  subroutine adots()
+    if (nrelax /= 0) return
+    if (nav < 1 .or. nav > 3) call abort_run('ADOTS: ILLEGAL VALUE OF NAV', 2)
+    if (gam == 1.0_dp) then
+      adot(1:npart) = 0
+      return
+    end if
+    call calcdivv()
+    call pair_sums(.true., .false., .true.)
+  end subroutine adots
+
+  !> The pair loop. want_acc: VXDOT..; want_adot: ADOT.
+  subroutine pair_sums(with_av, want_acc, want_adot)
+    logical, intent(in) :: with_av, want_acc, want_adot
+    integer :: i, ii, jj, j, n
+    real(dp) :: hi, hi2inv, hi5inv, dx, dy, dz, r2, dij, wij, hij, mu, pij, cij, sij, &
+         axi, ayi, azi, adi, halfmi, halfmj, umax, ci2
+
+    n = npart
+    call ensure_work(n)
+    acc = 0
+    if (with_av) then
+      cs(1:n) = sound_speed(a(1:n), rho(1:n))
+      rgm1(1:n) = rho(1:n)**(gam - 1.0_dp)
+      select case (nav)
+      case (1)
+        fac(1:n) = balsara_factor(divv(1:n), curlv(1:n), cs(1:n), hp(1:n))
+      case (3)
+        fac(1:n) = hk_pressure(divv(1:n), cs(1:n), hp(1:n), rho(1:n)) / rho(1:n)**2
+      end select
+    end if
+    if (want_acc .and. (nav == 1 .or. nav == 2)) uijmax(1:n) = 0
+
+    do i = n_lower, n_upper
+      ii = i - n_lower + 1
+      hi = hp(i)
+      hi2inv = 1.0_dp / (hi * hi)
+      hi5inv = hi2inv * hi2inv / hi
+      halfmi = 0.5_dp * am(i)
+      axi = 0; ayi = 0; azi = 0; adi = 0; umax = 0
+      do jj = nbr_start(ii), nbr_start(ii + 1) - 1
+        j = nbr_list(jj)
+        dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
+        r2 = dx*dx + dy*dy + dz*dz
+        dij = dwkern(r2 * hi2inv) * hi5inv
+        pij = 0
+        if (with_av) then
+          wij = dx*(vx(i) - vx(j)) + dy*(vy(i) - vy(j)) + dz*(vz(i) - vz(j))
+          if (wij < 0) then
+            hij = 0.5_dp * (hi + hp(j))
+            select case (nav)
+            case (1)
+              mu = hij * wij * (fac(i) + fac(j)) / ((cs(i) + cs(j)) * (r2 + eta2 * hij * hij))
+              pij = 0.5_dp * gam * (por2(i) + por2(j)) * (-alpha * mu + beta * mu * mu)
+              umax = max(umax, abs(mu))
+            case (2)
+              mu = wij / (hij * (r2 / (hij * hij) + eta2))
+              ci2 = 0.5_dp * (cs(i)**2 + cs(j)**2)
+              pij = (-alpha * mu * sqrt(ci2) + beta * mu * mu) / (0.5_dp * (rho(i) + rho(j)))
+              umax = max(umax, abs(mu))
+            case (3)
+              pij = fac(i) + fac(j)
+            end select
+            if (want_adot) then
+              sij = 0.5_dp * (gam - 1.0_dp) * pij * dij * wij
+              halfmj = 0.5_dp * am(j)
+              adi = adi + halfmj * sij
+              acc(j) = acc(j) + halfmi * sij / rgm1(j)
+            end if
+          end if
+        end if
+        if (want_acc) then
+          cij = (por2(i) + por2(j) + pij) * dij
+          halfmj = 0.5_dp * am(j)
+          axi = axi - halfmj * cij * dx
+          ayi = ayi - halfmj * cij * dy
+          azi = azi - halfmj * cij * dz
+          acc(j)       = acc(j)       + halfmi * cij * dx
+          acc(n + j)   = acc(n + j)   + halfmi * cij * dy
+          acc(2*n + j) = acc(2*n + j) + halfmi * cij * dz
+        end if
+      end do
+      if (want_acc) then
+        acc(i) = acc(i) + axi
+        acc(n + i) = acc(n + i) + ayi
+        acc(2*n + i) = acc(2*n + i) + azi
+        if (with_av .and. (nav == 1 .or. nav == 2)) uijmax(i) = umax
+      end if
+      if (want_adot) acc(i) = acc(i) + adi / rgm1(i)
+    end do
+
+    if (want_acc) then
+      call sum_reduce(acc)
+      vxdot(1:n) = acc(1:n)
+      vydot(1:n) = acc(n+1:2*n)
+      vzdot(1:n) = acc(2*n+1:3*n)
+      if (with_av .and. (nav == 1 .or. nav == 2)) call max_reduce(uijmax(1:n))
+    else if (want_adot) then
+      call sum_reduce(acc(1:n))
+      adot(1:n) = acc(1:n)
+    end if
+  end subroutine pair_sums
+
+  subroutine ensure_work(n)
+    integer, intent(in) :: n
+    if (allocated(acc)) then
+      if (size(acc) == 3 * n) return
+      deallocate(acc, cs, fac, rgm1)
+    end if
+    allocate(acc(3 * n), cs(n), fac(n), rgm1(n))
+  end subroutine ensure_work
+
+  !> QGRAV on the current positions, with the box of the namelist (updated for NGR > 1).
+  subroutine gravity()
+    real(dp) :: box(9)
+    box = [xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim]
+    call qgrav(npart, x(1:npart), y(1:npart), z(1:npart), am(1:npart), ngr, box, t, &
+         gx(1:npart), gy(1:npart), gz(1:npart), grpot(1:npart), npout_grav, &
+         gravself /= 0, .not. quiet)
+    xgrmin = box(1); xgrmax = box(2); ygrmin = box(3); ygrmax = box(4)
+    zgrmin = box(5); zgrmax = box(6)
+  end subroutine gravity
+
+end module forces

@@ -1,0 +1,656 @@
+!> gravity_fft: QGRAV, FFT self-gravity of the particles on a zero-padded mesh.
+!>
+!> Computes the potential GRPOT and the acceleration (GX, GY, GZ) of N point masses (G = 1):
+!>   spec §6.1  box selection by NGR (1 fixed, 2 extent, 21 extent then fixed after TGR,
+!>              90-99 / 290-299 / 398 mass-fraction cuts once a particle leaves the LIM box);
+!>   spec §6.2  grid geometry: NGRAV mass nodes per dimension, HX = (XGRMAX-XGRMIN)/(NGRAV-2.2),
+!>              XMIN = XGRMIN - 1.1 HX, FFT grid NNGRAV = 2 NGRAV (zero padding, no aliasing);
+!>   spec §6.3  Green's function G = -1/(4 pi r), d = min(k-1, NNGRAV+1-k) in all three
+!>              dimensions (fix of B3: independent of the decomposition), G(0) = -1/(pi r_c);
+!>   spec §6.4  cloud-in-cell masses, Phi = IFFT[FFT(4 pi M) FFT(G)] / NNGRAV^3, product over
+!>              exactly the r2c half spectrum (fix of B1);
+!>   spec §6.5  central-difference mesh forces, zero on the first node of every dimension
+!>              (x, y as the original; z = 0 on plane 1 is the fix of B2), CIC interpolation;
+!>   spec §6.6  monopole of the inside mass for particles off the mesh, with the reaction;
+!>   optional   subtraction of each particle's interaction with its own CIC cloud (selfcorr).
+!>
+!> Parallel layout (replicated particles, spec §11 B3). FFTW3-MPI distributes the real mesh
+!> in z-slabs. Every rank loops over ALL particles in the same order and deposits only into
+!> the z-planes it owns, so each mesh value is the same floating-point sum as on one rank.
+!> After the convolution the potential planes 1..NGRAV+1 (all that the interpolation reads)
+!> are gathered onto every rank with one MPI_Allgatherv, and every rank interpolates every
+!> particle: the outputs are identical on all ranks (no reduction of per-particle arrays, no
+!> owner ranges needed), and depend on the rank count only through the FFT's round-off.
+!> The interpolation is O(N) and cheap next to the O(NNGRAV^3 log) transform.
+!>
+!> FFT: 3-D r2c / c2r in place, FFTW_MPI_TRANSPOSED_OUT / _IN (the spectrum stays in
+!> FFTW's y-distributed transposed order; the Green's spectrum is made by the same plan, so
+!> the product is elementwise and saves two global transposes per call).
+!> Planning: FFTW_ESTIMATE by default (see qgrav_setup): deterministic plans, hence the same
+!> bits from run to run, and no planning pause; FFTW_MEASURE on request.
+!>
+!> Run-time parameters: NGRAV (qgrav_setup), NGR, XGRMIN..ZGRLIM (the box), T, selfcorr
+!> (params%gravself), verbose.  Constants: NAMX = 2000, TGR = 5 (spec Appendix A).
+module gravity_fft
+  use, intrinsic :: iso_c_binding
+  use, intrinsic :: iso_fortran_env, only: output_unit
+  use mpi
+  use kinds, only: dp, pi, fourpi
+  use parallel, only: abort_run
+  implicit none
+  private
+  include 'fftw3-mpi.f03'
+
+  public :: qgrav_setup, qgrav, qgrav_release, qgrav_is_setup
+
+  integer, parameter :: namx = 2000          !< bins of the NGR = 9x mass histograms (spec §6.1)
+  real(dp), parameter :: tgr = 5.0_dp        !< NGR = 21 switch time (spec §6.1)
+  real(dp), parameter :: rtiny = 1.0e-10_dp  !< added to r in the Green's function (spec §6.3)
+
+  logical :: fftw_mpi_ready = .false.  !< fftw_mpi_init done (once per process)
+  logical :: ready = .false.           !< plans and buffers exist
+  logical :: first_call = .true.       !< print 'INITIALIZING GT' at the first qgrav call
+  logical :: green_ok = .false.        !< ghat holds the spectrum for hcache
+  integer :: user_comm = MPI_COMM_NULL !< the handle given to qgrav_setup
+  integer :: gcomm = MPI_COMM_NULL     !< our duplicate of it
+  integer :: grank = 0, gsize = 1
+  integer :: ng = 0                    !< NGRAV
+  integer :: nn = 0                    !< NNGRAV = 2 NGRAV
+  integer(C_INTPTR_T) :: local_nz = 0, z0 = 0   !< owned real z-planes z0+1..z0+local_nz
+  integer(C_INTPTR_T) :: local_ny = 0, y0 = 0   !< owned spectral y-rows (transposed order)
+  type(C_PTR) :: plan_fwd = C_NULL_PTR, plan_bwd = C_NULL_PTR, cbuf = C_NULL_PTR
+  real(C_DOUBLE), pointer :: rmesh(:, :, :) => null()            !< (2(nn/2+1), nn, local_nz)
+  complex(C_DOUBLE_COMPLEX), pointer :: cmesh(:, :, :) => null() !< (nn/2+1, nn, local_ny)
+  !> Green's spectrum times 4 pi / NNGRAV^3. G is even in every dimension, so its transform
+  !> is real: only the real part is kept (half the memory of a complex array).
+  real(dp), allocatable :: ghat(:, :, :)
+  !> Potential on nodes 1..NGRAV+1 in every dimension, the same on every rank.
+  real(dp), allocatable :: phi(:, :, :)
+  integer, allocatable :: gcounts(:), gdispls(:)   !< Allgatherv layout of phi (per rank)
+  integer :: klo = 1, khi = 0          !< owned planes inside 1..NGRAV+1 (empty if klo > khi)
+  real(dp) :: hcache(3) = -1.0_dp      !< (HX, HY, HZ) of the spectrum in ghat
+  !> 4 pi G at node offsets 0..2 in each dimension (= -1/r, origin -4/r_c): the self terms.
+  real(dp) :: gnear(0:2, 0:2, 0:2) = 0.0_dp
+
+contains
+
+  !> .true. when plans and buffers exist for this communicator handle and NGRAV.
+  logical function qgrav_is_setup(fcomm, ngrav)
+    integer, intent(in) :: fcomm, ngrav
+    qgrav_is_setup = ready .and. fcomm == user_comm .and. ngrav == ng
+  end function qgrav_is_setup
+
+  !> Plans and buffers for NGRAV mass nodes per dimension (FFT grid 2 NGRAV) on the
+  !> communicator handle `fcomm`. Collective. Calling it again re-plans (for a new NGRAV).
+  !> measure = .true. plans with FFTW_MEASURE: a few seconds (NGRAV = 128) of trial
+  !> transforms for a plan that can be faster, but that may differ from run to run (and so
+  !> change round-off between otherwise identical runs). Default FFTW_ESTIMATE.
+  subroutine qgrav_setup(fcomm, ngrav, measure)
+    integer, intent(in) :: fcomm
+    integer, intent(in) :: ngrav
+    logical, intent(in), optional :: measure
+    integer(C_INTPTR_T) :: alloc_local, nn8
+    integer(C_INT) :: flags
+    integer :: ierr, r, lo, hi, np1sq
+    integer, allocatable :: allz(:, :)
+    logical :: mpi_up
+    character(len=80) :: msg
+
+    call MPI_Initialized(mpi_up, ierr)
+    if (.not. mpi_up) call abort_run('QGRAV: qgrav_setup called before MPI_Init', 2)
+    if (ngrav < 4) then
+      write(msg, '(a,i0,a)') 'QGRAV: NGRAV=', ngrav, ' is too small (need NGRAV >= 4)'
+      call abort_run(trim(msg), 2)
+    end if
+    if (ready) call qgrav_release()
+    if (.not. fftw_mpi_ready) then
+      call fftw_mpi_init()
+      fftw_mpi_ready = .true.
+    end if
+
+    user_comm = fcomm
+    call MPI_Comm_dup(fcomm, gcomm, ierr)
+    call MPI_Comm_rank(gcomm, grank, ierr)
+    call MPI_Comm_size(gcomm, gsize, ierr)
+    ng = ngrav
+    nn = 2 * ngrav
+    nn8 = int(nn, C_INTPTR_T)
+
+    ! C order (z, y, x) = Fortran (x, y, z): FFTW distributes its first C dimension, z.
+    alloc_local = fftw_mpi_local_size_3d_transposed(nn8, nn8, nn8 / 2 + 1, &
+         int(gcomm, C_INT32_T), local_nz, z0, local_ny, y0)
+    cbuf = fftw_alloc_complex(max(alloc_local, 1_C_INTPTR_T))
+    call c_f_pointer(cbuf, rmesh, [2 * (nn8 / 2 + 1), nn8, local_nz])
+    call c_f_pointer(cbuf, cmesh, [nn8 / 2 + 1, nn8, local_ny])
+
+    flags = FFTW_ESTIMATE
+    if (present(measure)) then
+      if (measure) flags = FFTW_MEASURE
+    end if
+    plan_fwd = fftw_mpi_plan_dft_r2c_3d(nn8, nn8, nn8, rmesh, cmesh, int(gcomm, C_INT32_T), &
+         ior(flags, FFTW_MPI_TRANSPOSED_OUT))
+    plan_bwd = fftw_mpi_plan_dft_c2r_3d(nn8, nn8, nn8, cmesh, rmesh, int(gcomm, C_INT32_T), &
+         ior(flags, FFTW_MPI_TRANSPOSED_IN))
+    if (.not. (c_associated(plan_fwd) .and. c_associated(plan_bwd))) &
+         call abort_run('QGRAV: FFTW could not plan the gravity transforms', 2)
+
+    allocate(ghat(nn / 2 + 1, nn, local_ny))
+    allocate(phi(ng + 1, ng + 1, ng + 1))
+
+    ! Who owns which of the planes 1..NGRAV+1 that the interpolation needs.
+    allocate(allz(2, 0:gsize - 1), gcounts(0:gsize - 1), gdispls(0:gsize - 1))
+    call MPI_Allgather([int(z0), int(local_nz)], 2, MPI_INTEGER, allz, 2, MPI_INTEGER, &
+         gcomm, ierr)
+    np1sq = (ng + 1) * (ng + 1)
+    do r = 0, gsize - 1
+      lo = max(allz(1, r) + 1, 1)
+      hi = min(allz(1, r) + allz(2, r), ng + 1)
+      gcounts(r) = max(hi - lo + 1, 0) * np1sq
+      gdispls(r) = (max(min(lo, ng + 2), 1) - 1) * np1sq
+    end do
+    klo = max(int(z0) + 1, 1)
+    khi = min(int(z0 + local_nz), ng + 1)
+
+    green_ok = .false.
+    hcache = -1.0_dp
+    first_call = .true.
+    ready = .true.
+  end subroutine qgrav_setup
+
+  !> Free plans, buffers and the duplicated communicator. Collective.
+  subroutine qgrav_release()
+    integer :: ierr
+    if (.not. ready) return
+    call fftw_destroy_plan(plan_fwd)
+    call fftw_destroy_plan(plan_bwd)
+    call fftw_free(cbuf)
+    plan_fwd = C_NULL_PTR
+    plan_bwd = C_NULL_PTR
+    cbuf = C_NULL_PTR
+    rmesh => null()
+    cmesh => null()
+    deallocate(ghat, phi, gcounts, gdispls)
+    call MPI_Comm_free(gcomm, ierr)
+    gcomm = MPI_COMM_NULL
+    user_comm = MPI_COMM_NULL
+    green_ok = .false.
+    ready = .false.
+  end subroutine qgrav_release
+
+  !> QGRAV (spec §6): potential and acceleration of all n particles; identical on every rank.
+  !> Collective over the communicator of qgrav_setup; every rank passes the same particles.
+  subroutine qgrav(n, x, y, z, am, ngr, box, t, gx, gy, gz, grpot, npout, selfcorr, verbose)
+    integer,  intent(in)    :: n
+    real(dp), intent(in)    :: x(n), y(n), z(n), am(n)
+    integer,  intent(inout) :: ngr       !< gravity mode (spec §6.1); 21 -> 1, 29x -> 9x
+    real(dp), intent(inout) :: box(9)    !< xgrmin,xgrmax,ygrmin,ygrmax,zgrmin,zgrmax,x/y/zgrlim
+    real(dp), intent(in)    :: t         !< time (NGR = 21 switch at TGR)
+    real(dp), intent(out)   :: gx(n), gy(n), gz(n), grpot(n)
+    integer,  intent(out)   :: npout     !< particles off the mesh
+    logical,  intent(in)    :: selfcorr  !< subtract each particle's own-cloud interaction
+    logical,  intent(in)    :: verbose   !< rank 0 prints the messages of spec §10.11
+    real(dp) :: h(3), gmin(3)
+    logical :: to_fixed
+    character(len=80) :: msg
+
+    if (.not. ready) call abort_run('QGRAV: qgrav_setup was not called', 2)
+    if (ngr < 1) then
+      write(msg, '(a,i0,a)') 'QGRAV: NGR=', ngr, ' means no gravity; qgrav must not be called'
+      call abort_run(trim(msg), 2)
+    end if
+    gx = 0.0_dp
+    gy = 0.0_dp
+    gz = 0.0_dp
+    grpot = 0.0_dp
+    npout = 0
+    if (n < 1) return
+
+    call select_box(n, x, y, z, am, ngr, box, t, verbose, to_fixed)
+    if (ngr > 1 .and. verbose .and. grank == 0) then
+      write(output_unit, '(a)') ' QGRAV: MESH HAS BEEN ADJUSTED:'
+      write(output_unit, '(6a12)') '   XGRMIN   ', '   XGRMAX   ', '   YGRMIN   ', &
+           '   YGRMAX   ', '   ZGRMIN   ', '   ZGRMAX   '
+      write(output_unit, '(6es12.4)') box(1:6)
+      flush(output_unit)
+    end if
+
+    ! §6.2 geometry.
+    call check_extent(box(1), box(2), 'x')
+    call check_extent(box(3), box(4), 'y')
+    call check_extent(box(5), box(6), 'z')
+    h = [box(2) - box(1), box(4) - box(3), box(6) - box(5)] / (real(ng, dp) - 2.2_dp)
+    gmin = [box(1), box(3), box(5)] - 1.1_dp * h
+
+    if (first_call .and. verbose .and. grank == 0) then
+      write(output_unit, '(a)') ' QGRAV: INITIALIZING GT'
+      flush(output_unit)
+    end if
+    first_call = .false.
+    ! The spectrum depends on the spacing only: recompute when it changed (always for a
+    ! moving box, never for a fixed one).
+    if (.not. green_ok .or. any(h /= hcache)) then
+      if (verbose .and. grank == 0) then
+        write(output_unit, '(a)') ' QGRAV: Calculating GREENT'
+        flush(output_unit)
+      end if
+      call green_spectrum(h)
+    end if
+
+    call deposit(n, x, y, z, am, h, gmin)
+    call fftw_mpi_execute_dft_r2c(plan_fwd, rmesh, cmesh)
+    ! §6.4 and B1: the product over exactly the half spectrum that FFTW holds.
+    cmesh = cmesh * ghat
+    call fftw_mpi_execute_dft_c2r(plan_bwd, cmesh, rmesh)
+    call gather_potential()
+
+    call interpolate(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout)
+    if (npout > 0) call off_grid(n, x, y, z, am, h, gmin, gx, gy, gz, grpot, npout, verbose)
+
+    if (to_fixed) then
+      ngr = 1
+      if (verbose .and. grank == 0) then
+        write(output_unit, '(a,i0)') ' QGRAV: NGR HAS CHANGED TO ', ngr
+        flush(output_unit)
+      end if
+    end if
+  end subroutine qgrav
+
+  !> Stop with a one-line message when a box side is empty or not finite.
+  subroutine check_extent(lo, hi, axis)
+    real(dp), intent(in) :: lo, hi
+    character(len=1), intent(in) :: axis
+    character(len=120) :: msg
+    if (.not. (hi > lo) .or. hi - lo > huge(1.0_dp)) then
+      write(msg, '(5a,es12.4,a,es12.4,a)') 'QGRAV: empty gravity box in ', axis, ' (', axis, &
+           'grmin=', lo, ', max=', hi, ')'
+      call abort_run(trim(msg), 2)
+    end if
+  end subroutine check_extent
+
+  !> §6.1: box selection by NGR. to_fixed: NGR = 21 after TGR, to become 1 at the end of the
+  !> call. NGR 290-299 becomes 90-99 here (same call) once a particle crosses its LIM box.
+  subroutine select_box(n, x, y, z, am, ngr, box, t, verbose, to_fixed)
+    integer,  intent(in)    :: n
+    real(dp), intent(in)    :: x(n), y(n), z(n), am(n)
+    integer,  intent(inout) :: ngr
+    real(dp), intent(inout) :: box(9)
+    real(dp), intent(in)    :: t
+    logical,  intent(in)    :: verbose
+    logical,  intent(out)   :: to_fixed
+    logical :: crossed(3)
+    real(dp) :: pm, amtot
+    integer :: d
+
+    to_fixed = .false.
+    if (ngr > 1) then
+      box(1) = minval(x); box(2) = maxval(x)
+      box(3) = minval(y); box(4) = maxval(y)
+      box(5) = minval(z); box(6) = maxval(z)
+    end if
+    if (ngr == 21 .and. t > tgr) then
+      box(1:5:2) = -box(7:9)
+      box(2:6:2) = box(7:9)
+      to_fixed = .true.
+    end if
+    crossed = .false.
+    if (ngr > 89) then
+      do d = 1, 3
+        crossed(d) = box(2 * d) > box(6 + d) .or. box(2 * d - 1) < -box(6 + d)
+      end do
+      if (any(crossed) .and. ngr > 200 .and. ngr < 300) then
+        ngr = ngr - 200
+        if (verbose .and. grank == 0) then
+          write(output_unit, '(a,i0)') ' QGRAV: NGR HAS CHANGED TO ', ngr
+          flush(output_unit)
+        end if
+      end if
+    end if
+    if ((ngr >= 90 .and. ngr <= 99) .or. ngr == 398) then
+      pm = 0.5_dp * (1.0_dp - real(mod(ngr, 100), dp) / 100.0_dp)
+      ! B6: the total mass once, for every flagged dimension.
+      amtot = sum(am)
+      if (amtot > 0.0_dp) then
+        if (crossed(1)) call mass_cut(n, x, am, amtot, pm, box(7), box(1), box(2))
+        if (crossed(2)) call mass_cut(n, y, am, amtot, pm, box(8), box(3), box(4))
+        if (crossed(3)) call mass_cut(n, z, am, amtot, pm, box(9), box(5), box(6))
+      end if
+    end if
+    if (ngr == 398) then
+      do d = 1, 3
+        box(2 * d - 1) = max(box(2 * d - 1), -2.0_dp * box(6 + d))
+        box(2 * d) = min(box(2 * d), 2.0_dp * box(6 + d))
+      end do
+    end if
+  end subroutine select_box
+
+  !> §6.1 step 4 for one dimension: cut the mass fraction pm from each side that crossed
+  !> +-lim, using a NAMX-bin mass histogram over the current [lo, hi].
+  pure subroutine mass_cut(n, c, am, amtot, pm, lim, lo, hi)
+    integer,  intent(in)    :: n
+    real(dp), intent(in)    :: c(n), am(n), amtot, pm, lim
+    real(dp), intent(inout) :: lo, hi
+    real(dp) :: amx(namx), cum, width, newlo, newhi
+    integer :: ip, ib, bl, br
+
+    width = hi - lo
+    if (.not. (width > 0.0_dp)) return
+    amx = 0.0_dp
+    do ip = 1, n
+      ib = min(int((c(ip) - lo) * real(namx, dp) / width) + 1, namx)
+      ib = max(ib, 1)
+      amx(ib) = amx(ib) + am(ip)
+    end do
+    ! First bin from the left (right) where the cumulative fraction exceeds pm; when none
+    ! does the scan runs out at NAMX+1 (0), as the original's loops do.
+    bl = namx + 1
+    cum = 0.0_dp
+    do ib = 1, namx
+      cum = cum + amx(ib)
+      if (cum / amtot > pm) then
+        bl = ib
+        exit
+      end if
+    end do
+    br = 0
+    cum = 0.0_dp
+    do ib = namx, 1, -1
+      cum = cum + amx(ib)
+      if (cum / amtot > pm) then
+        br = ib
+        exit
+      end if
+    end do
+    newlo = lo + real(bl - 1, dp) * width / real(namx, dp)
+    newhi = lo + real(br, dp) * width / real(namx, dp)
+    if (hi > lim) then
+      if (newhi > lim) then
+        hi = newhi
+      else
+        hi = lim
+      end if
+    end if
+    if (lo < -lim) then
+      if (newlo < -lim) then
+        lo = newlo
+      else
+        lo = -lim
+      end if
+    end if
+  end subroutine mass_cut
+
+  !> §6.2: mesh cell of one coordinate. inside when 1 <= I <= NGRAV-1, i.e. 1 <= xi < NGRAV
+  !> (tested on the real value so far-away or NaN coordinates cannot overflow INT).
+  pure subroutine locate(c, cmin, h, i, f, inside)
+    real(dp), intent(in)  :: c, cmin, h
+    integer,  intent(out) :: i
+    real(dp), intent(out) :: f
+    logical,  intent(out) :: inside
+    real(dp) :: xi
+    xi = (c - cmin) / h + 1.0_dp
+    inside = xi >= 1.0_dp .and. xi < real(ng, dp)
+    if (inside) then
+      i = int(xi)
+      f = xi - real(i, dp)
+    else
+      i = 0
+      f = 0.0_dp
+    end if
+  end subroutine locate
+
+  !> All three cells of particle (xp, yp, zp); inside only when inside in every dimension.
+  pure subroutine locate3(xp, yp, zp, h, gmin, ijk, f, inside)
+    real(dp), intent(in)  :: xp, yp, zp, h(3), gmin(3)
+    integer,  intent(out) :: ijk(3)
+    real(dp), intent(out) :: f(3)
+    logical,  intent(out) :: inside
+    logical :: ok(3)
+    call locate(xp, gmin(1), h(1), ijk(1), f(1), ok(1))
+    call locate(yp, gmin(2), h(2), ijk(2), f(2), ok(2))
+    call locate(zp, gmin(3), h(3), ijk(3), f(3), ok(3))
+    inside = all(ok)
+  end subroutine locate3
+
+  !> §6.3: transform of G on the doubled mesh into ghat (scaled by 4 pi / NNGRAV^3, which
+  !> replaces the original's 4 pi on the masses and 1/NNGRAV^3 on Phi), and the near-field
+  !> table of 4 pi G for the self terms.
+  subroutine green_spectrum(h)
+    real(dp), intent(in) :: h(3)
+    real(dp) :: rc, dz2, dy2, dx, r
+    integer :: a, b, kl, c, da, db, dc
+
+    rc = sqrt((h(1)**2 + h(2)**2 + h(3)**2) / 3.0_dp)
+    do kl = 1, int(local_nz)
+      c = int(z0) + kl
+      dc = min(c - 1, nn + 1 - c)
+      dz2 = (real(dc, dp) * h(3))**2
+      do b = 1, nn
+        db = min(b - 1, nn + 1 - b)
+        dy2 = (real(db, dp) * h(2))**2
+        do a = 1, nn
+          da = min(a - 1, nn + 1 - a)
+          dx = real(da, dp) * h(1)
+          r = sqrt(dx * dx + dy2 + dz2) + rtiny
+          rmesh(a, b, kl) = -1.0_dp / (fourpi * r)
+        end do
+        rmesh(nn + 1:, b, kl) = 0.0_dp
+      end do
+    end do
+    ! The origin node (1,1,1) lives on the rank that owns plane 1.
+    if (z0 == 0 .and. local_nz > 0) rmesh(1, 1, 1) = -1.0_dp / (pi * rc)
+
+    call fftw_mpi_execute_dft_r2c(plan_fwd, rmesh, cmesh)
+    ghat = real(cmesh, dp) * (fourpi / real(nn, dp)**3)
+
+    do dc = 0, 2
+      do db = 0, 2
+        do da = 0, 2
+          r = sqrt((da * h(1))**2 + (db * h(2))**2 + (dc * h(3))**2) + rtiny
+          gnear(da, db, dc) = -1.0_dp / r
+        end do
+      end do
+    end do
+    gnear(0, 0, 0) = -4.0_dp / rc
+    hcache = h
+    green_ok = .true.
+  end subroutine green_spectrum
+
+  !> §6.4: cloud-in-cell masses (not densities) into the owned z-planes. Every rank visits
+  !> all particles in order, so each node's sum is the same as on a single rank.
+  subroutine deposit(n, x, y, z, am, h, gmin)
+    integer,  intent(in) :: n
+    real(dp), intent(in) :: x(n), y(n), z(n), am(n), h(3), gmin(3)
+    integer :: ip, ijk(3), p, q, r, kl
+    real(dp) :: f(3), wx(0:1), wy(0:1), wz
+    logical :: inside
+
+    rmesh = 0.0_dp
+    do ip = 1, n
+      call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
+      if (.not. inside) cycle
+      wx = [1.0_dp - f(1), f(1)]
+      wy = [1.0_dp - f(2), f(2)]
+      do r = 0, 1
+        kl = ijk(3) + r - int(z0)
+        if (kl < 1 .or. kl > local_nz) cycle
+        wz = am(ip) * merge(f(3), 1.0_dp - f(3), r == 1)
+        do q = 0, 1
+          do p = 0, 1
+            rmesh(ijk(1) + p, ijk(2) + q, kl) = rmesh(ijk(1) + p, ijk(2) + q, kl) &
+                 + wx(p) * wy(q) * wz
+          end do
+        end do
+      end do
+    end do
+  end subroutine deposit
+
+  !> Potential planes 1..NGRAV+1 (nodes 1..NGRAV+1 in x and y) onto every rank.
+  subroutine gather_potential()
+    integer :: k, ierr
+    do k = klo, khi
+      phi(:, :, k) = rmesh(1:ng + 1, 1:ng + 1, k - int(z0))
+    end do
+    if (gsize > 1) call MPI_Allgatherv(MPI_IN_PLACE, 0, MPI_DATATYPE_NULL, phi, gcounts, &
+         gdispls, MPI_DOUBLE_PRECISION, gcomm, ierr)
+  end subroutine gather_potential
+
+  !> §6.5: CIC interpolation of Phi and of the central-difference mesh forces
+  !> F_x(a) = (Phi(a-1) - Phi(a+1))/(2HX), zero on a = 1 (likewise y; z zero on plane 1, B2).
+  !> selfcorr: subtract the particle's interaction with its own cloud (self_terms).
+  subroutine interpolate(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout)
+    integer,  intent(in)    :: n
+    real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3)
+    logical,  intent(in)    :: selfcorr
+    real(dp), intent(inout) :: gx(n), gy(n), gz(n), grpot(n)
+    integer,  intent(inout) :: npout
+    integer :: ip, ijk(3), p, q, r, a, b, c
+    real(dp) :: f(3), wx(0:1), wy(0:1), wz(0:1), w, sp, sx, sy, sz, inv2h(3), s(4)
+    logical :: inside
+
+    inv2h = 0.5_dp / h
+    do ip = 1, n
+      call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
+      if (.not. inside) then
+        npout = npout + 1
+        cycle
+      end if
+      wx = [1.0_dp - f(1), f(1)]
+      wy = [1.0_dp - f(2), f(2)]
+      wz = [1.0_dp - f(3), f(3)]
+      sp = 0.0_dp
+      sx = 0.0_dp
+      sy = 0.0_dp
+      sz = 0.0_dp
+      do r = 0, 1
+        c = ijk(3) + r
+        do q = 0, 1
+          b = ijk(2) + q
+          do p = 0, 1
+            a = ijk(1) + p
+            w = wx(p) * wy(q) * wz(r)
+            sp = sp + w * phi(a, b, c)
+            if (a > 1) sx = sx + w * (phi(a - 1, b, c) - phi(a + 1, b, c))
+            if (b > 1) sy = sy + w * (phi(a, b - 1, c) - phi(a, b + 1, c))
+            if (c > 1) sz = sz + w * (phi(a, b, c - 1) - phi(a, b, c + 1))
+          end do
+        end do
+      end do
+      grpot(ip) = sp
+      gx(ip) = sx * inv2h(1)
+      gy(ip) = sy * inv2h(2)
+      gz(ip) = sz * inv2h(3)
+      if (selfcorr) then
+        s = self_terms(ijk, f, h) * am(ip)
+        grpot(ip) = grpot(ip) - s(1)
+        gx(ip) = gx(ip) - s(2)
+        gy(ip) = gy(ip) - s(3)
+        gz(ip) = gz(ip) - s(4)
+      end if
+    end do
+  end subroutine interpolate
+
+  !> Self terms per unit mass: [potential, gx, gy, gz] that a particle in cell ijk with
+  !> fractions f gets from its own CIC cloud through the mesh (4piG = gnear).
+  !> Potential: sum_{a,b in the 8 nodes} w_a w_b 4piG(a-b); separable into offset patterns
+  !> d in {0,1}^3 weighted by prod_dims P(d), P(0) = (1-f)^2+f^2, P(1) = 2f(1-f).
+  !> Force along x: (1/2HX) sum_{a,b} m(a) w_a w_b [4piG(a-1-b) - 4piG(a+1-b)] times the
+  !> y, z pattern weights, m(a) = 0 on node 1 (the mesh force is zero there, §6.5).
+  !> Without the mask the x sum vanishes identically: the pair (a,b) = (I+1,I) gives
+  !> w0 w1 [G(0) - G(2)], the pair (I,I+1) gives w0 w1 [G(2) - G(0)], and a = b gives
+  !> G(1) - G(1), because G is even. So the self force is exactly zero for I, J, K >= 2.
+  !> In a first cell (I = 1, possible when the box is narrower than the particle extent:
+  !> NGR = 1, 21 after TGR, 9x, 398) only node 2 has a stencil, and the x sum is
+  !> w0 w1 [G(0) - G(2)]; that is what is computed (likewise y, z).
+  pure function self_terms(ijk, f, h) result(s)
+    integer,  intent(in) :: ijk(3)
+    real(dp), intent(in) :: f(3), h(3)
+    real(dp) :: s(4)
+    real(dp) :: pat(0:1, 3), edge
+    integer :: d, p1, p2
+
+    do d = 1, 3
+      pat(0, d) = (1.0_dp - f(d))**2 + f(d)**2
+      pat(1, d) = 2.0_dp * f(d) * (1.0_dp - f(d))
+    end do
+    s = 0.0_dp
+    do d = 0, 1
+      do p2 = 0, 1
+        do p1 = 0, 1
+          s(1) = s(1) + gnear(p1, p2, d) * pat(p1, 1) * pat(p2, 2) * pat(d, 3)
+        end do
+      end do
+    end do
+    if (all(ijk >= 2)) return
+    ! p1, p2: offset patterns of the two transverse dimensions, in increasing order.
+    do p2 = 0, 1
+      do p1 = 0, 1
+        if (ijk(1) < 2) then
+          edge = f(1) * (1.0_dp - f(1)) * (gnear(0, p1, p2) - gnear(2, p1, p2))
+          s(2) = s(2) + edge * pat(p1, 2) * pat(p2, 3)
+        end if
+        if (ijk(2) < 2) then
+          edge = f(2) * (1.0_dp - f(2)) * (gnear(p1, 0, p2) - gnear(p1, 2, p2))
+          s(3) = s(3) + edge * pat(p1, 1) * pat(p2, 3)
+        end if
+        if (ijk(3) < 2) then
+          edge = f(3) * (1.0_dp - f(3)) * (gnear(p1, p2, 0) - gnear(p1, p2, 2))
+          s(4) = s(4) + edge * pat(p1, 1) * pat(p2, 2)
+        end if
+      end do
+    end do
+    s(2:4) = s(2:4) * 0.5_dp / h
+  end function self_terms
+
+  !> §6.6: monopole of the inside mass for the particles off the mesh, and the reaction
+  !> (the same additions) on every inside particle. Outside particles do not feel each other.
+  subroutine off_grid(n, x, y, z, am, h, gmin, gx, gy, gz, grpot, npout, verbose)
+    integer,  intent(in)    :: n
+    real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3)
+    real(dp), intent(inout) :: gx(n), gy(n), gz(n), grpot(n)
+    integer,  intent(in)    :: npout
+    logical,  intent(in)    :: verbose
+    real(dp) :: amin, cm(3), d(3), rip, rip3, dpot, dg(3), f(3)
+    integer :: ip, ijk(3)
+    logical :: inside
+
+    amin = 0.0_dp
+    cm = 0.0_dp
+    do ip = 1, n
+      call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
+      if (.not. inside) cycle
+      amin = amin + am(ip)
+      cm = cm + am(ip) * [x(ip), y(ip), z(ip)]
+    end do
+    if (amin > 0.0_dp) cm = cm / amin
+    if (verbose .and. grank == 0) then
+      write(output_unit, '(a,i0,a,es14.6)') ' QGRAV: NPOUT= ', npout, '  AMIN= ', amin
+      if (npout > n / 5) write(output_unit, '(a)') ' WARNING!!!!! In qgrav:NPOUT.GT.N/5  ???'
+      flush(output_unit)
+    end if
+    if (.not. (amin > 0.0_dp)) return   ! nothing on the mesh: no monopole, no reaction
+
+    dpot = 0.0_dp
+    dg = 0.0_dp
+    do ip = 1, n
+      call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
+      if (inside) cycle
+      d = [x(ip), y(ip), z(ip)] - cm
+      rip = sqrt(d(1)**2 + d(2)**2 + d(3)**2)
+      rip3 = rip**3
+      grpot(ip) = -amin / rip
+      gx(ip) = -amin * d(1) / rip3
+      gy(ip) = -amin * d(2) / rip3
+      gz(ip) = -amin * d(3) / rip3
+      dpot = dpot - am(ip) / rip
+      dg = dg + am(ip) * d / rip3
+    end do
+    do ip = 1, n
+      call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
+      if (.not. inside) cycle
+      grpot(ip) = grpot(ip) + dpot
+      gx(ip) = gx(ip) + dg(1)
+      gy(ip) = gy(ip) + dg(2)
+      gz(ip) = gz(ip) + dg(3)
+    end do
+  end subroutine off_grid
+
+end module gravity_fft

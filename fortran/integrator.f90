@@ -1,0 +1,124 @@
+!> integrator: the leapfrog of StarCrash, TSTEP, ADVANCE and LFSTART (spec §8.1-8.3).
+!>
+!> Between iterations x = x^n and v = v^{n+1/2} (the velocity runs half a step
+!> ahead). ADVANCE drifts x by two half steps, rebuilds lists and densities at
+!> x^{n+1}, predicts v^{n+1} = v^{n+1/2} + dt/2 a^n for the velocity-dependent
+!> forces, computes a^{n+1} (VDOTS) and kicks v to v^{n+3/2}.
+!> TSTEP: dt = CN min_i min(dt_vel, sqrt(h_i/|a_i|)) (spec §8.1, with the sane
+!> NAV wiring of §11 B5: NAV = 2 uses the Monaghan mu, NAV = 3 the -div v term),
+!> clipped so that T + DT does not pass TF.
+!> Run-time parameters: TF, NAV, NRELAX, CN = 0.6.
+module integrator
+  use kinds, only: dp
+  use params, only: tf, gam, nav, nrelax, cn, tiny, alpha, beta, quiet
+  use state, only: npart, t, dt, x, y, z, vx, vy, vz, ux, uy, uz, hp, a, rho, nn, &
+       vxdot, vydot, vzdot, adot, uijmax, divv
+  use parallel, only: gravquant, is_root
+  use neighbours, only: nene
+  use density, only: rhos
+  use forces, only: vdots, adots
+  use relaxation, only: cmadj
+  implicit none
+  private
+  public :: tstep, advance, lfstart
+
+  real(dp), allocatable :: vxo(:), vyo(:), vzo(:), ao(:)
+
+contains
+
+  !> TSTEP (spec §8.1).
+  subroutine tstep()
+    integer :: i
+    real(dp) :: dtmin, ci, dtvel, dtacc, amag
+    dtmin = 1.5e6_dp
+    dtvel = 0
+    do i = 1, npart
+      if (nn(i) == 0) cycle
+      ci = sqrt(gam * a(i) * rho(i)**(gam - 1.0_dp))
+      select case (nav)
+      case (0)
+        dtvel = hp(i) / ci
+      case (2)
+        ! Monaghan: its mu has units of a speed (sane wiring, spec §11 B5)
+        dtvel = hp(i) / (ci * (1 + 1.2_dp * alpha) + 1.2_dp * beta * uijmax(i))
+      case (1)
+        dtvel = hp(i) / (ci * (1 + 1.2_dp * alpha) + 1.2_dp * beta * uijmax(i))
+      case (3)
+        dtvel = hp(i) / (ci * (1 + 1.2_dp * alpha) + 1.2_dp * beta * hp(i) * max(0.0_dp, -divv(i)))
+      end select
+      amag = sqrt(vxdot(i)**2 + vydot(i)**2 + vzdot(i)**2)
+      dtacc = sqrt(hp(i) / (amag + tiny))
+      dtmin = min(dtmin, dtvel, dtacc)
+    end do
+    dt = cn * dtmin
+    if (t + dt > tf) dt = tf - t
+  end subroutine tstep
+
+  !> ADVANCE: one step of length DT (spec §8.2; no radiation reaction).
+  subroutine advance()
+    real(dp) :: dth
+    logical :: entropy
+    call ensure_scratch()
+    dth = 0.5_dp * dt
+    entropy = (nav >= 1 .and. nrelax == 0)
+    if (entropy) then
+      ao(1:npart) = a(1:npart)
+      a(1:npart) = a(1:npart) + dth * adot(1:npart)
+    end if
+    x(1:npart) = x(1:npart) + dth * vx(1:npart)
+    y(1:npart) = y(1:npart) + dth * vy(1:npart)
+    z(1:npart) = z(1:npart) + dth * vz(1:npart)
+    if (entropy) then
+      ! dA/dt at the half step, with v^{n+1/2}: a time-centred entropy update
+      call nene(.not. quiet)
+      call rhos()
+      call adots()
+      a(1:npart) = ao(1:npart) + dt * adot(1:npart)
+    end if
+    x(1:npart) = x(1:npart) + dth * vx(1:npart)
+    y(1:npart) = y(1:npart) + dth * vy(1:npart)
+    z(1:npart) = z(1:npart) + dth * vz(1:npart)
+    if (nrelax >= 1) call cmadj()
+    call nene(.not. quiet)
+    call rhos()
+    vxo(1:npart) = vx(1:npart); vyo(1:npart) = vy(1:npart); vzo(1:npart) = vz(1:npart)
+    ! predicted v^{n+1}: what the velocity-dependent forces (drag, AV) see
+    vx(1:npart) = vxo(1:npart) + dth * vxdot(1:npart)
+    vy(1:npart) = vyo(1:npart) + dth * vydot(1:npart)
+    vz(1:npart) = vzo(1:npart) + dth * vzdot(1:npart)
+    call vdots()
+    vx(1:npart) = vxo(1:npart) + dt * vxdot(1:npart)
+    vy(1:npart) = vyo(1:npart) + dt * vydot(1:npart)
+    vz(1:npart) = vzo(1:npart) + dt * vzdot(1:npart)
+    ux(1:npart) = vx(1:npart); uy(1:npart) = vy(1:npart); uz(1:npart) = vz(1:npart)
+    t = t + dt
+  end subroutine advance
+
+  subroutine ensure_scratch()
+    if (allocated(vxo)) then
+      if (size(vxo) == npart) return
+      deallocate(vxo, vyo, vzo, ao)
+    end if
+    allocate(vxo(npart), vyo(npart), vzo(npart), ao(npart))
+  end subroutine ensure_scratch
+
+  !> LFSTART (spec §8.3): forces at t = 0 and the first half kick.
+  subroutine lfstart()
+    if (is_root() .and. .not. quiet) write(*, '(a)') ' LFSTART: starting'
+    adot(1:npart) = 0
+    call gravquant(npart)
+    call nene(.not. quiet)
+    call rhos()
+    call vdots()
+    call tstep()
+    vx(1:npart) = vx(1:npart) + 0.5_dp * dt * vxdot(1:npart)
+    vy(1:npart) = vy(1:npart) + 0.5_dp * dt * vydot(1:npart)
+    vz(1:npart) = vz(1:npart) + 0.5_dp * dt * vzdot(1:npart)
+    ux(1:npart) = vx(1:npart); uy(1:npart) = vy(1:npart); uz(1:npart) = vz(1:npart)
+    if (is_root() .and. .not. quiet) then
+      write(*, '(a,es16.8)') ' Initial dth=', 0.5_dp * dt
+      write(*, '(a)') ' LFSTART: closing'
+    end if
+  end subroutine lfstart
+
+end module integrator

@@ -1,0 +1,197 @@
+!> neighbours: neighbour lists by a cell search (NENE) and the smoothing-length
+!> update (ADJUST), spec §3.
+!>
+!> NENE: particles are binned into cubic cells of side HH = 1.3 <h> (spec §3.1)
+!> over the particle extent; each owner particle i of this rank gets the list of
+!> all j (i itself included) with |r_i - r_j|^2 < 4 h_i^2, capped at NNMAX
+!> entries as in the original. Lists hold indices only, in compressed rows
+!> (nbr_start/nbr_list), so memory is ~4 bytes per actual neighbour; the
+!> separations are recomputed by the pair loops (no stored XIJ/YIJ/ZIJ).
+!> The cell grid always covers every particle: where the extent would need more
+!> than max(8N, 4096) cells, HH is enlarged instead of dropping particles (the
+!> original capped it at 256^3 and took outliers out of the hydrodynamics).
+!>
+!> ADJUST: h_i <- h_i (1 + (NNOPT/NN_i)^(1/3))/2, then the HMIN/HMAX clamps
+!> (a value <= 0 switches a clamp off).
+!>
+!> Run-time parameters: NNOPT, NNMAX, HMIN, HMAX (module params).
+module neighbours
+  use kinds, only: dp, i8
+  use params, only: nnopt, nnmax, hmin, hmax, quiet
+  use state, only: npart, x, y, z, hp, nn
+  use parallel, only: n_lower, n_upper, sum_reduce_int, is_root
+  implicit none
+  private
+
+  integer, allocatable, public :: nbr_start(:)   !< row starts, owner slot ii = i - n_lower + 1
+  integer, allocatable, public :: nbr_list(:)    !< neighbour indices (global)
+  integer, public :: nex = 0                     !< owners whose list hit NNMAX in the last NENE
+
+  integer, allocatable :: head(:), next(:)
+
+  public :: nene, adjust, neighbour_stats
+
+contains
+
+  !> NENE: build the neighbour lists of this rank's owner particles; NN on all ranks.
+  subroutine nene(verbose)
+    logical, intent(in), optional :: verbose
+    real(dp) :: xmin, xmax, ymin, ymax, zmin, zmax, hh, hbar, r2, h2, xi, yi, zi, dx, dy, dz
+    integer :: ncx, ncy, ncz, i, j, k, l, m, icell, ii, nlocal, cnt, pos
+    integer :: k1, k2, l1, l2, m1, m2, cap
+    integer(i8) :: ncells
+    logical :: full
+
+    nlocal = max(0, n_upper - n_lower + 1)
+    xmin = minval(x(1:npart)); xmax = maxval(x(1:npart))
+    ymin = minval(y(1:npart)); ymax = maxval(y(1:npart))
+    zmin = minval(z(1:npart)); zmax = maxval(z(1:npart))
+    hbar = sum(hp(1:npart)) / real(npart, dp)
+    hh = 1.3_dp * hbar
+    do
+      ncx = int((xmax - xmin) / hh) + 1
+      ncy = int((ymax - ymin) / hh) + 1
+      ncz = int((zmax - zmin) / hh) + 1
+      ncells = int(ncx, i8) * int(ncy, i8) * int(ncz, i8)
+      if (ncells <= max(8_i8 * int(npart, i8), 4096_i8)) exit
+      hh = hh * 1.25_dp
+    end do
+
+    if (allocated(head)) then
+      if (size(head) < ncells) deallocate(head)
+    end if
+    if (.not. allocated(head)) allocate(head(ncells))
+    if (allocated(next)) then
+      if (size(next) < npart) deallocate(next)
+    end if
+    if (.not. allocated(next)) allocate(next(npart))
+    head(1:ncells) = 0
+    ! pushed at the head of its cell, so a cell is walked in decreasing index (spec §3.1)
+    do i = 1, npart
+      k = min(int((x(i) - xmin) / hh) + 1, ncx)
+      l = min(int((y(i) - ymin) / hh) + 1, ncy)
+      m = min(int((z(i) - zmin) / hh) + 1, ncz)
+      icell = k + ncx * ((l - 1) + ncy * (m - 1))
+      next(i) = head(icell)
+      head(icell) = i
+    end do
+
+    if (allocated(nbr_start)) then
+      if (size(nbr_start) /= nlocal + 1) deallocate(nbr_start)
+    end if
+    if (.not. allocated(nbr_start)) allocate(nbr_start(nlocal + 1))
+    if (.not. allocated(nbr_list)) allocate(nbr_list(max(1, nlocal) * min(nnmax, 2 * nnopt + 16)))
+
+    nn(1:npart) = 0
+    nex = 0
+    pos = 0
+    do i = n_lower, n_upper
+      ii = i - n_lower + 1
+      nbr_start(ii) = pos + 1
+      xi = x(i); yi = y(i); zi = z(i)
+      h2 = 4.0_dp * hp(i) * hp(i)
+      k1 = max(1, int((xi - 2*hp(i) - xmin) / hh) + 1); k2 = min(ncx, int((xi + 2*hp(i) - xmin) / hh) + 1)
+      l1 = max(1, int((yi - 2*hp(i) - ymin) / hh) + 1); l2 = min(ncy, int((yi + 2*hp(i) - ymin) / hh) + 1)
+      m1 = max(1, int((zi - 2*hp(i) - zmin) / hh) + 1); m2 = min(ncz, int((zi + 2*hp(i) - zmin) / hh) + 1)
+      ! make room for a full list before the search
+      if (pos + nnmax > size(nbr_list)) call grow(pos + nnmax)
+      cnt = 0
+      full = .false.
+      search: do k = k1, k2
+        do l = l1, l2
+          do m = m1, m2
+            j = head(k + ncx * ((l - 1) + ncy * (m - 1)))
+            do while (j > 0)
+              dx = xi - x(j); dy = yi - y(j); dz = zi - z(j)
+              r2 = dx*dx + dy*dy + dz*dz
+              if (r2 < h2) then
+                cnt = cnt + 1
+                nbr_list(pos + cnt) = j
+                if (cnt >= nnmax) then
+                  full = .true.
+                  exit search
+                end if
+              end if
+              j = next(j)
+            end do
+          end do
+        end do
+      end do search
+      if (full) nex = nex + 1
+      pos = pos + cnt
+      nn(i) = cnt
+    end do
+    nbr_start(nlocal + 1) = pos + 1
+    call sum_reduce_int(nn(1:npart))
+    call sum_reduce_int_scalar(nex)
+
+    if (present(verbose)) then
+      if (verbose .and. .not. quiet .and. is_root()) then
+        if (nex /= 0) write(*, '(a,i10)') ' NELIST: WARNING !!! NEX=', nex
+        call print_stats()
+      end if
+    end if
+  contains
+    subroutine grow(need)
+      integer, intent(in) :: need
+      integer, allocatable :: tmp(:)
+      cap = max(need, 2 * size(nbr_list))
+      allocate(tmp(cap))
+      tmp(1:pos) = nbr_list(1:pos)
+      call move_alloc(tmp, nbr_list)
+    end subroutine grow
+  end subroutine nene
+
+  subroutine sum_reduce_int_scalar(val)
+    integer, intent(inout) :: val
+    integer :: buf(1)
+    buf(1) = val
+    call sum_reduce_int(buf)
+    val = buf(1)
+  end subroutine sum_reduce_int_scalar
+
+  !> NNMIN, NNMAX, AVG, SIG over particles with a list (spec §3.1 item 7; int64 sums, B21).
+  subroutine neighbour_stats(nnmin, nnmx, avg, sig)
+    integer, intent(out) :: nnmin, nnmx, avg, sig
+    integer(i8) :: s1, s2
+    integer :: i
+    s1 = 0; s2 = 0
+    nnmin = huge(1); nnmx = 0
+    do i = 1, npart
+      s1 = s1 + nn(i)
+      s2 = s2 + int(nn(i), i8) * int(nn(i), i8)
+      nnmin = min(nnmin, nn(i)); nnmx = max(nnmx, nn(i))
+    end do
+    avg = int(s1 / npart)
+    sig = int(sqrt(max(0.0_dp, real(s2, dp) / npart - real(avg, dp)**2)))
+  end subroutine neighbour_stats
+
+  subroutine print_stats()
+    integer :: nnmin, nnmx, avg, sig
+    call neighbour_stats(nnmin, nnmx, avg, sig)
+    write(*, '(a,i12,a,i12)') ' NNMIN:', nnmin, '  NNMAX:', nnmx
+    write(*, '(a,i12,a,i12)') '  AVG:', avg, '  SIG:', sig
+  end subroutine print_stats
+
+  !> ADJUST: move every h towards NNOPT neighbours, then clamp (spec §3.2).
+  subroutine adjust()
+    integer :: i, nlow, nhigh
+    real(dp), parameter :: third = 1.0_dp / 3.0_dp
+    do i = 1, npart
+      if (nn(i) /= 0) hp(i) = hp(i) * 0.5_dp * (1.0_dp + (real(nnopt, dp) / nn(i))**third)
+    end do
+    if (hmin > 0) then
+      nlow = count(hp(1:npart) < hmin)
+      where (hp(1:npart) < hmin) hp(1:npart) = hmin
+      if (nlow > 0 .and. is_root() .and. .not. quiet) &
+           write(*, '(a,i10,a)') ' ADJUST:', nlow, ' particles had h < HMIN'
+    end if
+    if (hmax > 0) then
+      nhigh = count(hp(1:npart) > hmax)
+      where (hp(1:npart) > hmax) hp(1:npart) = hmax
+      if (nhigh > 0 .and. is_root() .and. .not. quiet) &
+           write(*, '(a,i10,a)') ' ADJUST:', nhigh, ' particles had h > HMAX'
+    end if
+  end subroutine adjust
+
+end module neighbours

@@ -1,0 +1,88 @@
+!> viscosity: the velocity-field estimates used by the artificial viscosities,
+!> CALCDIVV and GETCURLV (spec §5.1, §5.2), and the per-particle factors of the
+!> three AV schemes (spec §5.3-5.5):
+!>   div v_i  = (1/rho_i) sum_j m_j (v_j - v_i) . grad_i Wbar_ij
+!>   curl v_i = (1/rho_i) sum_j m_j (v_i - v_j) x grad_i Wbar_ij   (only |curl v| is kept)
+!>   Balsara (1995) switch f_i = |div v| / (|div v| + |curl v| + 1e-5 c_i/h_i)
+!>   Hernquist & Katz (1989) q_i = alpha h rho c |div v| + beta h^2 rho (div v)^2 for div v < 0
+!> Run-time parameters: GAM, ALPHA, BETA (module params).
+module viscosity
+  use kinds, only: dp
+  use params, only: gam, alpha, beta
+  use state, only: npart, x, y, z, vx, vy, vz, am, hp, a, rho, divv, curlv
+  use parallel, only: n_lower, n_upper, sum_reduce
+  use neighbours, only: nbr_start, nbr_list
+  use kernel, only: dwkern
+  implicit none
+  private
+  public :: calcdivv, sound_speed, balsara_factor, hk_pressure
+
+  real(dp), allocatable :: work(:)
+
+contains
+
+  !> CALCDIVV and GETCURLV in one pass over the lists: DIVV and |curl v| (CURLV).
+  subroutine calcdivv()
+    integer :: i, ii, jj, j, n
+    real(dp) :: hi2inv, hi5inv, dx, dy, dz, dvx, dvy, dvz, dij, tij, kx, ky, kz, halfmi, halfmj
+    n = npart
+    if (allocated(work)) then
+      if (size(work) /= 4 * n) deallocate(work)
+    end if
+    if (.not. allocated(work)) allocate(work(4 * n))
+    work = 0
+    do i = n_lower, n_upper
+      ii = i - n_lower + 1
+      hi2inv = 1.0_dp / (hp(i) * hp(i))
+      hi5inv = hi2inv * hi2inv / hp(i)
+      halfmi = 0.5_dp * am(i)
+      do jj = nbr_start(ii), nbr_start(ii + 1) - 1
+        j = nbr_list(jj)
+        if (j == i) cycle
+        dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
+        dvx = vx(i) - vx(j); dvy = vy(i) - vy(j); dvz = vz(i) - vz(j)
+        dij = dwkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi5inv
+        tij = dij * (dx*dvx + dy*dvy + dz*dvz)
+        ! v_ij x r_ij
+        kx = dz*dvy - dy*dvz
+        ky = dx*dvz - dz*dvx
+        kz = dy*dvx - dx*dvy
+        halfmj = 0.5_dp * am(j)
+        work(i) = work(i) - halfmj * tij
+        work(j) = work(j) - halfmi * tij
+        work(n + i) = work(n + i) + halfmj * dij * kx
+        work(n + j) = work(n + j) + halfmi * dij * kx
+        work(2*n + i) = work(2*n + i) + halfmj * dij * ky
+        work(2*n + j) = work(2*n + j) + halfmi * dij * ky
+        work(3*n + i) = work(3*n + i) + halfmj * dij * kz
+        work(3*n + j) = work(3*n + j) + halfmi * dij * kz
+      end do
+    end do
+    call sum_reduce(work)
+    divv(1:n) = work(1:n) / rho(1:n)
+    curlv(1:n) = sqrt(work(n+1:2*n)**2 + work(2*n+1:3*n)**2 + work(3*n+1:4*n)**2) / rho(1:n)
+  end subroutine calcdivv
+
+  !> Adiabatic sound speed c = sqrt(GAM A rho^(GAM-1)).
+  elemental real(dp) function sound_speed(ai, rhoi)
+    real(dp), intent(in) :: ai, rhoi
+    sound_speed = sqrt(gam * ai * rhoi**(gam - 1.0_dp))
+  end function sound_speed
+
+  !> Balsara's switch f_i (spec §5.3).
+  elemental real(dp) function balsara_factor(dv, cv, ci, hi)
+    real(dp), intent(in) :: dv, cv, ci, hi
+    balsara_factor = abs(dv) / (abs(dv) + abs(cv) + 1.0e-5_dp * ci / hi)
+  end function balsara_factor
+
+  !> Hernquist-Katz q_i (spec §5.5): zero for an expanding particle.
+  elemental real(dp) function hk_pressure(dv, ci, hi, rhoi)
+    real(dp), intent(in) :: dv, ci, hi, rhoi
+    if (dv < 0) then
+      hk_pressure = alpha * hi * rhoi * ci * abs(dv) + beta * hi * hi * rhoi * dv * dv
+    else
+      hk_pressure = 0
+    end if
+  end function hk_pressure
+
+end module viscosity

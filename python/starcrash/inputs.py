@@ -1,0 +1,431 @@
+"""Run input files of StarCrash: ``sph.input`` (&INPUT, spec §1.3) and ``sph.init`` (&INITT, §1.4).
+
+The legacy files look like ::
+
+     &INPUT
+     TF= 10.0 ,
+     ...
+     &END
+
+gfortran reads them unchanged; here they are parsed with f90nml after turning the legacy ``&END``
+(or ``$END``) terminator into ``/``. Variable names are case-insensitive and reported in upper case
+in error messages. Besides the 32 variables of the original, &INPUT accepts five optional run-time
+settings that StarCrash 1.0 fixed at compile time (spec §1.5): NGRAV (gravity grid, default 64),
+NNMAX (neighbour-list cap, 200), NITCH (checkpoint interval in iterations, 25), DUMPBYTES (REAL
+size of dumps, 4 or 8; default 4) and GRAVSELF (1: remove each particle's interaction with its own
+mesh cloud; default 1).
+
+Every problem raises :class:`InputError` (a ``ValueError``) with one line naming the file, the
+variable and the allowed values, e.g. ``sph.input: NNOPT=300 must be < NNMAX=200``.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import os
+import re
+from dataclasses import dataclass, fields
+from typing import Any, Union
+
+import f90nml
+
+from .io import atomic_write_bytes
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+__all__ = [
+    "BUILT_INAMES",
+    "EXTRA_VARIABLES",
+    "INPUT_VARIABLES",
+    "KNOWN_INAMES",
+    "REQUIRED_VARIABLES",
+    "InputError",
+    "RunInput",
+    "read_init",
+    "read_input",
+    "read_namelist_file",
+    "validate",
+    "validate_iname",
+    "write_init",
+    "write_input",
+]
+
+
+class InputError(ValueError):
+    """Bad run input; the message is one line naming the file and the variable."""
+
+
+#: The twelve setups of spec §1.4 / §9.13.
+KNOWN_INAMES: tuple[str, ...] = ("1em", "1es", "2cs", "2cm", "2cr", "2qs", "2qm", "2qr",
+                                 "2i1", "2iq", "hy1", "hyq")
+#: Setups this version of starcrash can build.
+BUILT_INAMES: tuple[str, ...] = ("1es", "1em")
+
+#: The 32 variables of the original &INPUT, in the original order (spec §1.3).
+INPUT_VARIABLES: tuple[str, ...] = (
+    "tf", "dtout", "gam", "n", "nnopt", "nav", "alpha", "beta", "eta2", "ngr",
+    "xgrmin", "xgrmax", "ygrmin", "ygrmax", "zgrmin", "zgrmax", "xgrlim", "ygrlim", "zgrlim",
+    "hmin", "hmax", "nrelax", "trelax", "sep0", "qdar", "amns", "rns", "rp", "vpeak",
+    "treloff", "ngravrad", "sol",
+)
+#: The optional run-time settings added by starcrash (spec §1.5).
+EXTRA_VARIABLES: tuple[str, ...] = ("ngrav", "nnmax", "nitch", "dumpbytes", "gravself")
+#: Variables that have no sensible default and must be present in sph.input.
+REQUIRED_VARIABLES: tuple[str, ...] = ("tf", "gam", "n", "nnopt")
+
+_INT_VARIABLES = frozenset({"n", "nnopt", "nav", "ngr", "nrelax", "ngravrad",
+                            "ngrav", "nnmax", "nitch", "dumpbytes", "gravself"})
+
+_BINARY_INAMES = frozenset({"2cs", "2cm", "2cr", "2qs", "2qm", "2qr", "2i1", "2iq",
+                            "hy1", "hyq"})
+
+
+@dataclass(kw_only=True)
+class RunInput:
+    """All variables of &INPUT (spec §1.3) plus the run-time settings of spec §1.5.
+
+    Code units (G = 1). TF, GAM, N and NNOPT are required (no default). The other defaults are
+    those of the Fortran module ``params`` and make the variable inert: no dumps (DTOUT = 0), no
+    artificial viscosity, NGR = 1 with a +-2 box, no h clamps (HMIN = HMAX = -1, a value <= 0
+    switches a clamp off), no relaxation, relaxation never switched off (TRELOFF = 1e30), no
+    radiation reaction, SOL = 1000, unit mass and radius (AMNS = RNS = 1), QDAR = 1.
+    """
+
+    tf: float                #: end time of the run [time]
+    dtout: float = 0.0       #: >0 time between dumps; <0 every INT(|DTOUT|) iterations; 0 none
+    gam: float               #: adiabatic index Gamma (> 1)
+    n: int                   #: requested particle count (meaning depends on the setup, §9)
+    nnopt: int               #: target neighbour count, self included
+    nav: int = 0             #: artificial viscosity: 0 none, 1 Balsara, 2 Monaghan, 3 HK
+    alpha: float = 0.0       #: AV alpha
+    beta: float = 0.0        #: AV beta
+    eta2: float = 0.0        #: AV eta^2
+    ngr: int = 1             #: gravity mode (§6.1): 0, 1, 2, 21, 90-99, 290-299, 398
+    xgrmin: float = -2.0     #: gravity box for NGR = 1 [length]
+    xgrmax: float = 2.0
+    ygrmin: float = -2.0
+    ygrmax: float = 2.0
+    zgrmin: float = -2.0
+    zgrmax: float = 2.0
+    xgrlim: float = 0.0      #: limit box half-widths for NGR = 21, 9x, 29x, 398 [length]
+    ygrlim: float = 0.0
+    zgrlim: float = 0.0
+    hmin: float = -1.0       #: lower clamp on h [length]; <= 0 switches it off
+    hmax: float = -1.0       #: upper clamp on h [length]; <= 0 switches it off
+    nrelax: int = 0          #: 0 dynamics, 1 single-star drag, 2 corotating binary relaxation
+    trelax: float = 0.0      #: drag time scale [time] (> 0 when NRELAX >= 1)
+    sep0: float = 0.0        #: initial binary separation [length]
+    qdar: float = 1.0        #: mass ratio M2/M1 (<= 1)
+    amns: float = 1.0        #: mass of the primary [mass]
+    rns: float = 1.0         #: radius of the primary [length]
+    rp: float = 0.0          #: periastron distance of hyperbolic setups [length]
+    vpeak: float = 0.0       #: relative speed at infinity of hyperbolic setups [length/time]
+    treloff: float = 1.0e30  #: time at which relaxation is switched off [time]
+    ngravrad: int = 0        #: 1 = radiation reaction on
+    sol: float = 1000.0      #: speed of light [length/time]
+    ngrav: int = 64          #: gravity grid nodes per dimension (FFT grid 2*NGRAV)
+    nnmax: int = 200         #: neighbour-list cap
+    nitch: int = 25          #: iterations between restart.sph checkpoints
+    dumpbytes: int = 4       #: REAL size of dumps: 4 (legacy) or 8
+    gravself: int = 1        #: 1: subtract the self-interaction of each mesh cloud
+
+    def as_dict(self) -> dict[str, Any]:
+        """All variables as a {lower-case name: value} dict in namelist order."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+_DEFAULTS: dict[str, Any] = {
+    f.name: f.default for f in fields(RunInput) if f.name not in REQUIRED_VARIABLES
+}
+
+_END_RE = re.compile(r"^(\s*)[&$]end\s*$", re.IGNORECASE | re.MULTILINE)
+_GROUP_RE = re.compile(r"^(\s*)\$(\w)", re.MULTILINE)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def read_namelist_file(path: PathLike, group: str) -> dict[str, Any]:
+    """Read namelist group ``group`` from ``path`` and return {lower-case name: value}.
+
+    Accepts the legacy ``&NAME ... &END`` (and ``$NAME ... $END``) forms as well as the standard
+    ``/`` terminator. Values are as f90nml gives them: int, float, str, bool, a list for several
+    values, or None for a null value. If the group occurs several times the first one is used,
+    as Fortran does. Raises :class:`InputError` if the file cannot be read or parsed or has no
+    such group.
+    """
+    p = os.fspath(path)
+    try:
+        with open(p, encoding="utf-8", errors="replace") as fh:
+            text = fh.read()
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    text = _END_RE.sub(r"\1/", text)
+    text = _GROUP_RE.sub(r"\1&\2", text)
+    try:
+        nml = f90nml.Parser().reads(text)
+    except (ValueError, TypeError, IndexError, KeyError, AttributeError,
+            StopIteration) as exc:  # what f90nml raises on bad syntax
+        raise InputError(f"{p}: malformed namelist file: {_one_line(exc)}") from None
+    key = group.lower()
+    if key not in nml:
+        raise InputError(f"{p}: no &{group.upper()} namelist group found")
+    grp = nml[key]
+    if isinstance(grp, list):
+        grp = grp[0]
+    out: dict[str, Any] = {}
+    for name, value in grp.items():
+        lname = str(name).lower()
+        if lname.startswith("_"):
+            continue  # f90nml bookkeeping such as _start_index
+        out[lname] = value
+    return out
+
+
+def _show(value: Any) -> str:
+    """A value as it should appear in an error message (numbers plain, strings quoted)."""
+    if isinstance(value, str):
+        return repr(value)
+    if isinstance(value, bool):
+        return ".TRUE." if value else ".FALSE."
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return repr(float(value))
+    return repr(value)
+
+
+def _convert(name: str, value: Any, source: str) -> int | float:
+    """Check the type of one value and convert it to the variable's Python type."""
+    label = name.upper()
+    if isinstance(value, list):
+        raise InputError(f"{source}: {label}={', '.join(_show(v) for v in value)} "
+                         f"must be a single value")
+    if name in _INT_VARIABLES:
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+            raise InputError(f"{source}: {label}={_show(value)} must be an integer")
+        return int(value)
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise InputError(f"{source}: {label}={_show(value)} must be a real number")
+    return float(value)
+
+
+def read_input(path: PathLike, check: bool = True) -> RunInput:
+    """Read &INPUT from ``path`` (normally ``sph.input``) into a :class:`RunInput`.
+
+    Unknown variables, missing required ones (TF, GAM, N, NNOPT; a null value counts as
+    missing), values of the wrong type (a string or logical where a number is needed, a real
+    where an integer is needed, several values for one variable) raise :class:`InputError`.
+    Integers are accepted for real variables, as Fortran does. Other missing variables take the
+    defaults documented in :class:`RunInput`. With ``check`` (the default) the values are also
+    checked by :func:`validate`.
+    """
+    p = os.fspath(path)
+    raw = read_namelist_file(p, "input")
+    known = set(INPUT_VARIABLES) | set(EXTRA_VARIABLES)
+    for name in raw:
+        if name not in known:
+            raise InputError(f"{p}: unknown variable {name.upper()!r}")
+    values = {k: v for k, v in raw.items() if v is not None}
+    missing = [v.upper() for v in REQUIRED_VARIABLES if v not in values]
+    if missing:
+        word = "variable" if len(missing) == 1 else "variables"
+        raise InputError(f"{p}: missing required {word} {', '.join(missing)}")
+    kwargs: dict[str, Any] = dict(_DEFAULTS)
+    for name in INPUT_VARIABLES + EXTRA_VARIABLES:
+        if name in values:
+            kwargs[name] = _convert(name, values[name], p)
+    run = RunInput(**kwargs)
+    if check:
+        validate(run, p)
+    return run
+
+
+def _fmt_real(value: float) -> str:
+    """A real in the style of the reference files: '10.0', '0.01', '-1.5', '1e+30'."""
+    return repr(float(value))
+
+
+def write_input(path: PathLike, run: RunInput, include_defaults: bool = False) -> None:
+    """Write ``run`` as sph.input in the legacy layout (`` &INPUT``, `` NAME= value ,``, `` &END``).
+
+    The 32 variables of the original are always written, in their order. The starcrash-only
+    settings (NGRAV, NNMAX, NITCH, DUMPBYTES, GRAVSELF) are written only when they differ from
+    their defaults, or always with ``include_defaults``, so that a default run stays readable
+    by StarCrash 1.0. Reading back gives an equal :class:`RunInput`. Written atomically.
+    """
+    lines = [" &INPUT"]
+    for name in INPUT_VARIABLES + EXTRA_VARIABLES:
+        value = getattr(run, name)
+        if name in EXTRA_VARIABLES and not include_defaults and value == _DEFAULTS[name]:
+            continue
+        text = str(int(value)) if name in _INT_VARIABLES else _fmt_real(value)
+        lines.append(f" {name.upper()}= {text} ,")
+    lines.append(" &END")
+    atomic_write_bytes(path, ("\n".join(lines) + "\n").encode("ascii"))
+
+
+def validate_iname(iname: str, source: str, require_built: bool = False) -> str:
+    """Check a setup code and return it lower-cased and stripped.
+
+    Raises :class:`InputError` for a code not in :data:`KNOWN_INAMES`, and with
+    ``require_built`` also for a known code this version cannot build (not in
+    :data:`BUILT_INAMES`).
+    """
+    if not isinstance(iname, str):
+        raise InputError(f"{source}: INAME={_show(iname)} must be a character string")
+    code = iname.strip().lower()
+    if code not in KNOWN_INAMES:
+        raise InputError(f"{source}: unknown INAME {code!r} (known: {', '.join(KNOWN_INAMES)})")
+    if require_built and code not in BUILT_INAMES:
+        raise InputError(f"{source}: INAME {code!r} is not implemented yet "
+                         f"(available: {', '.join(BUILT_INAMES)})")
+    return code
+
+
+def read_init(path: PathLike) -> str:
+    """Read INAME from the &INITT group of ``path`` (normally ``sph.init``), lower-cased.
+
+    Raises :class:`InputError` for a missing INAME, another variable in the group, a value that
+    is not a string, or a code not in :data:`KNOWN_INAMES`.
+    """
+    p = os.fspath(path)
+    raw = read_namelist_file(p, "initt")
+    for name in raw:
+        if name != "iname":
+            raise InputError(f"{p}: unknown variable {name.upper()!r} in &INITT (only INAME)")
+    if raw.get("iname") is None:
+        raise InputError(f"{p}: missing required variable INAME")
+    value = raw["iname"]
+    if isinstance(value, list):
+        raise InputError(f"{p}: INAME={', '.join(_show(v) for v in value)} must be a single "
+                         f"value")
+    return validate_iname(value, p)
+
+
+def write_init(path: PathLike, iname: str) -> None:
+    """Write sph.init (`` &INITT``, `` INAME='xxx'``, `` &END``) atomically; INAME is checked."""
+    code = validate_iname(iname, os.fspath(path))
+    atomic_write_bytes(path, f" &INITT\n INAME='{code}'\n &END\n".encode("ascii"))
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation
+# ---------------------------------------------------------------------------------------------
+
+
+def _check_types(run: RunInput, source: str) -> None:
+    for name in INPUT_VARIABLES + EXTRA_VARIABLES:
+        value = getattr(run, name)
+        label = name.upper()
+        if name in _INT_VARIABLES:
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                raise InputError(f"{source}: {label}={_show(value)} must be an integer")
+        else:
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise InputError(f"{source}: {label}={_show(value)} must be a real number")
+            if not math.isfinite(float(value)):
+                raise InputError(f"{source}: {label}={_show(value)} must be finite")
+
+
+def validate(run: RunInput, source: str, iname: str | None = None) -> None:
+    """Check the values of ``run``; raise :class:`InputError` on the first problem.
+
+    ``source`` is the file name used in the message. The rules (spec §1.3, §1.5, §5, §6.1, §8.5,
+    §9):
+
+    * every value has the right type and every real is finite;
+    * TF > 0; GAM > 1; N >= 1; 2 <= NNOPT < NNMAX (NNOPT counts the particle itself);
+    * NAV in {0, 1, 2, 3}; ALPHA, BETA, ETA2 >= 0;
+    * NGR >= 0 (0 no gravity, 1 fixed box, 2 particle extent, 21, 90-99, 290-299, 398; any
+      other value > 1 behaves like 2); for NGR = 1 the box must have max > min on every axis;
+      for NGR = 21, 90-99, 290-299 and 398 the LIM half-widths must be > 0;
+    * HMIN and HMAX both > 0 need HMAX >= HMIN (a value <= 0 switches that clamp off);
+    * NRELAX in {0, 1, 2}; TRELAX > 0 when NRELAX >= 1;
+    * SEP0, RP, VPEAK >= 0; AMNS, RNS, SOL > 0; NGRAVRAD in {0, 1};
+    * NGRAV even and >= 8; NNMAX >= 3; NITCH >= 1; DUMPBYTES in {4, 8}; GRAVSELF in {0, 1}.
+
+    With ``iname`` the setup-specific rules are checked too: binaries need SEP0 > 0, the 2q*
+    setups need 0 < QDAR <= 1 and GAM >= 4/3, hyperbolic setups need RP > 0 and VPEAK > 0.
+    """
+    s = source
+    _check_types(run, s)
+
+    def bad(msg: str) -> None:
+        raise InputError(f"{s}: {msg}")
+
+    r = run
+    if not r.tf > 0:
+        bad(f"TF={_show(r.tf)} must be > 0")
+    if not r.gam > 1:
+        bad(f"GAM={_show(r.gam)} must be > 1")
+    if r.n < 1:
+        bad(f"N={r.n} must be >= 1")
+    if r.nnmax < 3:
+        bad(f"NNMAX={r.nnmax} must be >= 3")
+    if r.nnopt < 2:
+        bad(f"NNOPT={r.nnopt} must be >= 2 (the particle itself is counted)")
+    if r.nnopt >= r.nnmax:
+        bad(f"NNOPT={r.nnopt} must be < NNMAX={r.nnmax}")
+    if r.nav not in (0, 1, 2, 3):
+        bad(f"NAV={r.nav} not one of 0,1,2,3")
+    for name in ("alpha", "beta", "eta2"):
+        if getattr(r, name) < 0:
+            bad(f"{name.upper()}={_show(getattr(r, name))} must be >= 0")
+    if r.ngr < 0:
+        bad(f"NGR={r.ngr} must be >= 0 (0, 1, 2, 21, 90-99, 290-299, 398; other values > 1 "
+            f"behave like 2)")
+    if r.ngr == 1:
+        for ax in "xyz":
+            lo, hi = getattr(r, f"{ax}grmin"), getattr(r, f"{ax}grmax")
+            if not hi > lo:
+                bad(f"{ax.upper()}GRMAX={_show(hi)} must be > {ax.upper()}GRMIN={_show(lo)} "
+                    f"for NGR=1")
+    if r.ngr == 21 or 90 <= r.ngr <= 99 or 290 <= r.ngr <= 299 or r.ngr == 398:
+        for ax in "xyz":
+            lim = getattr(r, f"{ax}grlim")
+            if not lim > 0:
+                bad(f"{ax.upper()}GRLIM={_show(lim)} must be > 0 for NGR={r.ngr}")
+    if r.hmin > 0 and r.hmax > 0 and r.hmax < r.hmin:
+        bad(f"HMAX={_show(r.hmax)} must be >= HMIN={_show(r.hmin)} (or <= 0 to switch the "
+            f"clamp off)")
+    if r.nrelax not in (0, 1, 2):
+        bad(f"NRELAX={r.nrelax} not one of 0,1,2")
+    if r.nrelax >= 1 and not r.trelax > 0:
+        bad(f"TRELAX={_show(r.trelax)} must be > 0 when NRELAX={r.nrelax}")
+    for name in ("sep0", "rp", "vpeak"):
+        if getattr(r, name) < 0:
+            bad(f"{name.upper()}={_show(getattr(r, name))} must be >= 0")
+    for name in ("amns", "rns"):
+        if not getattr(r, name) > 0:
+            bad(f"{name.upper()}={_show(getattr(r, name))} must be > 0")
+    if r.ngravrad not in (0, 1):
+        bad(f"NGRAVRAD={r.ngravrad} not one of 0,1")
+    if not r.sol > 0:
+        bad(f"SOL={_show(r.sol)} must be > 0")
+    if r.ngrav < 8 or r.ngrav % 2:
+        bad(f"NGRAV={r.ngrav} must be even and >= 8")
+    if r.nitch < 1:
+        bad(f"NITCH={r.nitch} must be >= 1")
+    if r.dumpbytes not in (4, 8):
+        bad(f"DUMPBYTES={r.dumpbytes} not one of 4,8")
+    if r.gravself not in (0, 1):
+        bad(f"GRAVSELF={r.gravself} not one of 0,1")
+
+    if iname is None:
+        return
+    code = validate_iname(iname, s)
+    if code in _BINARY_INAMES and not r.sep0 > 0:
+        bad(f"SEP0={_show(r.sep0)} must be > 0 for INAME {code!r}")
+    if code in ("2qs", "2qm", "2qr"):
+        if not 0 < r.qdar <= 1:
+            bad(f"QDAR={_show(r.qdar)} must be in (0, 1] for INAME {code!r}")
+        if r.gam < 4.0 / 3.0:
+            bad(f"GAM={_show(r.gam)} must be >= 4/3 for INAME {code!r}")
+    if code in ("hy1", "hyq"):
+        if not r.rp > 0:
+            bad(f"RP={_show(r.rp)} must be > 0 for INAME {code!r}")
+        if not r.vpeak > 0:
+            bad(f"VPEAK={_show(r.vpeak)} must be > 0 for INAME {code!r}")

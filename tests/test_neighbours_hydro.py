@@ -1,0 +1,82 @@
+"""Neighbour lists (NENE vs brute force), ADJUST and momentum conservation of the hydro forces."""
+
+import numpy as np
+
+from corehelp import core, load_particles, set_input
+
+
+def _cloud(n=3000, seed=1):
+    rng = np.random.default_rng(seed)
+    x, y, z = rng.normal(size=(3, n)) * 0.5
+    h = 0.08 + 0.1 * rng.random(n)
+    m = rng.uniform(0.5, 1.5, n) / n
+    a = rng.uniform(0.5, 1.0, n)
+    return x, y, z, m, h, a
+
+
+def test_neighbour_lists_equal_brute_force():
+    set_input(nnopt=48, nnmax=400)
+    x, y, z, m, h, a = _cloud()
+    load_particles(x, y, z, m, h, a)
+    nn, lists = core().sc_nene(len(x), 400)
+    pos = np.stack([x, y, z], axis=1)
+    assert nn.max() < 400, "cap must not bite in this test"
+    for i in range(len(x)):
+        r2 = np.sum((pos - pos[i]) ** 2, axis=1)
+        expect = set(np.nonzero(r2 < 4 * h[i] ** 2)[0] + 1)  # 1-based, includes i itself
+        got = set(lists[: nn[i], i].tolist())
+        assert got == expect, f"particle {i + 1}"
+        assert (i + 1) in got
+
+
+def test_neighbour_cap_nnmax():
+    set_input(nnopt=10, nnmax=20)
+    x, y, z, m, h, a = _cloud(n=500)
+    load_particles(x, y, z, m, 3 * h, a)
+    nn, _ = core().sc_nene(len(x), 20)
+    assert nn.max() == 20
+
+
+def test_adjust_moves_towards_nnopt():
+    set_input(nnopt=40, nnmax=400, hmin=-1.0, hmax=-1.0)
+    x, y, z, m, h, a = _cloud()
+    load_particles(x, y, z, m, h, a)
+    nn, _ = core().sc_nene(len(x), 400)
+    hnew = core().sc_adjust(len(x))
+    expect = h * 0.5 * (1 + (40.0 / nn) ** (1 / 3))
+    np.testing.assert_allclose(hnew, expect, rtol=1e-14)
+
+
+def test_density_matches_direct_sum():
+    set_input(nnopt=48, nnmax=400)
+    x, y, z, m, h, a = _cloud(n=800)
+    load_particles(x, y, z, m, h, a)
+    core().sc_nene(len(x), 400)
+    rho, por2 = core().sc_rhos(len(x))
+    pos = np.stack([x, y, z], axis=1)
+    r = np.sqrt(np.sum((pos[:, None, :] - pos[None, :, :]) ** 2, axis=2))
+    wi, _ = core().sc_kernel((r / h[:, None]).ravel())
+    wj, _ = core().sc_kernel((r / h[None, :]).ravel())
+    wi = wi.reshape(r.shape) / h[:, None] ** 3
+    wj = wj.reshape(r.shape) / h[None, :] ** 3
+    expect = np.sum(m[None, :] * 0.5 * (wi + wj), axis=1)
+    np.testing.assert_allclose(rho, expect, rtol=1e-12)
+    np.testing.assert_allclose(por2, a * rho ** (2.0 - 2.0), rtol=1e-12)
+
+
+def test_hydro_forces_conserve_momentum():
+    set_input(nnopt=48, nnmax=400, gam=5.0 / 3.0)
+    x, y, z, m, h, a = _cloud()
+    load_particles(x, y, z, m, h, a)
+    n = len(x)
+    core().sc_nene(n, 400)
+    core().sc_rhos(n)
+    ax, ay, az = core().sc_hydro(n)
+    scale = np.sum(m * np.sqrt(ax**2 + ay**2 + az**2))
+    p = np.array([np.sum(m * ax), np.sum(m * ay), np.sum(m * az)])
+    assert scale > 0
+    # pairwise antisymmetric terms: the sum vanishes to round-off (~1e-16 per term)
+    assert np.all(np.abs(p) < 1e-13 * scale)
+    # and angular momentum too: each pair force is along r_ij
+    tq = np.array([np.sum(m * (y * az - z * ay)), np.sum(m * (z * ax - x * az)), np.sum(m * (x * ay - y * ax))])
+    assert np.all(np.abs(tq) < 1e-13 * scale)
