@@ -4,8 +4,8 @@
 !>   sc_qgrav              QGRAV (spec §6) through gravity_fft, planning on first use
 !>   sc_qgrav_release      free the FFT plans and buffers
 !>   sc_direct_gravity     O(N^2) Plummer-softened direct summation (reference for tests)
-!>   sc_gravity_comm_world MPI_COMM_WORLD as a Fortran handle, initialising MPI if needed
-!>                         (for callers without mpi4py; with mpi4py use comm.py2f())
+!>   sc_gravity_comm_world MPI_COMM_WORLD as a Fortran handle (+ rank, size), initialising MPI
+!>                         if needed (for callers without mpi4py; with it use comm.py2f())
 !>   sc_gravity_finalize   MPI_Finalize if this process is still inside MPI
 !> Run-time parameters: NGRAV, NGR, the box, SELFCORR (params%gravself), VERBOSE.
 
@@ -79,23 +79,26 @@ subroutine sc_direct_gravity(n, x, y, z, am, eps, gx, gy, gz, pot)
   end do
 end subroutine sc_direct_gravity
 
-!> MPI_COMM_WORLD as a Fortran handle; initialises MPI (singleton when not under mpirun)
-!> if nobody did yet.
-subroutine sc_gravity_comm_world(fcomm)
-  use mpi
+!> MPI_COMM_WORLD as a Fortran handle, with this process's rank and the size; initialises
+!> MPI (singleton when not under mpirun) if nobody did yet.
+subroutine sc_gravity_comm_world(fcomm, rank, size)
+  use mpi, only: MPI_COMM_WORLD, MPI_THREAD_FUNNELED, MPI_Initialized, MPI_Init_thread, &
+       MPI_Comm_rank, MPI_Comm_size
   implicit none
-  integer, intent(out) :: fcomm
-!f2py intent(out) fcomm
+  integer, intent(out) :: fcomm, rank, size
+!f2py intent(out) fcomm, rank, size
   logical :: up
   integer :: ierr, provided
   call MPI_Initialized(up, ierr)
   if (.not. up) call MPI_Init_thread(MPI_THREAD_FUNNELED, provided, ierr)
   fcomm = MPI_COMM_WORLD
+  call MPI_Comm_rank(fcomm, rank, ierr)
+  call MPI_Comm_size(fcomm, size, ierr)
 end subroutine sc_gravity_comm_world
 
 !> Release the gravity buffers and end MPI, unless MPI was never started or is finished.
 subroutine sc_gravity_finalize()
-  use mpi
+  use mpi, only: MPI_Initialized, MPI_Finalized, MPI_Finalize
   use gravity_fft, only: qgrav_release
   implicit none
   logical :: up, down

@@ -10,7 +10,8 @@
 !> This changes the run parameters of the calling process: a test helper, not for runs.
 !> ierr = 0 on success, otherwise errmsg holds a one-line message naming the file.
 subroutine sc_dump_roundtrip(fcomm, infile, outfile, realsize, ierr, errmsg)
-  use parallel, only: parallel_init
+  use mpi, only: MPI_Bcast, MPI_INTEGER, MPI_CHARACTER
+  use parallel, only: parallel_init, comm, nprocs
   use params, only: tf, dtout, gam, nnopt, nav, alpha, beta, eta2, ngr, &
        xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, &
        hmin, hmax, nrelax, trelax, sep0, ngravrad, sol
@@ -21,6 +22,7 @@ subroutine sc_dump_roundtrip(fcomm, infile, outfile, realsize, ierr, errmsg)
   integer, intent(in) :: realsize
   integer, intent(out) :: ierr
   character(len=256), intent(out) :: errmsg
+  integer :: mpierr
   !f2py intent(in) fcomm, infile, outfile, realsize
   !f2py intent(out) ierr, errmsg
 
@@ -37,6 +39,11 @@ subroutine sc_dump_roundtrip(fcomm, infile, outfile, realsize, ierr, errmsg)
   xgrlim = dump_hdr_r(17); ygrlim = dump_hdr_r(18); zgrlim = dump_hdr_r(19)
   trelax = dump_hdr_r(20); sol = dump_hdr_r(21)
   call dump(outfile, realsize, ierr, errmsg)
+  ! dump writes on rank 0 only; share its outcome so every rank returns the same.
+  if (nprocs > 1) then
+    call MPI_Bcast(ierr, 1, MPI_INTEGER, 0, comm, mpierr)
+    call MPI_Bcast(errmsg, len(errmsg), MPI_CHARACTER, 0, comm, mpierr)
+  end if
 end subroutine sc_dump_roundtrip
 
 !> Read `infile` (read_restart) and return its N, NLEFT, NIT, NOUT and T.

@@ -63,7 +63,7 @@ contains
     call advance()
     call adjust()
     nit = nit + 1
-    if (mod(nit, nitch) == 0) call checkpt()
+    call checkpt()
     call output()
     if (t >= treloff .and. nrelax >= 1) then
       if (is_root() .and. .not. quiet) write(*, '(a)') ' MAIN: relaxation off'

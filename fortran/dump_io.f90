@@ -92,7 +92,13 @@ contains
 
     ios = 0
     msg = ''
-    if (is_root()) call write_dump_file(filename, realsize, ios, msg)
+    ! Checked on every rank, so that a bad REALSIZE gives the same ierr everywhere.
+    if (realsize /= 4 .and. realsize /= 8) then
+      ios = 1
+      write(msg, '(a,i0)') trim(filename)//': REALSIZE must be 4 or 8, got ', realsize
+    else if (is_root()) then
+      call write_dump_file(filename, realsize, ios, msg)
+    end if
     if (present(ierr)) then
       ierr = ios
       if (present(errmsg)) errmsg = msg
@@ -131,7 +137,7 @@ contains
     call dump(trim(fname), dumpbytes)
   end subroutine duout
 
-  !> Write the file through a temporary and rename it over `filename`.
+  !> Write the file through a temporary and rename it over `filename` (realsize 4 or 8).
   subroutine write_dump_file(filename, realsize, ios, msg)
     character(len=*), intent(in) :: filename
     integer, intent(in) :: realsize
@@ -145,11 +151,6 @@ contains
 
     ios = 0
     msg = ''
-    if (realsize /= 4 .and. realsize /= 8) then
-      ios = 1
-      write(msg, '(a,i0,a)') trim(filename)//': REALSIZE must be 4 or 8, got ', realsize, ''
-      return
-    end if
     if (.not. allocated(x)) then
       ios = 1
       msg = trim(filename)//': no particle state to dump'
@@ -476,9 +477,16 @@ contains
         deallocate(pdata)
         return
       end if
-      do k = 1, nfield
-        pdata(i, k) = real_at(buf(o+5+(k-1)*rs:o+4+k*rs), rs, swap)
-      end do
+      if (swap) then
+        do k = 1, nfield
+          buf(o+5+(k-1)*rs:o+4+k*rs) = buf(o+4+k*rs:o+5+(k-1)*rs:-1)
+        end do
+      end if
+      if (rs == 4) then
+        pdata(i, :) = real(transfer(buf(o+5:o+4+plen), 0.0_sp, nfield), dp)
+      else
+        pdata(i, :) = transfer(buf(o+5:o+4+plen), 0.0_dp, nfield)
+      end if
     end do
     o = int(n, int64) * rlen
     if (marker(buf(o+1:o+4), swap) /= 8 .or. marker(buf(o+13:o+16), swap) /= 8) then

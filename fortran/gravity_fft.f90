@@ -34,7 +34,9 @@
 module gravity_fft
   use, intrinsic :: iso_c_binding
   use, intrinsic :: iso_fortran_env, only: output_unit
-  use mpi
+  use mpi, only: MPI_COMM_NULL, MPI_INTEGER, MPI_DOUBLE_PRECISION, MPI_IN_PLACE, &
+       MPI_DATATYPE_NULL, MPI_Initialized, MPI_Comm_dup, MPI_Comm_free, MPI_Comm_rank, &
+       MPI_Comm_size, MPI_Allgather, MPI_Allgatherv
   use kinds, only: dp, pi, fourpi
   use parallel, only: abort_run
   implicit none
@@ -82,9 +84,10 @@ contains
 
   !> Plans and buffers for NGRAV mass nodes per dimension (FFT grid 2 NGRAV) on the
   !> communicator handle `fcomm`. Collective. Calling it again re-plans (for a new NGRAV).
-  !> measure = .true. plans with FFTW_MEASURE: a few seconds (NGRAV = 128) of trial
-  !> transforms for a plan that can be faster, but that may differ from run to run (and so
-  !> change round-off between otherwise identical runs). Default FFTW_ESTIMATE.
+  !> measure = .true. plans with FFTW_MEASURE: 0.5 s (NGRAV = 64) to 3 s (128) of trial
+  !> transforms, for a plan that was at most ~20 % faster here (2-core machine, often not at
+  !> all), and that may differ from run to run, changing the round-off of otherwise identical
+  !> runs. Default FFTW_ESTIMATE: reproducible bits (measured: identical on 1-4 ranks).
   subroutine qgrav_setup(fcomm, ngrav, measure)
     integer, intent(in) :: fcomm
     integer, intent(in) :: ngrav
@@ -100,6 +103,10 @@ contains
     if (.not. mpi_up) call abort_run('QGRAV: qgrav_setup called before MPI_Init', 2)
     if (ngrav < 4) then
       write(msg, '(a,i0,a)') 'QGRAV: NGRAV=', ngrav, ' is too small (need NGRAV >= 4)'
+      call abort_run(trim(msg), 2)
+    end if
+    if (real(ngrav + 1, dp)**3 > real(huge(1), dp)) then
+      write(msg, '(a,i0,a)') 'QGRAV: NGRAV=', ngrav, ' is too large (gather counts overflow)'
       call abort_run(trim(msg), 2)
     end if
     if (ready) call qgrav_release()
@@ -228,7 +235,7 @@ contains
     first_call = .false.
     ! The spectrum depends on the spacing only: recompute when it changed (always for a
     ! moving box, never for a fixed one).
-    if (.not. green_ok .or. any(h /= hcache)) then
+    if (.not. green_ok .or. any(abs(h - hcache) > 0.0_dp)) then
       if (verbose .and. grank == 0) then
         write(output_unit, '(a)') ' QGRAV: Calculating GREENT'
         flush(output_unit)
@@ -261,8 +268,8 @@ contains
     character(len=1), intent(in) :: axis
     character(len=120) :: msg
     if (.not. (hi > lo) .or. hi - lo > huge(1.0_dp)) then
-      write(msg, '(5a,es12.4,a,es12.4,a)') 'QGRAV: empty gravity box in ', axis, ' (', axis, &
-           'grmin=', lo, ', max=', hi, ')'
+      write(msg, '(5a,es12.4,3a,es12.4,a)') 'QGRAV: empty or non-finite gravity box in ', &
+           axis, ' (', axis, 'grmin=', lo, ', ', axis, 'grmax=', hi, ')'
       call abort_run(trim(msg), 2)
     end if
   end subroutine check_extent

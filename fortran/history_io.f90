@@ -27,7 +27,7 @@
 module history_io
   use, intrinsic :: iso_fortran_env, only: output_unit, int64
   use kinds, only: dp, sp
-  use params, only: gam, ngr, nrelax, dtout, tf
+  use params, only: gam, ngr, nrelax, dtout, tf, quiet
   use state, only: npart, nleft, nit, nout, t, dt, omega2, x, y, z, vx, vy, vz, &
        vxdot, vydot, vzdot, am, hp, a, rho, grpot, nn, vxs, vys, vzs, xm2, ym2, zm2
   use parallel, only: is_root, abort_run
@@ -113,6 +113,7 @@ contains
   subroutine output()
     logical :: due
 
+    if (npart < 1) return
     ! Velocity at the position time: v runs half a step ahead (leapfrog, §8.2).
     vxs = vx - 0.5_dp * dt * vxdot
     vys = vy - 0.5_dp * dt * vydot
@@ -186,7 +187,7 @@ contains
       end do
     end do
 
-    if (is_root()) then
+    if (is_root() .and. .not. quiet) then
       ! List-directed REAL*4, as the original prints them.
       write(output_unit, *) 'Center of Mass-1, x:', real(cs(:, 1), sp)
       write(output_unit, *) 'Center of mass-1, V (w/o omega):', real(vs(:, 1), sp)
@@ -209,7 +210,7 @@ contains
       rcm = rcm / mtot
       vcm = vcm / mtot
     end if
-    if (is_root()) then
+    if (is_root() .and. .not. quiet) then
       write(output_unit, *) 'Center of Mass, x:', real(rcm, sp), 'V:', real(vcm, sp)
     end if
 
@@ -296,7 +297,7 @@ contains
 
     if (.not. is_root()) return
 
-    call print_block()
+    if (.not. quiet) call print_block()
 
     if (u_com /= -1) then
       write(u_com, '(13e15.7)') safe([t, cs(:, 1), vs(:, 1), cs(:, 2), vs(:, 2)])

@@ -378,15 +378,15 @@ contains
       return
     end if
     if (talk) then
-      write(*, *) '1es: TOTAL MASS WAS ', real(total, sp), ' changing to ', real(amns, sp)
-      write(*, *) '1es: MINIMUM PARTICLE MASS= ', real(minval(am), sp)
-      write(*, *) '1es: MAXIMUM PARTICLE MASS= ', real(maxval(am), sp)
+      write(*, *) '1es: TOTAL MASS WAS', real(total, sp), ' changing to ', real(amns, sp)
+      write(*, *) '1es: MINIMUM PARTICLE MASS=', real(minval(am), sp)
+      write(*, *) '1es: MAXIMUM PARTICLE MASS=', real(maxval(am), sp)
     end if
     a = kpoly
     call subtract_com(x, y, z, am)
     h = rns * (real(nnopt, dp) / (4.0_dp * real(np, dp)))**h_exp
     hp = h
-    if (talk) write(*, *) '1es: H= ', real(h, sp)
+    if (talk) write(*, *) '1es: H=', real(h, sp)
   end subroutine setup1es_particles
 
   !> SETUP1EM particle placement (§9.5): nreq equal-mass particles (total AMNS),
@@ -432,7 +432,7 @@ contains
     am = amns / real(np, dp)
     total = sum(am)
     am = am * (amns / total)
-    if (talk) write(*, *) '1em: TOTAL MASS WAS ', real(total, sp), ' changing to ', &
+    if (talk) write(*, *) '1em: TOTAL MASS WAS', real(total, sp), ' changing to ', &
                           real(amns, sp)
     a = kpoly
     call subtract_com(x, y, z, am)

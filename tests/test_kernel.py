@@ -45,5 +45,6 @@ def test_tables_check_values():
     wt, dwt, ctab = core().sc_tables(100000)
     assert ctab == pytest.approx(24999.75)
     assert wt[0] == pytest.approx(1 / np.pi, rel=1e-12)
-    assert dwt[0] == pytest.approx(-3 / np.pi, rel=1e-12)
+    # s_1 = 1e-15 (spec §2), so u = 3e-8 and DW differs from -3/pi by 2.25 u/pi
+    assert dwt[0] == pytest.approx(-3 / np.pi, rel=1e-7)
     assert wt[-1] == 0.0 and dwt[-1] == 0.0

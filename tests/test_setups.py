@@ -1,26 +1,19 @@
 """Single-star initial conditions: RAN1, POLY, SETUP1ES, SETUP1EM and the OPTHP2 guess.
 
 Spec §9.1-§9.3, §9.5, §9.6, §11 B14-B17, P6 and Appendix B items 1-3, plus a
-comparison with the reference runs of the original code (/work/shared/reference,
-or $STARCRASH_REFERENCE). Units are code units (G = 1, AMNS = RNS = 1 unless
-stated).
+particle-by-particle comparison with the reference runs of the original code (the
+``reference_dir`` fixture of conftest.py). Units are code units (G = 1,
+AMNS = RNS = 1 unless stated).
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from starcrash import _core
-
-REFERENCE = Path(os.environ.get("STARCRASH_REFERENCE", "/work/shared/reference"))
-needs_reference = pytest.mark.skipif(
-    not (REFERENCE / "1es" / "out000.sph").is_file(),
-    reason="reference runs of StarCrash 1.0 not available",
-)
+from corehelp import core
 
 NRGRID = 10000
 F32_ULP_REL = 2.0**-23  # one float32 ulp, relative
@@ -76,7 +69,7 @@ def test_ran1_first_ten_values() -> None:
          0.924545586, 0.953467250, 0.850714207, 0.838142574, 0.661916256],
         dtype=np.float32,
     )
-    got = _core.sc_ran1_sequence(-2391, 10)
+    got = core().sc_ran1_sequence(-2391, 10)
     np.testing.assert_array_equal(got.astype(np.float32), expected)
     # P6: the values are float32 numbers held in float64.
     np.testing.assert_array_equal(got.astype(np.float32).astype(np.float64), got)
@@ -84,14 +77,14 @@ def test_ran1_first_ten_values() -> None:
 
 def test_ran1_reseed_restarts_sequence() -> None:
     """A seed <= 0 reinitialises the shuffle table: the same seed repeats the sequence."""
-    first = _core.sc_ran1_sequence(-2391, 200)
-    again = _core.sc_ran1_sequence(-2391, 200)
+    first = core().sc_ran1_sequence(-2391, 200)
+    again = core().sc_ran1_sequence(-2391, 200)
     np.testing.assert_array_equal(first, again)
-    other = _core.sc_ran1_sequence(-17, 200)
+    other = core().sc_ran1_sequence(-17, 200)
     assert not np.array_equal(first, other)
     assert (first > 0).all() and (first < 1).all()
     # Roughly uniform: the mean of 10^5 values is 1/2 within 5 sigma.
-    many = _core.sc_ran1_sequence(-2391, 100000)
+    many = core().sc_ran1_sequence(-2391, 100000)
     assert abs(many.mean() - 0.5) < 5 * np.sqrt(1 / 12 / many.size)
 
 
@@ -100,7 +93,11 @@ def test_ran1_reseed_restarts_sequence() -> None:
 
 @pytest.mark.parametrize(
     ("npoly", "kref", "rho1ref"),
-    [(1.0, 0.636616826, 0.785403669), (1.5, 0.424188107, 1.43046451), (3.0, 0.363939077, 12.9364710)],
+    [
+        (1.0, 0.636616826, 0.785403669),
+        (1.5, 0.424188107, 1.43046451),
+        (3.0, 0.363939077, 12.9364710),
+    ],
 )
 def test_poly_reference_values(npoly: float, kref: float, rho1ref: float) -> None:
     """§9.1 / Appendix B 2: K and rho(1) of the original for M = R = 1, NR = 10000.
@@ -109,7 +106,7 @@ def test_poly_reference_values(npoly: float, kref: float, rho1ref: float) -> Non
     ulp, 2^-24 relative), so one float32 ulp (2^-23) is the tolerance; we observe
     exact agreement after rounding to float32.
     """
-    rho, kpoly, ierr, err = _core.sc_poly(npoly, 1.0, 1.0, NRGRID)
+    rho, kpoly, ierr, err = core().sc_poly(npoly, 1.0, 1.0, NRGRID)
     assert ierr == 0, msg(err)
     assert kpoly == pytest.approx(kref, rel=F32_ULP_REL)
     assert rho[0] == pytest.approx(rho1ref, rel=F32_ULP_REL)
@@ -123,7 +120,7 @@ def test_poly_n1_matches_analytic_profile() -> None:
     X_s lies less than one grid step (7/9999 at most, relative 1e-4 of xi_1) past
     the zero, which sets the 1e-4 tolerances.
     """
-    rho, kpoly, ierr, err = _core.sc_poly(1.0, 1.0, 1.0, NRGRID)
+    rho, kpoly, ierr, err = core().sc_poly(1.0, 1.0, 1.0, NRGRID)
     assert ierr == 0, msg(err)
     r = np.linspace(0.0, 1.0, NRGRID)
     exact = (np.pi / 4) * np.sinc(r)
@@ -133,8 +130,8 @@ def test_poly_n1_matches_analytic_profile() -> None:
 
 def test_poly_scales_with_mass_and_radius() -> None:
     """rho scales as M/R^3 and K as R^2 (M/R^3)^(1 - 1/n) (checked for n = 1.5)."""
-    rho1, k1, _, _ = _core.sc_poly(1.5, 1.0, 1.0, NRGRID)
-    rho2, k2, ierr, err = _core.sc_poly(1.5, 2.0, 3.0, NRGRID)
+    rho1, k1, _, _ = core().sc_poly(1.5, 1.0, 1.0, NRGRID)
+    rho2, k2, ierr, err = core().sc_poly(1.5, 2.0, 3.0, NRGRID)
     assert ierr == 0, msg(err)
     np.testing.assert_allclose(rho2, rho1 * 2.0 / 27.0, rtol=1e-12, atol=0)
     assert k2 == pytest.approx(k1 * 3.0**2 * (2.0 / 27.0) ** (1 - 1 / 1.5), rel=1e-12)
@@ -143,7 +140,7 @@ def test_poly_scales_with_mass_and_radius() -> None:
 @pytest.mark.parametrize("npoly", [3.5, 4.0, 10.0])
 def test_poly_without_surface_is_an_error(npoly: float) -> None:
     """§11 B14: no sign change within xi = 7 (n > ~3.05) is a clear error."""
-    _, _, ierr, err = _core.sc_poly(npoly, 1.0, 1.0, NRGRID)
+    _, _, ierr, err = core().sc_poly(npoly, 1.0, 1.0, NRGRID)
     assert ierr == 2
     assert "no surface" in msg(err)
 
@@ -154,7 +151,7 @@ def test_poly_without_surface_is_an_error(npoly: float) -> None:
 ])
 def test_poly_bad_arguments(npoly: float, amass: float, radius: float, nr: int) -> None:
     """n <= 0 (GAM = 1 gives n = inf), M <= 0, R <= 0 and NR < 3 are rejected."""
-    _, _, ierr, err = _core.sc_poly(npoly, amass, radius, nr)
+    _, _, ierr, err = core().sc_poly(npoly, amass, radius, nr)
     assert ierr == 1
     assert msg(err).startswith("POLY:")
 
@@ -165,19 +162,19 @@ def test_poly_bad_arguments(npoly: float, amass: float, radius: float, nr: int) 
 @pytest.mark.parametrize(("nreq", "count"), [(1000, 531), (10000, 4921), (100000, 48845)])
 def test_1es_lattice_counts(nreq: int, count: int) -> None:
     """Appendix B 3 / §9.6 / B16: the lattice keeps ~0.49 of the requested N."""
-    assert _core.sc_setup1es_count(nreq, 2.0, 1.0, 1.0) == count
+    assert core().sc_setup1es_count(nreq, 2.0, 1.0, 1.0) == count
 
 
 def test_1es_count_rejects_bad_input() -> None:
-    assert _core.sc_setup1es_count(1000, 1.0, 1.0, 1.0) == -1
-    assert _core.sc_setup1es_count(0, 2.0, 1.0, 1.0) == -1
-    assert _core.sc_setup1es_count(1000, 2.0, 1.0, 0.0) == -1
+    assert core().sc_setup1es_count(1000, 1.0, 1.0, 1.0) == -1
+    assert core().sc_setup1es_count(0, 2.0, 1.0, 1.0) == -1
+    assert core().sc_setup1es_count(1000, 2.0, 1.0, 0.0) == -1
 
 
 def setup_1es(nreq: int = 16000, nnopt: int = 48, gam: float = 2.0, amns: float = 1.0,
               rns: float = 1.0) -> dict[str, np.ndarray]:
     """Run SETUP1ES placement and return the first np entries of each array."""
-    npart, x, y, z, am, hp, a, ierr, err = _core.sc_setup1es(nreq, nnopt, gam, amns, rns, nreq)
+    npart, x, y, z, am, hp, a, ierr, err = core().sc_setup1es(nreq, nnopt, gam, amns, rns, nreq)
     assert ierr == 0, msg(err)
     return {"x": x[:npart], "y": y[:npart], "z": z[:npart], "am": am[:npart],
             "hp": hp[:npart], "a": a[:npart]}
@@ -192,7 +189,7 @@ def test_1es_reference_run_summary() -> None:
     every renormalised mass inherits that factor, hence 1e-5 on the mass extremes;
     their ratio does not depend on the total (1e-6).
     """
-    s, kmax = _core.sc_lattice_spacing(16000, 1.0)
+    s, kmax = core().sc_lattice_spacing(16000, 1.0)
     assert kmax == 13
     assert s == pytest.approx(9.10742059e-02, rel=F32_ULP_REL)
     p = setup_1es()
@@ -202,7 +199,7 @@ def test_1es_reference_run_summary() -> None:
     assert p["am"].min() == pytest.approx(2.70064061e-06, rel=1e-5)
     assert p["am"].max() == pytest.approx(4.19413031e-04, rel=1e-5)
     assert p["am"].max() / p["am"].min() == pytest.approx(4.19413031e-04 / 2.70064061e-06, rel=1e-6)
-    _, kpoly, _, _ = _core.sc_poly(1.0, 1.0, 1.0, NRGRID)
+    _, kpoly, _, _ = core().sc_poly(1.0, 1.0, 1.0, NRGRID)
     np.testing.assert_array_equal(p["a"], kpoly)
 
 
@@ -210,8 +207,8 @@ def test_1es_reference_run_summary() -> None:
 def test_mass_total_and_centre_of_mass(setup: str) -> None:
     """Masses sum to AMNS and the mass-weighted centre of mass is the origin."""
     amns, rns = 1.7, 0.8
-    call = _core.sc_setup1es if setup == "1es" else _core.sc_setup1em
-    npart, x, y, z, am, hp, a, ierr, err = call(3000, 48, 2.0, amns, rns, 3000)
+    call = core().sc_setup1es if setup == "1es" else core().sc_setup1em
+    npart, x, y, z, am, hp, _, ierr, err = call(3000, 48, 2.0, amns, rns, 3000)
     assert ierr == 0, msg(err)
     am = am[:npart]
     assert am.sum() == pytest.approx(amns, rel=1e-13)
@@ -231,8 +228,7 @@ def test_1es_scales_with_radius_and_mass() -> None:
     np.testing.assert_allclose(p2["am"], 3.0 * p1["am"], rtol=1e-12)
 
 
-@needs_reference
-def test_1es_matches_reference_dump() -> None:
+def test_1es_matches_reference_dump(reference_dir: Path) -> None:
     """Particle by particle against 1es/out000.sph (same order, same lattice).
 
     Positions: the reconstructed t = 0 positions (see initial_positions). Masses:
@@ -242,11 +238,11 @@ def test_1es_matches_reference_dump() -> None:
     here); those differ by one table step, below 0.5 % of the mass.
     """
     p = setup_1es()
-    x0 = initial_positions(REFERENCE / "1es" / "out000.sph")
+    x0 = initial_positions(reference_dir / "1es" / "out000.sph")
     assert x0.shape[0] == p["x"].size
     ours = np.column_stack([p["x"], p["y"], p["z"]])
     assert np.abs(ours - x0).max() < POSITION_TOL
-    _, ref = read_dump(REFERENCE / "1es" / "out000.sph")
+    _, ref = read_dump(reference_dir / "1es" / "out000.sph")
     ratio = ref[:, 3] / p["am"]
     common = np.median(ratio)
     assert common == pytest.approx(1.0, abs=1e-5)
@@ -264,7 +260,7 @@ def test_1em_test_vector() -> None:
     The coordinates are -1 + 2 ran1, exact in float64 and equal to the original's
     float32 values; the spec prints 8 digits, so one float32 ulp is allowed.
     """
-    naccept, tries, pts, ierr, err = _core.sc_1em_first_points(2.0, 1000, 3)
+    naccept, tries, pts, ierr, err = core().sc_1em_first_points(2.0, 1000, 3)
     assert ierr == 0, msg(err)
     assert naccept == 164
     np.testing.assert_array_equal(tries, [5, 17, 34])
@@ -278,11 +274,11 @@ def test_1em_test_vector() -> None:
 def test_1em_positions_masses_and_radius() -> None:
     """Equal masses AMNS/N; positions scale with RNS (same sequence, COM shift scales too)."""
     n = 2000
-    npart, x, y, z, am, _, _, ierr, err = _core.sc_setup1em(n, 48, 2.0, 1.0, 1.0, n)
+    npart, x, y, z, am, _, _, ierr, err = core().sc_setup1em(n, 48, 2.0, 1.0, 1.0, n)
     assert ierr == 0, msg(err)
     assert npart == n
     np.testing.assert_allclose(am, 1.0 / n, rtol=1e-12)
-    npart2, x2, y2, z2, am2, _, _, ierr, err = _core.sc_setup1em(n, 48, 2.0, 5.0, 2.5, n)
+    npart2, x2, y2, z2, am2, _, _, ierr, err = core().sc_setup1em(n, 48, 2.0, 5.0, 2.5, n)
     assert ierr == 0, msg(err)
     assert npart2 == n
     np.testing.assert_allclose(am2, 5.0 / n, rtol=1e-12)
@@ -290,8 +286,7 @@ def test_1em_positions_masses_and_radius() -> None:
         np.testing.assert_allclose(c2, 2.5 * c1, rtol=1e-12, atol=1e-14)
 
 
-@needs_reference
-def test_1em_matches_reference_dump() -> None:
+def test_1em_matches_reference_dump(reference_dir: Path) -> None:
     """Particle by particle against 1em/out000.sph (N = 4000).
 
     Same accepted points in the same order: reconstructed t = 0 positions within
@@ -299,12 +294,12 @@ def test_1em_matches_reference_dump() -> None:
     equal masses (0.999973118), i.e. 2.7e-5 above ours, the same for all.
     """
     n = 4000
-    npart, x, y, z, am, hp, a, ierr, err = _core.sc_setup1em(n, 48, 2.0, 1.0, 1.0, n)
+    npart, x, y, z, am, _, a, ierr, err = core().sc_setup1em(n, 48, 2.0, 1.0, 1.0, n)
     assert ierr == 0, msg(err)
-    x0 = initial_positions(REFERENCE / "1em" / "out000.sph")
+    x0 = initial_positions(reference_dir / "1em" / "out000.sph")
     assert x0.shape == (npart, 3)
     assert np.abs(np.column_stack([x, y, z]) - x0).max() < POSITION_TOL
-    _, ref = read_dump(REFERENCE / "1em" / "out000.sph")
+    _, ref = read_dump(reference_dir / "1em" / "out000.sph")
     np.testing.assert_allclose(ref[:, 3], am, rtol=5e-5)
     np.testing.assert_allclose(ref[:, 12], a, rtol=F32_ULP_REL)
 
@@ -315,7 +310,7 @@ def test_1em_matches_reference_dump() -> None:
 def opthp2_expected(x: np.ndarray, y: np.ndarray, z: np.ndarray, nnopt: int, gam: float,
                     amns: float, rns: float) -> np.ndarray:
     """§9.3 recomputed in numpy: h = 0.9 C (NNOPT/n_i)^(1/3) RNS, floor at the last rho > 0."""
-    rho, _, ierr, err = _core.sc_poly(1 / (gam - 1), amns, rns, NRGRID)
+    rho, _, ierr, err = core().sc_poly(1 / (gam - 1), amns, rns, NRGRID)
     assert ierr == 0, msg(err)
     r = np.sqrt(x**2 + y**2 + z**2)
     idx = np.clip(1 + np.floor(r / rns * (NRGRID - 1)).astype(int), 1, NRGRID) - 1
@@ -331,7 +326,7 @@ def test_opthp2_guess_formula_and_floor() -> None:
     x = np.array([0.0, 0.5, 1.0, 1.9, 2.0, 2.6])
     y = np.array([0.0, 0.3, 0.0, 0.2, 0.0, 0.0])
     z = np.zeros_like(x)
-    hp, ierr, err = _core.sc_opthp2_guess(x, y, z, 48, 2.0, amns, rns)
+    hp, ierr, err = core().sc_opthp2_guess(x, y, z, 48, 2.0, amns, rns)
     assert ierr == 0, msg(err)
     assert np.isfinite(hp).all() and (hp > 0).all()
     np.testing.assert_allclose(hp, opthp2_expected(x, y, z, 48, 2.0, amns, rns), rtol=1e-12)
@@ -341,15 +336,16 @@ def test_opthp2_guess_formula_and_floor() -> None:
 def test_1em_hp_is_the_opthp2_guess() -> None:
     """SETUP1EM returns the OPTHP2 initial guess at the COM-shifted positions."""
     n = 3000
-    npart, x, y, z, _, hp, _, ierr, err = _core.sc_setup1em(n, 40, 5.0 / 3.0, 1.0, 1.0, n)
+    npart, x, y, z, _, hp, _, ierr, err = core().sc_setup1em(n, 40, 5.0 / 3.0, 1.0, 1.0, n)
     assert ierr == 0, msg(err)
+    assert npart == n
     np.testing.assert_allclose(hp, opthp2_expected(x, y, z, 40, 5.0 / 3.0, 1.0, 1.0), rtol=1e-12)
 
 
 # --------------------------------------------------------------------------- errors
 
 
-@pytest.mark.parametrize("call", [_core.sc_setup1es, _core.sc_setup1em])
+@pytest.mark.parametrize("name", ["sc_setup1es", "sc_setup1em"])
 @pytest.mark.parametrize(("args", "field"), [
     ((1000, 48, 1.0, 1.0, 1.0), "GAM"),
     ((0, 48, 2.0, 1.0, 1.0), "N"),
@@ -358,9 +354,9 @@ def test_1em_hp_is_the_opthp2_guess() -> None:
     ((1000, 48, 2.0, 1.0, 0.0), "RNS"),
     ((1000, 48, 1.2, 1.0, 1.0), "no surface"),
 ])
-def test_setup_bad_input(call: object, args: tuple, field: str) -> None:
+def test_setup_bad_input(name: str, args: tuple, field: str) -> None:
     """Bad &INPUT values give ierr != 0 and a one-line message naming the field."""
-    npart, *_, ierr, err = call(*args, 1000)  # type: ignore[operator]
+    npart, *_, ierr, err = getattr(core(), name)(*args, 1000)
     assert ierr != 0 and npart == 0
     text = msg(err)
     assert field in text and "\n" not in text
@@ -368,7 +364,7 @@ def test_setup_bad_input(call: object, args: tuple, field: str) -> None:
 
 def test_setup_nmax_too_small() -> None:
     """The original's "Reached nmax": more kept particles than the caller's arrays hold."""
-    npart, *_, ierr, err = _core.sc_setup1es(16000, 48, 2.0, 1.0, 1.0, 7802)
+    npart, *_, ierr, err = core().sc_setup1es(16000, 48, 2.0, 1.0, 1.0, 7802)
     assert ierr != 0 and npart == 0 and "Reached nmax" in msg(err)
-    npart, *_, ierr, err = _core.sc_setup1em(100, 48, 2.0, 1.0, 1.0, 99)
+    npart, *_, ierr, err = core().sc_setup1em(100, 48, 2.0, 1.0, 1.0, 99)
     assert ierr != 0 and npart == 0 and "Reached nmax" in msg(err)

@@ -220,7 +220,8 @@ def read_input(path: PathLike, check: bool = True) -> RunInput:
     where an integer is needed, several values for one variable) raise :class:`InputError`.
     Integers are accepted for real variables, as Fortran does. Other missing variables take the
     defaults documented in :class:`RunInput`. With ``check`` (the default) the values are also
-    checked by :func:`validate`.
+    checked by :func:`validate` with ``need_polytrope=False``, i.e. everything a restart needs;
+    call ``validate(run, source)`` as well before building a new star (N, AMNS, RNS).
     """
     p = os.fspath(path)
     raw = read_namelist_file(p, "input")
@@ -239,7 +240,7 @@ def read_input(path: PathLike, check: bool = True) -> RunInput:
             kwargs[name] = _convert(name, values[name], p)
     run = RunInput(**kwargs)
     if check:
-        validate(run, p)
+        validate(run, p, need_polytrope=False)
     return run
 
 
@@ -330,21 +331,24 @@ def _check_types(run: RunInput, source: str) -> None:
                 raise InputError(f"{source}: {label}={_show(value)} must be finite")
 
 
-def validate(run: RunInput, source: str, iname: str | None = None) -> None:
+def validate(run: RunInput, source: str, iname: str | None = None,
+             need_polytrope: bool = True) -> None:
     """Check the values of ``run``; raise :class:`InputError` on the first problem.
 
     ``source`` is the file name used in the message. The rules (spec §1.3, §1.5, §5, §6.1, §8.5,
     §9):
 
     * every value has the right type and every real is finite;
-    * TF > 0; GAM > 1; N >= 1; 2 <= NNOPT < NNMAX (NNOPT counts the particle itself);
+    * TF > 0; GAM > 1; 2 <= NNOPT < NNMAX (NNOPT counts the particle itself);
     * NAV in {0, 1, 2, 3}; ALPHA, BETA, ETA2 >= 0;
     * NGR >= 0 (0 no gravity, 1 fixed box, 2 particle extent, 21, 90-99, 290-299, 398; any
       other value > 1 behaves like 2); for NGR = 1 the box must have max > min on every axis;
       for NGR = 21, 90-99, 290-299 and 398 the LIM half-widths must be > 0;
     * HMIN and HMAX both > 0 need HMAX >= HMIN (a value <= 0 switches that clamp off);
     * NRELAX in {0, 1, 2}; TRELAX > 0 when NRELAX >= 1;
-    * SEP0, RP, VPEAK >= 0; AMNS, RNS, SOL > 0; NGRAVRAD in {0, 1};
+    * SEP0, RP, VPEAK >= 0; SOL > 0; NGRAVRAD in {0, 1};
+    * AMNS > 0 and RNS > 0, and N >= 1, unless ``need_polytrope`` is False (a restart, where
+      N comes from the dump and no star is built, spec §9.13);
     * NGRAV even and >= 8; NNMAX >= 3; NITCH >= 1; DUMPBYTES in {4, 8}; GRAVSELF in {0, 1}.
 
     With ``iname`` the setup-specific rules are checked too: binaries need SEP0 > 0, the 2q*
@@ -361,7 +365,7 @@ def validate(run: RunInput, source: str, iname: str | None = None) -> None:
         bad(f"TF={_show(r.tf)} must be > 0")
     if not r.gam > 1:
         bad(f"GAM={_show(r.gam)} must be > 1")
-    if r.n < 1:
+    if need_polytrope and r.n < 1:
         bad(f"N={r.n} must be >= 1")
     if r.nnmax < 3:
         bad(f"NNMAX={r.nnmax} must be >= 3")
@@ -398,7 +402,7 @@ def validate(run: RunInput, source: str, iname: str | None = None) -> None:
     for name in ("sep0", "rp", "vpeak"):
         if getattr(r, name) < 0:
             bad(f"{name.upper()}={_show(getattr(r, name))} must be >= 0")
-    for name in ("amns", "rns"):
+    for name in ("amns", "rns") if need_polytrope else ():
         if not getattr(r, name) > 0:
             bad(f"{name.upper()}={_show(getattr(r, name))} must be > 0")
     if r.ngravrad not in (0, 1):

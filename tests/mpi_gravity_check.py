@@ -1,0 +1,77 @@
+"""Gravity on however many MPI ranks this is launched with; saves the results for comparison.
+
+Usage: ``mpirun -n 2 python tests/mpi_gravity_check.py OUTFILE``
+
+Every rank computes QGRAV (spec §6) for the same deterministic particle set (a clumpy cloud
+with two particles off the mesh) on a fixed box (NGR = 1) and on the particle extent
+(NGR = 2). Rank 0 writes OUTFILE (npz: gx, gy, gz, grpot, npout, box for both modes);
+every other rank r writes OUTFILE with ``.rank<r>`` before the suffix, so a test can check
+that all ranks hold identical arrays (replicated data) and that the result does not depend
+on the rank count (spec §11 B3). Units: code units, G = 1.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from starcrash import _core
+
+NGRAV = 32  #: mass nodes per dimension (FFT grid 64^3)
+N = 3000  #: particles
+
+
+def particles() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Deterministic test particles: x, y, z (length) and masses (total 1)."""
+    rng = np.random.default_rng(20031)
+    pos = rng.normal(scale=0.35, size=(N, 3))
+    pos[: N // 3] = rng.uniform(-1.0, 1.0, size=(N // 3, 3))
+    pos[0] = [4.0, 0.3, -0.2]  # off the fixed mesh
+    pos[1] = [-0.1, -3.5, 2.0]
+    am = rng.uniform(0.5, 1.5, size=N)
+    am /= am.sum()
+    return pos[:, 0].copy(), pos[:, 1].copy(), pos[:, 2].copy(), am
+
+
+def run(fcomm: int) -> dict[str, np.ndarray]:
+    """QGRAV with NGR = 1 (box +-1.2, self-correction on) and NGR = 2 on communicator fcomm."""
+    x, y, z, am = particles()
+    out: dict[str, np.ndarray] = {}
+    for ngr0 in (1, 2):
+        box = np.array([-1.2, 1.2, -1.1, 1.3, -1.0, 1.0, 0.0, 0.0, 0.0])
+        ngr, box, gx, gy, gz, grpot, npout = _core.sc_qgrav(
+            fcomm, NGRAV, x, y, z, am, ngr0, box, 0.0, 1
+        )
+        tag = f"ngr{ngr0}"
+        out[f"{tag}_gx"] = gx
+        out[f"{tag}_gy"] = gy
+        out[f"{tag}_gz"] = gz
+        out[f"{tag}_grpot"] = grpot
+        out[f"{tag}_npout"] = np.array(npout)
+        out[f"{tag}_box"] = box
+        out[f"{tag}_ngr"] = np.array(ngr)
+    return out
+
+
+def main(argv: list[str]) -> int:
+    """Entry point: compute on every rank, write one npz per rank."""
+    if len(argv) != 2:
+        print("usage: mpirun -n 2 python tests/mpi_gravity_check.py OUTFILE", file=sys.stderr)
+        return 2
+    outfile = Path(argv[1])
+    fcomm, rank, size = _core.sc_gravity_comm_world()
+    result = run(fcomm)
+    result["nranks"] = np.array(size)
+    if rank == 0:
+        target = outfile
+    else:
+        target = outfile.with_name(f"{outfile.stem}.rank{rank}{outfile.suffix or '.npz'}")
+    np.savez(target, **result)
+    _core.sc_gravity_finalize()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
