@@ -2,7 +2,8 @@
 !> subroutines with scalar and explicit-shape arguments. The communicator is a
 !> Fortran handle (mpi4py: comm.py2f()).
 !>
-!> Run control:  sc_set_input, sc_check_input, sc_start, sc_step, sc_finish, sc_energies
+!> Run control:  sc_set_input, sc_check_input, sc_start, sc_step, sc_finish, sc_energies,
+!>               sc_write_start_dump, sc_write_dump
 !> State access: sc_npart, sc_get_particles, sc_load_particles
 !> Pieces for tests: sc_kernel, sc_tables, sc_nene, sc_rhos, sc_hydro, sc_adjust
 
@@ -218,3 +219,33 @@ subroutine sc_adjust(n, hp)
   call adjust()
   hp = shp(1:n)
 end subroutine sc_adjust
+
+!> Start from the loaded particles (sc_load_particles) without running: LFSTART
+!> (forces at t = 0 and the first half kick), then write the state as a legacy
+!> dump `filename` with DUMPBYTES reals, ready for starcrash.x as restart.sph.
+subroutine sc_write_start_dump(fcomm, filename, ierr, errmsg)
+  use params, only: dumpbytes
+  use driver, only: driver_start
+  use dump_io, only: dump
+  implicit none
+  integer, intent(in) :: fcomm
+  character(len=*), intent(in) :: filename
+  integer, intent(out) :: ierr
+  character(len=256), intent(out) :: errmsg
+  !f2py intent(out) ierr, errmsg
+  call driver_start(fcomm, 'arr', '', ierr, errmsg, open_history=.false.)
+  if (ierr /= 0) return
+  call dump(filename, dumpbytes, ierr, errmsg)
+end subroutine sc_write_start_dump
+
+!> Write the current state as a dump `filename` (DUMPBYTES reals), e.g. restart.sph on Ctrl-C.
+subroutine sc_write_dump(filename, ierr, errmsg)
+  use params, only: dumpbytes
+  use dump_io, only: dump
+  implicit none
+  character(len=*), intent(in) :: filename
+  integer, intent(out) :: ierr
+  character(len=256), intent(out) :: errmsg
+  !f2py intent(out) ierr, errmsg
+  call dump(filename, dumpbytes, ierr, errmsg)
+end subroutine sc_write_dump

@@ -11,8 +11,8 @@ module driver
   use kinds, only: dp
   use params, only: tf, dtout, gam, nnopt, nav, alpha, beta, eta2, ngr, xgrmin, xgrmax, ygrmin, &
        ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, nrelax, trelax, sep0, &
-       ngravrad, sol, ngrav, nitch, treloff, quiet
-  use state, only: npart, t, dt, nit, nout, omega2, initgr, x, y, vx, vy, vz
+       ngravrad, sol, ngrav, treloff, quiet
+  use state, only: npart, t, nit, nout, omega2, initgr, x, y, vx, vy, vz
   use parallel, only: parallel_init, gravquant, is_root
   use kernel, only: tabulinit
   use neighbours, only: nene, adjust
@@ -29,11 +29,13 @@ contains
 
   !> INIT (spec §9.13). restart_file = '' starts a new run with setup `code`,
   !> otherwise the run continues from that dump. ierr /= 0 and a one-line message on failure.
-  subroutine driver_start(fcomm, code, restart_file, ierr, errmsg)
+  !> open_history = .false. skips opening (and so truncating) the history files.
+  subroutine driver_start(fcomm, code, restart_file, ierr, errmsg, open_history)
     integer, intent(in) :: fcomm
     character(len=*), intent(in) :: code, restart_file
     integer, intent(out) :: ierr
     character(len=*), intent(out) :: errmsg
+    logical, intent(in), optional :: open_history
 
     call parallel_init(fcomm)
     initgr = 0
@@ -51,8 +53,11 @@ contains
     end if
     call nene(.not. quiet)
     if (is_root() .and. .not. quiet) call print_parameters()
-    call history_open()
     ierr = 0
+    if (present(open_history)) then
+      if (.not. open_history) return
+    end if
+    call history_open()
   end subroutine driver_start
 
   !> One iteration (MAINIT, spec §8.6) and the checks that follow it in MAIN (§8.7).

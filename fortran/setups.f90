@@ -2,6 +2,8 @@
 !> single stars, SETUP1ES and SETUP1EM, with OPTHP2's smoothing-length passes
 !> (spec §9.3, §9.5, §9.6). Particle placement lives in setups_single; this
 !> module puts the particles into the state and starts the leapfrog (LFSTART).
+!> INAME 'arr' (not a legacy code) starts from particles the caller loaded into
+!> the state (Python-built initial conditions): only LFSTART runs.
 !> Run-time parameters: N, NNOPT, GAM, AMNS, RNS (module params).
 module setups
   use kinds, only: dp
@@ -33,6 +35,15 @@ contains
       call setup1es(ierr, errmsg)
     case ('1em')
       call setup1em(ierr, errmsg)
+    case ('arr')
+      ! particles given by the caller (api sc_load_particles: Python-built initial conditions)
+      if (npart < 1) then
+        ierr = 2
+        errmsg = 'initial conditions: no particles loaded'
+        return
+      end if
+      call gravquant(npart)
+      call lfstart()
     case default
       ierr = 2
       if (any(known_inames == code)) then
