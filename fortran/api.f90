@@ -11,7 +11,7 @@
 subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
      xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, &
      nrelax, trelax, sep0, qdar, amns, rns, rp, vpeak, treloff, ngravrad, sol, &
-     ngrav, nnmax, nitch, dumpbytes, gravself, quiet)
+     ngrav, nnmax, nitch, dumpbytes, gravself, checkmin, ndensplot, quiet)
   use kinds, only: dp
   use params, only: p_tf => tf, p_dtout => dtout, p_gam => gam, p_n => n_input, p_nnopt => nnopt, &
        p_nav => nav, p_alpha => alpha, p_beta => beta, p_eta2 => eta2, p_ngr => ngr, &
@@ -21,13 +21,13 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
        p_sep0 => sep0, p_qdar => qdar, p_amns => amns, p_rns => rns, p_rp => rp, p_vpeak => vpeak, &
        p_treloff => treloff, p_ngravrad => ngravrad, p_sol => sol, p_ngrav => ngrav, &
        p_nnmax => nnmax, p_nitch => nitch, p_dumpbytes => dumpbytes, p_gravself => gravself, &
-       p_quiet => quiet
+       p_quiet => quiet, p_checkmin => checkmin, p_ndensplot => ndensplot
   implicit none
   real(dp), intent(in) :: tf, dtout, gam, alpha, beta, eta2, xgrmin, xgrmax, ygrmin, ygrmax, &
        zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, trelax, sep0, qdar, amns, rns, rp, &
-       vpeak, treloff, sol
+       vpeak, treloff, sol, checkmin
   integer, intent(in) :: n, nnopt, nav, ngr, nrelax, ngravrad, ngrav, nnmax, nitch, dumpbytes, &
-       gravself, quiet
+       gravself, ndensplot, quiet
   p_tf = tf; p_dtout = dtout; p_gam = gam; p_n = n; p_nnopt = nnopt; p_nav = nav
   p_alpha = alpha; p_beta = beta; p_eta2 = eta2; p_ngr = ngr
   p_xgrmin = xgrmin; p_xgrmax = xgrmax; p_ygrmin = ygrmin; p_ygrmax = ygrmax
@@ -36,6 +36,7 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
   p_qdar = qdar; p_amns = amns; p_rns = rns; p_rp = rp; p_vpeak = vpeak; p_treloff = treloff
   p_ngravrad = ngravrad; p_sol = sol; p_ngrav = ngrav; p_nnmax = nnmax; p_nitch = nitch
   p_dumpbytes = dumpbytes; p_gravself = gravself; p_quiet = (quiet /= 0)
+  p_checkmin = checkmin; p_ndensplot = ndensplot
 end subroutine sc_set_input
 
 !> The core's own check of the parameters (the same as starcrash.x applies).

@@ -36,6 +36,10 @@ module params
   integer,  public :: gravself = 1
   !> .true. silences the per-call diagnostics of NENE/ADJUST/QGRAV (the Python driver's progress mode)
   logical,  public :: quiet = .false.
+  !> also write restart.sph every CHECKMIN minutes of wall-clock time (0: off)
+  real(dp), public :: checkmin = 0
+  !> DENSPLOT (spec §10.8) grid every NDENSPLOT iterations (0: off)
+  integer,  public :: ndensplot = 0
 
   ! --- &INITT ---
   character(len=3), public :: iname = '   '
@@ -63,7 +67,7 @@ contains
     namelist /input/ tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
          xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, &
          hmin, hmax, nrelax, trelax, sep0, qdar, amns, rns, rp, vpeak, treloff, &
-         ngravrad, sol, ngrav, nnmax, nitch, dumpbytes, gravself
+         ngravrad, sol, ngrav, nnmax, nitch, dumpbytes, gravself, checkmin, ndensplot
 
     n = n_input
     errmsg = ''
@@ -168,6 +172,10 @@ contains
     else if (dumpbytes /= 4 .and. dumpbytes /= 8) then
       write(v1, '(i0)') dumpbytes
       errmsg = trim(source)//': DUMPBYTES='//trim(v1)//' not one of 4, 8'
+    else if (checkmin < 0) then
+      errmsg = trim(source)//': CHECKMIN must be >= 0'
+    else if (ndensplot < 0) then
+      errmsg = trim(source)//': NDENSPLOT must be >= 0'
     else if (gravself /= 0 .and. gravself /= 1) then
       write(v1, '(i0)') gravself
       errmsg = trim(source)//': GRAVSELF='//trim(v1)//' not one of 0, 1'

@@ -70,12 +70,14 @@ INPUT_VARIABLES: tuple[str, ...] = (
     "treloff", "ngravrad", "sol",
 )
 #: The optional run-time settings added by starcrash (spec §1.5).
-EXTRA_VARIABLES: tuple[str, ...] = ("ngrav", "nnmax", "nitch", "dumpbytes", "gravself")
+EXTRA_VARIABLES: tuple[str, ...] = ("ngrav", "nnmax", "nitch", "dumpbytes", "gravself",
+                                    "checkmin", "ndensplot")
 #: Variables that have no sensible default and must be present in sph.input.
 REQUIRED_VARIABLES: tuple[str, ...] = ("tf", "gam", "n", "nnopt")
 
 _INT_VARIABLES = frozenset({"n", "nnopt", "nav", "ngr", "nrelax", "ngravrad",
-                            "ngrav", "nnmax", "nitch", "dumpbytes", "gravself"})
+                            "ngrav", "nnmax", "nitch", "dumpbytes", "gravself",
+                            "ndensplot"})
 
 _BINARY_INAMES = frozenset({"2cs", "2cm", "2cr", "2qs", "2qm", "2qr", "2i1", "2iq",
                             "hy1", "hyq"})
@@ -129,6 +131,8 @@ class RunInput:
     nitch: int = 25          #: iterations between restart.sph checkpoints
     dumpbytes: int = 4       #: REAL size of dumps: 4 (legacy) or 8
     gravself: int = 1        #: 1: subtract the self-interaction of each mesh cloud
+    checkmin: float = 0.0    #: also write restart.sph every CHECKMIN wall-clock minutes (0: off)
+    ndensplot: int = 0       #: DENSPLOT grid (densNNNN.dat) every NDENSPLOT iterations (0: off)
 
     def as_dict(self) -> dict[str, Any]:
         """All variables as a {lower-case name: value} dict in namelist order."""
@@ -417,6 +421,10 @@ def validate(run: RunInput, source: str, iname: str | None = None,
         bad(f"DUMPBYTES={r.dumpbytes} not one of 4,8")
     if r.gravself not in (0, 1):
         bad(f"GRAVSELF={r.gravself} not one of 0,1")
+    if r.checkmin < 0:
+        bad(f"CHECKMIN={r.checkmin} must be >= 0")
+    if r.ndensplot < 0:
+        bad(f"NDENSPLOT={r.ndensplot} must be >= 0")
 
     if iname is None:
         return
