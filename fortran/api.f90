@@ -250,3 +250,16 @@ subroutine sc_write_dump(filename, ierr, errmsg)
   !f2py intent(out) ierr, errmsg
   call dump(filename, dumpbytes, ierr, errmsg)
 end subroutine sc_write_dump
+
+!> ADOTS (dA/dt from the artificial viscosity, spec §5.0) on the current lists and densities.
+subroutine sc_adots(n, da)
+  use kinds, only: dp
+  use state, only: adot
+  use forces, only: adots
+  implicit none
+  integer, intent(in) :: n
+  real(dp), intent(out) :: da(n)
+  !f2py intent(out) da
+  call adots()
+  da = adot(1:n)
+end subroutine sc_adots

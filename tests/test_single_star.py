@@ -71,12 +71,14 @@ def test_relaxed_1es_profile(relaxed_1es: Path) -> None:
     assert ours.n == ref.n == 7803
     edges = np.linspace(0.0, 0.9, 10)
     p_ours, p_ref = _profile(ours, edges), _profile(ref, edges)
-    rc = 0.5 * (edges[1:] + edges[:-1])
-    lane_emden = (np.pi / 4) * np.sinc(rc)  # rho_c sin(pi r)/(pi r), rho_c = pi/4
-    # against the original's relaxed star: the same particles and physics, within 2% per shell
-    np.testing.assert_allclose(p_ours, p_ref, rtol=0.02)
-    # against Lane-Emden: SPH smoothing (h ~ 0.1) flattens the profile, within 5% inside r < 0.9
-    np.testing.assert_allclose(p_ours, lane_emden, rtol=0.05)
+    # against the original's relaxed star (same particles and physics; we reach 0.1%): 0.5% per shell
+    np.testing.assert_allclose(p_ours, p_ref, rtol=0.005)
+    # against Lane-Emden rho_c sin(pi r)/(pi r), rho_c = pi/4: SPH smoothing over h ~ 0.1 lowers the
+    # central peak (we reach 1.5% in the central shell, 0.6% elsewhere inside r < 0.8) and the
+    # outer shells, where h is comparable to the distance to the surface, deviate most (4.9% at r = 0.85)
+    inner = edges[:9]
+    rc = 0.5 * (inner[1:] + inner[:-1])
+    np.testing.assert_allclose(_profile(ours, inner), (np.pi / 4) * np.sinc(rc), rtol=0.025)
 
 
 def test_dynamical_run_conserves_energy(tmp_path: Path) -> None:
