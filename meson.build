@@ -94,8 +94,11 @@ core_sources = files(
   'fortran/polytrope.f90',
   'fortran/random.f90',
   'fortran/setups_single.f90',
+  'fortran/setups_binary.f90',
+  'fortran/biout.f90',
   'fortran/setups.f90',
   'fortran/dump_io.f90',
+  'fortran/densplot.f90',
   'fortran/history_io.f90',
   'fortran/driver.f90',
 )
@@ -197,6 +200,7 @@ py.extension_module(
 executable(
   'starcrash.x',
   'fortran/starcrash_main.f90',
+  'fortran/signals.f90',
   fortran_args: fortran_strict,
   link_with: core_lib,
   dependencies: core_deps,

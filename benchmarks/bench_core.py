@@ -43,6 +43,8 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
+
 #: The &INPUT of ../shared/reference/1es/sph.input (the reference 1es run of the
 #: original), with three changes for benchmarking: TF, DTOUT and TRELOFF are huge
 #: so that no step ends the run, writes a dump or switches relaxation off; N is
@@ -60,11 +62,17 @@ BASE_INPUT: dict[str, float | int] = dict(
 
 
 def core_arguments(n_request: int, ngr: int) -> dict[str, float | int]:
-    """Keyword arguments of ``_core.sc_set_input`` (as starcrash.driver builds them)."""
+    """Keyword arguments of ``_core.sc_set_input`` (as starcrash.driver builds them).
+
+    The environment variable STARCRASH_BENCH_NNMAX, when set, replaces NNMAX
+    (the --nnmax option of the command line passes it to the workers).
+    """
     from starcrash import inputs
 
     base = dict(BASE_INPUT)
     base.update(n=n_request, ngr=ngr)
+    if os.environ.get("STARCRASH_BENCH_NNMAX"):
+        base["nnmax"] = int(os.environ["STARCRASH_BENCH_NNMAX"])
     run = inputs.RunInput(**base)  # the other settings take the package defaults
     args: dict[str, float | int] = dict(run.as_dict())
     args["quiet"] = 1
@@ -117,6 +125,8 @@ class Result:
     maxrss_kb_sum: int           # ru_maxrss summed over ranks
     t_end: float
     nit_end: int
+    busy_before: float = 0.0     # fraction of the CPUs busy (other work) just before the start
+    order: str = ""              # particle order of a reloaded run ('' = as the setup made it)
 
 
 # ---------------------------------------------------------------------------
@@ -134,8 +144,47 @@ def _proc_status_kb(field: str) -> int:
     return 0
 
 
-def worker(setup: str, n_request: int, iters: int, ngr: int, out: Path) -> None:
-    """Set up one run, time `iters` iterations, reduce over ranks, rank 0 writes JSON to `out`."""
+def morton_order(x: np.ndarray, y: np.ndarray, z: np.ndarray, bits: int = 10) -> np.ndarray:
+    """Permutation that sorts points along a Morton (Z-order) curve on a 2^bits grid per axis."""
+    key = np.zeros(len(x), dtype=np.int64)
+    for axis, v in enumerate((x, y, z)):
+        lo, span = float(v.min()), float(np.ptp(v)) or 1.0
+        q = np.minimum(((v - lo) / span * (1 << bits)).astype(np.int64), (1 << bits) - 1)
+        for bit in range(bits):
+            key |= ((q >> bit) & 1) << (3 * bit + axis)
+    return np.argsort(key, kind="stable")
+
+
+def _reload(comm: object, n_request: int, ngr: int, order: str) -> None:
+    """Take the particles of the set-up run, permute them, and start again from them (INAME 'arr').
+
+    order: 'none' (the set-up's own order), 'morton' or 'random'. The physics is
+    unchanged (a relabelling); only the memory order of the particle arrays differs.
+    """
+    from starcrash import _core
+
+    n, _ = _core.sc_npart()
+    x, y, z, vx, vy, vz, am, hp, a, *_ = _core.sc_get_particles(n)
+    _core.sc_finish()
+    if order == "morton":
+        perm = morton_order(x, y, z)
+    elif order == "random":
+        perm = np.random.default_rng(12345).permutation(n)
+    else:
+        perm = np.arange(n)
+    _core.sc_set_input(**core_arguments(n_request, ngr))
+    _core.sc_load_particles(comm.py2f(), *(v[perm] for v in (x, y, z, vx, vy, vz, am, hp, a)))
+    ierr, msg = _core.sc_start(comm.py2f(), "arr", "")
+    if ierr != 0:
+        raise SystemExit(f"bench_core: sc_start('arr'): {msg.decode(errors='replace').strip()}")
+
+
+def worker(setup: str, n_request: int, iters: int, ngr: int, out: Path, order: str = "") -> None:
+    """Set up one run, time `iters` iterations, reduce over ranks, rank 0 writes JSON to `out`.
+
+    order ('', 'none', 'morton', 'random'): when given, the particles of the setup
+    are reloaded in that order before the timing (see _reload).
+    """
     from mpi4py import MPI
 
     from starcrash import _core
@@ -158,6 +207,8 @@ def worker(setup: str, n_request: int, iters: int, ngr: int, out: Path) -> None:
             raise SystemExit(f"bench_core: sc_start: {msg.decode(errors='replace').strip()}")
         comm.Barrier()
         setup_wall = time.perf_counter() - w0
+        if order:
+            _reload(comm, n_request, ngr, order)
         npart, _ = _core.sc_npart()
 
         # The first iteration does one-off work (the Green's spectrum of the fixed
@@ -199,6 +250,7 @@ def worker(setup: str, n_request: int, iters: int, ngr: int, out: Path) -> None:
         vmrss_kb=comm.allreduce(rss_loop, op=MPI.MAX),
         base_rss_kb=comm.allreduce(base_rss, op=MPI.MAX),
         maxrss_kb_sum=comm.allreduce(maxrss, op=MPI.SUM), t_end=float(t), nit_end=int(nit),
+        order=order,
     )
     if rank == 0:
         out.write_text(json.dumps(asdict(res)))
@@ -218,36 +270,119 @@ def _mpi_env() -> dict[str, str]:
 
 
 def _worker_cmd(setup: str, n: int, ranks: int, iters: int, ngr: int, out: Path,
-                prefix: list[str] | None = None) -> list[str]:
+                prefix: list[str] | None = None, order: str = "") -> list[str]:
     inner = [sys.executable, str(Path(__file__).resolve()), "--worker", "--setup", setup,
              "--n", str(n), "--iters", str(iters), "--ngr", str(ngr), "--out", str(out)]
-    return ["mpirun", "-n", str(ranks), "--bind-to", "core", *(prefix or []), *inner]
+    if order:
+        inner += ["--order", order]
+    # --bind-to none: the OS places the ranks; binding would pin rank 0 of every
+    # concurrent mpirun (ours in ceiling(), or someone else's) to the same core.
+    return ["mpirun", "-n", str(ranks), "--bind-to", "none", *(prefix or []), *inner]
 
 
-def run_one(setup: str, n: int, ranks: int, iters: int, ngr: int = 1, repeat: int = 1) -> Result:
+def _cpu_busy(seconds: float = 0.5) -> float:
+    """Fraction of all CPUs busy over `seconds` (from /proc/stat; 0 where it is missing)."""
+    def snap() -> tuple[int, int]:
+        with open("/proc/stat", encoding="ascii") as fh:
+            vals = [int(v) for v in fh.readline().split()[1:]]
+        idle = vals[3] + (vals[4] if len(vals) > 4 else 0)   # idle + iowait
+        return sum(vals), idle
+    try:
+        t0, i0 = snap()
+        time.sleep(seconds)
+        t1, i1 = snap()
+    except (OSError, ValueError, IndexError):
+        return 0.0
+    return 1.0 - (i1 - i0) / max(t1 - t0, 1)
+
+
+def wait_idle(limit: float, threshold: float = 0.15) -> float:
+    """Wait up to `limit` s for other work to leave the CPUs idle; the last busy fraction."""
+    deadline = time.monotonic() + limit
+    busy = _cpu_busy()
+    while busy > threshold and time.monotonic() < deadline:
+        time.sleep(2.0)
+        busy = _cpu_busy()
+    return busy
+
+
+def run_one(setup: str, n: int, ranks: int, iters: int, ngr: int = 1, repeat: int = 1,
+            idle_wait: float = 0.0, order: str = "") -> Result:
     """Start one worker under mpirun (`repeat` times) and return the fastest result (by wall time).
 
     On a shared machine other work inflates wall time more than CPU time; the
     fastest of a few repeats is the best estimate of the undisturbed cost.
+    Before each start, up to `idle_wait` s are spent waiting for idle CPUs; the
+    busy fraction seen just before the start is kept in the result.
     """
     best: Result | None = None
     for _ in range(max(1, repeat)):
-        res = _run_worker(setup, n, ranks, iters, ngr)
+        busy = wait_idle(idle_wait) if idle_wait > 0 else _cpu_busy()
+        res = _run_workers([(setup, n, ranks, iters, ngr, order)])[0]
+        res.busy_before = busy
         if best is None or res.wall_per_iter < best.wall_per_iter:
             best = res
     assert best is not None
     return best
 
 
-def _run_worker(setup: str, n: int, ranks: int, iters: int, ngr: int) -> Result:
+class WorkerError(RuntimeError):
+    """A worker stopped with an error; `message` is the core's one-line message."""
+
+    def __init__(self, setup: str, n: int, ranks: int, code: int | None, output: str) -> None:
+        lines = [ln.strip() for ln in output.splitlines() if ln.strip()]
+        core = [ln for ln in lines if ln.startswith(("starcrash:", "bench_core:"))]
+        self.message = (core or lines[-1:] or ["no output"])[0] + f" (exit {code})"
+        super().__init__(f"bench_core: worker {setup} N={n} ranks={ranks} failed: {self.message}")
+
+
+#: One worker run: (setup, requested N, ranks, timed iterations, NGR, particle order).
+Config = tuple[str, int, int, int, int, str]
+
+
+def _run_workers(configs: list[Config]) -> list[Result]:
+    """Run one mpirun per configuration, all at the same time; their results in order."""
     with tempfile.TemporaryDirectory(prefix="scbench_") as tmp:
-        out = Path(tmp) / "result.json"
-        proc = subprocess.run(_worker_cmd(setup, n, ranks, iters, ngr, out), env=_mpi_env(),
-                              capture_output=True, text=True)
-        if proc.returncode != 0 or not out.exists():
-            raise RuntimeError(f"bench_core: worker {setup} N={n} ranks={ranks} failed "
-                               f"(exit {proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
-        return Result(**json.loads(out.read_text()))
+        procs = []
+        for k, (setup, n, ranks, iters, ngr, order) in enumerate(configs):
+            out = Path(tmp) / f"result{k}.json"
+            procs.append((out, subprocess.Popen(
+                _worker_cmd(setup, n, ranks, iters, ngr, out, order=order), env=_mpi_env(),
+                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)))
+        results = []
+        for (setup, n, ranks, *_rest), (out, proc) in zip(configs, procs, strict=True):
+            stdout, stderr = proc.communicate()
+            if proc.returncode != 0 or not out.exists():
+                raise WorkerError(setup, n, ranks, proc.returncode, stdout + stderr)
+            results.append(Result(**json.loads(out.read_text())))
+        return results
+
+
+def ceiling(setup: str, n: int, iters: int, idle_wait: float) -> tuple[Result, list[Result]]:
+    """One 1-rank worker alone, then two independent 1-rank workers at the same time.
+
+    The slow-down of the pair is what two cores of this machine can give at best
+    (shared caches, memory bandwidth, or virtual CPUs on one physical core):
+    2 ranks can be at most 2 x solo/pair faster than 1 rank.
+    """
+    if idle_wait > 0:
+        wait_idle(idle_wait)
+    solo = _run_workers([(setup, n, 1, iters, 1, "")])[0]
+    if idle_wait > 0:
+        wait_idle(idle_wait)
+    pair = _run_workers([(setup, n, 1, iters, 1, "")] * 2)
+    return solo, pair
+
+
+def _core_identity() -> str:
+    """Path and build time of the compiled core that the workers import."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("starcrash._core")
+    if spec is None or spec.origin is None:
+        return "starcrash._core not found"
+    built = time.strftime("%Y-%m-%d %H:%M", time.localtime(os.path.getmtime(spec.origin)))
+    return f"{spec.origin} (built {built})"
 
 
 def _loadavg() -> str:
@@ -270,31 +405,53 @@ def _original_cpu(npart: int) -> float | None:
     return None
 
 
+def rank_speedup(one: Result, many: Result) -> float:
+    """How much faster `many` ranks are than 1 rank per iteration.
+
+    The 1-rank time is its CPU time: on one rank CPU = wall on a quiet machine,
+    and CPU time does not grow when other work shares the cores. The many-rank
+    time has to be wall time (its CPU time includes MPI's busy waiting).
+    """
+    return one.cpu_per_iter / many.wall_per_iter
+
+
 def format_table(results: list[Result]) -> str:
     """The main table: one line per configuration, with ratio columns."""
     by_key = {(r.setup, r.n_request, r.ranks): r for r in results}
-    head = (f"{'setup':5} {'N':>7} {'ranks':>5} {'setup s':>8} {'CPU s/it':>9} {'wall s/it':>9} "
-            f"{'us/part-step':>12} {'upd/CPU-s':>10} {'RSS MB':>7} {'HWM MB':>7} "
-            f"{'orig CPU':>8} {'speedup':>7} {'2r/1r':>6}")
+    head = (f"{'setup':5} {'N':>6} {'ranks':>5} {'set-up s':>8} {'CPU s/it':>8} {'wall s/it':>9} "
+            f"{'us/upd':>6} {'upd/CPU-s':>9} {'HWM MB':>6} {'RSS MB':>6} "
+            f"{'orig CPU':>8} {'speedup':>7} {'2r/1r':>5} {'c/w':>4} {'busy':>4}")
     lines = [head, "-" * len(head)]
     for r in results:
         orig = _original_cpu(r.npart)
         speed = f"{orig / r.cpu_per_iter:7.2f}" if orig else f"{'-':>7}"
         origs = f"{orig:8.3f}" if orig else f"{'-':>8}"
         one = by_key.get((r.setup, r.n_request, 1))
-        rank_speed = (f"{one.wall_per_iter / r.wall_per_iter:6.2f}"
-                      if one is not None and r.ranks > 1 else f"{'-':>6}")
-        # particle updates per CPU second, over all ranks (Phantom's unit, issue 8)
-        upd = r.npart / r.cpu_per_iter_sum
+        rank_speed = (f"{rank_speedup(one, r):5.2f}"
+                      if one is not None and r.ranks > 1 else f"{'-':>5}")
+        upd = r.npart / r.cpu_per_iter_sum  # particle updates per CPU second, all ranks (issue 8)
         lines.append(
-            f"{r.setup:5} {r.npart:7d} {r.ranks:5d} {r.setup_wall:8.2f} {r.cpu_per_iter:9.4f} "
-            f"{r.wall_per_iter:9.4f} {1e6 * r.cpu_per_iter_sum / r.npart:12.2f} {upd:10.0f} "
-            f"{_mb(r.maxrss_kb):7.1f} {_mb(r.vmhwm_kb):7.1f} {origs} {speed} {rank_speed}")
+            f"{r.setup:5} {r.npart:6d} {r.ranks:5d} {r.setup_wall + r.first_step_wall:8.2f} "
+            f"{r.cpu_per_iter:8.4f} {r.wall_per_iter:9.4f} {1e6 / upd:6.2f} {upd:9.0f} "
+            f"{_mb(r.vmhwm_kb):6.0f} {_mb(r.vmrss_kb):6.0f} {origs} {speed} {rank_speed} "
+            f"{r.cpu_per_iter / r.wall_per_iter:4.2f} {100 * r.busy_before:3.0f}%")
     return "\n".join(lines)
 
 
-def memory_slopes(results: list[Result]) -> list[tuple[str, int, int, int, float]]:
-    """(setup, ranks, N small, N large, bytes per particle per rank) from the peak RSS slope.
+@dataclass
+class Slope:
+    """Memory per particle of one setup and rank count, between two particle counts."""
+
+    setup: str
+    ranks: int
+    n_lo: int
+    n_hi: int
+    peak: float      # bytes per particle per rank, from VmHWM (set-up transients included)
+    steady: float    # bytes per particle per rank, from VmRSS after the timed loop
+
+
+def memory_slopes(results: list[Result]) -> list[Slope]:
+    """Slopes of the resident set between the smallest and largest N of each (setup, ranks).
 
     With replicated data every rank holds every particle, so the slope is per rank.
     """
@@ -304,11 +461,13 @@ def memory_slopes(results: list[Result]) -> list[tuple[str, int, int, int, float
         groups.setdefault((r.setup, r.ranks), []).append(r)
     for (setup, ranks), rs in groups.items():
         rs = sorted(rs, key=lambda r: r.npart)
-        if len(rs) < 2:
-            continue
         lo, hi = rs[0], rs[-1]
-        slope = (hi.vmhwm_kb - lo.vmhwm_kb) * 1024.0 / (hi.npart - lo.npart)
-        out.append((setup, ranks, lo.npart, hi.npart, slope))
+        if hi.npart == lo.npart:
+            continue
+        dn = hi.npart - lo.npart
+        out.append(Slope(setup, ranks, lo.npart, hi.npart,
+                         (hi.vmhwm_kb - lo.vmhwm_kb) * 1024.0 / dn,
+                         (hi.vmrss_kb - lo.vmrss_kb) * 1024.0 / dn))
     return out
 
 
@@ -317,48 +476,53 @@ def grid_bytes(ngrav: int, ranks: int) -> dict[str, float]:
     nn = 2 * ngrav
     nz = -(-nn // ranks)                      # z-planes of the largest slab (FFTW's block)
     return {
-        "FFT buffer (complex, (nn/2+1) x nn x nz)": 16.0 * (nn // 2 + 1) * nn * nz,
-        "Green's spectrum (real, (nn/2+1) x nn x ny)": 8.0 * (nn // 2 + 1) * nn * nz,
-        "potential planes ((NGRAV+1)^3, every rank)": 8.0 * (ngrav + 1) ** 3,
+        "FFT buffer": 16.0 * (nn // 2 + 1) * nn * nz,
+        "Green's spectrum": 8.0 * (nn // 2 + 1) * nn * nz,
+        "potential planes": 8.0 * (ngrav + 1) ** 3,
     }
+
+
+def _verdict(ok: bool) -> str:
+    return "MET" if ok else "MISSED"
 
 
 def summary(results: list[Result], grid: dict[int, tuple[Result, Result]]) -> str:
     """Memory slopes, gravity-grid memory and the targets."""
-    lines = []
-    lines.append("Per-particle memory (peak VmHWM slope between the smallest and largest N):")
+    lines = ["Memory per particle and rank (slope between the smallest and largest N):"]
     slopes = memory_slopes(results)
-    for setup, ranks, nlo, nhi, slope in slopes:
-        lines.append(f"  {setup} {ranks} rank(s): N {nlo} -> {nhi}: {slope:7.0f} bytes/particle per rank")
-    lines.append("Gravity grid (NGRAV=64, FFT grid 128^3), per rank:")
+    for sl in slopes:
+        lines.append(f"  {sl.setup} {sl.ranks} rank(s), N {sl.n_lo} -> {sl.n_hi}: peak (VmHWM) "
+                     f"{sl.peak:5.0f} B, during the iterations (VmRSS) {sl.steady:5.0f} B")
+    ngrav = int(BASE_INPUT["ngrav"])
+    lines.append(f"Gravity grid (NGRAV={ngrav}, FFT grid {2 * ngrav}^3), per rank:")
     for ranks, (with_grid, without) in sorted(grid.items()):
         measured = (with_grid.vmhwm_kb - without.vmhwm_kb) * 1024.0 / 1.0e6
-        expect = grid_bytes(int(BASE_INPUT["ngrav"]), ranks)
-        lines.append(f"  {ranks} rank(s): measured {measured:6.1f} MB (VmHWM NGR=1 minus NGR=0 at "
-                     f"N={with_grid.npart}); arrays {sum(expect.values()) / 1e6:6.1f} MB = "
-                     + " + ".join(f"{v / 1e6:.1f} {k}" for k, v in expect.items()))
-    lines.append("")
-    lines.append("Targets (issue 2):")
-    one = [r for r in results if r.setup == "1es" and r.ranks == 1 and _original_cpu(r.npart) == 0.590]
-    if one:
-        sp = 0.590 / one[0].cpu_per_iter
-        lines.append(f"  >= {TARGET_SPEEDUP_97K:.0f}x faster than the original at 97.7k, 1 rank: "
-                     f"{sp:.2f}x  {'MET' if sp >= TARGET_SPEEDUP_97K else 'MISSED'}")
-        lines.append(f"  resident at 97.7k: {_mb(one[0].vmhwm_kb):.0f} MB (original {ORIGINAL_RSS_MB_97K:.0f} MB)")
-    for setup in ("1es", "1em"):
-        big = [r for r in results if r.setup == setup]
-        if not big:
-            continue
-        nmax = max(r.npart for r in big)
-        r1 = [r for r in big if r.npart == nmax and r.ranks == 1]
-        r2 = [r for r in big if r.npart == nmax and r.ranks == 2]
+        expect = grid_bytes(ngrav, ranks)
+        parts = " + ".join(f"{v / 1e6:.1f} {k}" for k, v in expect.items())
+        lines.append(f"  {ranks} rank(s): measured {measured:5.1f} MB (VmHWM, NGR=1 minus NGR=0, "
+                     f"N={with_grid.npart}); arrays {sum(expect.values()) / 1e6:.1f} MB = {parts}")
+    lines += ["", "Targets (issue 2):"]
+    big = [r for r in results if r.setup == "1es" and r.ranks == 1
+           and _original_cpu(r.npart) == ORIGINAL_CPU[97713]]
+    if big:
+        sp = ORIGINAL_CPU[97713] / big[0].cpu_per_iter
+        lines.append(f"  >= {TARGET_SPEEDUP_97K:.0f}x faster per iteration than the original at "
+                     f"97.7k (1es, 1 rank, CPU): {sp:.2f}x  {_verdict(sp >= TARGET_SPEEDUP_97K)}")
+        lines.append(f"  peak resident at 97.7k: {_mb(big[0].vmhwm_kb):.0f} MB, Python and MPI "
+                     f"included (original {ORIGINAL_RSS_MB_97K:.0f} MB)")
+    for setup in dict.fromkeys(r.setup for r in results):
+        mine = [r for r in results if r.setup == setup]
+        nmax = max(r.npart for r in mine)
+        r1 = [r for r in mine if r.npart == nmax and r.ranks == 1]
+        r2 = [r for r in mine if r.npart == nmax and r.ranks == 2]
         if r1 and r2:
-            sp = r1[0].wall_per_iter / r2[0].wall_per_iter
-            lines.append(f"  2 ranks >= {TARGET_RANK_SPEEDUP}x faster than 1 ({setup}, N={nmax}, wall): "
-                         f"{sp:.2f}x  {'MET' if sp >= TARGET_RANK_SPEEDUP else 'MISSED'}")
-    for setup, ranks, _nlo, _nhi, slope in slopes:
-        lines.append(f"  <= 1 KB per particle beyond the grid ({setup}, {ranks} rank(s)): {slope:.0f} B  "
-                     f"{'MET' if slope <= TARGET_BYTES_PER_PARTICLE else 'MISSED'}")
+            sp = rank_speedup(r1[0], r2[0])
+            lines.append(f"  2 ranks >= {TARGET_RANK_SPEEDUP}x faster than 1 ({setup}, N={nmax}): "
+                         f"{sp:.2f}x  {_verdict(sp >= TARGET_RANK_SPEEDUP)}")
+    for sl in slopes:
+        worst = max(sl.peak, sl.steady)
+        lines.append(f"  <= 1 KB per particle beyond the grid ({sl.setup}, {sl.ranks} rank(s)): "
+                     f"{worst:.0f} B  {_verdict(worst <= TARGET_BYTES_PER_PARTICLE)}")
     return "\n".join(lines)
 
 
@@ -379,9 +543,11 @@ PHASES: list[tuple[str, str, str]] = [
     ("_core", "__integrator_MOD_", "TSTEP + ADVANCE"),
     ("_core", "__relaxation_MOD_", "RELAX + CMADJ"),
     ("libm", "", "libm (pow, sqrt, ...)"),
-    ("mpi", "", "MPI"),
-    ("pmix", "", "MPI"),
-    ("open-pal", "", "MPI"),
+    ("mpi", "", "MPI (messages and busy waiting)"),
+    ("mca_", "", "MPI (messages and busy waiting)"),
+    ("pmix", "", "MPI (messages and busy waiting)"),
+    ("open-pal", "", "MPI (messages and busy waiting)"),
+    ("libevent", "", "MPI (messages and busy waiting)"),
     ("kernel.kallsyms", "", "operating system"),
 ]
 
@@ -411,52 +577,73 @@ def _perf_counts(data: Path) -> dict[tuple[str, str], float]:
     return counts
 
 
-def profile(setup: str, n: int, iters: int, top: int, freq: int = 999) -> str:
-    """perf record (cpu-clock sampling) of one worker on 1 rank: top routines and phases.
+def profile(setup: str, n: int, iters: int, top: int, ranks: int = 1, freq: int = 999) -> str:
+    """perf record (cpu-clock sampling) of one worker per rank: phases and top routines.
 
     perf sees the whole process, set-up included, so the worker is also run with
     0 timed iterations and the two sample counts are subtracted symbol by
     symbol: what is left is the cost of `iters` iterations (both runs do the
     untimed first iteration). Sampling is by the cpu-clock software event
-    (virtual machines often have no hardware counters).
+    (virtual machines often have no hardware counters). On several ranks each
+    rank has its own perf file (named by OMPI_COMM_WORLD_RANK) and the phases
+    are shown per rank; MPI time there includes busy waiting in collectives.
     """
     if shutil.which("perf") is None:
         return "perf not found (apt-get install linux-perf); no breakdown"
     with tempfile.TemporaryDirectory(prefix="scbench_perf_") as tmp:
-        samples: list[dict[tuple[str, str], float]] = []
+        runs: list[list[dict[tuple[str, str], float]]] = []   # [iters run, 0 run][rank]
         results: list[Result] = []
         for k in (iters, 0):
-            data = Path(tmp) / f"perf{k}.data"
             out = Path(tmp) / f"res{k}.json"
-            cmd = _worker_cmd(setup, n, 1, k, 1, out,
-                              prefix=["perf", "record", "-e", "cpu-clock", "-F", str(freq), "-q",
-                                      "-o", str(data)])
+            # one perf file per rank: the rank is known only inside the launched process
+            wrap = ['sh', '-c', f'exec perf record -e cpu-clock -F {freq} -q '
+                    f'-o "{tmp}/perf{k}.${{OMPI_COMM_WORLD_RANK:-0}}.data" "$@"', 'sh']
+            cmd = _worker_cmd(setup, n, ranks, k, 1, out, prefix=wrap)
             proc = subprocess.run(cmd, env=_mpi_env(), capture_output=True, text=True, cwd=tmp)
             if proc.returncode != 0 or not out.exists():
                 return f"perf record failed (exit {proc.returncode}): {proc.stderr.strip()[-500:]}"
-            samples.append(_perf_counts(data))
+            runs.append([_perf_counts(Path(tmp) / f"perf{k}.{r}.data") for r in range(ranks)])
             results.append(Result(**json.loads(out.read_text())))
-    full, base = samples
-    diff = {k: v - base.get(k, 0.0) for k, v in full.items()}
-    total = sum(v for v in diff.values() if v > 0)
+    diffs = [{key: v - base.get(key, 0.0) for key, v in full.items()}
+             for full, base in zip(runs[0], runs[1], strict=True)]
     per_it = 1.0 / (freq * iters)
-    lines = [f"perf breakdown: {setup}, N={results[0].npart}, 1 rank, {iters} iterations "
-             f"({results[0].cpu_per_iter:.4f} CPU s/it in this run; samples of the {iters}-iteration"
-             f" run minus a 0-iteration run, {1000.0 / freq:.1f} ms each)",
-             "By phase:", f"{'share':>7} {'CPU s/it':>9}  phase"]
-    phases: dict[str, float] = {}
-    for (dso, sym), v in diff.items():
-        ph = _phase(dso, sym)
-        phases[ph] = phases.get(ph, 0.0) + v
-    for ph, v in sorted(phases.items(), key=lambda kv: -kv[1]):
-        if v > 0:
-            lines.append(f"{100 * v / total:6.1f}% {v * per_it:9.4f}  {ph}")
-    lines += ["Top routines:", f"{'share':>7} {'CPU s/it':>9}  routine [library]"]
-    for (dso, sym), v in sorted(diff.items(), key=lambda kv: -kv[1])[:top]:
+    res = results[0]
+    lines = [f"perf breakdown: {setup}, N={res.npart}, {ranks} rank(s), {iters} iterations "
+             f"({res.cpu_per_iter:.4f} CPU s/it of the busiest rank, {res.wall_per_iter:.4f} wall "
+             f"s/it in this run;", f"  samples of the {iters}-iteration run minus a 0-iteration "
+             f"run, {1000.0 / freq:.1f} ms each; CPU s/it per rank)"]
+    phases: list[dict[str, float]] = []
+    for diff in diffs:
+        ph: dict[str, float] = {}
+        for (dso, sym), v in diff.items():
+            name = _phase(dso, sym)
+            ph[name] = ph.get(name, 0.0) + v
+        phases.append(ph)
+    total = [sum(v for v in ph.values() if v > 0) for ph in phases]
+    allph = sorted({k for ph in phases for k in ph},
+                   key=lambda k: -sum(ph.get(k, 0.0) for ph in phases))
+    cols = " ".join(f"{'rank ' + str(r):>9} {'share':>6}" for r in range(ranks))
+    lines += ["By phase:", f"{cols}  phase"]
+    for name in allph:
+        vals = [ph.get(name, 0.0) for ph in phases]
+        if max(vals) * per_it < 5e-4:
+            continue
+        cells = " ".join(f"{v * per_it:9.4f} {100 * v / t:5.1f}%"
+                         for v, t in zip(vals, total, strict=True))
+        lines.append(f"{cells}  {name}")
+    lines.append(" ".join(f"{t * per_it:9.4f} {100.0:5.1f}%" for t in total) + "  total sampled")
+    summed: dict[tuple[str, str], float] = {}
+    for diff in diffs:
+        for key, v in diff.items():
+            summed[key] = summed.get(key, 0.0) + v
+    grand = sum(v for v in summed.values() if v > 0)
+    lines += ["Top routines (all ranks together):",
+              f"{'share':>6} {'CPU s/it':>9}  routine [library]"]
+    for (dso, sym), v in sorted(summed.items(), key=lambda kv: -kv[1])[:top]:
         if v <= 0:
             break
         lib = dso.split(".cpython")[0].split(".so")[0]
-        lines.append(f"{100 * v / total:6.1f}% {v * per_it:9.4f}  {_demangle(sym)} [{lib}]")
+        lines.append(f"{100 * v / grand:5.1f}% {v * per_it:9.4f}  {_demangle(sym)} [{lib}]")
     return "\n".join(lines)
 
 
@@ -466,6 +653,22 @@ def _demangle(name: str) -> str:
         mod, _, sub = name[2:].partition("_MOD_")
         return f"{mod}::{sub}"
     return name
+
+
+COLUMNS = """Columns:
+  set-up s   wall s of sc_start (setup, first NENE) plus the untimed first iteration
+  CPU s/it   CPU seconds per iteration of the busiest rank (time.process_time)
+  wall s/it  wall seconds per iteration
+  us/upd     CPU microseconds per particle update, all ranks together
+  upd/CPU-s  particle updates per CPU second, all ranks together (Phantom's unit, issue 8)
+  HWM, RSS   peak resident set (VmHWM = ru_maxrss) and resident set after the timed loop of the
+             largest rank, MB; both include ~{base:.0f} MB of Python, numpy and MPI
+  orig CPU   StarCrash 1.0 at this N (1es, 1 rank); speedup = orig CPU / CPU s/it
+  orig CPU and speedup of 1em rows compare with the original's 1es at the same N
+  2r/1r      CPU s/it on 1 rank / wall s/it on 2 ranks (on one rank CPU = wall when the machine is
+             quiet, and CPU time is not inflated by other work)
+  c/w        CPU s/it / wall s/it: well below 1 means other work took the cores during the run
+  busy       CPUs busy with other work just before the run started (0% = a quiet machine)"""
 
 
 # ---------------------------------------------------------------------------
@@ -478,13 +681,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n", type=int, default=16000, help=argparse.SUPPRESS)
     p.add_argument("--ngr", type=int, default=1, help=argparse.SUPPRESS)
     p.add_argument("--out", type=Path, help=argparse.SUPPRESS)
+    p.add_argument("--order", default="", choices=["", "none", "morton", "random"],
+                   help=argparse.SUPPRESS)
     p.add_argument("--iters", type=int, default=20, help="timed iterations per configuration (20)")
     p.add_argument("--setups", default="1es,1em", help="comma-separated setups (1es,1em)")
     p.add_argument("--ranks", default="1,2", help="comma-separated rank counts (1,2)")
     p.add_argument("--repeat", type=int, default=1,
                    help="run each configuration this many times, keep the fastest (1)")
+    p.add_argument("--idle-wait", type=float, default=0.0, metavar="S",
+                   help="before each run wait up to S seconds for idle CPUs (0: do not wait)")
+    p.add_argument("--nnmax", type=int, default=0,
+                   help="NNMAX of every run (default: the reference value, 200)")
     p.add_argument("--quick", action="store_true", help="the two small sizes, 5 iterations")
-    p.add_argument("--profile", action="store_true", help="perf breakdown at ~100k, 1 rank, per setup")
+    p.add_argument("--no-ceiling", action="store_true",
+                   help="skip the two-independent-processes check of what 2 cores can give")
+    p.add_argument("--no-order", action="store_true",
+                   help="skip the particle-order check (as built / Morton / random, 1 rank)")
+    p.add_argument("--profile", action="store_true",
+                   help="perf breakdown at ~100k per setup and rank count")
     p.add_argument("--profile-only", action="store_true", help="only the perf breakdown")
     p.add_argument("--profile-iters", type=int, default=10,
                    help="iterations of the profiled run (10)")
@@ -492,48 +706,90 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
 
     if a.worker:
-        worker(a.setup, a.n, a.iters, a.ngr, a.out)
+        worker(a.setup, a.n, a.iters, a.ngr, a.out, a.order)
         return 0
 
+    if a.nnmax > 0:
+        os.environ["STARCRASH_BENCH_NNMAX"] = str(a.nnmax)  # inherited by the workers
     iters = 5 if a.quick and a.iters == 20 else a.iters
     sizes = QUICK_SIZES if a.quick else SIZES
     setups = [s.strip() for s in a.setups.split(",") if s.strip()]
+    for setup in setups:
+        if setup not in SIZES:
+            p.error(f"--setups: unknown setup '{setup}' (known: {', '.join(SIZES)})")
     ranks = [int(r) for r in a.ranks.split(",")]
     results: list[Result] = []
+    failures: list[str] = []
     grid: dict[int, tuple[Result, Result]] = {}
     t0 = time.perf_counter()
     if not a.profile_only:
         print(f"starcrash core benchmark: {iters} timed iterations per line, NGRAV=64, NNOPT=48, "
-              f"NGR=1 (box +-1.5), NRELAX=1; {os.cpu_count()} CPUs; load average before: "
-              f"{_loadavg()}", flush=True)
+              f"NGR=1 (box +-1.5), NRELAX=1, NNMAX={core_arguments(1, 1)['nnmax']}; "
+              f"{os.cpu_count()} CPUs; load average before: "
+              f"{_loadavg()}\n  core: {_core_identity()}", flush=True)
         for setup in setups:
             for n in sizes[setup]:
                 for r in ranks:
-                    res = run_one(setup, n, r, iters, repeat=a.repeat)
+                    try:
+                        res = run_one(setup, n, r, iters, repeat=a.repeat, idle_wait=a.idle_wait)
+                    except WorkerError as exc:
+                        failures.append(f"{setup} N={n} (requested) ranks={r}: {exc.message}")
+                        print(f"  {failures[-1]}", flush=True)
+                        continue
                     results.append(res)
                     print(f"  {setup} N={res.npart} ranks={r}: {res.cpu_per_iter:.4f} CPU s/it, "
-                          f"{res.wall_per_iter:.4f} wall s/it, {_mb(res.vmhwm_kb):.0f} MB", flush=True)
-        # Gravity grid: same small run with and without the grid.
+                          f"{res.wall_per_iter:.4f} wall s/it, {_mb(res.vmhwm_kb):.0f} MB "
+                          f"(CPUs {100 * res.busy_before:.0f}% busy before)", flush=True)
+        # Gravity grid: the same small run with and without the grid.
         for r in ranks:
             grid[r] = (run_one("1es", 10000, r, 2, ngr=1), run_one("1es", 10000, r, 2, ngr=0))
+        pair_check = None
+        if not a.no_ceiling and not a.quick and 2 in ranks:
+            setup = setups[0]
+            pair_check = ceiling(setup, sizes[setup][-1], iters, a.idle_wait)
+        orders: list[Result] = []
+        if not a.no_order and not a.quick:
+            for setup in setups:
+                for order in ("none", "morton", "random"):
+                    try:
+                        orders.append(run_one(setup, sizes[setup][-1], 1, iters, repeat=a.repeat,
+                                              idle_wait=a.idle_wait, order=order))
+                    except WorkerError as exc:
+                        failures.append(f"{setup} N={sizes[setup][-1]} (requested) order={order}: "
+                                        f"{exc.message}")
         print(f"load average after: {_loadavg()} (other work on the machine inflates wall times)")
         print()
         print(format_table(results))
+        for f in failures:
+            print(f"FAILED {f}")
         print()
         print(summary(results, grid))
+        if pair_check is not None:
+            solo, pair = pair_check
+            slow = max(r.wall_per_iter for r in pair) / solo.wall_per_iter
+            cslow = max(r.cpu_per_iter for r in pair) / solo.cpu_per_iter
+            print(f"Two cores at once ({solo.setup}, N={solo.npart}): two independent 1-rank runs "
+                  f"together each take {cslow:.2f}x the CPU time\n  of one alone ({slow:.2f}x the "
+                  f"wall time; more than the CPU ratio means other work shared the cores):\n"
+                  f"  shared caches and memory bandwidth let 2 ranks be at most {2.0 / cslow:.2f}x "
+                  f"faster than 1 here.")
+        if orders:
+            print("Particle order (memory locality), 1 rank: the set-up's particles reloaded "
+                  "(INAME 'arr') in another order:")
+            for r in orders:
+                print(f"  {r.setup} N={r.npart} {r.order:7s} {r.cpu_per_iter:.4f} CPU s/it  "
+                      f"{r.wall_per_iter:.4f} wall s/it")
         print()
-        print("Columns: CPU s/it = largest CPU time of a rank per iteration; wall s/it = wall time per"
-              " iteration;\n  us/part-step = CPU us per particle-update summed over ranks; upd/CPU-s ="
-              " particle updates per CPU second (all ranks);\n  RSS/HWM = peak ru_maxrss / VmHWM of the"
-              " largest rank (includes ~"
-              f"{_mb(max(r.base_rss_kb for r in results)):.0f} MB of Python, numpy, MPI before the core"
-              " starts);\n  orig CPU = StarCrash 1.0 at that N (1es, 1 rank); speedup = orig CPU / CPU s/it;"
-              " 2r/1r = wall(1 rank)/wall(2 ranks).")
+        base = _mb(max(r.base_rss_kb for r in results))
+        print(COLUMNS.format(base=base))
     if a.profile or a.profile_only:
         print()
         for setup in (s for s in ("1es", "1em") if s in setups):
-            print(profile(setup, SIZES[setup][-1], a.profile_iters, 15), flush=True)
-            print()
+            for r in ranks:
+                if a.idle_wait > 0:
+                    wait_idle(a.idle_wait)
+                print(profile(setup, SIZES[setup][-1], a.profile_iters, 15, ranks=r), flush=True)
+                print()
     print(f"\n(total benchmark time {time.perf_counter() - t0:.0f} s)")
     if a.json:
         a.json.write_text(json.dumps([asdict(r) for r in results], indent=1))

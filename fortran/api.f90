@@ -263,3 +263,12 @@ subroutine sc_adots(n, da)
   call adots()
   da = adot(1:n)
 end subroutine sc_adots
+
+!> Particles off the gravity grid at the last QGRAV (NPOUT, spec §6.6), for progress lines.
+subroutine sc_npout(npout)
+  use forces, only: npout_grav
+  implicit none
+  integer, intent(out) :: npout
+  !f2py intent(out) npout
+  npout = npout_grav
+end subroutine sc_npout

@@ -3,27 +3,51 @@
 !> nothing here initialises or finalises MPI.
 !>
 !>   driver_start  - INIT: a new run by INAME, or a restart from a dump
-!>   driver_step   - one MAINIT (TSTEP, ADVANCE, ADJUST, NIT+1, CHECKPT, OUTPUT),
-!>                   then the relaxation-off switch and the end test of MAIN
+!>   driver_step   - one MAINIT (TSTEP, ADVANCE, ADJUST, NIT+1, OUTPUT), then the
+!>                   relaxation-off switch, CHECKPT and the end test of MAIN
+!>   driver_checkpoint - write restart.sph now (starcrash.x on SIGTERM/SIGINT)
 !>   driver_finish - close the history files and free the core
 !> Files are read and written in the current working directory (the run folder).
+!>
+!> Reliability (README, "Differences from StarCrash 1.0"):
+!> * restart.sph is written at the very end of an iteration (the original wrote it
+!>   before OUTPUT), every NITCH iterations and, with CHECKMIN > 0, also when CHECKMIN
+!>   minutes of wall-clock time have passed since the last one (MPI_Wtime on rank 0,
+!>   the decision broadcast so that every rank agrees). It then holds exactly the
+!>   state the next iteration starts from: with DUMPBYTES = 8 and NAV = 0 a restart
+!>   reproduces the uninterrupted run bit for bit (with NAV > 0 the AV signal speeds
+!>   of the first TSTEP are not in the dump, §9.13).
+!> * a restart continues the history files (history_open with the restart time).
+!> * a restart from a dump written with NRELAX = 0 at T >= TRELOFF keeps relaxation
+!>   off whatever NRELAX sph.input gives (sane §11 B22: the original ran one more
+!>   relaxation step and reset the velocities to rigid rotation at every such restart).
+!> * after ADVANCE the positions, velocities, h, density and entropy are checked for
+!>   NaN/Inf; the first bad particle stops the run (exit code 3) after the state is
+!>   written to crash_NNNNNN.sph (NNNNNN = NIT; 8-byte reals), a name no restart or
+!>   outNNN.sph can be confused with.
 module driver
+  use, intrinsic :: ieee_arithmetic, only: ieee_is_finite, ieee_is_nan
+  use mpi, only: MPI_Wtime, MPI_Bcast, MPI_LOGICAL
   use kinds, only: dp
   use params, only: tf, dtout, gam, nnopt, nav, alpha, beta, eta2, ngr, xgrmin, xgrmax, ygrmin, &
        ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, nrelax, trelax, sep0, &
-       ngravrad, sol, ngrav, treloff, quiet
-  use state, only: npart, t, nit, nout, omega2, initgr, x, y, vx, vy, vz
-  use parallel, only: parallel_init, gravquant, is_root
+       ngravrad, sol, ngrav, treloff, quiet, checkmin, nitch
+  use state, only: npart, t, nit, nout, omega2, initgr, x, y, z, vx, vy, vz, hp, rho, a
+  use parallel, only: parallel_init, gravquant, is_root, comm, nprocs, n_lower, n_upper, &
+       max_reduce_int, stop_run
   use kernel, only: tabulinit
-  use neighbours, only: nene, adjust
+  use neighbours, only: nene, adjust, reset_neighbour_warning
   use integrator, only: tstep, advance
   use gravity_fft, only: qgrav_setup, qgrav_release
   use setups, only: run_setup
-  use dump_io, only: read_restart, checkpt
+  use dump_io, only: read_restart, checkpt, dump, dump_hdr_i
   use history_io, only: history_open, history_close, output
   implicit none
   private
-  public :: driver_start, driver_step, driver_finish
+  public :: driver_start, driver_step, driver_finish, driver_checkpoint
+
+  !> MPI_Wtime (rank 0) of the last restart.sph, for CHECKMIN.
+  real(dp) :: last_checkpoint_wtime = 0
 
 contains
 
@@ -37,16 +61,29 @@ contains
     character(len=*), intent(out) :: errmsg
     logical, intent(in), optional :: open_history
 
+    logical :: restart
+
     call parallel_init(fcomm)
+    call reset_neighbour_warning()
     initgr = 0
     omega2 = 0
     call tabulinit()
     if (ngr > 0) call qgrav_setup(fcomm, ngrav)
-    if (len_trim(restart_file) > 0) then
+    restart = len_trim(restart_file) > 0
+    if (restart) then
       call read_restart(trim(restart_file), ierr, errmsg)
       if (ierr /= 0) return
       omega2 = 0
       call gravquant(npart)
+      ! Sane B22: the dump was written in the dynamical phase (its NRELAX is 0 and it
+      ! is past TRELOFF), so the relaxation-off switch has already happened.
+      if (nrelax >= 1 .and. t >= treloff .and. dump_hdr_i(8) == 0) then
+        if (is_root() .and. .not. quiet) write(*, '(a,i0,a)') ' INIT: the dump is past TRELOFF '// &
+             'and was written with NRELAX=0: relaxation stays off (sph.input NRELAX=', nrelax, &
+             ' not used)'
+        nrelax = 0
+        trelax = 0
+      end if
     else
       call run_setup(code(1:3), ierr, errmsg)
       if (ierr /= 0) return
@@ -54,21 +91,28 @@ contains
     call nene(.not. quiet)
     if (is_root() .and. .not. quiet) call print_parameters()
     ierr = 0
+    if (is_root()) last_checkpoint_wtime = MPI_Wtime()
     if (present(open_history)) then
       if (.not. open_history) return
     end if
-    call history_open()
+    if (restart) then
+      call history_open(restart_time=t)
+    else
+      call history_open()
+    end if
   end subroutine driver_start
 
   !> One iteration (MAINIT, spec §8.6) and the checks that follow it in MAIN (§8.7).
+  !> Collective: every rank calls it.
   subroutine driver_step(done)
     logical, intent(out) :: done
     real(dp) :: omega
+    logical :: timed
     call tstep()
     call advance()
+    call check_finite()
     call adjust()
     nit = nit + 1
-    call checkpt()
     call output()
     if (t >= treloff .and. nrelax >= 1) then
       if (is_root() .and. .not. quiet) write(*, '(a)') ' MAIN: relaxation off'
@@ -81,9 +125,96 @@ contains
       trelax = 0
       omega2 = 0
     end if
+    ! CHECKPT last, so that restart.sph is the state the next iteration starts from
+    timed = .false.
+    if (checkmin > 0) then
+      if (is_root()) timed = (MPI_Wtime() - last_checkpoint_wtime >= 60.0_dp * checkmin)
+      call share_logical(timed)
+    end if
+    if (timed .and. .not. (nitch > 0 .and. mod(nit, nitch) == 0)) then
+      call driver_checkpoint('CHECKMIN')
+    else if (nitch > 0 .and. mod(nit, nitch) == 0) then
+      call checkpt()
+      if (is_root()) last_checkpoint_wtime = MPI_Wtime()
+    end if
     done = (t >= tf)
     if (done .and. is_root() .and. .not. quiet) write(*, '(a,es16.8)') ' MAIN: end of integration, t=', t
   end subroutine driver_step
+
+  !> Write restart.sph now (collective); `reason` goes into the CHECKPT message.
+  subroutine driver_checkpoint(reason)
+    character(len=*), intent(in) :: reason
+    call checkpt(force=.true., reason=reason)
+    if (is_root()) last_checkpoint_wtime = MPI_Wtime()
+  end subroutine driver_checkpoint
+
+  !> Rank 0's value of `flag` on every rank.
+  subroutine share_logical(flag)
+    logical, intent(inout) :: flag
+    integer :: mpierr
+    if (nprocs > 1) call MPI_Bcast(flag, 1, MPI_LOGICAL, 0, comm, mpierr)
+  end subroutine share_logical
+
+  !> NaN/Inf check after ADVANCE (README, "Differences"): over this rank's owners,
+  !> the lowest bad particle index (and quantity) agreed by a max-reduce of
+  !> (N+1-i)*nq + (nq-q); on a bad value the state goes to crash_NNNNNN.sph (8-byte
+  !> reals, NNNNNN = the iteration) and every rank stops with one line.
+  subroutine check_finite()
+    integer, parameter :: nq = 9
+    character(len=*), parameter :: qname(nq) = [character(len=22) :: 'X (position)', &
+         'Y (position)', 'Z (position)', 'VX (velocity)', 'VY (velocity)', 'VZ (velocity)', &
+         'HP (smoothing length)', 'RHO (density)', 'A (entropy)']
+    integer :: i, q, key(1), ibad, qbad, ios
+    real(dp) :: v(nq)
+    character(len=32) :: fname
+    character(len=512) :: msg, dmsg
+    character(len=8) :: what
+
+    key = 0
+    do i = n_lower, n_upper
+      v = [x(i), y(i), z(i), vx(i), vy(i), vz(i), hp(i), rho(i), a(i)]
+      if (all(ieee_is_finite(v))) cycle
+      do q = 1, nq
+        if (.not. ieee_is_finite(v(q))) exit
+      end do
+      key(1) = (npart + 1 - i) * nq + (nq - q)
+      exit
+    end do
+    call max_reduce_int(key)
+    if (key(1) == 0) return
+
+    ibad = npart + 1 - key(1) / nq
+    qbad = nq - mod(key(1), nq)
+    v = [x(ibad), y(ibad), z(ibad), vx(ibad), vy(ibad), vz(ibad), hp(ibad), rho(ibad), a(ibad)]
+    if (ieee_is_nan(v(qbad))) then
+      what = 'NaN'
+    else
+      what = 'Inf'
+    end if
+    nit = nit + 1
+    write(fname, '(a,i6.6,a)') 'crash_', nit, '.sph'
+    call dump(trim(fname), 8, ios, dmsg)
+    if (nprocs > 1) call share_int(ios)
+    if (ios == 0) then
+      write(msg, '(a,a,a,a,i0,a,i0,a,es15.8,a,a)') trim(what), ' in ', trim(qname(qbad)), &
+           ' of particle ', ibad, ' at NIT=', nit, ', T=', t, '; the state is in ', trim(fname)
+    else
+      write(msg, '(a,a,a,a,i0,a,i0,a,es15.8,a,a)') trim(what), ' in ', trim(qname(qbad)), &
+           ' of particle ', ibad, ' at NIT=', nit, ', T=', t, '; writing the crash dump failed: ', &
+           trim(dmsg)
+    end if
+    call stop_run(msg, 3)
+
+  contains
+
+    subroutine share_int(val)
+      use mpi, only: MPI_INTEGER
+      integer, intent(inout) :: val
+      integer :: mpierr
+      call MPI_Bcast(val, 1, MPI_INTEGER, 0, comm, mpierr)
+    end subroutine share_int
+
+  end subroutine check_finite
 
   subroutine driver_finish()
     call history_close()

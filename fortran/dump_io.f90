@@ -14,14 +14,20 @@
 !> We write with access='stream' and explicit markers, so the bytes do not depend
 !> on compiler flags; the writer uses native byte order, the reader accepts both.
 !>
-!> Writes are atomic: the file is written to '.<name>.tmp.<pid>' in the same
-!> folder and renamed over the target (rename(2)), so a crash or a full disk
-!> never leaves a half-written restart.sph. No fsync is done (the rename
-!> protects against a killed process, not against a power cut).
+!> Writes are atomic and durable: the file is written to '.<name>.tmp' in the same
+!> folder, flushed, closed, fsync'ed (so its blocks are on disk before its name
+!> is), renamed over the target (rename(2) is atomic within a folder) and the
+!> folder is fsync'ed (so the new name survives a power cut). A run killed at any
+!> moment therefore leaves either the old or the new file, never a half-written
+!> one; a write error (disk full, quota, I/O error) gives a one-line message and
+!> leaves the old file untouched. The temporary name is fixed (no PID), so a
+!> temporary left by a killed run is simply replaced by the next write.
 !>
-!> MPI: dump/checkpt/duout write from rank 0 only and use no communication, so
-!> they may be called by every rank or by rank 0 alone. read_restart is
-!> collective over `comm` (rank 0 reads and broadcasts) when nprocs > 1.
+!> MPI: dump writes from rank 0 only and uses no communication, so it may be called
+!> by every rank or by rank 0 alone. checkpt and duout are collective (every rank
+!> calls them, as the driver does): rank 0 writes and shares the outcome, and a
+!> failed write stops every rank cleanly with one line (parallel.stop_run, exit
+!> code 3). read_restart is collective over `comm` (rank 0 reads and broadcasts).
 !>
 !> Run-time parameters: DUMPBYTES (params; the REALSIZE of CHECKPT/DUOUT), NITCH.
 module dump_io
@@ -31,11 +37,12 @@ module dump_io
   use kinds, only: dp, sp, i4
   use params, only: tf, dtout, gam, nnopt, nav, alpha, beta, eta2, ngr, &
        xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, &
-       hmin, hmax, nrelax, trelax, sep0, ngravrad, sol, nitch, dumpbytes
+       hmin, hmax, nrelax, trelax, sep0, ngravrad, sol, nitch, dumpbytes, ngrav
   use state, only: npart, nleft, nit, nout, initgr, t, dt, omega2, q2, q3, allocate_state, &
        x, y, z, am, hp, rho, vx, vy, vz, vxdot, vydot, vzdot, a, adot, gx, gy, gz, grpot, &
        ux, uy, uz
-  use parallel, only: comm, nprocs, is_root, abort_run
+  use parallel, only: comm, nprocs, is_root, abort_run, stop_run, mem_available_bytes, &
+       run_memory_bytes, format_gbytes
   implicit none
   private
 
@@ -66,10 +73,24 @@ module dump_io
       character(kind=c_char), intent(in) :: oldpath(*), newpath(*)
       integer(c_int) :: r
     end function c_rename
-    function c_getpid() bind(c, name='getpid') result(r)
+    ! open(2) is variadic; the mode argument is read only with O_CREAT, which is
+    ! never passed here, so the two-argument interface is safe.
+    function c_open(path, flags) bind(c, name='open') result(fd)
+      import :: c_int, c_char
+      character(kind=c_char), intent(in) :: path(*)
+      integer(c_int), value :: flags
+      integer(c_int) :: fd
+    end function c_open
+    function c_fsync(fd) bind(c, name='fsync') result(r)
       import :: c_int
+      integer(c_int), value :: fd
       integer(c_int) :: r
-    end function c_getpid
+    end function c_fsync
+    function c_close(fd) bind(c, name='close') result(r)
+      import :: c_int
+      integer(c_int), value :: fd
+      integer(c_int) :: r
+    end function c_close
   end interface
 
 contains
@@ -107,19 +128,51 @@ contains
     end if
   end subroutine dump
 
-  !> CHECKPT (§10.5): every NITCH iterations, overwrite restart.sph (DUMPBYTES reals).
-  !> It runs before OUTPUT, so it stores the NOUT of before that iteration's dump.
-  subroutine checkpt()
-    if (nitch <= 0) return
-    if (mod(nit, nitch) /= 0) return
+  !> CHECKPT (§10.5): every NITCH iterations, overwrite restart.sph (DUMPBYTES reals);
+  !> with `force` regardless of NITCH (the CHECKMIN timer, a signal), `reason` is then
+  !> added to the message. Collective. The driver calls it at the very end of an
+  !> iteration (after OUTPUT and the relaxation-off switch, unlike the original, which
+  !> ran it before OUTPUT), so restart.sph holds exactly the state and the NOUT the next
+  !> iteration starts from and a restart reproduces the outNNN.sph files (§11 B23).
+  subroutine checkpt(force, reason)
+    logical, intent(in), optional :: force
+    character(len=*), intent(in), optional :: reason
+    logical :: now
+    now = .false.
+    if (present(force)) now = force
+    if (.not. now) then
+      if (nitch <= 0) return
+      if (mod(nit, nitch) /= 0) return
+    end if
     if (is_root()) then
-      write(output_unit, *) 'CHECKPT: writing local checkpt file at NIT=', nit
+      if (present(reason)) then
+        write(output_unit, *) 'CHECKPT: writing local checkpt file at NIT=', nit, ' (', &
+             reason, ')'
+      else
+        write(output_unit, *) 'CHECKPT: writing local checkpt file at NIT=', nit
+      end if
       flush(output_unit)
     end if
-    call dump('restart.sph', dumpbytes)
+    call collective_dump('restart.sph', dumpbytes)
   end subroutine checkpt
 
+  !> dump() from every rank: rank 0 writes, every rank learns the outcome, and a
+  !> failure stops the run (exit code 3) with one line naming the file.
+  subroutine collective_dump(filename, realsize)
+    character(len=*), intent(in) :: filename
+    integer, intent(in) :: realsize
+    integer :: ios, mpierr
+    character(len=512) :: msg
+    call dump(filename, realsize, ios, msg)
+    if (nprocs > 1) then
+      call MPI_Bcast(ios, 1, MPI_INTEGER, 0, comm, mpierr)
+      call MPI_Bcast(msg, len(msg), MPI_CHARACTER, 0, comm, mpierr)
+    end if
+    if (ios /= 0) call stop_run('DUMP: '//trim(msg), 3)
+  end subroutine collective_dump
+
   !> DUOUT (§10.6): write outNNN.sph for the current NOUT (the caller increments NOUT).
+  !> Collective (see the module header).
   !> Deviation from StarCrash 1.0: for NOUT > 999 the number is written with as many
   !> digits as it needs (out1000.sph) instead of the original's asterisks (out***.sph).
   subroutine duout()
@@ -134,10 +187,26 @@ contains
       write(output_unit, *) 'DUOUT: writing file ', fname, ' at t=', real(t, sp)
       flush(output_unit)
     end if
-    call dump(trim(fname), dumpbytes)
+    call collective_dump(trim(fname), dumpbytes)
   end subroutine duout
 
-  !> Write the file through a temporary and rename it over `filename` (realsize 4 or 8).
+  !> fsync(2) the file or folder `path` through a read-only descriptor (Linux and the
+  !> BSDs flush a file's data through any descriptor). ok = .false. when it cannot be
+  !> opened or the fsync fails.
+  logical function fsync_path(path) result(ok)
+    character(len=*), intent(in) :: path
+    integer(c_int), parameter :: o_rdonly = 0
+    integer(c_int) :: fd, r
+    fd = c_open(path//c_null_char, o_rdonly)
+    ok = (fd >= 0)
+    if (.not. ok) return
+    r = c_fsync(fd)
+    ok = (r == 0)
+    r = c_close(fd)
+  end function fsync_path
+
+  !> Write the file through a temporary, fsync it and rename it over `filename`
+  !> (realsize 4 or 8); then fsync the folder so the rename is durable.
   subroutine write_dump_file(filename, realsize, ios, msg)
     character(len=*), intent(in) :: filename
     integer, intent(in) :: realsize
@@ -147,7 +216,7 @@ contains
     integer(int8), allocatable :: hbuf(:), pbuf(:)
     integer :: unit, ios2, islash
     character(len=256) :: iom
-    character(len=16) :: pidstr
+    logical :: synced
 
     ios = 0
     msg = ''
@@ -160,10 +229,9 @@ contains
     call build_header(realsize, hbuf)
     call build_particles(realsize, pbuf)
 
-    ! Temporary name '.<name>.tmp.<pid>' in the target's folder, so rename(2) is atomic.
-    write(pidstr, '(i0)') c_getpid()
+    ! Temporary name '.<name>.tmp' in the target's folder, so rename(2) is atomic.
     islash = index(filename, '/', back=.true.)
-    tmpname = filename(1:islash)//'.'//filename(islash+1:)//'.tmp.'//trim(pidstr)
+    tmpname = filename(1:islash)//'.'//filename(islash+1:)//'.tmp'
 
     open(newunit=unit, file=tmpname, access='stream', form='unformatted', status='replace', &
          action='write', iostat=ios, iomsg=iom)
@@ -186,10 +254,27 @@ contains
       call delete_file(tmpname)
       return
     end if
+    ! The data must be on disk before the new name is, or a power cut could leave
+    ! a complete-looking name with missing blocks.
+    if (.not. fsync_path(tmpname)) then
+      ios = 2
+      msg = trim(filename)//': fsync of the temporary file '//tmpname// &
+           ' failed (target left unchanged)'
+      call delete_file(tmpname)
+      return
+    end if
     if (c_rename(tmpname//c_null_char, filename//c_null_char) /= 0) then
       ios = 2
       msg = trim(filename)//': cannot rename '//tmpname//' over it (target left unchanged)'
       call delete_file(tmpname)
+      return
+    end if
+    ! Make the rename durable; a folder that cannot be opened (no read permission)
+    ! does not make the dump fail, the file itself is complete.
+    if (islash > 0) then
+      synced = fsync_path(filename(1:islash))
+    else
+      synced = fsync_path('.')
     end if
   end subroutine write_dump_file
 
@@ -344,7 +429,7 @@ contains
     real(dp), allocatable, intent(out) :: pdata(:,:)
     integer, intent(out) :: ierr
     character(len=*), intent(out) :: msg
-    integer(int64) :: fsize, expected, o, body
+    integer(int64) :: fsize, expected, o, body, avail, need
     integer(int8), allocatable :: hbuf(:), buf(:)
     integer(int8) :: b4(4)
     integer :: unit, ios, m, plen, rlen, n, i, k, ki, kr, hoff
@@ -365,7 +450,8 @@ contains
     inquire(unit=unit, size=fsize)
 
     if (fsize < 4) then
-      call fail(2, trim(filename)//': not a StarCrash dump (file shorter than one record marker)')
+      write(iom, '(a,i0,a)') ': not a StarCrash dump (file has only ', fsize, ' bytes)'
+      call fail(2, trim(filename)//trim(iom))
       close(unit)
       return
     end if
@@ -388,7 +474,7 @@ contains
     else if (m == 256) then
       rs = 8
     else
-      write(iom, '(a,i0,a)') ': not a StarCrash dump (first record marker ', &
+      write(iom, '(a,i0,a)') ': not a StarCrash dump (first record length ', &
            transfer(b4, 0_i4), ', expected 148 or 256)'
       call fail(2, trim(filename)//trim(iom))
       close(unit)
@@ -410,7 +496,9 @@ contains
       return
     end if
     if (marker(hbuf(m+1:m+4), swap) /= m) then
-      call fail(5, trim(filename)//': bad record marker in record 1')
+      write(iom, '(a,i0,a,i0,a)') ': record 1: bad record marker (closing marker ', &
+           marker(hbuf(m+1:m+4), swap), ', expected ', m, ')'
+      call fail(5, trim(filename)//trim(iom))
       close(unit)
       return
     end if
@@ -437,7 +525,7 @@ contains
       return
     end if
     if (hi(4) < 1 .or. hi(4) > n) then
-      write(iom, '(a,i0,a,i0)') ': header NLEFT=', hi(4), ' outside 1..N, N=', n
+      write(iom, '(a,i0,a,i0)') ': header NLEFT=', hi(4), ' outside 1..N=', n
       call fail(6, trim(filename)//trim(iom))
       close(unit)
       return
@@ -451,10 +539,21 @@ contains
         write(iom, '(a,i0,a,i0,a,i0)') ': truncated: expected ', expected, ' bytes for N=', n, &
              ', found ', fsize
       else
-        write(iom, '(a,i0,a,i0,a,i0)') ': wrong size: expected ', expected, ' bytes for N=', n, &
+        write(iom, '(a,i0,a,i0,a,i0)') ': trailing data: expected ', expected, ' bytes for N=', n, &
              ', found ', fsize
       end if
       call fail(4, trim(filename)//trim(iom))
+      close(unit)
+      return
+    end if
+    ! Every rank will hold all N particles: refuse a dump that cannot fit (§1.5).
+    avail = mem_available_bytes()
+    need = run_memory_bytes(int(n, int64), nnopt, ngrav, ngr > 0)
+    if (avail > 0 .and. need > avail) then
+      write(iom, '(a,i0,a,a,a,a,a)') ': header N=', n, ' needs at least ', format_gbytes(need), &
+           ' of memory per MPI rank, only ', format_gbytes(avail), &
+           ' is available (MemAvailable)'
+      call fail(8, trim(filename)//trim(iom))
       close(unit)
       return
     end if
@@ -472,7 +571,7 @@ contains
       o = int(i - 1, int64) * rlen
       if (marker(buf(o+1:o+4), swap) /= plen .or. marker(buf(o+5+plen:o+8+plen), swap) /= plen) &
            then
-        write(iom, '(a,i0,a,i0,a)') ': bad record marker in record ', i + 1, ' (particle ', i, ')'
+        write(iom, '(a,i0,a,i0,a)') ': record ', i + 1, ': bad record marker (particle ', i, ')'
         call fail(5, trim(filename)//trim(iom))
         deallocate(pdata)
         return
@@ -490,7 +589,7 @@ contains
     end do
     o = int(n, int64) * rlen
     if (marker(buf(o+1:o+4), swap) /= 8 .or. marker(buf(o+13:o+16), swap) /= 8) then
-      write(iom, '(a,i0,a)') ': bad record marker in record ', n + 2, ' (trailer)'
+      write(iom, '(a,i0,a)') ': record ', n + 2, ': bad record marker (the (N, NLEFT) trailer)'
       call fail(5, trim(filename)//trim(iom))
       deallocate(pdata)
       return

@@ -15,7 +15,14 @@
 !>   NAV=3 Hernquist & Katz (1989): Pi = q_i/rho_i^2 + q_j/rho_j^2
 !> AV acts only in dynamical runs (NRELAX = 0), as in the original. After the
 !> hydrodynamic sums VDOTS adds self-gravity (QGRAV, NGR > 0) and, while relaxing,
-!> the drag of RELAX. UIJMAX_i = max_j |mu_ij| feeds TSTEP for NAV = 1, 2.
+!> the drag of RELAX. UIJMAX_i feeds the beta term of TSTEP as a speed (spec §11 B5):
+!> max_j |mu_ij| for NAV = 2 (Monaghan's mu is a speed), max_j (c_i+c_j)/2 |mu_ij| for
+!> NAV = 1 (Balsara's mu is dimensionless; Pi_ij ~ (c^2/rho)(-alpha mu + beta mu^2), so
+!> c mu is its signal speed). Only the pairs with w_ij < 0 of the VDOTS call count.
+!> DIVV and CURLV (CALCDIVV) are computed where a scheme needs them: NAV = 1 (Balsara
+!> switch) and NAV = 3 (q_i, and the TSTEP term, also while relaxing as NEWVDOTS does).
+!> Pairs of two particles without pressure (A = 0, c = 0) get no Balsara viscosity (the
+!> original's mu would be 0/0 there).
 !> Run-time parameters: NAV, ALPHA, BETA, ETA2, GAM, NGR, NRELAX, GRAVSELF.
 module forces
   use kinds, only: dp
@@ -56,8 +63,9 @@ contains
     logical :: with_av
     if (nav < 0 .or. nav > 3) call abort_run('VDOTS: ILLEGAL VALUE OF NAV', 2)
     with_av = (nav /= 0 .and. nrelax == 0)
-    ! NEWVDOTS computes div v even while relaxing (TSTEP uses it for NAV = 3)
-    if (with_av .or. nav == 3) call calcdivv()
+    ! Balsara needs div v and curl v; NEWVDOTS computes div v even while relaxing (TSTEP
+    ! uses it for NAV = 3); Monaghan needs neither
+    if ((with_av .and. nav == 1) .or. nav == 3) call calcdivv()
     call pair_sums(with_av, .true., .false.)
   end subroutine hydro_accelerations
 
@@ -69,7 +77,7 @@ contains
       adot(1:npart) = 0
       return
     end if
-    call calcdivv()
+    if (nav /= 2) call calcdivv()
     call pair_sums(.true., .false., .true.)
   end subroutine adots
 
@@ -114,9 +122,11 @@ contains
             hij = 0.5_dp * (hi + hp(j))
             select case (nav)
             case (1)
-              mu = hij * wij * (fac(i) + fac(j)) / ((cs(i) + cs(j)) * (r2 + eta2 * hij * hij))
-              pij = 0.5_dp * gam * (por2(i) + por2(j)) * (-alpha * mu + beta * mu * mu)
-              umax = max(umax, abs(mu))
+              if (cs(i) + cs(j) > 0) then
+                mu = hij * wij * (fac(i) + fac(j)) / ((cs(i) + cs(j)) * (r2 + eta2 * hij * hij))
+                pij = 0.5_dp * gam * (por2(i) + por2(j)) * (-alpha * mu + beta * mu * mu)
+                umax = max(umax, 0.5_dp * (cs(i) + cs(j)) * abs(mu))
+              end if
             case (2)
               mu = wij / (hij * (r2 / (hij * hij) + eta2))
               ci2 = 0.5_dp * (cs(i)**2 + cs(j)**2)

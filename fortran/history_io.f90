@@ -20,8 +20,9 @@
 !> is advanced on every rank that calls OUTPUT.
 !>
 !> The history files are written only while they are open (history_open on rank 0);
-!> each write is flushed, so nothing is lost on a crash. Like the original they are
-!> truncated at every launch (§8.7, B22).
+!> each write is flushed, so nothing is lost on a crash. A new run truncates them like
+!> the original (§8.7); a restart continues them (sane B22): the lines up to the
+!> restart time are kept, later ones (from iterations after the checkpoint) dropped.
 !>
 !> Run-time parameters used: GAM, NGR, NRELAX, DTOUT, TF (params).
 module history_io
@@ -32,6 +33,8 @@ module history_io
        vxdot, vydot, vzdot, am, hp, a, rho, grpot, nn, vxs, vys, vzs, xm2, ym2, zm2
   use parallel, only: is_root, abort_run
   use dump_io, only: duout
+  use binary_output, only: biout
+  use density_plot, only: densplot, densplot_due
   implicit none
   private
 
@@ -50,12 +53,18 @@ module history_io
 
 contains
 
-  !> Open energy.sph, com.sph, spin.sph, biout.sph and gwdata.sph on rank 0 (§8.7),
-  !> truncating earlier contents like the original. Without `ierr` an open failure
-  !> ends the run with a one-line message naming the file.
-  subroutine history_open(ierr, errmsg)
+  !> Open energy.sph, com.sph, spin.sph, biout.sph and gwdata.sph on rank 0 (§8.7).
+  !> A new run (no `restart_time`) truncates them like the original. A restart from a
+  !> dump at time `restart_time` continues them (sane §11 B22): every complete line
+  !> whose time (first column, compared at the precision it is written with) is <=
+  !> restart_time is kept, the rest dropped, and new lines are appended; the kept part
+  !> is rewritten through a temporary file and a rename, so a crash meanwhile leaves
+  !> the old file. Without `ierr` an open failure ends the run with a one-line
+  !> message naming the file.
+  subroutine history_open(ierr, errmsg, restart_time)
     integer, intent(out), optional :: ierr
     character(len=*), intent(out), optional :: errmsg
+    real(dp), intent(in), optional :: restart_time
     integer :: ios
     character(len=512) :: msg
 
@@ -63,11 +72,12 @@ contains
     msg = ''
     if (is_root()) then
       call history_close()
-      call open_one('energy.sph', u_energy, ios, msg)
-      if (ios == 0) call open_one('com.sph', u_com, ios, msg)
-      if (ios == 0) call open_one('spin.sph', u_spin, ios, msg)
-      if (ios == 0) call open_one('biout.sph', u_biout, ios, msg)
-      if (ios == 0) call open_one('gwdata.sph', u_gwdata, ios, msg)
+      ! columns and field width of each file (§10.2, §10.3, §10.7)
+      call open_one('energy.sph', 8, 15, u_energy, ios, msg, restart_time)
+      if (ios == 0) call open_one('com.sph', 13, 15, u_com, ios, msg, restart_time)
+      if (ios == 0) call open_one('spin.sph', 11, 15, u_spin, ios, msg, restart_time)
+      if (ios == 0) call open_one('biout.sph', 7, 14, u_biout, ios, msg, restart_time)
+      if (ios == 0) call open_one('gwdata.sph', 7, 15, u_gwdata, ios, msg, restart_time)
       if (ios /= 0) call history_close()
     end if
     if (present(ierr)) then
@@ -78,18 +88,116 @@ contains
     end if
   end subroutine history_open
 
-  subroutine open_one(name, unit, ios, msg)
+  !> Open one history file of `ncol` columns of Ew.d fields `width` wide (d = width-8):
+  !> truncated, or with `restart_time` continued (see history_open).
+  subroutine open_one(name, ncol, width, unit, ios, msg, restart_time)
     character(len=*), intent(in) :: name
+    integer, intent(in) :: ncol, width
     integer, intent(out) :: unit, ios
     character(len=*), intent(out) :: msg
+    real(dp), intent(in), optional :: restart_time
     character(len=256) :: iom
-    open(newunit=unit, file=name, status='replace', action='write', form='formatted', &
-         iostat=ios, iomsg=iom)
+    logical :: exists
+
+    exists = .false.
+    if (present(restart_time)) inquire(file=name, exist=exists)
+    if (exists) then
+      call keep_until(name, ncol, width, restart_time, ios, msg)
+      if (ios /= 0) then
+        unit = -1
+        return
+      end if
+      open(newunit=unit, file=name, status='old', position='append', action='write', &
+           form='formatted', iostat=ios, iomsg=iom)
+    else
+      open(newunit=unit, file=name, status='replace', action='write', form='formatted', &
+           iostat=ios, iomsg=iom)
+    end if
     if (ios /= 0) then
       unit = -1
       msg = name//': cannot open for writing: '//trim(iom)
     end if
   end subroutine open_one
+
+  !> Rewrite `name` keeping its complete lines (ncol fields of `width` characters)
+  !> whose first column is <= tcut, where tcut is `tres` as written with the file's
+  !> own Ew.d format and read back: a line written at the restart time itself is
+  !> kept even when the 7-digit rounding went up. Through '.<name>.tmp' + rename.
+  subroutine keep_until(name, ncol, width, tres, ios, msg)
+    character(len=*), intent(in) :: name
+    integer, intent(in) :: ncol, width
+    real(dp), intent(in) :: tres
+    integer, intent(out) :: ios
+    character(len=*), intent(out) :: msg
+    interface
+      function c_rename(oldpath, newpath) bind(c, name='rename') result(r)
+        use, intrinsic :: iso_c_binding, only: c_int, c_char
+        character(kind=c_char), intent(in) :: oldpath(*), newpath(*)
+        integer(c_int) :: r
+      end function c_rename
+    end interface
+    character(len=16) :: fmt
+    character(len=32) :: field
+    character(len=1024) :: line
+    character(len=256) :: iom
+    character(len=:), allocatable :: tmpname
+    real(dp) :: tcut, tline
+    integer :: uin, uout, ios2, nkept, ndropped
+
+    write(fmt, '(a,i0,a,i0,a)') '(e', width, '.', width - 8, ')'
+    write(field, fmt) tres
+    read(field, *) tcut
+    tmpname = '.'//name//'.tmp'
+    open(newunit=uin, file=name, status='old', action='read', form='formatted', &
+         iostat=ios, iomsg=iom)
+    if (ios /= 0) then
+      msg = name//': cannot read it to continue it after the restart: '//trim(iom)
+      return
+    end if
+    open(newunit=uout, file=tmpname, status='replace', action='write', form='formatted', &
+         iostat=ios, iomsg=iom)
+    if (ios /= 0) then
+      close(uin)
+      msg = name//': cannot create '//tmpname//': '//trim(iom)
+      return
+    end if
+    nkept = 0
+    ndropped = 0
+    do
+      read(uin, '(a)', iostat=ios2) line
+      if (ios2 /= 0) exit
+      tline = huge(1.0_dp)
+      if (len_trim(line) == ncol * width) then
+        read(line(1:width), *, iostat=ios2) tline
+        if (ios2 /= 0) tline = huge(1.0_dp)
+      end if
+      if (tline <= tcut) then
+        write(uout, '(a)', iostat=ios) trim(line)
+        if (ios /= 0) exit
+        nkept = nkept + 1
+      else
+        ndropped = ndropped + 1
+      end if
+    end do
+    close(uin)
+    if (ios == 0) then
+      flush(uout, iostat=ios, iomsg=iom)
+      close(uout, iostat=ios2)
+    else
+      close(uout, status='delete', iostat=ios2)
+    end if
+    if (ios /= 0) then
+      msg = name//': cannot write '//tmpname//' (file left unchanged)'
+      return
+    end if
+    if (c_rename(tmpname//char(0), name//char(0)) /= 0) then
+      ios = 2
+      msg = name//': cannot rename '//tmpname//' over it (file left unchanged)'
+      return
+    end if
+    if (ndropped > 0 .and. .not. quiet) write(output_unit, '(a,a,i0,a,i0,a)') ' RESTART: ', &
+         name//' continued: ', nkept, ' lines kept, ', ndropped, ' after the restart time dropped'
+  end subroutine keep_until
 
   !> Close the history files (no-op for those not open).
   subroutine history_close()
@@ -121,7 +229,9 @@ contains
 
     call enout()
     ! BIOUT and GWOUT: binaries/GW issues
+    if (nrelax == 0) call biout(u_biout)
 
+    if (densplot_due()) call densplot()   ! DENSPLOT (§10.8), every NDENSPLOT iterations
     due = .false.
     if (dtout > 0) then
       due = (t >= real(nout, dp) * dtout .or. t >= tf)

@@ -4,9 +4,12 @@
 !> ahead). ADVANCE drifts x by two half steps, rebuilds lists and densities at
 !> x^{n+1}, predicts v^{n+1} = v^{n+1/2} + dt/2 a^n for the velocity-dependent
 !> forces, computes a^{n+1} (VDOTS) and kicks v to v^{n+3/2}.
+!> With AV (NAV >= 1, NRELAX = 0) the entropy is advanced time-centred: A by dt/2
+!> with the old dA/dt, ADOTS at the half-step positions x^{n+1/2} with v^{n+1/2},
+!> then A^{n+1} = A^n + dt dA/dt^{n+1/2} (spec §8.2 steps 2 and 4).
 !> TSTEP: dt = CN min_i min(dt_vel, sqrt(h_i/|a_i|)) (spec §8.1, with the sane
-!> NAV wiring of §11 B5: NAV = 2 uses the Monaghan mu, NAV = 3 the -div v term),
-!> clipped so that T + DT does not pass TF.
+!> NAV wiring of §11 B5: NAV = 1 and 2 use UIJMAX, a speed for both (module forces),
+!> NAV = 3 the compression rate h max(0, -div v)), clipped so that T + DT does not pass TF.
 !> Run-time parameters: TF, NAV, NRELAX, CN = 0.6.
 module integrator
   use kinds, only: dp
@@ -38,12 +41,12 @@ contains
       select case (nav)
       case (0)
         dtvel = hp(i) / ci
-      case (2)
-        ! Monaghan: its mu has units of a speed (sane wiring, spec §11 B5)
-        dtvel = hp(i) / (ci * (1 + 1.2_dp * alpha) + 1.2_dp * beta * uijmax(i))
-      case (1)
+      case (1, 2)
+        ! sane wiring (spec §11 B5): UIJMAX is a speed for both, the Monaghan max |mu_ij|
+        ! and, for Balsara, max (c_i+c_j)/2 |mu_ij| (module forces)
         dtvel = hp(i) / (ci * (1 + 1.2_dp * alpha) + 1.2_dp * beta * uijmax(i))
       case (3)
+        ! Hernquist-Katz: the compression rate h |div v| (B5)
         dtvel = hp(i) / (ci * (1 + 1.2_dp * alpha) + 1.2_dp * beta * hp(i) * max(0.0_dp, -divv(i)))
       end select
       amag = sqrt(vxdot(i)**2 + vydot(i)**2 + vzdot(i)**2)

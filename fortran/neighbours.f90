@@ -3,10 +3,15 @@
 !>
 !> NENE: particles are binned into cubic cells of side HH = 1.3 <h> (spec §3.1)
 !> over the particle extent; each owner particle i of this rank gets the list of
-!> all j (i itself included) with |r_i - r_j|^2 < 4 h_i^2, capped at NNMAX
-!> entries as in the original. Lists hold indices only, in compressed rows
-!> (nbr_start/nbr_list), so memory is ~4 bytes per actual neighbour; the
-!> separations are recomputed by the pair loops (no stored XIJ/YIJ/ZIJ).
+!> all j (i itself included) with |r_i - r_j|^2 < 4 h_i^2. Lists hold indices
+!> only, in compressed rows (nbr_start/nbr_list), so memory is ~4 bytes per actual
+!> neighbour; the separations are recomputed by the pair loops (no stored XIJ/YIJ/ZIJ).
+!> NNMAX (spec §3.1 step 5): the original stopped a list at NNMAX entries and
+!> silently dropped the rest, which changes the physics (densities, forces, the
+!> momentum balance). Here a list is never cut: it grows as far as needed, a
+!> warning naming the number of particles above NNMAX and the largest list is
+!> printed once per run, and NNMAX becomes a memory guard only: a list longer than
+!> 10*NNMAX stops the run with a message giving the NNMAX that would allow it.
 !> The cell grid always covers every particle: where the extent would need more
 !> than max(8N, 4096) cells, HH is enlarged instead of dropping particles (the
 !> original capped it at 256^3 and took outliers out of the hydrodynamics).
@@ -19,28 +24,37 @@ module neighbours
   use kinds, only: dp, i8
   use params, only: nnopt, nnmax, hmin, hmax, quiet
   use state, only: npart, x, y, z, hp, nn
-  use parallel, only: n_lower, n_upper, sum_reduce_int, is_root
+  use parallel, only: n_lower, n_upper, sum_reduce_int, is_root, stop_run
   implicit none
   private
 
   integer, allocatable, public :: nbr_start(:)   !< row starts, owner slot ii = i - n_lower + 1
   integer, allocatable, public :: nbr_list(:)    !< neighbour indices (global)
-  integer, public :: nex = 0                     !< owners whose list hit NNMAX in the last NENE
+  integer, public :: nex = 0                     !< particles with more than NNMAX neighbours (last NENE)
+  integer, public :: nnbig = 0                   !< the longest list of the last NENE
+  !> a list longer than guard_factor*NNMAX stops the run (memory guard)
+  integer, parameter, public :: guard_factor = 10
+  logical :: warned = .false.                    !< the NNMAX warning was printed in this run
 
   integer, allocatable :: head(:), next(:)
 
-  public :: nene, adjust, neighbour_stats
+  public :: nene, adjust, neighbour_stats, reset_neighbour_warning
 
 contains
+
+  !> A new run: the NNMAX warning may be printed again (once).
+  subroutine reset_neighbour_warning()
+    warned = .false.
+  end subroutine reset_neighbour_warning
 
   !> NENE: build the neighbour lists of this rank's owner particles; NN on all ranks.
   subroutine nene(verbose)
     logical, intent(in), optional :: verbose
     real(dp) :: xmin, xmax, ymin, ymax, zmin, zmax, hh, hbar, r2, h2, xi, yi, zi, dx, dy, dz
     integer :: ncx, ncy, ncz, i, j, k, l, m, icell, ii, nlocal, cnt, pos
-    integer :: k1, k2, l1, l2, m1, m2, cap
+    integer :: k1, k2, l1, l2, m1, m2, cap, guard
     integer(i8) :: ncells
-    logical :: full
+    character(len=400) :: msg
 
     nlocal = max(0, n_upper - n_lower + 1)
     xmin = minval(x(1:npart)); xmax = maxval(x(1:npart))
@@ -85,6 +99,9 @@ contains
     nn(1:npart) = 0
     nex = 0
     pos = 0
+    ! past the guard a list is only counted, not stored, so memory stays bounded
+    ! and the message can give the exact count
+    guard = guard_factor * nnmax
     do i = n_lower, n_upper
       ii = i - n_lower + 1
       nbr_start(ii) = pos + 1
@@ -93,11 +110,8 @@ contains
       k1 = max(1, int((xi - 2*hp(i) - xmin) / hh) + 1); k2 = min(ncx, int((xi + 2*hp(i) - xmin) / hh) + 1)
       l1 = max(1, int((yi - 2*hp(i) - ymin) / hh) + 1); l2 = min(ncy, int((yi + 2*hp(i) - ymin) / hh) + 1)
       m1 = max(1, int((zi - 2*hp(i) - zmin) / hh) + 1); m2 = min(ncz, int((zi + 2*hp(i) - zmin) / hh) + 1)
-      ! make room for a full list before the search
-      if (pos + nnmax > size(nbr_list)) call grow(pos + nnmax)
       cnt = 0
-      full = .false.
-      search: do k = k1, k2
+      do k = k1, k2
         do l = l1, l2
           do m = m1, m2
             j = head(k + ncx * ((l - 1) + ncy * (m - 1)))
@@ -106,49 +120,59 @@ contains
               r2 = dx*dx + dy*dy + dz*dz
               if (r2 < h2) then
                 cnt = cnt + 1
-                nbr_list(pos + cnt) = j
-                if (cnt >= nnmax) then
-                  full = .true.
-                  exit search
+                if (cnt <= guard) then
+                  if (pos + cnt > size(nbr_list)) call grow(pos + cnt)
+                  nbr_list(pos + cnt) = j
                 end if
               end if
               j = next(j)
             end do
           end do
         end do
-      end do search
-      if (full) nex = nex + 1
-      pos = pos + cnt
+      end do
+      pos = pos + min(cnt, guard)
       nn(i) = cnt
     end do
     nbr_start(nlocal + 1) = pos + 1
     call sum_reduce_int(nn(1:npart))
-    call sum_reduce_int_scalar(nex)
+    ! NN is now the same on every rank, so every rank takes the same decisions
+    nex = count(nn(1:npart) > nnmax)
+    nnbig = maxval(nn(1:npart))
+    if (nnbig > guard) then
+      write(msg, '(a,i0,a,i0,a,i0,a,i0,a,i0,a,i0,a)') 'NENE: ', nex, &
+           ' particles have more than NNMAX=', nnmax, ' neighbours and the largest list (', &
+           nnbig, ') exceeds the memory guard ', guard_factor, '*NNMAX=', guard, &
+           '; set NNMAX >= ', (nnbig + guard_factor - 1) / guard_factor, &
+           ' to allow it (or check HMIN/HMAX and the smoothing lengths)'
+      call stop_run(msg, 3)
+    end if
+    if (nex > 0 .and. .not. warned) then
+      warned = .true.
+      if (is_root()) then
+        write(*, '(a,i0,a,i0,a,i0,a)') ' NENE: warning: ', nex, &
+             ' particles have more than NNMAX=', nnmax, ' neighbours (largest list ', nnbig, &
+             '); the lists grow, nothing is dropped (printed once per run)'
+        flush(6)
+      end if
+    end if
 
     if (present(verbose)) then
       if (verbose .and. .not. quiet .and. is_root()) then
-        if (nex /= 0) write(*, '(a,i10)') ' NELIST: WARNING !!! NEX=', nex
+        if (nex /= 0) write(*, '(a,i10)') ' NELIST: NEX (lists longer than NNMAX)=', nex
         call print_stats()
       end if
     end if
   contains
+    !> Enlarge nbr_list to hold at least `need` entries, keeping the first need-1.
     subroutine grow(need)
       integer, intent(in) :: need
       integer, allocatable :: tmp(:)
       cap = max(need, 2 * size(nbr_list))
       allocate(tmp(cap))
-      tmp(1:pos) = nbr_list(1:pos)
+      tmp(1:need-1) = nbr_list(1:need-1)
       call move_alloc(tmp, nbr_list)
     end subroutine grow
   end subroutine nene
-
-  subroutine sum_reduce_int_scalar(val)
-    integer, intent(inout) :: val
-    integer :: buf(1)
-    buf(1) = val
-    call sum_reduce_int(buf)
-    val = buf(1)
-  end subroutine sum_reduce_int_scalar
 
   !> NNMIN, NNMAX, AVG, SIG over particles with a list (spec §3.1 item 7; int64 sums, B21).
   subroutine neighbour_stats(nnmin, nnmx, avg, sig)

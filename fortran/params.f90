@@ -114,75 +114,195 @@ contains
   end subroutine read_init_namelist
 
   !> Check the &INPUT values before any work starts. `source` names the file in
-  !> the message; `need_polytrope` is true for a new run built from a polytrope.
+  !> the message; `need_polytrope` is true for a new run (N, AMNS, RNS are used and the
+  !> particle count must fit in memory). The rules, their order and the messages are
+  !> those of the Python package (starcrash.inputs.validate), so that starcrash.x and
+  !> `starcrash run` refuse the same files with the same line; with a non-blank INAME
+  !> (read from sph.init) the setup-specific rules are applied too.
   subroutine check_input(source, need_polytrope, ierr, errmsg)
+    use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
+    use, intrinsic :: iso_fortran_env, only: int64
+    use parallel, only: repr_real, mem_available_bytes, run_memory_bytes, format_gbytes
     character(len=*), intent(in)  :: source
     logical,          intent(in)  :: need_polytrope
     integer,          intent(out) :: ierr
     character(len=*), intent(out) :: errmsg
-    character(len=32) :: v1, v2
+    integer, parameter :: nreal = 27
+    character(len=8), parameter :: rname(nreal) = [character(len=8) :: 'TF', 'DTOUT', 'GAM', &
+         'ALPHA', 'BETA', 'ETA2', 'XGRMIN', 'XGRMAX', 'YGRMIN', 'YGRMAX', 'ZGRMIN', 'ZGRMAX', &
+         'XGRLIM', 'YGRLIM', 'ZGRLIM', 'HMIN', 'HMAX', 'TRELAX', 'SEP0', 'QDAR', 'AMNS', 'RNS', &
+         'RP', 'VPEAK', 'TRELOFF', 'SOL', 'CHECKMIN']
+    real(dp) :: rval(nreal), lo(3), hi(3), lim(3)
+    character(len=1), parameter :: ax(3) = ['X', 'Y', 'Z']
+    integer :: k
+    integer(int64) :: need, avail
+    character(len=3) :: code
+
     ierr = 2
-    if (tf <= 0) then
-      write(v1, '(g0)') tf
-      errmsg = trim(source)//': TF='//trim(v1)//' must be > 0'
+    errmsg = ''
+    rval = [tf, dtout, gam, alpha, beta, eta2, xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, &
+         xgrlim, ygrlim, zgrlim, hmin, hmax, trelax, sep0, qdar, amns, rns, rp, vpeak, treloff, &
+         sol, checkmin]
+    do k = 1, nreal
+      if (.not. ieee_is_finite(rval(k))) then
+        call bad(trim(rname(k))//'='//repr_real(rval(k))//' must be finite')
+        return
+      end if
+    end do
+    if (.not. tf > 0) then
+      call bad('TF='//repr_real(tf)//' must be > 0')
+    else if (.not. gam > 1) then
+      call bad('GAM='//repr_real(gam)//' must be > 1')
     else if (need_polytrope .and. n_input < 1) then
-      write(v1, '(i0)') n_input
-      errmsg = trim(source)//': N='//trim(v1)//' must be >= 1'
-    else if (nnopt < 1) then
-      write(v1, '(i0)') nnopt
-      errmsg = trim(source)//': NNOPT='//trim(v1)//' must be >= 1'
-    else if (nnmax < 2) then
-      write(v1, '(i0)') nnmax
-      errmsg = trim(source)//': NNMAX='//trim(v1)//' must be >= 2'
+      call bad('N='//istr(n_input)//' must be >= 1')
+    else if (nnmax < 3) then
+      call bad('NNMAX='//istr(nnmax)//' must be >= 3')
+    else if (nnopt < 2) then
+      call bad('NNOPT='//istr(nnopt)//' must be >= 2 (the particle itself is counted)')
     else if (nnopt >= nnmax) then
-      write(v1, '(i0)') nnopt; write(v2, '(i0)') nnmax
-      errmsg = trim(source)//': NNOPT='//trim(v1)//' must be < NNMAX='//trim(v2)
+      call bad('NNOPT='//istr(nnopt)//' must be < NNMAX='//istr(nnmax))
     else if (nav < 0 .or. nav > 3) then
-      write(v1, '(i0)') nav
-      errmsg = trim(source)//': NAV='//trim(v1)//' not one of 0, 1, 2, 3'
+      call bad('NAV='//istr(nav)//' not one of 0,1,2,3')
+    else if (alpha < 0) then
+      call bad('ALPHA='//repr_real(alpha)//' must be >= 0')
+    else if (beta < 0) then
+      call bad('BETA='//repr_real(beta)//' must be >= 0')
+    else if (eta2 < 0) then
+      call bad('ETA2='//repr_real(eta2)//' must be >= 0')
     else if (ngr < 0) then
-      write(v1, '(i0)') ngr
-      errmsg = trim(source)//': NGR='//trim(v1)//' must be >= 0'
-    else if (nrelax < 0 .or. nrelax > 2) then
-      write(v1, '(i0)') nrelax
-      errmsg = trim(source)//': NRELAX='//trim(v1)//' not one of 0, 1, 2'
-    else if (nrelax > 0 .and. trelax <= 0) then
-      write(v1, '(g0)') trelax
-      errmsg = trim(source)//': TRELAX='//trim(v1)//' must be > 0 when NRELAX > 0'
-    else if (gam <= 1 .and. need_polytrope) then
-      write(v1, '(g0)') gam
-      errmsg = trim(source)//': GAM='//trim(v1)//' must be > 1 for a polytrope'
-    else if (gam <= 1) then
-      write(v1, '(g0)') gam
-      errmsg = trim(source)//': GAM='//trim(v1)//' must be > 1'
-    else if (need_polytrope .and. (amns <= 0 .or. rns <= 0)) then
-      errmsg = trim(source)//': AMNS and RNS must be > 0'
-    else if (ngr == 1 .and. xgrmax <= xgrmin) then
-      errmsg = trim(source)//': XGRMAX must be > XGRMIN for NGR=1'
-    else if (ngr == 1 .and. ygrmax <= ygrmin) then
-      errmsg = trim(source)//': YGRMAX must be > YGRMIN for NGR=1'
-    else if (ngr == 1 .and. zgrmax <= zgrmin) then
-      errmsg = trim(source)//': ZGRMAX must be > ZGRMIN for NGR=1'
-    else if (ngr > 0 .and. (ngrav < 8 .or. mod(ngrav, 2) /= 0)) then
-      write(v1, '(i0)') ngrav
-      errmsg = trim(source)//': NGRAV='//trim(v1)//' must be even and >= 8'
-    else if (nitch < 1) then
-      write(v1, '(i0)') nitch
-      errmsg = trim(source)//': NITCH='//trim(v1)//' must be >= 1'
-    else if (dumpbytes /= 4 .and. dumpbytes /= 8) then
-      write(v1, '(i0)') dumpbytes
-      errmsg = trim(source)//': DUMPBYTES='//trim(v1)//' not one of 4, 8'
-    else if (checkmin < 0) then
-      errmsg = trim(source)//': CHECKMIN must be >= 0'
-    else if (ndensplot < 0) then
-      errmsg = trim(source)//': NDENSPLOT must be >= 0'
-    else if (gravself /= 0 .and. gravself /= 1) then
-      write(v1, '(i0)') gravself
-      errmsg = trim(source)//': GRAVSELF='//trim(v1)//' not one of 0, 1'
-    else
-      ierr = 0
-      errmsg = ''
+      call bad('NGR='//istr(ngr)//' must be >= 0 (0, 1, 2, 21, 90-99, 290-299, 398; other '// &
+           'values > 1 behave like 2)')
     end if
+    if (len_trim(errmsg) > 0) return
+    lo = [xgrmin, ygrmin, zgrmin]
+    hi = [xgrmax, ygrmax, zgrmax]
+    lim = [xgrlim, ygrlim, zgrlim]
+    do k = 1, 3
+      if (ngr == 1 .and. .not. hi(k) > lo(k)) then
+        call bad(ax(k)//'GRMAX='//repr_real(hi(k))//' must be > '//ax(k)//'GRMIN='// &
+             repr_real(lo(k))//' for NGR=1')
+        return
+      end if
+    end do
+    if (ngr == 21 .or. (ngr >= 90 .and. ngr <= 99) .or. (ngr >= 290 .and. ngr <= 299) .or. &
+         ngr == 398) then
+      do k = 1, 3
+        if (.not. lim(k) > 0) then
+          call bad(ax(k)//'GRLIM='//repr_real(lim(k))//' must be > 0 for NGR='//istr(ngr))
+          return
+        end if
+      end do
+    end if
+    if (hmin > 0 .and. hmax > 0 .and. hmax < hmin) then
+      call bad('HMAX='//repr_real(hmax)//' must be >= HMIN='//repr_real(hmin)// &
+           ' (or <= 0 to switch the clamp off)')
+    else if (nrelax < 0 .or. nrelax > 2) then
+      call bad('NRELAX='//istr(nrelax)//' not one of 0,1,2')
+    else if (nrelax >= 1 .and. .not. trelax > 0) then
+      call bad('TRELAX='//repr_real(trelax)//' must be > 0 when NRELAX='//istr(nrelax))
+    else if (sep0 < 0) then
+      call bad('SEP0='//repr_real(sep0)//' must be >= 0')
+    else if (rp < 0) then
+      call bad('RP='//repr_real(rp)//' must be >= 0')
+    else if (vpeak < 0) then
+      call bad('VPEAK='//repr_real(vpeak)//' must be >= 0')
+    else if (need_polytrope .and. .not. amns > 0) then
+      call bad('AMNS='//repr_real(amns)//' must be > 0')
+    else if (need_polytrope .and. .not. rns > 0) then
+      call bad('RNS='//repr_real(rns)//' must be > 0')
+    else if (ngravrad /= 0 .and. ngravrad /= 1) then
+      call bad('NGRAVRAD='//istr(ngravrad)//' not one of 0,1')
+    else if (.not. sol > 0) then
+      call bad('SOL='//repr_real(sol)//' must be > 0')
+    else if (ngrav < 8 .or. mod(ngrav, 2) /= 0) then
+      call bad('NGRAV='//istr(ngrav)//' must be even and >= 8')
+    else if (nitch < 1) then
+      call bad('NITCH='//istr(nitch)//' must be >= 1')
+    else if (dumpbytes /= 4 .and. dumpbytes /= 8) then
+      call bad('DUMPBYTES='//istr(dumpbytes)//' not one of 4,8')
+    else if (gravself /= 0 .and. gravself /= 1) then
+      call bad('GRAVSELF='//istr(gravself)//' not one of 0,1')
+    else if (checkmin < 0) then
+      call bad('CHECKMIN='//repr_real(checkmin)//' must be >= 0')
+    else if (ndensplot < 0) then
+      call bad('NDENSPLOT='//istr(ndensplot)//' must be >= 0')
+    end if
+    if (len_trim(errmsg) > 0) return
+
+    ! Memory (every rank holds all particles): a new run has at least N/4 of them.
+    avail = mem_available_bytes()
+    if (avail > 0) then
+      if (need_polytrope) then
+        need = run_memory_bytes(int(n_input / 4, int64), nnopt, ngrav, ngr > 0)
+        if (need > avail) then
+          call bad('N='//istr(n_input)//' needs at least '//format_gbytes(need)// &
+               ' of memory per MPI rank (with NNOPT='//istr(nnopt)//', NGRAV='//istr(ngrav)// &
+               '), only '//format_gbytes(avail)//' is available (MemAvailable)')
+          return
+        end if
+      else if (ngr > 0) then
+        need = run_memory_bytes(0_int64, nnopt, ngrav, .true.)
+        if (need > avail) then
+          call bad('NGRAV='//istr(ngrav)//' needs at least '//format_gbytes(need)// &
+               ' of memory per MPI rank for the gravity grid, only '//format_gbytes(avail)// &
+               ' is available (MemAvailable)')
+          return
+        end if
+      end if
+    end if
+
+    ! Setup-specific rules (INAME from sph.init; blank when the caller has none).
+    code = lower3(adjustl(iname))
+    select case (code)
+    case ('2cs', '2cm', '2cr', '2qs', '2qm', '2qr', '2i1', '2iq', 'hy1', 'hyq')
+      if (.not. sep0 > 0) then
+        call bad('SEP0='//repr_real(sep0)//" must be > 0 for INAME '"//code//"'")
+        return
+      end if
+    end select
+    select case (code)
+    case ('2qs', '2qm', '2qr')
+      if (.not. (qdar > 0 .and. qdar <= 1)) then
+        call bad('QDAR='//repr_real(qdar)//" must be in (0, 1] for INAME '"//code//"'")
+      else if (gam < 4.0_dp / 3.0_dp) then
+        call bad('GAM='//repr_real(gam)//" must be >= 4/3 for INAME '"//code//"'")
+      end if
+    case ('hy1', 'hyq')
+      if (.not. rp > 0) then
+        call bad('RP='//repr_real(rp)//" must be > 0 for INAME '"//code//"'")
+      else if (.not. vpeak > 0) then
+        call bad('VPEAK='//repr_real(vpeak)//" must be > 0 for INAME '"//code//"'")
+      end if
+    end select
+    if (len_trim(errmsg) > 0) return
+    ierr = 0
+
+  contains
+
+    subroutine bad(text)
+      character(len=*), intent(in) :: text
+      errmsg = trim(source)//': '//text
+    end subroutine bad
+
+    function istr(i) result(t)
+      integer, intent(in) :: i
+      character(len=:), allocatable :: t
+      character(len=16) :: buf
+      write(buf, '(i0)') i
+      t = trim(buf)
+    end function istr
+
+    pure function lower3(c) result(l)
+      character(len=*), intent(in) :: c
+      character(len=3) :: l
+      integer :: j, ic
+      l = c
+      do j = 1, 3
+        ic = iachar(l(j:j))
+        if (ic >= iachar('A') .and. ic <= iachar('Z')) l(j:j) = achar(ic + 32)
+      end do
+    end function lower3
+
   end subroutine check_input
 
 end module params

@@ -37,6 +37,8 @@ contains
       vydot(1:npart) = vydot(1:npart) - vy(1:npart) * tinv
       vzdot(1:npart) = vzdot(1:npart) - vz(1:npart) * tinv
     case (2)
+      if (nleft < 1 .or. nleft >= npart) call abort_run('RELAX: NRELAX=2 needs a binary ' &
+           //'(1 <= NLEFT < N); use NRELAX=1 for a single star', 2)
       n2 = nleft + 1
       m1 = sum(am(1:nleft)); m2 = sum(am(n2:npart))
       xcm1 = sum(am(1:nleft) * x(1:nleft)) / m1
@@ -68,6 +70,8 @@ contains
       z(1:nleft) = z(1:nleft) - c1z
       if (is_root() .and. .not. quiet) write(*, '(a,3es17.8)') ' CMADJ: Star 1:', -c1x, -c1y, -c1z
     else if (nrelax == 2) then
+      if (nleft < 1 .or. nleft >= npart) call abort_run('CMADJ: NRELAX=2 needs a binary ' &
+           //'(1 <= NLEFT < N); use NRELAX=1 for a single star', 2)
       call star_com(nleft + 1, npart, m2, c2x, c2y, c2z)
       s1x = -c1x - m2 * sep0 / (m1 + m2)
       s2x = -c2x + m1 * sep0 / (m1 + m2)

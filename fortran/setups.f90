@@ -2,6 +2,8 @@
 !> single stars, SETUP1ES and SETUP1EM, with OPTHP2's smoothing-length passes
 !> (spec §9.3, §9.5, §9.6). Particle placement lives in setups_single; this
 !> module puts the particles into the state and starts the leapfrog (LFSTART).
+!> The ten binary and collision setups (2cs 2cm 2cr 2qs 2qm 2qr 2i1 2iq hy1 hyq,
+!> spec §9.7-§9.10) live in setups_binary.
 !> INAME 'arr' (not a legacy code) starts from particles the caller loaded into
 !> the state (Python-built initial conditions): only LFSTART runs.
 !> Run-time parameters: N, NNOPT, GAM, AMNS, RNS (module params).
@@ -13,10 +15,13 @@ module setups
   use neighbours, only: nene, adjust
   use integrator, only: lfstart
   use setups_single, only: setup1es_particles, setup1em_particles, opthp2_guess
+  use setups_binary, only: setup2cs, setup2cm, setup2cr, setup2qs, setup2qm, setup2qr, &
+       setup2i1, setup2iq, setuphyp1, setuphypq
   implicit none
   private
 
-  character(len=3), parameter, public :: built_inames(2) = ['1es', '1em']
+  character(len=3), parameter, public :: built_inames(12) = ['1es', '1em', '2cs', '2cm', &
+       '2cr', '2qs', '2qm', '2qr', '2i1', '2iq', 'hy1', 'hyq']
   character(len=3), parameter, public :: known_inames(12) = &
        ['1em', '1es', '2cs', '2cm', '2cr', '2qs', '2qm', '2qr', '2i1', '2iq', 'hy1', 'hyq']
 
@@ -35,6 +40,26 @@ contains
       call setup1es(ierr, errmsg)
     case ('1em')
       call setup1em(ierr, errmsg)
+    case ('2cs')
+      call setup2cs(ierr, errmsg)
+    case ('2cm')
+      call setup2cm(ierr, errmsg)
+    case ('2cr')
+      call setup2cr(ierr, errmsg)
+    case ('2qs')
+      call setup2qs(ierr, errmsg)
+    case ('2qm')
+      call setup2qm(ierr, errmsg)
+    case ('2qr')
+      call setup2qr(ierr, errmsg)
+    case ('2i1')
+      call setup2i1(ierr, errmsg)
+    case ('2iq')
+      call setup2iq(ierr, errmsg)
+    case ('hy1')
+      call setuphyp1(ierr, errmsg)
+    case ('hyq')
+      call setuphypq(ierr, errmsg)
     case ('arr')
       ! particles given by the caller (api sc_load_particles: Python-built initial conditions)
       if (npart < 1) then
@@ -46,11 +71,7 @@ contains
       call lfstart()
     case default
       ierr = 2
-      if (any(known_inames == code)) then
-        errmsg = "sph.init: INAME='"//code//"' is a StarCrash setup not yet available in this build (available: 1es, 1em)"
-      else
-        errmsg = "sph.init: unknown INAME='"//code//"' (known: 1em 1es 2cs 2cm 2cr 2qs 2qm 2qr 2i1 2iq hy1 hyq)"
-      end if
+      errmsg = "sph.init: unknown INAME='"//code//"' (known: 1em 1es 2cs 2cm 2cr 2qs 2qm 2qr 2i1 2iq hy1 hyq)"
       return
     end select
     if (ierr /= 0) return

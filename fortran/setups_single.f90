@@ -22,9 +22,10 @@
 !> float32 rounding; only a point within ~1e-7 relative of an acceptance or table
 !> boundary could be decided differently.
 !>
-!> The lattice (lattice_place) and the Monte Carlo (mc_place) are separate so the
-!> binary setups can reuse them: a lattice of another radius with the same spacing
-!> and Monte Carlo of another radius, both continuing the caller's ran1 sequence.
+!> The lattice (lattice_place, lattice_masses, lattice_h) and the Monte Carlo
+!> (mc_place) are separate so the binary setups (setups_binary) can reuse them: a
+!> lattice of another radius with the same spacing and Monte Carlo of another radius,
+!> both continuing the caller's ran1 sequence.
 !>
 !> Run-time parameters (arguments, from &INPUT): N (requested count), NNOPT, GAM,
 !> AMNS, RNS. Fixed constants (spec Appendix A): seed -2391, NRGRID = 10000,
@@ -39,7 +40,7 @@ module setups_single
 
   public :: setup1es_particles, setup1em_particles, opthp2_guess
   public :: polytrope_table, lattice_spacing, lattice_place, lattice_masses
-  public :: lattice_count_1es, mc_try, mc_place, table_index, subtract_com
+  public :: lattice_count_1es, mc_try, mc_place, table_index, subtract_com, lattice_h
 
   integer,  parameter, public :: seed_setup = -2391       !< IDUM of every setup (§9.2)
   integer,  parameter, public :: maxtry = 10000000        !< Monte Carlo try limit (§9.5)
@@ -103,6 +104,14 @@ contains
     real(dp), intent(in) :: radius
     s = radius / (real(nreq, dp) / 12.0_dp)**spacing_exp
   end function lattice_spacing
+
+  !> The common smoothing length h = R (NNOPT/(4 np))**0.3333 of the lattice setups
+  !> (§9.6; 2cs, 2qs use it with the star-1 count, B16).
+  pure real(dp) function lattice_h(nnopt, np, radius) result(h)
+    integer,  intent(in) :: nnopt, np
+    real(dp), intent(in) :: radius
+    h = radius * (real(nnopt, dp) / (4.0_dp * real(np, dp)))**h_exp
+  end function lattice_h
 
   !> Jittered FCC lattice of spacing s, cut at |p| < radius (§9.6).
   !>
@@ -384,7 +393,7 @@ contains
     end if
     a = kpoly
     call subtract_com(x, y, z, am)
-    h = rns * (real(nnopt, dp) / (4.0_dp * real(np, dp)))**h_exp
+    h = lattice_h(nnopt, np, rns)
     hp = h
     if (talk) write(*, *) '1es: H=', real(h, sp)
   end subroutine setup1es_particles

@@ -69,10 +69,17 @@ contains
     sound_speed = sqrt(gam * ai * rhoi**(gam - 1.0_dp))
   end function sound_speed
 
-  !> Balsara's switch f_i (spec §5.3).
+  !> Balsara's switch f_i (spec §5.3); 0 where the velocity field is locally uniform and
+  !> the gas has no pressure (the formula would give 0/0).
   elemental real(dp) function balsara_factor(dv, cv, ci, hi)
     real(dp), intent(in) :: dv, cv, ci, hi
-    balsara_factor = abs(dv) / (abs(dv) + abs(cv) + 1.0e-5_dp * ci / hi)
+    real(dp) :: den
+    den = abs(dv) + abs(cv) + 1.0e-5_dp * ci / hi
+    if (den > 0) then
+      balsara_factor = abs(dv) / den
+    else
+      balsara_factor = 0
+    end if
   end function balsara_factor
 
   !> Hernquist-Katz q_i (spec §5.5): zero for an expanding particle.

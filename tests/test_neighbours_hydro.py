@@ -30,11 +30,19 @@ def test_neighbour_lists_equal_brute_force():
 
 
 def test_neighbour_cap_nnmax():
+    """NNMAX never drops neighbours: longer lists grow (NNMAX is only a memory guard, 10*NNMAX)."""
     set_input(nnopt=10, nnmax=20)
     x, y, z, m, h, a = _cloud(n=500)
-    load_particles(x, y, z, m, 3 * h, a)
-    nn, _ = core().sc_nene(len(x), 20)
-    assert nn.max() == 20
+    h = 1.5 * h
+    load_particles(x, y, z, m, h, a)
+    nn, lists = core().sc_nene(len(x), 200)
+    pos = np.stack([x, y, z], axis=1)
+    r2 = np.sum((pos[:, None, :] - pos[None, :, :]) ** 2, axis=2)
+    expect = np.sum(r2 < 4 * h[:, None] ** 2, axis=1)
+    assert 20 < nn.max() <= 200  # the cap is exceeded, the guard is not
+    np.testing.assert_array_equal(nn, expect)
+    for i in np.nonzero(nn > 20)[0][:50]:
+        assert set(lists[: nn[i], i].tolist()) == set(np.nonzero(r2[i] < 4 * h[i] ** 2)[0] + 1)
 
 
 def test_adjust_moves_towards_nnopt():

@@ -7,16 +7,20 @@ The legacy files look like ::
      ...
      &END
 
-gfortran reads them unchanged; here they are parsed with f90nml after turning the legacy ``&END``
-(or ``$END``) terminator into ``/``. Variable names are case-insensitive and reported in upper case
-in error messages. Besides the 32 variables of the original, &INPUT accepts five optional run-time
+gfortran reads them unchanged. Here they are parsed by a small reader of the flat namelists
+StarCrash uses (:func:`read_namelist_file`), with exactly the rules that ``starcrash.x`` applies
+before its own namelist read, so that both entry points refuse the same files with the same
+one-line messages. Variable names are case-insensitive and reported in upper case in error
+messages. Besides the 32 variables of the original, &INPUT accepts five optional run-time
 settings that StarCrash 1.0 fixed at compile time (spec §1.5): NGRAV (gravity grid, default 64),
 NNMAX (neighbour-list cap, 200), NITCH (checkpoint interval in iterations, 25), DUMPBYTES (REAL
 size of dumps, 4 or 8; default 4) and GRAVSELF (1: remove each particle's interaction with its own
 mesh cloud; default 1).
 
 Every problem raises :class:`InputError` (a ``ValueError``) with one line naming the file, the
-variable and the allowed values, e.g. ``sph.input: NNOPT=300 must be < NNMAX=200``.
+variable and the allowed values, e.g. ``sph.input: NNOPT=300 must be < NNMAX=200``. A new run
+is also refused when its particle count cannot fit in memory, and :func:`read_init` checks that
+the files a setup reads (pos.sph, pos2.sph, axes1.sph, axes2.sph) exist and are well formed.
 """
 
 from __future__ import annotations
@@ -28,9 +32,7 @@ import re
 from dataclasses import dataclass, fields
 from typing import Any, Union
 
-import f90nml
-
-from .io import atomic_write_bytes
+from .io import PosError, atomic_write_bytes, read_pos
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -40,11 +42,16 @@ __all__ = [
     "INPUT_VARIABLES",
     "KNOWN_INAMES",
     "REQUIRED_VARIABLES",
+    "SETUP_FILES",
     "InputError",
     "RunInput",
+    "check_setup_files",
+    "format_gbytes",
+    "mem_available_bytes",
     "read_init",
     "read_input",
     "read_namelist_file",
+    "run_memory_bytes",
     "validate",
     "validate_iname",
     "write_init",
@@ -60,7 +67,7 @@ class InputError(ValueError):
 KNOWN_INAMES: tuple[str, ...] = ("1em", "1es", "2cs", "2cm", "2cr", "2qs", "2qm", "2qr",
                                  "2i1", "2iq", "hy1", "hyq")
 #: Setups this version of starcrash can build.
-BUILT_INAMES: tuple[str, ...] = ("1es", "1em")
+BUILT_INAMES: tuple[str, ...] = KNOWN_INAMES
 
 #: The 32 variables of the original &INPUT, in the original order (spec §1.3).
 INPUT_VARIABLES: tuple[str, ...] = (
@@ -81,6 +88,49 @@ _INT_VARIABLES = frozenset({"n", "nnopt", "nav", "ngr", "nrelax", "ngravrad",
 
 _BINARY_INAMES = frozenset({"2cs", "2cm", "2cr", "2qs", "2qm", "2qr", "2i1", "2iq",
                             "hy1", "hyq"})
+
+#: Files each setup reads from the run folder (spec §9.7-9.10), checked by :func:`read_init`.
+SETUP_FILES: dict[str, tuple[str, ...]] = {
+    "2cr": ("pos.sph",),
+    "2qr": ("pos.sph", "pos2.sph"),
+    "2i1": ("pos.sph", "axes1.sph"),
+    "2iq": ("pos.sph", "pos2.sph", "axes1.sph", "axes2.sph"),
+    "hy1": ("pos.sph",),
+    "hyq": ("pos.sph", "pos2.sph"),
+}
+
+# Memory guard (the same numbers as fortran/parallel.f90): every MPI rank holds all particles,
+# and needs at least this much (lower bounds measured with gfortran 12, so that only a run
+# that surely cannot fit is refused). A new run has at least N/4 particles (the lattice
+# setups keep about N/2).
+_BYTES_PER_PARTICLE = 300
+_BYTES_PER_NEIGHBOUR = 4
+_BYTES_PER_FFT_CELL = 8
+
+
+def mem_available_bytes() -> int:
+    """MemAvailable of /proc/meminfo in bytes, or -1 where it cannot be read."""
+    try:
+        with open("/proc/meminfo", encoding="ascii", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return -1
+
+
+def run_memory_bytes(npart: int, nnopt: int, ngrav: int, with_gravity: bool) -> int:
+    """Lower bound of the bytes one MPI rank needs for ``npart`` particles (and the FFT grid)."""
+    need = npart * (_BYTES_PER_PARTICLE + _BYTES_PER_NEIGHBOUR * max(nnopt, 0))
+    if with_gravity:
+        need += _BYTES_PER_FFT_CELL * (2 * max(ngrav, 0)) ** 3
+    return need
+
+
+def format_gbytes(nbytes: int) -> str:
+    """Bytes as '12.3 GB' (decimal units), as starcrash.x prints them."""
+    return f"{nbytes / 1e9:.1f} GB"
 
 
 @dataclass(kw_only=True)
@@ -143,22 +193,105 @@ _DEFAULTS: dict[str, Any] = {
     f.name: f.default for f in fields(RunInput) if f.name not in REQUIRED_VARIABLES
 }
 
-_END_RE = re.compile(r"^(\s*)[&$]end\s*$", re.IGNORECASE | re.MULTILINE)
-_GROUP_RE = re.compile(r"^(\s*)\$(\w)", re.MULTILINE)
+#: Message for a group without its terminator (the wording of gfortran and f90nml).
+_EOF_MSG = "malformed namelist file: End-of-file reached before end of namelist."
+_NAME_RE = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
+_INT_RE = re.compile(r"[+-]?[0-9]+\Z")
+_REAL_RE = re.compile(r"[+-]?([0-9]+\.[0-9]*|\.[0-9]+|[0-9]+)([eEdD][+-]?[0-9]+)?\Z")
+_NONFINITE_RE = re.compile(r"[+-]?(nan|inf|infinity)\Z", re.IGNORECASE)
+_LOGICAL_RE = re.compile(r"(\.?[tf]\.?|\.(true|false)\.|true|false)\Z", re.IGNORECASE)
+_REPEAT_RE = re.compile(r"([0-9]+)\*(.*)\Z", re.DOTALL)
+#: Characters that end an unquoted word of a namelist value.
+_WORD_END = frozenset(" \t\r\n\f\v,=/!'\"")
 
 
-def _one_line(text: str) -> str:
-    return " ".join(str(text).split())
+class _Null:
+    """A null namelist value (``X= ,``); shown as None, like f90nml did."""
+
+
+_NULL = _Null()
+
+
+def _word_value(word: str) -> Any:
+    """An unquoted namelist value: int, float, bool, or else the word itself as a string.
+
+    The rules (shared with starcrash.x, fortran/starcrash_main.f90): an optional sign and
+    digits is an integer; digits with a '.' and/or an E or D exponent is a real (Fortran's D
+    exponent allowed, an overflow is inf); NaN, Inf and Infinity are reals; T, F, .T., .F.,
+    .TRUE., .FALSE., TRUE and FALSE are logicals; anything else is a character string.
+    """
+    if _INT_RE.match(word):
+        return int(word)
+    if _REAL_RE.match(word) or _NONFINITE_RE.match(word):
+        return float(word.replace("d", "e").replace("D", "e"))
+    if _LOGICAL_RE.match(word):
+        return word.lstrip(".")[:1].lower() == "t"
+    return word
+
+
+def _lex_group(text: str, pos: int, source: str) -> list[tuple[str, str]]:
+    """Tokens of a namelist group body from ``pos`` to its terminator (``/``, ``&END``).
+
+    Token kinds: 'word', 'str' (quoted, quotes removed, doubled quotes undone), 'eq', 'comma'.
+    Comments run from '!' to the end of the line.
+    """
+    toks: list[tuple[str, str]] = []
+    n = len(text)
+    i = pos
+    while i < n:
+        c = text[i]
+        if c in " \t\r\n\f\v":
+            i += 1
+        elif c == "!":
+            j = text.find("\n", i)
+            i = n if j < 0 else j + 1
+        elif c in "'\"":
+            out = []
+            j = i + 1
+            while True:
+                if j >= n:
+                    raise InputError(f"{source}: {_EOF_MSG}")
+                if text[j] == c:
+                    if j + 1 < n and text[j + 1] == c:
+                        out.append(c)
+                        j += 2
+                        continue
+                    break
+                out.append(text[j])
+                j += 1
+            toks.append(("str", "".join(out)))
+            i = j + 1
+        elif c == ",":
+            toks.append(("comma", ","))
+            i += 1
+        elif c == "=":
+            toks.append(("eq", "="))
+            i += 1
+        elif c == "/":
+            return toks
+        else:
+            j = i + 1
+            while j < n and text[j] not in _WORD_END:
+                j += 1
+            word = text[i:j]
+            if word.lower() in ("&end", "$end"):
+                return toks
+            toks.append(("word", word))
+            i = j
+    raise InputError(f"{source}: {_EOF_MSG}")
 
 
 def read_namelist_file(path: PathLike, group: str) -> dict[str, Any]:
     """Read namelist group ``group`` from ``path`` and return {lower-case name: value}.
 
-    Accepts the legacy ``&NAME ... &END`` (and ``$NAME ... $END``) forms as well as the standard
-    ``/`` terminator. Values are as f90nml gives them: int, float, str, bool, a list for several
-    values, or None for a null value. If the group occurs several times the first one is used,
-    as Fortran does. Raises :class:`InputError` if the file cannot be read or parsed or has no
-    such group.
+    The flat namelists of StarCrash: ``&NAME`` (or ``$NAME``), then ``VAR= value`` items
+    separated by commas or blanks, then ``/``, ``&END`` or ``$END``; '!' starts a comment; text
+    before the group (other groups) is skipped. A value is an int, float, bool or str (see
+    ``_word_value``; quoted text is a str), a list when several values are given (``r*c``
+    repeats c r times), or None for a null value (``X= ,``). A variable given twice keeps the
+    last value, as Fortran does. Raises :class:`InputError` if the file cannot be read, has no
+    such group, ends before the terminator, or is not of this form (an '=' without a variable
+    name, a value before the first name, a name that is not an identifier).
     """
     p = os.fspath(path)
     try:
@@ -166,25 +299,54 @@ def read_namelist_file(path: PathLike, group: str) -> dict[str, Any]:
             text = fh.read()
     except OSError as exc:
         raise InputError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    text = _END_RE.sub(r"\1/", text)
-    text = _GROUP_RE.sub(r"\1&\2", text)
-    try:
-        nml = f90nml.Parser().reads(text)
-    except (ValueError, TypeError, IndexError, KeyError, AttributeError,
-            StopIteration) as exc:  # what f90nml raises on bad syntax
-        raise InputError(f"{p}: malformed namelist file: {_one_line(exc)}") from None
-    key = group.lower()
-    if key not in nml:
+    m = re.search(rf"[&$]{re.escape(group)}(?![A-Za-z0-9_])", text, re.IGNORECASE)
+    if m is None:
         raise InputError(f"{p}: no &{group.upper()} namelist group found")
-    grp = nml[key]
-    if isinstance(grp, list):
-        grp = grp[0]
+    toks = _lex_group(text, m.end(), p)
     out: dict[str, Any] = {}
-    for name, value in grp.items():
-        lname = str(name).lower()
-        if lname.startswith("_"):
-            continue  # f90nml bookkeeping such as _start_index
-        out[lname] = value
+    name: str | None = None
+    items: list[Any] = []
+
+    def finish() -> None:
+        if name is None:
+            return
+        if not items:
+            out[name] = None
+        elif len(items) == 1:
+            out[name] = None if items[0] is _NULL else items[0]
+        else:
+            out[name] = [None if v is _NULL else v for v in items]
+
+    prev = "eq"
+    for k, (kind, val) in enumerate(toks):
+        nxt = toks[k + 1][0] if k + 1 < len(toks) else ""
+        if kind == "word" and nxt == "eq":
+            if not _NAME_RE.match(val):
+                raise InputError(f"{p}: malformed namelist file: {val!r} is not a variable name")
+            finish()
+            name, items = val.lower(), []
+            out.pop(name, None)  # a repeated variable: the last one wins (and its position)
+        elif kind == "eq":
+            if prev != "word":
+                where = f"in the value of {name.upper()}" if name else "before the first variable"
+                raise InputError(f"{p}: malformed namelist file: misplaced '=' {where}")
+        elif name is None:
+            raise InputError(f"{p}: malformed namelist file: {val!r} before the first variable "
+                             f"name")
+        elif kind == "comma":
+            if prev in ("comma", "eq"):
+                items.append(_NULL)
+        elif kind == "str":
+            items.append(val)
+        else:
+            rm = _REPEAT_RE.match(val)
+            if rm:
+                count, rest = int(rm.group(1)), rm.group(2)
+                items.extend([_word_value(rest) if rest else _NULL] * count)
+            else:
+                items.append(_word_value(val))
+        prev = "word" if (kind == "word" and nxt == "eq") else kind
+    finish()
     return out
 
 
@@ -194,6 +356,8 @@ def _show(value: Any) -> str:
         return repr(value)
     if isinstance(value, bool):
         return ".TRUE." if value else ".FALSE."
+    if value is None:
+        return "None"
     if isinstance(value, numbers.Integral):
         return str(int(value))
     if isinstance(value, numbers.Real):
@@ -210,6 +374,9 @@ def _convert(name: str, value: Any, source: str) -> int | float:
     if name in _INT_VARIABLES:
         if isinstance(value, bool) or not isinstance(value, numbers.Integral):
             raise InputError(f"{source}: {label}={_show(value)} must be an integer")
+        if not -2**31 <= int(value) < 2**31:
+            raise InputError(f"{source}: {label}={int(value)} does not fit a 32-bit integer "
+                             f"(-2147483648..2147483647)")
         return int(value)
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise InputError(f"{source}: {label}={_show(value)} must be a real number")
@@ -290,11 +457,14 @@ def validate_iname(iname: str, source: str, require_built: bool = False) -> str:
     return code
 
 
-def read_init(path: PathLike) -> str:
+def read_init(path: PathLike, check_files: bool = True) -> str:
     """Read INAME from the &INITT group of ``path`` (normally ``sph.init``), lower-cased.
 
     Raises :class:`InputError` for a missing INAME, another variable in the group, a value that
-    is not a string, or a code not in :data:`KNOWN_INAMES`.
+    is not a string, or a code not in :data:`KNOWN_INAMES`. With ``check_files`` (the default)
+    the files the setup reads (:data:`SETUP_FILES`, in the folder of ``path``) must exist: a
+    pos.sph / pos2.sph must be readable with a particle count that matches its lines, an
+    axes1.sph / axes2.sph must start with three positive axis ratios.
     """
     p = os.fspath(path)
     raw = read_namelist_file(p, "initt")
@@ -307,7 +477,50 @@ def read_init(path: PathLike) -> str:
     if isinstance(value, list):
         raise InputError(f"{p}: INAME={', '.join(_show(v) for v in value)} must be a single "
                          f"value")
-    return validate_iname(value, p)
+    code = validate_iname(value, p)
+    if check_files:
+        check_setup_files(os.path.dirname(p), code, os.path.basename(p))
+    return code
+
+
+def check_setup_files(folder: PathLike, iname: str, init_name: str = "sph.init") -> None:
+    """Check the files setup ``iname`` reads from ``folder`` (:data:`SETUP_FILES`).
+
+    Raises :class:`InputError` naming the file when one is missing, when a pos.sph / pos2.sph
+    is malformed (e.g. its header N differs from the number of particle lines, spec §9.11) or
+    when an axes file does not start with three positive numbers (format 3E15.7).
+    """
+    for name in SETUP_FILES.get(iname, ()):
+        fpath = os.path.join(os.fspath(folder), name) if os.fspath(folder) else name
+        if not os.path.isfile(fpath):
+            raise InputError(f"{fpath}: not found (needed by INAME '{iname}' in {init_name})")
+        if name.startswith("pos"):
+            try:
+                read_pos(fpath)
+            except PosError as exc:
+                raise InputError(str(exc)) from None
+        else:
+            _check_axes(fpath)
+
+
+def _check_axes(path: str) -> None:
+    """axes1.sph / axes2.sph: the first line holds three axis ratios > 0 (spec §9.9)."""
+    try:
+        with open(path, encoding="ascii", errors="replace") as fh:
+            first = fh.readline()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    toks = first.split()
+    vals: list[float] = []
+    for tok in toks:
+        try:
+            vals.append(float(tok.replace("d", "e").replace("D", "e")))
+        except ValueError:
+            break
+    if len(toks) != 3 or len(vals) != 3:
+        raise InputError(f"{path}: line 1 must hold three axis ratios a1 a2 a3")
+    if not all(math.isfinite(v) and v > 0 for v in vals):
+        raise InputError(f"{path}: the axis ratios must be finite and > 0")
 
 
 def write_init(path: PathLike, iname: str) -> None:
@@ -353,7 +566,11 @@ def validate(run: RunInput, source: str, iname: str | None = None,
     * SEP0, RP, VPEAK >= 0; SOL > 0; NGRAVRAD in {0, 1};
     * AMNS > 0 and RNS > 0, and N >= 1, unless ``need_polytrope`` is False (a restart, where
       N comes from the dump and no star is built, spec §9.13);
-    * NGRAV even and >= 8; NNMAX >= 3; NITCH >= 1; DUMPBYTES in {4, 8}; GRAVSELF in {0, 1}.
+    * NGRAV even and >= 8; NNMAX >= 3; NITCH >= 1; DUMPBYTES in {4, 8}; GRAVSELF in {0, 1};
+      CHECKMIN >= 0; NDENSPLOT >= 0;
+    * the run fits in memory: every MPI rank needs at least 300 + 4 NNOPT bytes per particle
+      (a new run has at least N/4 particles) plus 8 (2 NGRAV)^3 bytes for the gravity grid,
+      compared with MemAvailable of /proc/meminfo.
 
     With ``iname`` the setup-specific rules are checked too: binaries need SEP0 > 0, the 2q*
     setups need 0 < QDAR <= 1 and GAM >= 4/3, hyperbolic setups need RP > 0 and VPEAK > 0.
@@ -425,6 +642,20 @@ def validate(run: RunInput, source: str, iname: str | None = None,
         bad(f"CHECKMIN={r.checkmin} must be >= 0")
     if r.ndensplot < 0:
         bad(f"NDENSPLOT={r.ndensplot} must be >= 0")
+    avail = mem_available_bytes()
+    if avail > 0:
+        if need_polytrope:
+            need = run_memory_bytes(r.n // 4, r.nnopt, r.ngrav, r.ngr > 0)
+            if need > avail:
+                bad(f"N={r.n} needs at least {format_gbytes(need)} of memory per MPI rank (with "
+                    f"NNOPT={r.nnopt}, NGRAV={r.ngrav}), only {format_gbytes(avail)} is "
+                    f"available (MemAvailable)")
+        elif r.ngr > 0:
+            need = run_memory_bytes(0, r.nnopt, r.ngrav, True)
+            if need > avail:
+                bad(f"NGRAV={r.ngrav} needs at least {format_gbytes(need)} of memory per MPI "
+                    f"rank for the gravity grid, only {format_gbytes(avail)} is available "
+                    f"(MemAvailable)")
 
     if iname is None:
         return

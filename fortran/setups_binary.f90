@@ -1,0 +1,886 @@
+!> setups_binary: the initial conditions of the binary and collision setups of StarCrash 1.0,
+!> and the readers of the relaxed-star files pos.sph / pos2.sph and axes1.sph / axes2.sph.
+!>
+!>   2cs, 2cm, 2cr   corotating binary of two equal stars (lattice, Monte Carlo, pos.sph),
+!>                   star 1 at -SEP0/2 and star 2 at +SEP0/2 on the x axis     (spec §9.7)
+!>   2qs, 2qm, 2qr   the same with q = M2/M1 = QDAR < 1 and R2 = RNS q^((G-2)/(3G-4)), star 1
+!>                   at -q SEP0/(1+q), star 2 at +SEP0/(1+q); OPTHP3 (2qm)       (spec §9.4, §9.8)
+!>   2i1, 2iq        irrotational binary from relaxed stars deformed by the axes files:
+!>                   Omega from the net forces (RELAX with NRELAX = 2, TRELAX = 1000, NAV = 0
+!>                   for one VDOTS), then v = orbital motion + the Riemann-S internal flow
+!>                   v = Omega(0, x_cm) + Omega (a1^2-a2^2)/(a1^2+a2^2) (y, x0)   (spec §9.9)
+!>   hy1, hyq        hyperbolic encounter with periastron RP and speed at infinity VPEAK, the
+!>                   stars on the box diagonal at separation SEP0                 (spec §9.10)
+!>   pos.sph         header (2I6,4E15.7) N, NNOPT, HMIN, HMAX, GAM, field 6; then N lines
+!>                   (7E15.7) x, y, z, m, h, rho, A                                (spec §9.11)
+!> Every setup ends with LFSTART (§8.3); 2cs..2qr start at rest in the corotating frame.
+!>
+!> Sane deviations from StarCrash 1.0 (spec §11; README "Differences"):
+!> * B9  (2qm): star 1's h comes from OPTHP2 on star 1 alone and star 2's from OPTHP3 on star 2
+!>       alone (each with its own particle count), before the stars are moved apart; star 2's
+!>       guess is the OPTHP2 formula with (M2, R2, n2), R factor included.
+!> * B10 (2qr, 2iq): NLEFT is the particle count of pos.sph (a warning when sph.input's N
+!>       differs); the centre of mass of each star is taken over its own particles.
+!> * B12 (2qr): star 2 goes to +SEP0/(1+q), not +SEP0/(2(1+q)).
+!> * B8  (2i1, 2iq): the neighbour lists are rebuilt after the ten ADJUST passes, before RHOS
+!>       and the Omega estimate (the original used the stale lists of the old h).
+!> * B15: density-table indices clamped, OPTHP guesses with a floor density (setups_single).
+!> * B24: the sixth header field of pos.sph (TRELAX by intent, YGRLIM in files from the
+!>       original b2pos) is not used: TRELAX comes from sph.input.
+!> * Every star is centred on its own mass-weighted centre of mass before the placement, and
+!>       the offsets use the actual star masses, so the separation is exactly SEP0 and the
+!>       system's centre of mass is at the origin (the original left the lattice / Monte Carlo
+!>       / pos.sph offsets of 2qs, 2qm, 2cr, 2qr, hy1, hyq in place; CMADJ removed them while
+!>       relaxing, but not in a dynamical run).
+!> * 2i1 and 2iq force NRELAX = 0 with a message (the original did it silently, B27) and keep
+!>       the TRELAX of sph.input. 2i1 keeps star 1 at +x (B27, documented).
+!>
+!> Run-time parameters (params): N, NNOPT, GAM, AMNS, RNS, SEP0, QDAR, RP, VPEAK, NAV, NRELAX,
+!> TRELAX, HMIN, HMAX. Constants: seed -2391, 10 (OPTHP2) and 5 (OPTHP3) (NENE, ADJUST)
+!> passes, TRELAX = 1000 for the Omega estimate (spec Appendix A).
+module setups_binary
+  use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
+  use kinds, only: dp, sp
+  use params, only: n_input, nnopt, gam, amns, rns, sep0, qdar, rp, vpeak, hmin, hmax, &
+       nav, nrelax, trelax, quiet
+  use state, only: allocate_state, npart, nleft, x, y, z, am, hp, a, rho, vx, vy, vz, omega2
+  use parallel, only: gravquant, is_root
+  use neighbours, only: nene, adjust
+  use density, only: rhos
+  use forces, only: vdots
+  use integrator, only: lfstart
+  use setups_single, only: polytrope_table, lattice_spacing, lattice_place, lattice_masses, &
+       lattice_h, mc_place, opthp2_guess, subtract_com, seed_setup, setup1es_particles, &
+       setup1em_particles
+  implicit none
+  private
+
+  !> One star's particles (positions about any origin, masses, h, A, rho).
+  type, public :: star_t
+    integer :: n = 0
+    real(dp), allocatable :: x(:), y(:), z(:), m(:), h(:), a(:), rho(:)
+  end type star_t
+
+  !> The header line of pos.sph (spec §9.11). field6 is TRELAX by intent and YGRLIM in files
+  !> written by the original b2pos (§11 B24); it is reported, never used.
+  type, public :: pos_header_t
+    integer  :: n = 0, nnopt = 0
+    real(dp) :: hmin = 0, hmax = 0, gam = 0, field6 = 0
+  end type pos_header_t
+
+  public :: setup2cs, setup2cm, setup2cr, setup2qs, setup2qm, setup2qr, setup2i1, setup2iq, &
+       setuphyp1, setuphypq, opthp3, read_pos, read_axes, secondary_radius, hyperbolic_orbit
+
+  integer,  parameter :: opthp2_passes = 10     !< OPTHP2 (NENE, ADJUST) passes (§9.3)
+  integer,  parameter :: opthp3_passes = 5      !< OPTHP3 passes (§9.4)
+  integer,  parameter :: irr_passes = 10        !< passes before the Omega estimate (§9.9)
+  real(dp), parameter :: trelax_omega = 1000.0_dp  !< TRELAX of the Omega estimate (§9.9)
+  integer,  parameter :: linelen = 2048
+
+contains
+
+  logical function talk()
+    talk = is_root() .and. .not. quiet
+  end function talk
+
+  ! ------------------------------------------------------------------------------------------
+  ! Small pieces (pure where possible, used by the tests through the setups)
+  ! ------------------------------------------------------------------------------------------
+
+  !> Radius of the secondary for mass ratio q at equal K: R2 = R q^((G-2)/(3G-4)) (§9.8).
+  !> G <= 4/3 has no such relation ("illegal gamma"); q must lie in (0, 1].
+  subroutine secondary_radius(who, g, q, radius, r2, ierr, errmsg)
+    character(len=*), intent(in)  :: who
+    real(dp),         intent(in)  :: g, q, radius
+    real(dp),         intent(out) :: r2
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    r2 = 0
+    ierr = 1
+    if (.not. (g > 4.0_dp / 3.0_dp)) then
+      write(errmsg, '(a,es12.5,a)') who//': illegal gamma: &INPUT GAM =', g, &
+           ' must be > 4/3 for a mass ratio QDAR < 1 (R2 = RNS QDAR**((GAM-2)/(3GAM-4)))'
+    else if (.not. (q > 0 .and. q <= 1)) then
+      write(errmsg, '(a,es12.5,a)') who//': &INPUT QDAR =', q, ' must be in (0, 1]'
+    else
+      r2 = radius * q**((g - 2.0_dp) / (3.0_dp * g - 4.0_dp))
+      ierr = 0
+      errmsg = ''
+    end if
+  end subroutine secondary_radius
+
+  !> The hyperbolic orbit of §9.10 for total mass mt, periastron rperi, speed at infinity vinf
+  !> and initial separation r0: impact parameter b, periastron speed vperi and the radius
+  !> rmin = vinf b/vperi it implies (a check against rperi), the speed v0 at r0 and its
+  !> transverse and radial (approaching) parts vt, vr.
+  pure subroutine hyperbolic_orbit(mt, rperi, vinf, r0, b, vperi, rmin, v0, vt, vr, ierr, errmsg)
+    real(dp),         intent(in)  :: mt, rperi, vinf, r0
+    real(dp),         intent(out) :: b, vperi, rmin, v0, vt, vr
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    real(dp) :: vphi2, vr2
+    b = 0; vperi = 0; rmin = 0; v0 = 0; vt = 0; vr = 0
+    ierr = 1
+    if (.not. (rperi > 0)) then
+      write(errmsg, '(a,es12.5,a)') 'hyperbolic setup: &INPUT RP =', rperi, ' must be > 0'
+      return
+    else if (.not. (vinf > 0)) then
+      write(errmsg, '(a,es12.5,a)') 'hyperbolic setup: &INPUT VPEAK =', vinf, ' must be > 0'
+      return
+    else if (.not. (r0 >= rperi)) then
+      write(errmsg, '(a,es12.5,a,es12.5,a)') 'hyperbolic setup: &INPUT SEP0 =', r0, &
+           ' must be >= RP =', rperi, ' (the stars start on the orbit)'
+      return
+    end if
+    b = sqrt(rperi**2 + 2.0_dp * mt * rperi / vinf**2)
+    vphi2 = mt / b
+    vperi = vphi2 / vinf + sqrt(vinf**2 + vphi2**2 / vinf**2)
+    rmin = vinf * b / vperi
+    v0 = sqrt(vinf**2 + 2.0_dp * mt / r0)
+    vt = vinf * b / r0
+    vr2 = v0**2 - vt**2
+    vr = sqrt(max(vr2, 0.0_dp))
+    ierr = 0
+    errmsg = ''
+  end subroutine hyperbolic_orbit
+
+  !> Mass and mass-weighted centre of a star.
+  pure subroutine star_com(s, mass, c)
+    type(star_t), intent(in)  :: s
+    real(dp),     intent(out) :: mass, c(3)
+    mass = sum(s%m)
+    c = 0
+    if (mass > 0) c = [sum(s%m * s%x), sum(s%m * s%y), sum(s%m * s%z)] / mass
+  end subroutine star_com
+
+  !> Move a star so that its centre of mass is at the origin.
+  pure subroutine recentre(s)
+    type(star_t), intent(inout) :: s
+    call subtract_com(s%x, s%y, s%z, s%m)
+  end subroutine recentre
+
+  !> Place the stars on the x axis at separation SEP0 with the system COM at the origin:
+  !> star 1 at side*M2/(M1+M2)*SEP0 and star 2 at -side*M1/(M1+M2)*SEP0 (side = -1 is the
+  !> usual star 1 on -x; 2i1 uses side = +1, spec §9.9 / B27). Both stars are centred first.
+  subroutine place_on_x(who, s1, s2, side)
+    character(len=*), intent(in)    :: who
+    type(star_t),     intent(inout) :: s1, s2
+    real(dp),         intent(in)    :: side
+    real(dp) :: m1, m2, c(3), d1, d2
+    call recentre(s1)
+    call recentre(s2)
+    call star_com(s1, m1, c)
+    call star_com(s2, m2, c)
+    d1 = side * m2 / (m1 + m2) * sep0
+    d2 = -side * m1 / (m1 + m2) * sep0
+    s1%x = s1%x + d1
+    s2%x = s2%x + d2
+    if (talk()) then
+      write(*, '(1x,a,a,i0,a,i0)') who, ': NLEFT= ', s1%n, '   N= ', s1%n + s2%n
+      write(*, '(1x,a,a,es15.7,a,es15.7,a,es15.7)') who, ': SEP0=', sep0, &
+           '  star 1 at x=', d1, '  star 2 at x=', d2
+    end if
+  end subroutine place_on_x
+
+  !> Put star 1 (1..NLEFT) and star 2 into a freshly allocated state, at rest.
+  subroutine adopt_binary(s1, s2)
+    type(star_t), intent(in) :: s1, s2
+    integer :: n1, n
+    n1 = s1%n
+    n = s1%n + s2%n
+    call allocate_state(n)
+    x(1:n1) = s1%x;   x(n1+1:n) = s2%x
+    y(1:n1) = s1%y;   y(n1+1:n) = s2%y
+    z(1:n1) = s1%z;   z(n1+1:n) = s2%z
+    am(1:n1) = s1%m;  am(n1+1:n) = s2%m
+    hp(1:n1) = s1%h;  hp(n1+1:n) = s2%h
+    a(1:n1) = s1%a;   a(n1+1:n) = s2%a
+    rho(1:n1) = s1%rho; rho(n1+1:n) = s2%rho
+    nleft = n1
+    call gravquant(npart)
+  end subroutine adopt_binary
+
+  !> (NENE, ADJUST) passes on one star alone (the state is borrowed and left holding it);
+  !> s%h is updated. who labels the printed h range.
+  subroutine h_passes(s, npasses, who)
+    type(star_t),     intent(inout) :: s
+    integer,          intent(in)    :: npasses
+    character(len=*), intent(in)    :: who
+    integer :: pass, n
+    n = s%n
+    call allocate_state(n)
+    x = s%x; y = s%y; z = s%z; am = s%m; hp = s%h; a = s%a
+    nleft = n
+    call gravquant(npart)
+    do pass = 1, npasses
+      call nene(.false.)
+      call adjust()
+      if (talk()) write(*, '(1x,a,a,i3,a,2es16.8)') who, ': pass', pass, ' HPMIN, HPMAX=', &
+           minval(hp), maxval(hp)
+    end do
+    s%h = hp(1:n)
+  end subroutine h_passes
+
+  !> Allocate the arrays of a star of n particles (zeroed).
+  pure subroutine star_alloc(s, n)
+    type(star_t), intent(inout) :: s
+    integer,      intent(in)    :: n
+    if (allocated(s%x)) deallocate(s%x, s%y, s%z, s%m, s%h, s%a, s%rho)
+    s%n = n
+    allocate(s%x(n), s%y(n), s%z(n), s%m(n), s%h(n), s%a(n), s%rho(n))
+    s%x = 0; s%y = 0; s%z = 0; s%m = 0; s%h = 0; s%a = 0; s%rho = 0
+  end subroutine star_alloc
+
+  ! ------------------------------------------------------------------------------------------
+  ! File readers (spec §9.11, §9.9)
+  ! ------------------------------------------------------------------------------------------
+
+  !> Parse k reals from one line: fixed columns of 15 (Ew.d, which also reads an exponent
+  !> without its letter) when the line has exactly that length, else list-directed.
+  subroutine parse_reals(line, k, v, ios)
+    character(len=*), intent(in)  :: line
+    integer,          intent(in)  :: k
+    real(dp),         intent(out) :: v(k)
+    integer,          intent(out) :: ios
+    character(len=16) :: fmt
+    v = 0
+    if (len_trim(line) == 15 * k) then
+      write(fmt, '(a,i0,a)') '(', k, 'e15.7)'
+      read(line, fmt, iostat=ios) v
+    else
+      read(line, *, iostat=ios) v
+    end if
+    if (ios == 0) then
+      if (.not. all(ieee_is_finite(v))) ios = -99
+    end if
+  end subroutine parse_reals
+
+  !> Read pos.sph / pos2.sph (spec §9.11) into s; who names the setup in messages. Errors
+  !> name the file, the line and the field. A trailing line holding N alone (as the manual
+  !> describes) is accepted; any other extra line is an error.
+  subroutine read_pos(fname, who, s, hdr, ierr, errmsg)
+    character(len=*),   intent(in)    :: fname, who
+    type(star_t),       intent(inout) :: s
+    type(pos_header_t), intent(out)   :: hdr
+    integer,            intent(out)   :: ierr
+    character(len=*),   intent(out)   :: errmsg
+    character(len=linelen) :: line
+    character(len=256) :: iom
+    real(dp) :: v(7)
+    integer :: unit, ios, i, ntrail
+
+    ierr = 1
+    errmsg = ''
+    call star_alloc(s, 0)
+    open(newunit=unit, file=fname, status='old', action='read', form='formatted', &
+         iostat=ios, iomsg=iom)
+    if (ios /= 0) then
+      errmsg = fname//': cannot open: '//trim(iom)//' (INAME '''//who// &
+           ''' starts from a relaxed star; make it with starcrash b2pos)'
+      return
+    end if
+    read(unit, '(a)', iostat=ios) line
+    if (ios /= 0 .or. len_trim(line) == 0) then
+      errmsg = fname//': line 1: missing header (N, NNOPT, HMIN, HMAX, GAM, TRELAX)'
+      close(unit)
+      return
+    end if
+    if (len_trim(line) == 72) then
+      read(line, '(2i6,4e15.7)', iostat=ios) hdr%n, hdr%nnopt, hdr%hmin, hdr%hmax, hdr%gam, &
+           hdr%field6
+    else
+      read(line, *, iostat=ios) hdr%n, hdr%nnopt, hdr%hmin, hdr%hmax, hdr%gam, hdr%field6
+    end if
+    if (ios /= 0) then
+      errmsg = fname//': line 1: cannot read the header N, NNOPT, HMIN, HMAX, GAM, TRELAX'
+      close(unit)
+      return
+    end if
+    if (hdr%n < 1) then
+      write(errmsg, '(a,i0,a)') fname//': line 1: header N=', hdr%n, ' must be >= 1'
+      close(unit)
+      return
+    end if
+    call star_alloc(s, hdr%n)
+    do i = 1, hdr%n
+      read(unit, '(a)', iostat=ios) line
+      if (ios /= 0) then
+        write(errmsg, '(a,i0,a,i0,a)') fname//': the file ends after ', i - 1, ' of N=', &
+             hdr%n, ' particle lines'
+        close(unit)
+        return
+      end if
+      call parse_reals(line, 7, v, ios)
+      if (ios /= 0) then
+        write(errmsg, '(a,i0,a)') fname//': line ', i + 1, &
+             ': cannot read 7 finite reals (x, y, z, m, h, rho, A)'
+        close(unit)
+        return
+      end if
+      if (.not. (v(4) > 0)) then
+        write(errmsg, '(a,i0,a)') fname//': line ', i + 1, ': mass m must be > 0'
+        close(unit)
+        return
+      end if
+      if (.not. (v(5) > 0)) then
+        write(errmsg, '(a,i0,a)') fname//': line ', i + 1, ': smoothing length h must be > 0'
+        close(unit)
+        return
+      end if
+      s%x(i) = v(1); s%y(i) = v(2); s%z(i) = v(3)
+      s%m(i) = v(4); s%h(i) = v(5); s%rho(i) = v(6); s%a(i) = v(7)
+    end do
+    ! Anything after the N particle lines: blank, or a line with N alone (the manual's
+    ! trailing N). Otherwise the header N is wrong.
+    read(unit, '(a)', iostat=ios) line
+    if (ios == 0 .and. len_trim(line) > 0) then
+      line = adjustl(line)
+      ntrail = -1
+      if (index(trim(line), ' ') == 0) read(line, *, iostat=ios) ntrail
+      if (ntrail /= hdr%n) then
+        write(errmsg, '(a,i0,a,i0,a)') fname//': line ', hdr%n + 2, ': more lines than the header N=', &
+             hdr%n, ' particles'
+        close(unit)
+        return
+      end if
+    end if
+    close(unit)
+    ierr = 0
+  end subroutine read_pos
+
+  !> Read the three axis ratios of axes1.sph / axes2.sph (format 3E15.7, spec §10.10).
+  subroutine read_axes(fname, who, ax, ierr, errmsg)
+    character(len=*), intent(in)  :: fname, who
+    real(dp),         intent(out) :: ax(3)
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    character(len=linelen) :: line
+    character(len=256) :: iom
+    integer :: unit, ios
+    ierr = 1
+    ax = 1
+    open(newunit=unit, file=fname, status='old', action='read', form='formatted', &
+         iostat=ios, iomsg=iom)
+    if (ios /= 0) then
+      errmsg = fname//': cannot open: '//trim(iom)//' (INAME '''//who// &
+           ''' needs the axis ratios a1, a2, a3 of the star)'
+      return
+    end if
+    read(unit, '(a)', iostat=ios) line
+    close(unit)
+    if (ios == 0) call parse_reals(line, 3, ax, ios)
+    if (ios /= 0) then
+      errmsg = fname//': line 1: cannot read the three axis ratios a1, a2, a3'
+      return
+    end if
+    if (.not. all(ax > 0)) then
+      errmsg = fname//': line 1: the axis ratios a1, a2, a3 must be > 0'
+      return
+    end if
+    ierr = 0
+    errmsg = ''
+  end subroutine read_axes
+
+  !> Print where the header of a pos file differs from sph.input (sph.input is used).
+  subroutine compare_header(who, fname, hdr)
+    character(len=*),   intent(in) :: who, fname
+    type(pos_header_t), intent(in) :: hdr
+    if (.not. talk()) return
+    if (hdr%nnopt /= nnopt) write(*, '(1x,a,a,a,a,i0,a,i0)') who, ': ', fname, &
+         ' has NNOPT=', hdr%nnopt, ', sph.input NNOPT= (used) ', nnopt
+    if (differs(hdr%hmin, hmin)) write(*, '(1x,a,a,a,a,es14.6,a,es14.6)') who, ': ', fname, &
+         ' has HMIN=', hdr%hmin, ', sph.input HMIN= (used) ', hmin
+    if (differs(hdr%hmax, hmax)) write(*, '(1x,a,a,a,a,es14.6,a,es14.6)') who, ': ', fname, &
+         ' has HMAX=', hdr%hmax, ', sph.input HMAX= (used) ', hmax
+    if (differs(hdr%gam, gam)) write(*, '(1x,a,a,a,a,es14.6,a,es14.6,a)') who, ': ', fname, &
+         ' has GAM=', hdr%gam, ', sph.input GAM= (used) ', gam, &
+         ' -- WARNING: its A values belong to the file''s GAM'
+    write(*, '(1x,a,a,i0,a,a)') who, ': ', hdr%n, ' particles read from ', fname
+  contains
+    logical function differs(u, v)
+      real(dp), intent(in) :: u, v
+      differs = abs(u - v) > 1.0e-6_dp * max(abs(u), abs(v))
+    end function differs
+  end subroutine compare_header
+
+  !> Read a relaxed star from fname, with the header report.
+  subroutine read_star(fname, who, s, ierr, errmsg)
+    character(len=*), intent(in)    :: fname, who
+    type(star_t),     intent(inout) :: s
+    integer,          intent(out)   :: ierr
+    character(len=*), intent(out)   :: errmsg
+    type(pos_header_t) :: hdr
+    call read_pos(fname, who, s, hdr, ierr, errmsg)
+    if (ierr /= 0) return
+    call compare_header(who, fname, hdr)
+  end subroutine read_star
+
+  !> B10: the star-1 count comes from pos.sph; say so when sph.input's N differs.
+  subroutine warn_count(who, n1)
+    character(len=*), intent(in) :: who
+    integer,          intent(in) :: n1
+    if (talk() .and. n1 /= n_input) write(*, '(1x,a,a,i0,a,i0,a)') who, &
+         ': WARNING: sph.input N=', n_input, ' differs from the ', n1, &
+         ' particles of pos.sph; NLEFT = the pos.sph count'
+  end subroutine warn_count
+
+  ! ------------------------------------------------------------------------------------------
+  ! Corotating binaries, q = 1 (spec §9.7)
+  ! ------------------------------------------------------------------------------------------
+
+  !> SETUP2CS: two copies of the 1es lattice star.
+  subroutine setup2cs(ierr, errmsg)
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    type(star_t) :: s1, s2
+    call setup1es_particles(n_input, nnopt, gam, amns, rns, s1%n, s1%x, s1%y, s1%z, s1%m, &
+         s1%h, s1%a, ierr, errmsg, verbose=talk())
+    if (ierr /= 0) then
+      errmsg = '2cs: '//trim(errmsg)
+      return
+    end if
+    allocate(s1%rho(s1%n))
+    s1%rho = 0
+    s2 = s1
+    call place_on_x('2cs', s1, s2, -1.0_dp)
+    call adopt_binary(s1, s2)
+    call lfstart()
+  end subroutine setup2cs
+
+  !> SETUP2CM: two copies of the 1em Monte Carlo star (h from OPTHP2 on the single star).
+  subroutine setup2cm(ierr, errmsg)
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    type(star_t) :: s1, s2
+    call setup1em_particles(n_input, nnopt, gam, amns, rns, s1%n, s1%x, s1%y, s1%z, s1%m, &
+         s1%h, s1%a, ierr, errmsg, verbose=talk())
+    if (ierr /= 0) then
+      errmsg = '2cm: '//trim(errmsg)
+      return
+    end if
+    allocate(s1%rho(s1%n))
+    s1%rho = 0
+    call h_passes(s1, opthp2_passes, 'OPTHP2')
+    s2 = s1
+    call place_on_x('2cm', s1, s2, -1.0_dp)
+    call adopt_binary(s1, s2)
+    call lfstart()
+  end subroutine setup2cm
+
+  !> SETUP2CR: two copies of the relaxed star of pos.sph.
+  subroutine setup2cr(ierr, errmsg)
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    type(star_t) :: s1, s2
+    call read_star('pos.sph', '2cr', s1, ierr, errmsg)
+    if (ierr /= 0) return
+    s2 = s1
+    call place_on_x('2cr', s1, s2, -1.0_dp)
+    call adopt_binary(s1, s2)
+    call lfstart()
+  end subroutine setup2cr
+
+  ! ------------------------------------------------------------------------------------------
+  ! Corotating binaries, q = QDAR < 1 (spec §9.4, §9.8)
+  ! ------------------------------------------------------------------------------------------
+
+  !> SETUP2QS: star 1 on the 1es lattice, star 2 on a lattice of the same spacing within R2
+  !> (continuing the ran1 sequence), masses from each star's polytrope, A = K of star 1, one
+  !> h = RNS (NNOPT/(4 NLEFT))**0.3333 for all.
+  subroutine setup2qs(ierr, errmsg)
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    type(star_t) :: s1, s2
+    real(dp), allocatable :: rho1(:), rho2(:)
+    real(dp) :: k1, k2, m2, r2, s, total1, total2, h
+    integer :: idum, kmax1, kmax2
+    character(len=256) :: msg
+
+    call check_star_inputs('2qs', ierr, errmsg)
+    if (ierr /= 0) return
+    call secondary_radius('2qs', gam, qdar, rns, r2, ierr, errmsg)
+    if (ierr /= 0) return
+    m2 = qdar * amns
+    call polytrope_table('2qs', gam, amns, rns, rho1, k1, ierr, errmsg)
+    if (ierr /= 0) return
+    call polytrope_table('2qs', gam, m2, r2, rho2, k2, ierr, errmsg)
+    if (ierr /= 0) return
+
+    idum = seed_setup
+    s = lattice_spacing(n_input, rns)
+    call lattice_place(s, rns, idum, s1%n, s1%x, s1%y, s1%z, kmax1, ierr, msg)
+    if (ierr /= 0) then
+      errmsg = '2qs: star 1: '//trim(msg)
+      return
+    end if
+    call lattice_place(s, r2, idum, s2%n, s2%x, s2%y, s2%z, kmax2, ierr, msg)
+    if (ierr /= 0) then
+      errmsg = '2qs: star 2: '//trim(msg)
+      return
+    end if
+    if (s2%n < 1) then
+      errmsg = '2qs: star 2 has no lattice point inside R2 (raise N or QDAR)'
+      ierr = 1
+      return
+    end if
+    call finish_lattice_star(s1, rns, amns, rho1, total1, ierr, msg)
+    if (ierr == 0) call finish_lattice_star(s2, r2, m2, rho2, total2, ierr, msg)
+    if (ierr /= 0) then
+      errmsg = '2qs: '//trim(msg)
+      return
+    end if
+    ! Equal K: star 2's own K is discarded (§9.8).
+    s1%a = k1
+    s2%a = k1
+    h = lattice_h(nnopt, s1%n, rns)
+    s1%h = h
+    s2%h = h
+    if (talk()) then
+      write(*, *) '2qs: maxn: ', kmax1, kmax2, ' spacing: ', real(s, sp)
+      write(*, *) '2qs: particles in star 1, star 2: ', s1%n, s2%n
+      write(*, *) '2qs: M2, R2 = ', real(m2, sp), real(r2, sp), ' H=', real(h, sp)
+      write(*, *) '2qs: TOTAL MASSES WERE', real(total1, sp), real(total2, sp), &
+           ' changing to ', real(amns, sp), real(m2, sp)
+    end if
+    call place_on_x('2qs', s1, s2, -1.0_dp)
+    call adopt_binary(s1, s2)
+    call lfstart()
+  end subroutine setup2qs
+
+  !> Lattice masses renormalised to mtot (positions about the star centre), rho = 0.
+  subroutine finish_lattice_star(s, radius, mtot, rhotab, total, ierr, errmsg)
+    type(star_t),     intent(inout) :: s
+    real(dp),         intent(in)    :: radius, mtot, rhotab(:)
+    real(dp),         intent(out)   :: total
+    integer,          intent(out)   :: ierr
+    character(len=*), intent(out)   :: errmsg
+    allocate(s%m(s%n), s%h(s%n), s%a(s%n), s%rho(s%n))
+    s%h = 0; s%a = 0; s%rho = 0
+    call lattice_masses(s%x, s%y, s%z, radius, mtot, rhotab, s%m, total, ierr, errmsg)
+  end subroutine finish_lattice_star
+
+  !> SETUP2QM: Monte Carlo stars of equal particle masses: star 1 with N particles and R,
+  !> star 2 with n2 = INT(q N) within R2 (continuing the ran1 sequence), A = K of star 1.
+  !> h: OPTHP2 on star 1 alone, OPTHP3 on star 2 alone (B9, sane).
+  subroutine setup2qm(ierr, errmsg)
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    type(star_t) :: s1, s2
+    real(dp), allocatable :: rho1(:), rho2(:)
+    real(dp) :: k1, k2, m2, r2
+    integer :: idum, n2, ntries
+    character(len=256) :: msg
+
+    call check_star_inputs('2qm', ierr, errmsg)
+    if (ierr /= 0) return
+    call secondary_radius('2qm', gam, qdar, rns, r2, ierr, errmsg)
+    if (ierr /= 0) return
+    m2 = qdar * amns
+    n2 = int(qdar * real(n_input, dp))
+    if (n2 < 1) then
+      write(errmsg, '(a,i0,a)') '2qm: &INPUT N*QDAR gives n2 = ', n2, &
+           ' particles for star 2 (must be >= 1)'
+      ierr = 1
+      return
+    end if
+    call polytrope_table('2qm', gam, amns, rns, rho1, k1, ierr, errmsg)
+    if (ierr /= 0) return
+    call polytrope_table('2qm', gam, m2, r2, rho2, k2, ierr, errmsg)
+    if (ierr /= 0) return
+
+    idum = seed_setup
+    call mc_place(n_input, rns, rho1, idum, s1%x, s1%y, s1%z, ntries, ierr, msg)
+    if (ierr /= 0) then
+      errmsg = '2qm: star 1: '//trim(msg)
+      return
+    end if
+    s1%n = n_input
+    call mc_place(n2, r2, rho2, idum, s2%x, s2%y, s2%z, ntries, ierr, msg)
+    if (ierr /= 0) then
+      errmsg = '2qm: star 2: '//trim(msg)
+      return
+    end if
+    s2%n = n2
+    allocate(s1%m(s1%n), s1%h(s1%n), s1%a(s1%n), s1%rho(s1%n))
+    allocate(s2%m(n2), s2%h(n2), s2%a(n2), s2%rho(n2))
+    s1%m = amns / real(s1%n, dp)
+    s2%m = m2 / real(n2, dp)
+    s1%a = k1
+    s2%a = k1
+    s1%rho = 0
+    s2%rho = 0
+    if (talk()) then
+      write(*, *) '2qm: particles in star 1, star 2: ', s1%n, n2
+      write(*, *) '2qm: M2, R2 = ', real(m2, sp), real(r2, sp)
+    end if
+    call recentre(s1)
+    call recentre(s2)
+    ! B9: each star's h from its own particles, before the stars are placed.
+    call opthp2_guess(s1%n, s1%x, s1%y, s1%z, nnopt, gam, amns, rns, s1%h, ierr, errmsg, &
+         verbose=talk())
+    if (ierr /= 0) then
+      errmsg = '2qm: '//trim(errmsg)
+      return
+    end if
+    call h_passes(s1, opthp2_passes, 'OPTHP2')
+    call opthp3(s2, m2, r2, ierr, errmsg)
+    if (ierr /= 0) return
+    call place_on_x('2qm', s1, s2, -1.0_dp)
+    call adopt_binary(s1, s2)
+    call lfstart()
+  end subroutine setup2qm
+
+  !> OPTHP3 (spec §9.4, sane form of B9): h of the secondary (mass m2, radius r2, positions
+  !> about its centre) from its own number density rho2(r) n2/M2 (the OPTHP2 formula with
+  !> M2, R2), then 5 (NENE, ADJUST) passes over the secondary alone.
+  subroutine opthp3(s2, m2, r2, ierr, errmsg)
+    type(star_t),     intent(inout) :: s2
+    real(dp),         intent(in)    :: m2, r2
+    integer,          intent(out)   :: ierr
+    character(len=*), intent(out)   :: errmsg
+    call opthp2_guess(s2%n, s2%x, s2%y, s2%z, nnopt, gam, m2, r2, s2%h, ierr, errmsg)
+    if (ierr /= 0) then
+      errmsg = 'OPTHP3: '//trim(errmsg)
+      return
+    end if
+    call h_passes(s2, opthp3_passes, 'OPTHP3')
+  end subroutine opthp3
+
+  !> SETUP2QR: star 1 from pos.sph, star 2 from pos2.sph (B10, B12 sane).
+  subroutine setup2qr(ierr, errmsg)
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    type(star_t) :: s1, s2
+    real(dp) :: qfile
+    call read_star('pos.sph', '2qr', s1, ierr, errmsg)
+    if (ierr /= 0) return
+    call read_star('pos2.sph', '2qr', s2, ierr, errmsg)
+    if (ierr /= 0) return
+    call warn_count('2qr', s1%n)
+    qfile = sum(s2%m) / sum(s1%m)
+    if (talk()) then
+      write(*, '(a,es15.7,a,es15.7)') ' 2qr: q = M2/M1 from the files =', qfile, '  QDAR =', qdar
+      if (abs(qfile - qdar) > 1.0e-3_dp * qfile) write(*, '(a)') &
+           ' 2qr: WARNING: QDAR differs from the file masses; the file masses are used'
+    end if
+    call place_on_x('2qr', s1, s2, -1.0_dp)
+    call adopt_binary(s1, s2)
+    call lfstart()
+  end subroutine setup2qr
+
+  !> The &INPUT values the polytrope setups need; the message names the field.
+  subroutine check_star_inputs(who, ierr, errmsg)
+    character(len=*), intent(in)  :: who
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    ierr = 1
+    if (n_input < 1) then
+      write(errmsg, '(a,i0,a)') who//': &INPUT N = ', n_input, ' must be >= 1'
+    else if (nnopt < 1) then
+      write(errmsg, '(a,i0,a)') who//': &INPUT NNOPT = ', nnopt, ' must be >= 1'
+    else if (.not. (amns > 0)) then
+      write(errmsg, '(a,es12.5,a)') who//': &INPUT AMNS =', amns, ' must be > 0'
+    else if (.not. (rns > 0)) then
+      write(errmsg, '(a,es12.5,a)') who//': &INPUT RNS =', rns, ' must be > 0'
+    else
+      ierr = 0
+      errmsg = ''
+    end if
+  end subroutine check_star_inputs
+
+  ! ------------------------------------------------------------------------------------------
+  ! Irrotational binaries (spec §9.9)
+  ! ------------------------------------------------------------------------------------------
+
+  !> Stretch a star (about its centre) by the axis ratios ax; x0 keeps the stretched x.
+  pure subroutine deform(s, ax, x0)
+    type(star_t), intent(inout) :: s
+    real(dp),     intent(in)    :: ax(3)
+    real(dp), allocatable, intent(out) :: x0(:)
+    s%x = s%x * ax(1)
+    s%y = s%y * ax(2)
+    s%z = s%z * ax(3)
+    x0 = s%x
+  end subroutine deform
+
+  !> SETUP2I1: two copies of the centred pos.sph star, both stretched by axes1.sph; star 1
+  !> at +SEP0/2 (B27), star 2 at -SEP0/2.
+  subroutine setup2i1(ierr, errmsg)
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    type(star_t) :: s1, s2
+    real(dp) :: ax(3)
+    real(dp), allocatable :: x01(:), x02(:)
+    call read_star('pos.sph', '2i1', s1, ierr, errmsg)
+    if (ierr /= 0) return
+    call read_axes('axes1.sph', '2i1', ax, ierr, errmsg)
+    if (ierr /= 0) return
+    call recentre(s1)
+    s2 = s1
+    call deform(s1, ax, x01)
+    call deform(s2, ax, x02)
+    call place_on_x('2i1', s1, s2, +1.0_dp)
+    call adopt_binary(s1, s2)
+    call irrotational_start('2i1', ax, ax, [x01, x02])
+  end subroutine setup2i1
+
+  !> SETUP2IQ: star 1 from pos.sph stretched by axes1.sph, star 2 from pos2.sph stretched by
+  !> axes2.sph; star 1 at -q SEP0/(1+q), star 2 at +SEP0/(1+q) (q from the file masses).
+  subroutine setup2iq(ierr, errmsg)
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    type(star_t) :: s1, s2
+    real(dp) :: ax1(3), ax2(3)
+    real(dp), allocatable :: x01(:), x02(:)
+    call read_star('pos.sph', '2iq', s1, ierr, errmsg)
+    if (ierr /= 0) return
+    call read_star('pos2.sph', '2iq', s2, ierr, errmsg)
+    if (ierr /= 0) return
+    call read_axes('axes1.sph', '2iq', ax1, ierr, errmsg)
+    if (ierr /= 0) return
+    call read_axes('axes2.sph', '2iq', ax2, ierr, errmsg)
+    if (ierr /= 0) return
+    call warn_count('2iq', s1%n)
+    call recentre(s1)
+    call recentre(s2)
+    call deform(s1, ax1, x01)
+    call deform(s2, ax2, x02)
+    call place_on_x('2iq', s1, s2, -1.0_dp)
+    call adopt_binary(s1, s2)
+    call irrotational_start('2iq', ax1, ax2, [x01, x02])
+  end subroutine setup2iq
+
+  !> The common end of 2i1 / 2iq (spec §9.9 steps 1-4) on the placed binary in the state:
+  !> h passes, fresh lists (B8), RHOS, Omega^2 from one VDOTS with NRELAX = 2, NAV = 0,
+  !> TRELAX = 1000 at v = 0, then the irrotational velocities and LFSTART.
+  !> x0: stretched x of every particle before the shift; ax1, ax2: axes of star 1, star 2.
+  subroutine irrotational_start(who, ax1, ax2, x0)
+    character(len=*), intent(in) :: who
+    real(dp),         intent(in) :: ax1(3), ax2(3)
+    real(dp),         intent(in) :: x0(:)
+    integer :: pass, nav_in, i
+    real(dp) :: trelax_in, om, f, c1, c2
+
+    do pass = 1, irr_passes
+      call nene(.false.)
+      call adjust()
+      if (talk()) write(*, '(1x,a,a,i3,a,2es16.8)') who, ': pass', pass, ' HPMIN, HPMAX=', &
+           minval(hp(1:npart)), maxval(hp(1:npart))
+    end do
+    call nene(.not. quiet)   ! B8: lists of the adjusted h
+    call rhos()
+
+    vx(1:npart) = 0
+    vy(1:npart) = 0
+    vz(1:npart) = 0
+    if (talk() .and. nrelax /= 0) write(*, '(1x,a,a,i0,a)') who, ': sph.input NRELAX=', &
+         nrelax, ' replaced by 0 (irrotational runs are dynamical)'
+    nav_in = nav
+    trelax_in = trelax
+    nav = 0
+    nrelax = 2
+    trelax = trelax_omega
+    call vdots()
+    nav = nav_in
+    nrelax = 0
+    trelax = trelax_in
+    om = sqrt(max(omega2, 0.0_dp))
+    if (talk()) write(*, '(1x,a,a,es16.8)') who, ': Omega=', om
+
+    ! v_x = Omega y (F a1^2 - 1), v_y = Omega (x - F a2^2 x0), F = 2/(a1^2 + a2^2).
+    do i = 1, npart
+      if (i <= nleft) then
+        f = 2.0_dp / (ax1(1)**2 + ax1(2)**2)
+        c1 = f * ax1(1)**2
+        c2 = f * ax1(2)**2
+      else
+        f = 2.0_dp / (ax2(1)**2 + ax2(2)**2)
+        c1 = f * ax2(1)**2
+        c2 = f * ax2(2)**2
+      end if
+      vx(i) = om * y(i) * (c1 - 1.0_dp)
+      vy(i) = om * (x(i) - c2 * x0(i))
+      vz(i) = 0
+    end do
+    omega2 = 0
+    call lfstart()
+  end subroutine irrotational_start
+
+  ! ------------------------------------------------------------------------------------------
+  ! Hyperbolic encounters (spec §9.10)
+  ! ------------------------------------------------------------------------------------------
+
+  !> SETUPHYP1: two copies of the pos.sph star on a hyperbolic orbit.
+  subroutine setuphyp1(ierr, errmsg)
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    type(star_t) :: s1, s2
+    call read_star('pos.sph', 'hy1', s1, ierr, errmsg)
+    if (ierr /= 0) return
+    s2 = s1
+    call hyperbolic_start('hy1', s1, s2, ierr, errmsg)
+  end subroutine setuphyp1
+
+  !> SETUPHYPQ: pos.sph (star 1) and pos2.sph (star 2) on a hyperbolic orbit; QDAR becomes
+  !> M2/M1 of the files.
+  subroutine setuphypq(ierr, errmsg)
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    type(star_t) :: s1, s2
+    call read_star('pos.sph', 'hyq', s1, ierr, errmsg)
+    if (ierr /= 0) return
+    call read_star('pos2.sph', 'hyq', s2, ierr, errmsg)
+    if (ierr /= 0) return
+    qdar = sum(s2%m) / sum(s1%m)
+    if (talk()) write(*, '(a,es15.7)') ' hyq: QDAR = M2/M1 from the files =', qdar
+    call hyperbolic_start('hyq', s1, s2, ierr, errmsg)
+  end subroutine setuphypq
+
+  !> Both stars centred, then displaced along the diagonal (1,1,1)/sqrt3 to separation SEP0
+  !> with the COM at the origin (star 1 on the negative side), and given the relative velocity
+  !> V (radial + transverse along (-1,-1,2)/sqrt6) shared by momentum: v1 = V M2/MT,
+  !> v2 = -V M1/MT. Then LFSTART.
+  subroutine hyperbolic_start(who, s1, s2, ierr, errmsg)
+    character(len=*), intent(in)    :: who
+    type(star_t),     intent(inout) :: s1, s2
+    integer,          intent(out)   :: ierr
+    character(len=*), intent(out)   :: errmsg
+    real(dp) :: m1, m2, mt, c(3), b, vperi, rmin, v0, vt, vr, vrel(3), rd, f1, f2
+    real(dp), parameter :: s3 = 1.7320508075688772935_dp, s6 = 2.4494897427831780982_dp
+    integer :: n1, n
+
+    call recentre(s1)
+    call recentre(s2)
+    call star_com(s1, m1, c)
+    call star_com(s2, m2, c)
+    mt = m1 + m2
+    call hyperbolic_orbit(mt, rp, vpeak, sep0, b, vperi, rmin, v0, vt, vr, ierr, errmsg)
+    if (ierr /= 0) then
+      errmsg = who//': '//trim(errmsg)
+      return
+    end if
+    vrel = [vr / s3 - vt / s6, vr / s3 - vt / s6, vr / s3 + 2.0_dp * vt / s6]
+    if (talk()) then
+      write(*, *) 'Impact Parameter: ', real(b, sp)
+      write(*, *) 'Rmin and check: ', real(rmin, sp), real(rp, sp)
+      write(*, *) 'v(rmin): ', real(vperi, sp), '  v(sep0) ', real(v0, sp)
+      write(*, *) 'Initial velocity-transverse,radial'
+      write(*, *) 'vt=: ', real(vt, sp), ' vr=: ', real(vr, sp), ' theta= ', &
+           real(atan2(vt, vr) * 180.0_dp / acos(-1.0_dp), sp)
+      write(*, *) 'v0= ', real(vrel, sp), ' vr= ', real(vr, sp), ' vmag= ', real(norm2(vrel), sp)
+    end if
+    f1 = m2 / mt
+    f2 = m1 / mt
+    rd = sep0 / s3
+    s1%x = s1%x - rd * f1; s1%y = s1%y - rd * f1; s1%z = s1%z - rd * f1
+    s2%x = s2%x + rd * f2; s2%y = s2%y + rd * f2; s2%z = s2%z + rd * f2
+    call adopt_binary(s1, s2)
+    n1 = nleft
+    n = npart
+    vx(1:n1) = vrel(1) * f1; vy(1:n1) = vrel(2) * f1; vz(1:n1) = vrel(3) * f1
+    vx(n1+1:n) = -vrel(1) * f2; vy(n1+1:n) = -vrel(2) * f2; vz(n1+1:n) = -vrel(3) * f2
+    if (talk()) write(*, '(1x,a,a,i0,a,i0)') who, ': NLEFT= ', n1, '   N= ', n
+    call lfstart()
+  end subroutine hyperbolic_start
+
+end module setups_binary

@@ -1,0 +1,484 @@
+"""Diagnostics of StarCrash runs: SPH maps, radial profiles, Lane-Emden polytropes, DENSPLOT grids.
+
+Everything here is plain numpy and works on the arrays of a dump (``starcrash.io.Dump``) or on
+any particle set; nothing needs the compiled core. Code units throughout (G = 1; lengths, masses
+and times in the units of the run's AMNS and RNS).
+
+* :func:`kernel_w` -- the cubic-spline kernel W(u) of spec §2 (support u < 2).
+* :func:`sph_map` -- column density or slice density on a pixel grid, summed with the kernel.
+* :func:`ring_asymmetry` -- azimuthal scatter of a map in rings (circular symmetry check).
+* :func:`lane_emden`, :func:`polytrope_density` -- numerical Lane-Emden solution for any
+  index 0 <= n < 5 and the density profile of a polytrope of given mass and radius.
+* :func:`radial_profile` -- the SPH density of the particles binned in radius.
+* :func:`read_densplot` -- the densNNNN.dat grids of DENSPLOT (spec §10.8).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from typing import Union
+
+import numpy as np
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+__all__ = [
+    "DENSPLOT_HALF",
+    "DENSPLOT_SHAPE",
+    "LaneEmden",
+    "RadialProfile",
+    "SphMap",
+    "centre_of_mass",
+    "column_kernel",
+    "densplot_coordinates",
+    "densplot_grid",
+    "kernel_w",
+    "lane_emden",
+    "polytrope_density",
+    "radial_profile",
+    "read_densplot",
+    "ring_asymmetry",
+    "sph_map",
+]
+
+# ---------------------------------------------------------------------------------------------
+# Kernel (spec §2)
+# ---------------------------------------------------------------------------------------------
+
+
+def kernel_w(u: np.ndarray | float) -> np.ndarray:
+    """The cubic spline W(u) of spec §2 (normalised in 3-D: int W(r/h)/h^3 d^3r = 1).
+
+    W = (1 - 3/2 u^2 + 3/4 u^3)/pi for u < 1, (2 - u)^3/(4 pi) for 1 <= u < 2, 0 beyond.
+    """
+    u = np.asarray(u, dtype=np.float64)
+    out = np.zeros_like(u)
+    a = u < 1.0
+    b = (u >= 1.0) & (u < 2.0)
+    ua = u[a]
+    out[a] = (1.0 - 1.5 * ua * ua + 0.75 * ua * ua * ua) / math.pi
+    out[b] = 0.25 * (2.0 - u[b]) ** 3 / math.pi
+    return out
+
+
+_COLUMN_TABLE: tuple[np.ndarray, np.ndarray] | None = None
+
+
+def column_kernel(q: np.ndarray | float) -> np.ndarray:
+    """The line-of-sight integral F(q) = int W(sqrt(q^2 + s^2)) ds of the kernel, q = R/h.
+
+    A column density is sum_j m_j F(R_j/h_j)/h_j^2; int F(q) 2 pi q dq = 1. F is tabulated once
+    (Simpson's rule on 2001 nodes of q in [0, 2]) and interpolated linearly; F = 0 for q >= 2.
+    """
+    global _COLUMN_TABLE
+    if _COLUMN_TABLE is None:
+        qt = np.linspace(0.0, 2.0, 2001)
+        s = np.linspace(0.0, 1.0, 401)  # fraction of the half chord sqrt(4 - q^2)
+        chord = np.sqrt(np.maximum(4.0 - qt * qt, 0.0))
+        ss = s[None, :] * chord[:, None]
+        vals = kernel_w(np.sqrt(qt[:, None] ** 2 + ss**2))
+        wts = np.ones(s.size)
+        wts[1:-1:2] = 4.0
+        wts[2:-1:2] = 2.0
+        ds = chord / (s.size - 1)
+        ft = 2.0 * (vals @ wts) * ds / 3.0
+        _COLUMN_TABLE = (qt, ft)
+    qt, ft = _COLUMN_TABLE
+    q = np.asarray(q, dtype=np.float64)
+    return np.interp(q, qt, ft, right=0.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# SPH maps
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class SphMap:
+    """A 2-D map on a square pixel grid.
+
+    ``values[j, i]`` is the value at pixel centre (``xc[i]``, ``yc[j]``) (row = vertical axis, as
+    matplotlib's ``imshow(origin='lower')`` wants it). ``kind`` is 'column' (surface density,
+    mass/length^2) or 'slice' (density in the plane, mass/length^3). ``axes`` names the two map
+    axes, e.g. ('x', 'y'); ``extent`` = (xmin, xmax, ymin, ymax) of the pixel edges [length].
+    """
+
+    values: np.ndarray
+    xc: np.ndarray
+    yc: np.ndarray
+    extent: tuple[float, float, float, float]
+    kind: str
+    axes: tuple[str, str]
+
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def sph_map(pos: np.ndarray, m: np.ndarray, h: np.ndarray, *, kind: str = "column",
+            axes: tuple[str, str] = ("x", "y"), centre: tuple[float, float] = (0.0, 0.0),
+            half_width: float = 1.5, npix: int = 256, plane: float = 0.0,
+            max_batch: int = 4_000_000) -> SphMap:
+    """Column density or slice density of SPH particles on an ``npix`` x ``npix`` grid.
+
+    pos (n, 3) positions, m masses, h smoothing lengths (code units). The map covers
+    ``centre +- half_width`` in the two ``axes``; the third axis is the line of sight.
+
+    * kind='column': Sigma(X, Y) = sum_j m_j F(R_j/h_j)/h_j^2 with the projected kernel F of
+      :func:`column_kernel` (mass per area).
+    * kind='slice': rho(X, Y) = sum_j m_j W(d_j/h_j)/h_j^3 in the plane ``third axis = plane``
+      (the SPH density there, mass per volume).
+
+    Every particle is spread over the pixels within 2h of it, with h raised to half a pixel
+    where it is smaller, so that no particle falls between the pixel centres. The work is
+    vectorised in batches of at most ``max_batch`` particle-pixel pairs.
+    """
+    if kind not in ("column", "slice"):
+        raise ValueError(f"kind={kind!r} must be 'column' or 'slice'")
+    if len(axes) != 2 or axes[0] == axes[1] or any(a not in _AXES for a in axes):
+        raise ValueError(f"axes={axes!r} must be two different names of 'x', 'y', 'z'")
+    if npix < 2 or not half_width > 0:
+        raise ValueError("npix must be >= 2 and half_width > 0")
+    pos = np.asarray(pos, dtype=np.float64)
+    m = np.asarray(m, dtype=np.float64)
+    h = np.asarray(h, dtype=np.float64)
+    ia, ib = _AXES[axes[0]], _AXES[axes[1]]
+    ic = 3 - ia - ib
+    xmin = centre[0] - half_width
+    ymin = centre[1] - half_width
+    dx = 2.0 * half_width / npix
+    xc = xmin + (np.arange(npix) + 0.5) * dx
+    yc = ymin + (np.arange(npix) + 0.5) * dx
+    hx = np.maximum(h, 0.5 * dx)
+    px, py, pz = pos[:, ia], pos[:, ib], pos[:, ic]
+    sel = (h > 0) & (px + 2 * hx > xmin) & (px - 2 * hx < xmin + 2 * half_width) \
+        & (py + 2 * hx > ymin) & (py - 2 * hx < ymin + 2 * half_width)
+    if kind == "slice":
+        sel &= np.abs(pz - plane) < 2 * hx
+    idx = np.nonzero(sel)[0]
+    flat = np.zeros(npix * npix)
+    if idx.size:
+        # pixel half-width of each particle's stencil; group particles by it
+        k_of = np.ceil(2.0 * hx[idx] / dx).astype(np.int64) + 1
+        k_of = np.minimum(k_of, npix)
+        for k in np.unique(k_of):
+            grp = idx[k_of == k]
+            off = np.arange(-k, k + 1)
+            oi, oj = np.meshgrid(off, off, indexing="xy")
+            oi = oi.ravel()
+            oj = oj.ravel()
+            step = max(1, max_batch // oi.size)
+            for s0 in range(0, grp.size, step):
+                g = grp[s0:s0 + step]
+                i0 = np.floor((px[g] - xmin) / dx).astype(np.int64)
+                j0 = np.floor((py[g] - ymin) / dx).astype(np.int64)
+                ii = i0[:, None] + oi[None, :]
+                jj = j0[:, None] + oj[None, :]
+                inside = (ii >= 0) & (ii < npix) & (jj >= 0) & (jj < npix)
+                ddx = xmin + (ii + 0.5) * dx - px[g][:, None]
+                ddy = ymin + (jj + 0.5) * dx - py[g][:, None]
+                hg = hx[g][:, None]
+                if kind == "column":
+                    q = np.sqrt(ddx * ddx + ddy * ddy) / hg
+                    val = m[g][:, None] * column_kernel(q) / hg**2
+                else:
+                    dz = (pz[g] - plane)[:, None]
+                    q = np.sqrt(ddx * ddx + ddy * ddy + dz * dz) / hg
+                    val = m[g][:, None] * kernel_w(q) / hg**3
+                keep = inside & (q < 2.0)
+                flat += np.bincount((jj * npix + ii)[keep], weights=val[keep],
+                                    minlength=npix * npix)
+    values = flat.reshape(npix, npix)
+    extent = (xmin, xmin + 2 * half_width, ymin, ymin + 2 * half_width)
+    return SphMap(values=values, xc=xc, yc=yc, extent=extent, kind=kind,
+                  axes=(axes[0], axes[1]))
+
+
+def ring_asymmetry(smap: SphMap, centre: tuple[float, float] = (0.0, 0.0), rmax: float = 1.0,
+                   nrings: int = 10, nsectors: int = 12) -> tuple[np.ndarray, np.ndarray]:
+    """Departure of a map from circular symmetry about ``centre``.
+
+    The disc r < ``rmax`` is cut into ``nrings`` equal rings and each ring into ``nsectors``
+    equal angular sectors. For each ring the result is std/mean of the sector means: 0 for a
+    circularly symmetric map, and (unlike the scatter of single pixels) insensitive to the
+    radial gradient across a ring. Returns the ring radii and these values (NaN for a ring
+    with an empty sector or zero mean).
+    """
+    xx, yy = np.meshgrid(smap.xc - centre[0], smap.yc - centre[1], indexing="xy")
+    rr = np.hypot(xx, yy)
+    sector = np.floor((np.arctan2(yy, xx) + math.pi) / (2 * math.pi) * nsectors).astype(int)
+    sector = np.clip(sector, 0, nsectors - 1)
+    edges = np.linspace(0.0, rmax, nrings + 1)
+    radii = 0.5 * (edges[1:] + edges[:-1])
+    scatter = np.full(nrings, np.nan)
+    for k in range(nrings):
+        ring = (rr >= edges[k]) & (rr < edges[k + 1])
+        cnt = np.bincount(sector[ring], minlength=nsectors)
+        if np.any(cnt == 0):
+            continue
+        means = np.bincount(sector[ring], weights=smap.values[ring], minlength=nsectors) / cnt
+        if means.mean() > 0:
+            scatter[k] = float(means.std() / means.mean())
+    return radii, scatter
+
+
+def centre_of_mass(pos: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """Mass-weighted centre (3,) of positions (n, 3) [length]."""
+    m = np.asarray(m, dtype=np.float64)
+    return (np.asarray(pos, dtype=np.float64) * m[:, None]).sum(axis=0) / m.sum()
+
+
+# ---------------------------------------------------------------------------------------------
+# Lane-Emden polytropes
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class LaneEmden:
+    """Numerical solution theta(xi) of the Lane-Emden equation of index ``n``.
+
+    ``xi``, ``theta``, ``dtheta`` on the integration grid up to the first zero ``xi1``
+    (theta(xi1) = 0, last grid point); ``dtheta1`` = theta'(xi1) (< 0).
+    """
+
+    n: float
+    xi: np.ndarray
+    theta: np.ndarray
+    dtheta: np.ndarray
+    xi1: float
+    dtheta1: float
+
+    def central_density(self, mass: float, radius: float) -> float:
+        """rho_c = xi1 M / (4 pi |theta'(xi1)| R^3) of a polytrope of mass M and radius R."""
+        return self.xi1 * mass / (4.0 * math.pi * abs(self.dtheta1) * radius**3)
+
+    def polytropic_constant(self, mass: float, radius: float) -> float:
+        """K of P = K rho^(1+1/n): K = 4 pi R^2 rho_c^(1-1/n) / ((n+1) xi1^2) (G = 1; n > 0)."""
+        if not self.n > 0:
+            raise ValueError("the polytropic constant needs n > 0")
+        rhoc = self.central_density(mass, radius)
+        return 4.0 * math.pi * radius**2 * rhoc ** (1.0 - 1.0 / self.n) / ((self.n + 1.0)
+                                                                         * self.xi1**2)
+
+
+def lane_emden(n: float, step: float = 1.0e-3) -> LaneEmden:
+    """Integrate theta'' = -2 theta'/xi - theta^n from the centre to the first zero (RK4).
+
+    Starts at xi = step with the series theta = 1 - xi^2/6 + n xi^4/120, theta' = -xi/3 +
+    n xi^3/30, steps with classical RK4 of size ``step`` until theta changes sign, then lands
+    on the zero with Newton iterations on a last RK4 step of adjusted length. Accurate to
+    ~1e-10 in xi1 for the default step (n = 1: xi1 = pi, theta'(xi1) = -1/pi). Raises
+    ``ValueError`` for n < 0 or n >= 5 (no finite radius).
+    """
+    if not 0.0 <= n < 5.0:
+        raise ValueError(f"polytropic index n={n} must be in [0, 5) for a finite star")
+
+    def rhs(x: float, th: float, dth: float) -> tuple[float, float]:
+        return dth, -2.0 * dth / x - max(th, 0.0) ** n
+
+    def rk4(x: float, th: float, dth: float, hs: float) -> tuple[float, float]:
+        k1 = rhs(x, th, dth)
+        k2 = rhs(x + hs / 2, th + hs / 2 * k1[0], dth + hs / 2 * k1[1])
+        k3 = rhs(x + hs / 2, th + hs / 2 * k2[0], dth + hs / 2 * k2[1])
+        k4 = rhs(x + hs, th + hs * k3[0], dth + hs * k3[1])
+        return (th + hs / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
+                dth + hs / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]))
+
+    x = step
+    th = 1.0 - x * x / 6.0 + n * x**4 / 120.0
+    dth = -x / 3.0 + n * x**3 / 30.0
+    xs, ths, dths = [0.0, x], [1.0, th], [0.0, dth]
+    while True:
+        th_new, dth_new = rk4(x, th, dth, step)
+        if th_new <= 0.0:
+            break
+        x += step
+        th, dth = th_new, dth_new
+        xs.append(x)
+        ths.append(th)
+        dths.append(dth)
+        if x > 50.0:
+            raise ValueError(f"Lane-Emden n={n}: no zero found before xi = 50")
+    # Newton on the length s of the last step: theta(x + s) = 0.
+    s = -th / dth
+    for _ in range(30):
+        th_s, dth_s = rk4(x, th, dth, s)
+        ds = -th_s / dth_s
+        s += ds
+        if abs(ds) < 1e-15 * max(1.0, x):
+            break
+    th_s, dth_s = rk4(x, th, dth, s)
+    xs.append(x + s)
+    ths.append(0.0)
+    dths.append(dth_s)
+    return LaneEmden(n=float(n), xi=np.array(xs), theta=np.array(ths), dtheta=np.array(dths),
+                     xi1=float(x + s), dtheta1=float(dth_s))
+
+
+def polytrope_density(r: np.ndarray | float, gam: float, mass: float = 1.0,
+                      radius: float = 1.0) -> np.ndarray:
+    """Density rho(r) = rho_c theta(xi1 r/R)^n of the polytrope n = 1/(GAM - 1) with the given
+    mass and radius (0 outside R). GAM > 6/5 is needed for a finite radius."""
+    if not gam > 1.2:
+        raise ValueError(f"GAM={gam} must be > 6/5 for a polytrope of finite radius")
+    le = lane_emden(1.0 / (gam - 1.0))
+    rhoc = le.central_density(mass, radius)
+    r = np.asarray(r, dtype=np.float64)
+    xi = np.minimum(le.xi1 * np.abs(r) / radius, le.xi1)
+    # cubic Hermite interpolation between the RK4 nodes (theta and theta' are both known)
+    k = np.clip(np.searchsorted(le.xi, xi, side="right") - 1, 0, le.xi.size - 2)
+    x0, x1 = le.xi[k], le.xi[k + 1]
+    hk = x1 - x0
+    s = (xi - x0) / hk
+    h00 = (1 + 2 * s) * (1 - s) ** 2
+    h10 = s * (1 - s) ** 2
+    h01 = s * s * (3 - 2 * s)
+    h11 = s * s * (s - 1)
+    th = h00 * le.theta[k] + h10 * hk * le.dtheta[k] + h01 * le.theta[k + 1] \
+        + h11 * hk * le.dtheta[k + 1]
+    th = np.where(np.abs(r) < radius, th, 0.0)
+    return rhoc * np.maximum(th, 0.0) ** le.n
+
+
+# ---------------------------------------------------------------------------------------------
+# Radial profiles
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class RadialProfile:
+    """Particle densities binned in radius about ``centre``.
+
+    ``r`` bin centres; ``rho_mean``, ``rho_std`` mean and standard deviation of the SPH density
+    of the particles in each bin (NaN where empty); ``count`` particles per bin; ``rho_shell``
+    the shell density (mass in the shell / shell volume); ``r_particles``, ``rho_particles``
+    every particle's radius and density.
+    """
+
+    r: np.ndarray
+    rho_mean: np.ndarray
+    rho_std: np.ndarray
+    count: np.ndarray
+    rho_shell: np.ndarray
+    r_particles: np.ndarray
+    rho_particles: np.ndarray
+    centre: np.ndarray
+
+
+def radial_profile(pos: np.ndarray, m: np.ndarray, rho: np.ndarray, nbins: int = 30,
+                   rmax: float | None = None, centre: np.ndarray | None = None) -> RadialProfile:
+    """Radial profile of a star: SPH densities binned in r = |x - centre| (default: the centre
+    of mass), ``nbins`` equal bins out to ``rmax`` (default: the largest radius)."""
+    pos = np.asarray(pos, dtype=np.float64)
+    m = np.asarray(m, dtype=np.float64)
+    rho = np.asarray(rho, dtype=np.float64)
+    c = centre_of_mass(pos, m) if centre is None else np.asarray(centre, dtype=np.float64)
+    r = np.sqrt(((pos - c) ** 2).sum(axis=1))
+    top = float(r.max()) if rmax is None else float(rmax)
+    edges = np.linspace(0.0, top, nbins + 1)
+    which = np.clip(np.digitize(r, edges) - 1, 0, nbins - 1)
+    inside = r <= top
+    count = np.bincount(which[inside], minlength=nbins)
+    s1 = np.bincount(which[inside], weights=rho[inside], minlength=nbins)
+    s2 = np.bincount(which[inside], weights=rho[inside] ** 2, minlength=nbins)
+    ms = np.bincount(which[inside], weights=m[inside], minlength=nbins)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(count > 0, s1 / np.maximum(count, 1), np.nan)
+        std = np.where(count > 0, np.sqrt(np.maximum(s2 / np.maximum(count, 1) - mean**2, 0.0)),
+                       np.nan)
+    vol = 4.0 / 3.0 * math.pi * (edges[1:] ** 3 - edges[:-1] ** 3)
+    return RadialProfile(r=0.5 * (edges[1:] + edges[:-1]), rho_mean=mean, rho_std=std,
+                         count=count, rho_shell=ms / vol, r_particles=r, rho_particles=rho,
+                         centre=c)
+
+
+# ---------------------------------------------------------------------------------------------
+# DENSPLOT grids (spec §10.8)
+# ---------------------------------------------------------------------------------------------
+
+#: Default DENSPLOT grid (nx, ny, nz) and box half-widths (x, y, z) of spec §10.8.
+DENSPLOT_SHAPE: tuple[int, int, int] = (96, 96, 48)
+DENSPLOT_HALF: tuple[float, float, float] = (4.0, 4.0, 2.0)
+
+
+def read_densplot(path: PathLike, shape: tuple[int, int, int] | None = None) -> np.ndarray:
+    """Read a densNNNN.dat grid (spec §10.8): one Fortran unformatted record of int32, x fastest.
+
+    Returns an int32 array indexed [k, j, i] (z, y, x), values 0..254. ``shape`` = (nx, ny, nz)
+    defaults to 96 x 96 x 48 and must match the record length. Either byte order is accepted.
+    Raises ``ValueError`` naming the file when it is not such a record.
+    """
+    p = os.fspath(path)
+    nx, ny, nz = DENSPLOT_SHAPE if shape is None else shape
+    try:
+        data = open(p, "rb").read()
+    except OSError as exc:
+        raise ValueError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    nbytes = 4 * nx * ny * nz
+    if len(data) != nbytes + 8:
+        raise ValueError(f"{p}: not a DENSPLOT grid of {nx}x{ny}x{nz} int32 "
+                         f"({nbytes + 8} bytes expected, found {len(data)})")
+    for bo in ("<", ">"):
+        head = int(np.frombuffer(data[:4], dtype=f"{bo}i4")[0])
+        tail = int(np.frombuffer(data[-4:], dtype=f"{bo}i4")[0])
+        if head == nbytes and tail == nbytes:
+            grid = np.frombuffer(data[4:-4], dtype=f"{bo}i4").astype(np.int32)
+            return grid.reshape(nz, ny, nx)
+    raise ValueError(f"{p}: bad record markers for a DENSPLOT grid of {nx}x{ny}x{nz}")
+
+
+def densplot_coordinates(shape: tuple[int, int, int] = DENSPLOT_SHAPE,
+                         half: tuple[float, float, float] = DENSPLOT_HALF
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Node coordinates of a DENSPLOT grid: node n = 1..N of an axis sits at -L + 2 L n/N."""
+    return tuple(-hw + 2.0 * hw * np.arange(1, nn + 1) / nn  # type: ignore[return-value]
+                 for nn, hw in zip(shape, half, strict=True))
+
+
+def densplot_grid(pos: np.ndarray, m: np.ndarray, h: np.ndarray,
+                  shape: tuple[int, int, int] = DENSPLOT_SHAPE,
+                  half: tuple[float, float, float] = DENSPLOT_HALF,
+                  rhoscale: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The DENSPLOT grid of spec §10.8 computed in numpy from particles (code units).
+
+    Returns (rho, scaled): the SPH density on the nodes, indexed [k, j, i] (z, y, x), and the
+    legacy int32 values INT(rho 254.9/rho_max) (rho_max = the grid maximum, or ``rhoscale`` when
+    > 0, then clamped to 0..254). Same stencil as the Fortran DENSPLOT: the nodes within
+    INT(2h/dx) + 1 of the base node INT((x + L)/dx) in each dimension.
+    """
+    pos = np.asarray(pos, dtype=np.float64)
+    m = np.asarray(m, dtype=np.float64)
+    h = np.asarray(h, dtype=np.float64)
+    nx, ny, nz = shape
+    spacing = [2.0 * hw / nn for nn, hw in zip(shape, half, strict=True)]
+    rho = np.zeros((nz, ny, nx))
+    nodes = densplot_coordinates(shape, half)
+    for p in range(pos.shape[0]):
+        hp = h[p]
+        if not hp > 0:
+            continue
+        ranges = []
+        for ax in range(3):
+            dx = spacing[ax]
+            nn = shape[ax]
+            if abs(pos[p, ax]) >= 2 * half[ax] + 2 * hp:
+                break
+            nh = nn if 2 * hp / dx > nn else int(2 * hp / dx) + 1
+            base = int((pos[p, ax] + half[ax]) / dx)   # truncation toward zero, as INT()
+            lo, hi = max(1, base - nh), min(nn, base + nh)
+            if lo > hi:
+                break
+            ranges.append((lo, hi))
+        else:
+            (i1, i2), (j1, j2), (k1, k2) = ranges
+            xs = nodes[0][i1 - 1:i2] - pos[p, 0]
+            ys = nodes[1][j1 - 1:j2] - pos[p, 1]
+            zs = nodes[2][k1 - 1:k2] - pos[p, 2]
+            d = np.sqrt(zs[:, None, None] ** 2 + ys[None, :, None] ** 2 + xs[None, None, :] ** 2)
+            rho[k1 - 1:k2, j1 - 1:j2, i1 - 1:i2] += m[p] * kernel_w(d / hp) / hp**3
+    rmax = rhoscale if rhoscale > 0 else float(rho.max())
+    if not rmax > 0:
+        return rho, np.zeros(rho.shape, dtype=np.int32)
+    scaled = np.clip(rho * (254.9 / rmax), 0.0, 254.0).astype(np.int32)
+    return rho, scaled
