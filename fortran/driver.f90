@@ -27,14 +27,15 @@
 !>   outNNN.sph can be confused with.
 module driver
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite, ieee_is_nan
-  use mpi, only: MPI_Wtime, MPI_Bcast, MPI_LOGICAL
+  use mpi, only: MPI_Wtime, MPI_Bcast, MPI_LOGICAL, MPI_INTEGER
   use kinds, only: dp
   use params, only: tf, dtout, gam, nnopt, nav, alpha, beta, eta2, ngr, xgrmin, xgrmax, ygrmin, &
        ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, nrelax, trelax, sep0, &
        ngravrad, sol, ngrav, treloff, quiet, checkmin, nitch
-  use state, only: npart, t, nit, nout, omega2, initgr, x, y, z, vx, vy, vz, hp, rho, a
+  use state, only: npart, t, dt, nit, nout, omega2, initgr, x, y, z, vx, vy, vz, hp, rho, a, &
+       vxdot, vydot, vzdot
   use parallel, only: parallel_init, gravquant, is_root, comm, nprocs, n_lower, n_upper, &
-       max_reduce_int, stop_run
+       max_reduce_int, stop_run, repr_real
   use kernel, only: tabulinit
   use neighbours, only: nene, adjust, reset_neighbour_warning
   use integrator, only: tstep, advance
@@ -48,6 +49,8 @@ module driver
 
   !> MPI_Wtime (rank 0) of the last restart.sph, for CHECKMIN.
   real(dp) :: last_checkpoint_wtime = 0
+  !> NIT of the last restart.sph written (-1: none in this run)
+  integer :: last_checkpoint_nit = -1
 
 contains
 
@@ -92,6 +95,7 @@ contains
     if (is_root() .and. .not. quiet) call print_parameters()
     ierr = 0
     if (is_root()) last_checkpoint_wtime = MPI_Wtime()
+    last_checkpoint_nit = -1
     if (present(open_history)) then
       if (.not. open_history) return
     end if
@@ -109,6 +113,7 @@ contains
     real(dp) :: omega
     logical :: timed
     call tstep()
+    if (.not. ieee_is_finite(dt)) call stop_bad_step()
     call advance()
     call check_finite()
     call adjust()
@@ -136,16 +141,20 @@ contains
     else if (nitch > 0 .and. mod(nit, nitch) == 0) then
       call checkpt()
       if (is_root()) last_checkpoint_wtime = MPI_Wtime()
+      last_checkpoint_nit = nit
     end if
     done = (t >= tf)
     if (done .and. is_root() .and. .not. quiet) write(*, '(a,es16.8)') ' MAIN: end of integration, t=', t
   end subroutine driver_step
 
-  !> Write restart.sph now (collective); `reason` goes into the CHECKPT message.
+  !> Write restart.sph now (collective), unless it already holds this iteration;
+  !> `reason` goes into the CHECKPT message.
   subroutine driver_checkpoint(reason)
     character(len=*), intent(in) :: reason
+    if (nit == last_checkpoint_nit) return
     call checkpt(force=.true., reason=reason)
     if (is_root()) last_checkpoint_wtime = MPI_Wtime()
+    last_checkpoint_nit = nit
   end subroutine driver_checkpoint
 
   !> Rank 0's value of `flag` on every rank.
@@ -164,7 +173,7 @@ contains
     character(len=*), parameter :: qname(nq) = [character(len=22) :: 'X (position)', &
          'Y (position)', 'Z (position)', 'VX (velocity)', 'VY (velocity)', 'VZ (velocity)', &
          'HP (smoothing length)', 'RHO (density)', 'A (entropy)']
-    integer :: i, q, key(1), ibad, qbad, ios
+    integer :: i, q, key(1), ibad, qbad, ios, mpierr
     real(dp) :: v(nq)
     character(len=32) :: fname
     character(len=512) :: msg, dmsg
@@ -194,7 +203,7 @@ contains
     nit = nit + 1
     write(fname, '(a,i6.6,a)') 'crash_', nit, '.sph'
     call dump(trim(fname), 8, ios, dmsg)
-    if (nprocs > 1) call share_int(ios)
+    if (nprocs > 1) call MPI_Bcast(ios, 1, MPI_INTEGER, 0, comm, mpierr)
     if (ios == 0) then
       write(msg, '(a,a,a,a,i0,a,i0,a,es15.8,a,a)') trim(what), ' in ', trim(qname(qbad)), &
            ' of particle ', ibad, ' at NIT=', nit, ', T=', t, '; the state is in ', trim(fname)
@@ -205,16 +214,45 @@ contains
     end if
     call stop_run(msg, 3)
 
-  contains
-
-    subroutine share_int(val)
-      use mpi, only: MPI_INTEGER
-      integer, intent(inout) :: val
-      integer :: mpierr
-      call MPI_Bcast(val, 1, MPI_INTEGER, 0, comm, mpierr)
-    end subroutine share_int
 
   end subroutine check_finite
+
+  !> TSTEP gave a NaN/Inf step (the state entering the step is bad: a negative or
+  !> non-finite sound speed, h or acceleration): name the first particle whose time-step
+  !> inputs are bad, write crash_NNNNNN.sph and stop every rank (exit code 3).
+  subroutine stop_bad_step()
+    integer :: i, ibad, ios, key(1), mpierr
+    character(len=32) :: fname
+    character(len=512) :: msg, dmsg
+    real(dp) :: c2
+    key = 0
+    do i = n_lower, n_upper
+      c2 = gam * a(i) * rho(i)**(gam - 1.0_dp)
+      if (.not. (ieee_is_finite(c2) .and. c2 >= 0 .and. ieee_is_finite(hp(i)) .and. &
+           ieee_is_finite(vxdot(i)) .and. ieee_is_finite(vydot(i)) .and. &
+           ieee_is_finite(vzdot(i)))) then
+        key(1) = npart + 1 - i
+        exit
+      end if
+    end do
+    call max_reduce_int(key)
+    nit = nit + 1
+    write(fname, '(a,i6.6,a)') 'crash_', nit, '.sph'
+    call dump(trim(fname), 8, ios, dmsg)
+    if (nprocs > 1) call MPI_Bcast(ios, 1, MPI_INTEGER, 0, comm, mpierr)
+    if (key(1) > 0) then
+      ibad = npart + 1 - key(1)
+      write(msg, '(a,i0,a,a,a,a,a,a,a,a,a,i0,a,a)') 'TSTEP: DT is not finite: particle ', ibad, &
+           ' has A=', repr_real(a(ibad)), ', RHO=', repr_real(rho(ibad)), ', HP=', &
+           repr_real(hp(ibad)), ', VXDOT=', repr_real(vxdot(ibad)), ' at NIT=', nit, &
+           '; the state is in ', trim(fname)
+    else
+      write(msg, '(a,i0,a,a)') 'TSTEP: DT is not finite at NIT=', nit, '; the state is in ', &
+           trim(fname)
+    end if
+    if (ios /= 0) msg = trim(msg)//' (writing it failed: '//trim(dmsg)//')'
+    call stop_run(msg, 3)
+  end subroutine stop_bad_step
 
   subroutine driver_finish()
     call history_close()

@@ -33,6 +33,7 @@
 module dump_io
   use, intrinsic :: iso_fortran_env, only: int8, int64, output_unit
   use, intrinsic :: iso_c_binding, only: c_int, c_char, c_null_char
+  use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
   use mpi, only: MPI_Bcast, MPI_INTEGER, MPI_DOUBLE_PRECISION, MPI_CHARACTER
   use kinds, only: dp, sp, i4
   use params, only: tf, dtout, gam, nnopt, nav, alpha, beta, eta2, ngr, &
@@ -42,7 +43,7 @@ module dump_io
        x, y, z, am, hp, rho, vx, vy, vz, vxdot, vydot, vzdot, a, adot, gx, gy, gz, grpot, &
        ux, uy, uz
   use parallel, only: comm, nprocs, is_root, abort_run, stop_run, mem_available_bytes, &
-       run_memory_bytes, format_gbytes
+       run_memory_bytes, format_gbytes, repr_real
   implicit none
   private
 
@@ -63,6 +64,9 @@ module dump_io
 
   integer, parameter :: nhdr = 37       !< header items
   integer, parameter :: nfield = 21     !< reals per particle record
+  character(len=5), parameter :: field_name(nfield) = [character(len=5) :: 'X', 'Y', 'Z', &
+       'AM', 'HP', 'RHO', 'VX', 'VY', 'VZ', 'VXDOT', 'VYDOT', 'VZDOT', 'A', 'ADOT', 'GX', 'GY', &
+       'GZ', 'GRPOT', 'UX', 'UY', 'UZ']
   !> Header item types in file order (§10.4): 0 = int32, 1 = real.
   integer, parameter :: hdr_is_real(nhdr) = [0, 0, 1, 1, 1, 1, 1, 1, 0, 0, 0, 1, 0, 1, 1, 1, 0, &
        1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 1, 0, 0, 1, 1, 1, 1, 1, 1, 1]
@@ -519,7 +523,7 @@ contains
 
     n = hi(1)
     if (n < 1) then
-      write(iom, '(a,i0,a)') ': header N=', n, ' (must be at least 1)'
+      write(iom, '(a,i0,a)') ': header N=', n, ' must be >= 1'
       call fail(6, trim(filename)//trim(iom))
       close(unit)
       return
@@ -607,6 +611,26 @@ contains
       call fail(7, trim(filename)//trim(iom))
       deallocate(pdata)
       return
+    end if
+    ! A NaN or Inf cannot be continued (a crash_NNNNNN.sph renamed restart.sph, a bit flip):
+    ! refuse it here with the particle and the field rather than crash in NENE.
+    if (.not. ieee_is_finite(hr(7))) then
+      call fail(9, trim(filename)//': header T='//repr_real(hr(7))//' is not finite')
+      deallocate(pdata)
+      return
+    end if
+    if (.not. all(ieee_is_finite(pdata))) then
+      do i = 1, n
+        do k = 1, nfield
+          if (.not. ieee_is_finite(pdata(i, k))) then
+            write(iom, '(a,i0,a)') ': particle ', i, ': '//trim(field_name(k))//'='// &
+                 repr_real(pdata(i, k))//' is not finite'
+            call fail(9, trim(filename)//trim(iom))
+            deallocate(pdata)
+            return
+          end if
+        end do
+      end do
     end if
 
   contains

@@ -106,8 +106,11 @@ contains
   end subroutine ensure_scratch
 
   !> LFSTART (spec §8.3): forces at t = 0 and the first half kick.
+  !> T is set to 0 first: every setup starts at T = 0, and in a process that ran the core
+  !> before (Python) the T of that run would otherwise clip this first step at TF.
   subroutine lfstart()
     if (is_root() .and. .not. quiet) write(*, '(a)') ' LFSTART: starting'
+    t = 0
     adot(1:npart) = 0
     call gravquant(npart)
     call nene(.not. quiet)

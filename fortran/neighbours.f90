@@ -21,6 +21,7 @@
 !>
 !> Run-time parameters: NNOPT, NNMAX, HMIN, HMAX (module params).
 module neighbours
+  use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
   use kinds, only: dp, i8
   use params, only: nnopt, nnmax, hmin, hmax, quiet
   use state, only: npart, x, y, z, hp, nn
@@ -62,12 +63,23 @@ contains
     zmin = minval(z(1:npart)); zmax = maxval(z(1:npart))
     hbar = sum(hp(1:npart)) / real(npart, dp)
     hh = 1.3_dp * hbar
+    if (.not. (ieee_is_finite(xmax - xmin) .and. ieee_is_finite(ymax - ymin) .and. &
+         ieee_is_finite(zmax - zmin) .and. ieee_is_finite(hh) .and. hh > 0)) then
+      ! a NaN/Inf position or h (never from a validated dump; the driver checks every
+      ! step): stop cleanly instead of computing cell indices from it
+      call stop_run('NENE: non-finite particle positions or smoothing lengths '// &
+           '(or all h = 0); cannot build the neighbour lists', 3)
+    end if
     do
-      ncx = int((xmax - xmin) / hh) + 1
-      ncy = int((ymax - ymin) / hh) + 1
-      ncz = int((zmax - zmin) / hh) + 1
-      ncells = int(ncx, i8) * int(ncy, i8) * int(ncz, i8)
-      if (ncells <= max(8_i8 * int(npart, i8), 4096_i8)) exit
+      ! cell counts in real arithmetic first, so that a huge extent cannot overflow INT
+      if ((xmax - xmin) / hh + 1 <= 1.0e6_dp .and. (ymax - ymin) / hh + 1 <= 1.0e6_dp .and. &
+           (zmax - zmin) / hh + 1 <= 1.0e6_dp) then
+        ncx = int((xmax - xmin) / hh) + 1
+        ncy = int((ymax - ymin) / hh) + 1
+        ncz = int((zmax - zmin) / hh) + 1
+        ncells = int(ncx, i8) * int(ncy, i8) * int(ncz, i8)
+        if (ncells <= max(8_i8 * int(npart, i8), 4096_i8)) exit
+      end if
       hh = hh * 1.25_dp
     end do
 

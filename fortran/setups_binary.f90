@@ -182,6 +182,20 @@ contains
     end if
   end subroutine place_on_x
 
+  !> The binary separation must be positive (&INPUT SEP0).
+  subroutine check_sep0(who, ierr, errmsg)
+    character(len=*), intent(in)  :: who
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    ierr = 0
+    errmsg = ''
+    if (.not. (sep0 > 0 .and. sep0 < huge(sep0))) then
+      ierr = 1
+      write(errmsg, '(a,es12.5,a)') who//': &INPUT SEP0 =', sep0, &
+           ' must be > 0 (the binary separation)'
+    end if
+  end subroutine check_sep0
+
   !> Put star 1 (1..NLEFT) and star 2 into a freshly allocated state, at rest.
   subroutine adopt_binary(s1, s2)
     type(star_t), intent(in) :: s1, s2
@@ -386,15 +400,14 @@ contains
     character(len=*),   intent(in) :: who, fname
     type(pos_header_t), intent(in) :: hdr
     if (.not. talk()) return
-    if (hdr%nnopt /= nnopt) write(*, '(1x,a,a,a,a,i0,a,i0)') who, ': ', fname, &
-         ' has NNOPT=', hdr%nnopt, ', sph.input NNOPT= (used) ', nnopt
-    if (differs(hdr%hmin, hmin)) write(*, '(1x,a,a,a,a,es14.6,a,es14.6)') who, ': ', fname, &
-         ' has HMIN=', hdr%hmin, ', sph.input HMIN= (used) ', hmin
-    if (differs(hdr%hmax, hmax)) write(*, '(1x,a,a,a,a,es14.6,a,es14.6)') who, ': ', fname, &
-         ' has HMAX=', hdr%hmax, ', sph.input HMAX= (used) ', hmax
-    if (differs(hdr%gam, gam)) write(*, '(1x,a,a,a,a,es14.6,a,es14.6,a)') who, ': ', fname, &
-         ' has GAM=', hdr%gam, ', sph.input GAM= (used) ', gam, &
-         ' -- WARNING: its A values belong to the file''s GAM'
+    if (hdr%nnopt /= nnopt) write(*, '(1x,a,a,a,a,i0,a,i0,a)') who, ': ', fname, &
+         ' has NNOPT=', hdr%nnopt, '; NNOPT=', nnopt, ' of sph.input is used'
+    if (differs(hdr%hmin, hmin)) write(*, '(1x,a,a,a,a,es14.6,a,es14.6,a)') who, ': ', fname, &
+         ' has HMIN=', hdr%hmin, '; HMIN=', hmin, ' of sph.input is used'
+    if (differs(hdr%hmax, hmax)) write(*, '(1x,a,a,a,a,es14.6,a,es14.6,a)') who, ': ', fname, &
+         ' has HMAX=', hdr%hmax, '; HMAX=', hmax, ' of sph.input is used'
+    if (differs(hdr%gam, gam)) write(*, '(1x,a,a,a,a,es14.6,a,es14.6,a)') who, ': WARNING: ', &
+         fname, ' has GAM=', hdr%gam, '; GAM=', gam, ' of sph.input is used, its A values are not'
     write(*, '(1x,a,a,i0,a,a)') who, ': ', hdr%n, ' particles read from ', fname
   contains
     logical function differs(u, v)
@@ -433,6 +446,8 @@ contains
     integer,          intent(out) :: ierr
     character(len=*), intent(out) :: errmsg
     type(star_t) :: s1, s2
+    call check_sep0('2cs', ierr, errmsg)
+    if (ierr /= 0) return
     call setup1es_particles(n_input, nnopt, gam, amns, rns, s1%n, s1%x, s1%y, s1%z, s1%m, &
          s1%h, s1%a, ierr, errmsg, verbose=talk())
     if (ierr /= 0) then
@@ -452,6 +467,8 @@ contains
     integer,          intent(out) :: ierr
     character(len=*), intent(out) :: errmsg
     type(star_t) :: s1, s2
+    call check_sep0('2cm', ierr, errmsg)
+    if (ierr /= 0) return
     call setup1em_particles(n_input, nnopt, gam, amns, rns, s1%n, s1%x, s1%y, s1%z, s1%m, &
          s1%h, s1%a, ierr, errmsg, verbose=talk())
     if (ierr /= 0) then
@@ -472,6 +489,8 @@ contains
     integer,          intent(out) :: ierr
     character(len=*), intent(out) :: errmsg
     type(star_t) :: s1, s2
+    call check_sep0('2cr', ierr, errmsg)
+    if (ierr /= 0) return
     call read_star('pos.sph', '2cr', s1, ierr, errmsg)
     if (ierr /= 0) return
     s2 = s1
@@ -495,6 +514,8 @@ contains
     real(dp) :: k1, k2, m2, r2, s, total1, total2, h
     integer :: idum, kmax1, kmax2
     character(len=256) :: msg
+    call check_sep0('2qs', ierr, errmsg)
+    if (ierr /= 0) return
 
     call check_star_inputs('2qs', ierr, errmsg)
     if (ierr /= 0) return
@@ -570,6 +591,8 @@ contains
     real(dp) :: k1, k2, m2, r2
     integer :: idum, n2, ntries
     character(len=256) :: msg
+    call check_sep0('2qm', ierr, errmsg)
+    if (ierr /= 0) return
 
     call check_star_inputs('2qm', ierr, errmsg)
     if (ierr /= 0) return
@@ -652,6 +675,8 @@ contains
     character(len=*), intent(out) :: errmsg
     type(star_t) :: s1, s2
     real(dp) :: qfile
+    call check_sep0('2qr', ierr, errmsg)
+    if (ierr /= 0) return
     call read_star('pos.sph', '2qr', s1, ierr, errmsg)
     if (ierr /= 0) return
     call read_star('pos2.sph', '2qr', s2, ierr, errmsg)
@@ -711,6 +736,8 @@ contains
     type(star_t) :: s1, s2
     real(dp) :: ax(3)
     real(dp), allocatable :: x01(:), x02(:)
+    call check_sep0('2i1', ierr, errmsg)
+    if (ierr /= 0) return
     call read_star('pos.sph', '2i1', s1, ierr, errmsg)
     if (ierr /= 0) return
     call read_axes('axes1.sph', '2i1', ax, ierr, errmsg)
@@ -732,6 +759,8 @@ contains
     type(star_t) :: s1, s2
     real(dp) :: ax1(3), ax2(3)
     real(dp), allocatable :: x01(:), x02(:)
+    call check_sep0('2iq', ierr, errmsg)
+    if (ierr /= 0) return
     call read_star('pos.sph', '2iq', s1, ierr, errmsg)
     if (ierr /= 0) return
     call read_star('pos2.sph', '2iq', s2, ierr, errmsg)

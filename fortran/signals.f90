@@ -12,12 +12,23 @@
 !> The handler also puts the default action back, so a second signal ends the
 !> process at once (the dumps are atomic, so that is safe too).
 !>
+!> When standard output is not a regular file and the process runs under an MPI
+!> launcher (mpirun gives the ranks a pty or a pipe), or is a pipe (`starcrash.x |
+!> tee log`), the handler also points it at /dev/null (open(2) and dup2(2) are
+!> async-signal-safe): once mpirun has a SIGTERM or SIGINT it stops draining the
+!> ranks' output, and rank 0, which prints ~1.5 kB per iteration, would block in a
+!> write before it reached the flag (and be SIGKILLed); a `tee` killed by the same
+!> Ctrl-C would make the next write end the run with SIGPIPE. The last lines of the
+!> log are lost then, which nobody would have seen anyway; a terminal of a process
+!> started without a launcher, and a regular file, are left alone.
+!>
 !> Only starcrash_main installs the handlers: when the core runs inside Python
 !> (the f2py api), Python keeps its own SIGINT handling (KeyboardInterrupt).
 !> The numbers are those of Linux (and every other POSIX system in use):
 !> SIGINT = 2, SIGTERM = 15.
 module signals
-  use, intrinsic :: iso_c_binding, only: c_int, c_funptr, c_funloc, c_null_funptr
+  use, intrinsic :: iso_c_binding, only: c_int, c_long, c_char, c_funptr, c_funloc, &
+       c_null_funptr, c_null_char
   implicit none
   private
 
@@ -25,6 +36,9 @@ module signals
 
   !> The last signal received (0: none). Written by the handler, hence volatile.
   integer(c_int), volatile :: received = 0
+  !> stdout is a pipe: the handler sends it to /dev/null (decided at installation)
+  logical :: redirect_stdout = .false.
+  character(kind=c_char, len=10), parameter :: devnull = '/dev/null'//c_null_char
 
   public :: install_stop_handlers, signal_received
 
@@ -35,6 +49,34 @@ module signals
       type(c_funptr), value :: handler
       type(c_funptr) :: old
     end function c_signal
+    function c_isatty(fd) bind(c, name='isatty') result(r)
+      import :: c_int
+      integer(c_int), value :: fd
+      integer(c_int) :: r
+    end function c_isatty
+    function c_lseek(fd, offset, whence) bind(c, name='lseek') result(r)
+      import :: c_int, c_long
+      integer(c_int), value :: fd, whence
+      integer(c_long), value :: offset
+      integer(c_long) :: r
+    end function c_lseek
+    ! open(2) is variadic; without O_CREAT the mode is never read
+    function c_open(path, flags) bind(c, name='open') result(fd)
+      import :: c_int, c_char
+      character(kind=c_char), intent(in) :: path(*)
+      integer(c_int), value :: flags
+      integer(c_int) :: fd
+    end function c_open
+    function c_dup2(oldfd, newfd) bind(c, name='dup2') result(r)
+      import :: c_int
+      integer(c_int), value :: oldfd, newfd
+      integer(c_int) :: r
+    end function c_dup2
+    function c_close(fd) bind(c, name='close') result(r)
+      import :: c_int
+      integer(c_int), value :: fd
+      integer(c_int) :: r
+    end function c_close
   end interface
 
 contains
@@ -42,7 +84,19 @@ contains
   !> Install the flag-setting handler for SIGINT and SIGTERM.
   subroutine install_stop_handlers()
     type(c_funptr) :: old
+    integer :: k, st
+    character(len=20), parameter :: launcher_vars(3) = [character(len=20) :: &
+         'OMPI_COMM_WORLD_SIZE', 'PMIX_RANK', 'PMI_RANK']
+    logical :: launched
     received = 0
+    launched = .false.
+    do k = 1, size(launcher_vars)
+      call get_environment_variable(trim(launcher_vars(k)), status=st)
+      if (st == 0) launched = .true.
+    end do
+    ! a regular file is seekable; a pipe, socket or pty is not
+    redirect_stdout = c_lseek(1_c_int, 0_c_long, 1_c_int) < 0 .and. &
+         (launched .or. c_isatty(1_c_int) == 0)
     old = c_signal(sigint, c_funloc(on_signal))
     old = c_signal(sigterm, c_funloc(on_signal))
   end subroutine install_stop_handlers
@@ -52,13 +106,23 @@ contains
     signal_received = int(received)
   end function signal_received
 
-  !> The handler: record the signal and restore the default action (signal(2) is
-  !> async-signal-safe, POSIX.1-2008), nothing else.
+  !> The handler: record the signal, restore the default action and, for a piped
+  !> stdout, send it to /dev/null (signal, open, dup2 and close are async-signal-safe,
+  !> POSIX.1-2008); nothing else.
   subroutine on_signal(signum) bind(c)
     integer(c_int), value :: signum
+    integer(c_int), parameter :: o_wronly = 1
     type(c_funptr) :: old
+    integer(c_int) :: fd, r
     received = signum
     old = c_signal(signum, c_null_funptr)   ! SIG_DFL is the null pointer
+    if (redirect_stdout) then
+      fd = c_open(devnull, o_wronly)
+      if (fd >= 0) then
+        r = c_dup2(fd, 1_c_int)
+        r = c_close(fd)
+      end if
+    end if
   end subroutine on_signal
 
 end module signals

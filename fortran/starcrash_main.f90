@@ -745,8 +745,9 @@ contains
       s = repr_real(word_real(it%text))
     case (v_logical)
       l = lower(it%text)
-      if (l(1:1) == '.') l = l(2:)
-      if (l(1:1) == 't') then
+      k = 1
+      if (l(1:1) == '.') k = 2
+      if (l(k:k) == 't') then
         s = '.TRUE.'
       else
         s = '.FALSE.'

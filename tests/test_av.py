@@ -1,4 +1,4 @@
-"""Artificial viscosities NAV = 1, 2, 3 (spec §5), the entropy half step (§8.2) and the AV time step (§8.1).
+"""Artificial viscosities NAV = 1, 2, 3 (spec §5), the entropy half step (§8.2), AV time step.
 
 * The AV forces conserve momentum and angular momentum to round-off, and the viscous power is
   exactly the AV heating: sum m v . a_AV + sum m rho^(G-1) dA/dt / (G-1) = 0.
@@ -108,7 +108,7 @@ def test_entropy_grows_in_converging_flow(nav: int) -> None:
 
 def _small_sphere(tmp: Path, nav: int, tf: float, n: int = 1200, dtout: float = -5,
                   dumpbytes: int = 8) -> Path:
-    """A hot sphere at rest next to a cold one falling onto it (shocks), no gravity, 8-byte dumps."""
+    """A small Sedov sphere with a slab (x > 0.3) moving into it: shocks; no gravity."""
     p = initial.sedov(n, nnopt=40, energy=0.5)
     vx = np.where(p.x > 0.3, -1.0, 0.0)  # a slab moving into the rest: a shock at once
     run = inputs.RunInput(tf=tf, dtout=dtout, gam=GAM, n=p.n, nnopt=40, nav=nav, ngr=0,

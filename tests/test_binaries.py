@@ -397,6 +397,8 @@ def test_setup_errors_name_the_file_and_field(tmp_path: Path) -> None:
     assert ierr != 0 and "GAM" in msg and "illegal gamma" in msg
     ierr, msg = start(tmp_path, "2qm", n=1000, qdar=1.5, **COROT)
     assert ierr != 0 and "QDAR" in msg
+    ierr, msg = start(tmp_path, "2cs", n=1000, **dict(COROT, sep0=0.0))
+    assert ierr != 0 and "SEP0" in msg
     shutil.copyfile(INPUTS / "hy1" / "pos.sph", tmp_path / "pos.sph")
     ierr, msg = start(tmp_path, "hy1", n=1000, **dict(HYP, sep0=0.3))
     assert ierr != 0 and "SEP0" in msg and "RP" in msg

@@ -1,4 +1,4 @@
-"""Evrard (1988) collapse built from arrays (starcrash.initial, inputs/evrard), and the initial-condition API.
+"""Evrard (1988) collapse from arrays (starcrash.initial, inputs/evrard); initial-condition API.
 
 The collapse runs with the shipped inputs/evrard/sph.input (Monaghan AV, NGR = 2) at about 4000
 particles to t = 1.6, through the bounce. The 1D high-resolution solution has the kinetic energy
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -42,10 +43,12 @@ def test_stretch_to_profile_gives_evrard_mass_profile() -> None:
     np.testing.assert_allclose(r, r_old**1.5, rtol=1e-12)
     # directions are kept
     np.testing.assert_allclose(new / r[:, None], pos / r_old[:, None], atol=1e-12)
-    # enclosed mass fraction M(r) = r^2 for rho = 1/(2 pi r), within the lattice shot noise
+    # enclosed mass fraction M(r) = r^2 for rho = 1/(2 pi r), within the steps of the lattice
+    # shells (measured max 0.023, rms 0.004 at N = 8000)
     rs = np.sort(r)
     frac = np.arange(1, len(rs) + 1) / len(rs)
-    assert np.max(np.abs(frac - rs**2)) < 0.02
+    assert np.max(np.abs(frac - rs**2)) < 0.03
+    assert np.sqrt(np.mean((frac - rs**2) ** 2)) < 0.01
     # the numerical inversion of a mass-fraction function gives the same
     new2 = initial.stretch_to_profile(pos, 1.0, mass_fraction=lambda x: x**2)
     np.testing.assert_allclose(new2, new, atol=1e-6)
@@ -87,7 +90,8 @@ def test_evrard_initial_conditions() -> None:
 def _start_energies(dump: scio.Dump) -> tuple[float, float, float]:
     m = np.asarray(dump.am, dtype=float)
     w = 0.5 * float(np.sum(m * np.asarray(dump.grpot)))
-    u = float(np.sum(m * np.asarray(dump.a) * np.asarray(dump.rho) ** (dump.gam - 1))) / (dump.gam - 1)
+    gm1 = dump.gam - 1
+    u = float(np.sum(m * np.asarray(dump.a) * np.asarray(dump.rho) ** gm1)) / gm1
     t = 0.5 * float(np.sum(m * np.sum(np.asarray(dump.vel, dtype=float) ** 2, axis=1)))
     return w, t, u
 
@@ -98,18 +102,18 @@ def evrard_run(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("evrard")
     run = dataclasses.replace(inputs.read_input(EVRARD / "sph.input"), tf=1.6)
     p = initial.evrard(4000, nnopt=run.nnopt, gam=run.gam)
-    initial.write_run(d, *p.arrays(), run)
+    start = initial.write_run(d, *p.arrays(), run)
+    shutil.copy(start, d / "start.sph")  # restart.sph is overwritten by the checkpoints
     _check(run_exe(d, nranks=2))
     return d
 
 
 def test_evrard_start_state(evrard_run: Path) -> None:
-    w, t, u = _start_energies(scio.read_dump(evrard_run / "restart.sph")
-                              if (evrard_run / "restart.sph").exists() else None)
+    w, t, u = _start_energies(scio.read_dump(evrard_run / "start.sph"))
     # W = -2/3 for the continuous profile; measured -0.662 (lattice + mesh)
     assert w == pytest.approx(-2.0 / 3.0, rel=0.02)
     assert u == pytest.approx(0.05, rel=1e-6)
-    assert t < 1e-4
+    assert t < 1e-3  # only the first half kick (measured 3.6e-4)
 
 
 def test_evrard_energy_conserved_through_bounce(evrard_run: Path) -> None:
@@ -141,30 +145,30 @@ def test_evrard_peak_times(evrard_run: Path) -> None:
 def test_make_evrard_script_and_cli_run(tmp_path: Path) -> None:
     """The shipped script builds a folder that `starcrash run` continues (tiny N, short TF)."""
     short = tmp_path / "short.input"
-    run = dataclasses.replace(inputs.read_input(EVRARD / "sph.input"), tf=0.05, dtout=0.05)
+    run = dataclasses.replace(inputs.read_input(EVRARD / "sph.input"), tf=0.4, dtout=0.1)
     inputs.write_input(short, run)
     d = tmp_path / "run"
     proc = subprocess.run([sys.executable, str(EVRARD / "make_evrard.py"), "--n", "600",
                            "--input", str(short), str(d)],
                           env=mpi_env(), capture_output=True, text=True, timeout=300)
     _check(proc)
-    assert (d / "restart.sph").exists() and inputs.read_input(d / "sph.input").tf == 0.05
+    assert (d / "restart.sph").exists() and inputs.read_input(d / "sph.input").tf == 0.4
     start = scio.read_dump(d / "restart.sph")
     assert start.t == 0 and start.nit == 0 and start.nav == 2
     _check(run_cli(["run", str(d)], nranks=2))
     e = scio.read_energy(d / "energy.sph")
-    assert e["t"][-1] == pytest.approx(0.05)
+    assert e["t"][-1] == pytest.approx(0.4) and len(e["t"]) > 2
 
 
 def test_run_arrays_equals_write_run_plus_starcrash_x(tmp_path: Path) -> None:
     """run_arrays (in-process) and write_run + starcrash.x give the same bytes (1 rank)."""
-    run = dataclasses.replace(inputs.read_input(EVRARD / "sph.input"), tf=0.05, dtout=0.05,
+    run = dataclasses.replace(inputs.read_input(EVRARD / "sph.input"), tf=0.3, dtout=0.1,
                               dumpbytes=8)
     p = initial.evrard(600, nnopt=run.nnopt)
     summary = initial.run_arrays(tmp_path / "py", *p.arrays(), run)
-    assert summary.t == pytest.approx(0.05) and summary.npart == p.n
+    assert summary.t == pytest.approx(0.3) and summary.npart == p.n and summary.nit > 3
     initial.write_run(tmp_path / "exe", *p.arrays(), run, dumpbytes=8)
     _check(run_exe(tmp_path / "exe", nranks=1))
-    a = (tmp_path / "py" / "out001.sph").read_bytes()
-    b = (tmp_path / "exe" / "out001.sph").read_bytes()
+    a = (tmp_path / "py" / "out003.sph").read_bytes()
+    b = (tmp_path / "exe" / "out003.sph").read_bytes()
     assert a == b

@@ -231,6 +231,7 @@ def _cmd_convert(args: argparse.Namespace) -> int:
         _check_target(target, args.force)
         jobs.append((src, target))
     for src, target in jobs:   # every input checked before anything is written
+        target.parent.mkdir(parents=True, exist_ok=True)
         if args.to == "hdf5":
             hdf5.dump_to_hdf5(scio.read_dump(src), target)
         else:
@@ -248,6 +249,7 @@ def _cmd_b2pos(args: argparse.Namespace) -> int:
     if d.nleft != d.n:
         _warn(f"{src}: a binary (NLEFT={d.nleft} < N={d.n}); pos.sph gets all {d.n} particles")
     p = scio.dump_to_pos(d)
+    target.parent.mkdir(parents=True, exist_ok=True)
     scio.write_pos(target, p)
     print(f"{src} -> {target}: N = {p.n}, NNOPT = {p.nnopt}, GAM = {p.gam:g}, mass "
           f"{p.total_mass:.6g}, t = {d.t:.6g}")

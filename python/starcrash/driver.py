@@ -457,7 +457,8 @@ def run(
 
     comm: an mpi4py communicator (default MPI.COMM_WORLD). quiet: silence the
     legacy per-iteration log of the core. progress(Progress) is called every
-    `progress_every` iterations (and at the last) on rank 0. hdf5: also write
+    `progress_every` iterations (and at the last) on rank 0 (a callback taking four
+    arguments gets the older form progress(nit, t, dt, tf)). hdf5: also write
     snapshot_NNN.hdf5 beside every outNNN.sph (rank 0). handle_signals: SIGINT,
     SIGTERM and SIGUSR1 stop the run cleanly after the current iteration with
     restart.sph written, raising :class:`RunInterrupted` on every rank.
@@ -469,6 +470,7 @@ def run(
 
     mpicomm = comm if comm is not None else MPI.COMM_WORLD
     root = mpicomm.Get_rank() == 0
+    progress = _adapt_progress(progress)
     d = Path(directory).resolve()
     run_input, iname, restart = prepare(d, warn=warn if root else None)
     start = time.perf_counter()
@@ -545,6 +547,22 @@ def run(
     )
     _add_history(summary, run_input)
     return summary
+
+
+def _adapt_progress(cb: Callable[..., None] | None) -> Callable[[Progress], None] | None:
+    """Accept the older callback form progress(nit, t, dt, tf) as well as progress(Progress)."""
+    if cb is None:
+        return None
+    import inspect
+
+    try:
+        params = [p for p in inspect.signature(cb).parameters.values()
+                  if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    except (TypeError, ValueError):
+        return cb
+    if len(params) >= 4:
+        return lambda p: cb(p.nit, p.t, p.dt, p.tf)
+    return cb
 
 
 def _text(msg: bytes | str) -> str:

@@ -16,13 +16,13 @@ contradictory choices with the reason (:class:`SetupError`, a ``ValueError``):
 Defaults (code units, G = 1): GAM = 2, AMNS = RNS = 1, N = 16000 for the lattice setups (about
 0.49 N particles per star, spec §9.6) and 8000 for the Monte Carlo ones; NNOPT from the
 particle count (32 at 10^3 particles, 48 at 10^4, 72 at 10^5, at most NNMAX/2); the dynamical
-time t_dyn = sqrt(RNS^3/AMNS); TRELAX = t_dyn; TF = 10 t_dyn for relaxations and 20 t_dyn for
-dynamical runs; DTOUT = TF/10; relaxation over the whole run (TRELOFF = TF + 0.05, as testinput's
-"relax the whole run"); NGR = 1 with a box covering the stars with margin (a cube of +-1.5 R for
-a single star; x, y out to the far edge of the binary + 0.2 R and z +-1.3 R for binaries, the
-boxes of the reference runs), NGR = 2 (particle extent) for hyperbolic encounters; HMAX = RNS;
-no artificial viscosity while relaxing, Monaghan AV (NAV = 2, ALPHA = 0.5, BETA = 1,
-ETA2 = 0.01) when there is a dynamical phase.
+time t_dyn = sqrt(RNS^3/AMNS) (rounded to two digits); TRELAX = t_dyn; TF = 10 t_dyn for
+relaxations and 20 t_dyn for dynamical runs; DTOUT = TF/10; relaxation over the whole run
+(TRELOFF = TF + 0.05, as testinput's "relax the whole run"); NGR = 1 with a box covering the
+stars with margin (a cube of +-1.5 R for a single star; for binaries x, y out to the far edge
+of the binary + 0.2 R and z +-1.3 R, the boxes of the reference runs), NGR = 2 (particle
+extent) for hyperbolic encounters; HMAX = RNS; no artificial viscosity while relaxing, Monaghan
+AV (NAV = 2, ALPHA = 0.5, BETA = 1, ETA2 = 0.01) when there is a dynamical phase.
 """
 
 from __future__ import annotations
@@ -458,7 +458,7 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
     else:
         q = 1.0
 
-    tdyn = math.sqrt(rns**3 / amns)
+    tdyn = _round_sig(math.sqrt(rns**3 / amns), 2)   # dynamical time, 2 digits for the defaults
     nnmax = int(given.get("nnmax", 200))
 
     # relaxation and times
