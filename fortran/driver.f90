@@ -112,6 +112,14 @@ contains
     logical, intent(out) :: done
     real(dp) :: omega
     logical :: timed
+    if (t >= tf) then
+      ! a restart from the end of a finished run: nothing to do (the original ran one
+      ! zero-length step and rewrote the last dump)
+      if (is_root() .and. .not. quiet) write(*, '(a,es16.8,a)') ' MAIN: T=', t, &
+           ' >= TF already; nothing to do'
+      done = .true.
+      return
+    end if
     call tstep()
     if (.not. ieee_is_finite(dt)) call stop_bad_step()
     call advance()

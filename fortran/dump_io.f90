@@ -612,6 +612,14 @@ contains
       deallocate(pdata)
       return
     end if
+    ! ADJUST could never reach NNOPT neighbours (the rule of the Python driver, too)
+    if (nnopt >= n) then
+      write(iom, '(a,i0,a,i0,a)') 'sph.input: NNOPT=', nnopt, ' must be below the N=', n, &
+           ' particles of '//trim(filename)
+      call fail(10, trim(iom))
+      deallocate(pdata)
+      return
+    end if
     ! A NaN or Inf cannot be continued (a crash_NNNNNN.sph renamed restart.sph, a bit flip):
     ! refuse it here with the particle and the field rather than crash in NENE.
     if (.not. ieee_is_finite(hr(7))) then

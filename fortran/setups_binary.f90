@@ -352,8 +352,8 @@ contains
       ntrail = -1
       if (index(trim(line), ' ') == 0) read(line, *, iostat=ios) ntrail
       if (ntrail /= hdr%n) then
-        write(errmsg, '(a,i0,a,i0,a)') fname//': line ', hdr%n + 2, ': more lines than the header N=', &
-             hdr%n, ' particles'
+        write(errmsg, '(a,i0,a,i0,a)') fname//': line ', hdr%n + 2, &
+             ': more lines than the header N=', hdr%n, ' particles'
         close(unit)
         return
       end if

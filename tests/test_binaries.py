@@ -2,8 +2,8 @@
 hyperbolic orbits, BIOUT and the two-star parts of ENOUT, the gravity-box modes.
 
 Spec §6.1 and §6.6 (box modes, off-grid particles), §8.4 / §8.5 / §8.7 (CMADJ, RELAX, the
-relaxation-off switch), §9.4 and §9.7-§9.11 (setups, pos.sph, axes files), §10.2 / §10.3 (ENOUT,
-BIOUT) and the sane fixes of §11 B8-B12, B15, B20, B24. Code units (G = 1).
+relaxation-off switch), §9.4 and §9.7-§9.11 (setups, pos.sph, axes files), §10.2 / §10.3
+(ENOUT, BIOUT) and the sane fixes of §11 B9, B10, B12, B15, B20, B24. Code units (G = 1).
 
 Where a number of StarCrash 1.0 is the target, it comes from ../shared/reference (README there):
 the 2cs and 2cr runs (Omega^2 at the end of relaxation, dynamical energy drift 4.8e-5 and

@@ -249,9 +249,9 @@ def test_known_and_built_inames():
     assert len(inputs.KNOWN_INAMES) == 12 and len(set(inputs.KNOWN_INAMES)) == 12
     assert set(inputs.BUILT_INAMES) <= set(inputs.KNOWN_INAMES)
     assert inputs.validate_iname(" 1ES ", "sph.init", require_built=True) == "1es"
-    with pytest.raises(InputError, match=r"^sph.init: INAME '2qm' is not implemented yet "):
-        inputs.validate_iname("2qm", "sph.init", require_built=True)
-    assert inputs.validate_iname("2qm", "sph.init") == "2qm"
+    # every setup of StarCrash 1.0 is built
+    assert set(inputs.BUILT_INAMES) == set(inputs.KNOWN_INAMES)
+    assert inputs.validate_iname("2qm", "sph.init", require_built=True) == "2qm"
 
 
 @pytest.mark.parametrize("text,message", [

@@ -184,10 +184,11 @@ def cases() -> dict[str, tuple[dict[str, str | bytes], list[str]]]:
         "axes1.sph: the axis ratios must be finite and > 0")
     # --- restart.sph
     good = small_dump()
-    rin = {"sph.input": sph_input()}
+    rin = {"sph.input": sph_input(nnopt="2")}  # NNOPT below the N=3 of the dumps
     hlen = 148 + 8
     plen = 84 + 8
-    add("input_gam_below_1_restart", {"sph.input": sph_input(gam="0.5"), "restart.sph": good},
+    add("input_gam_below_1_restart", {"sph.input": sph_input(gam="0.5", nnopt="2"),
+                                      "restart.sph": good},
         "sph.input: GAM=0.5 must be > 1")
     add("dump_truncated", {**rin, "restart.sph": good[:-20]},
         "restart.sph: truncated: expected 448 bytes for N=3, found 428")
@@ -220,6 +221,8 @@ def cases() -> dict[str, tuple[dict[str, str | bytes], list[str]]]:
     add("dump_nan_position", {**rin, "restart.sph": flip(good, hlen + plen + 4,
                                                           struct.pack("<f", float("nan")))},
         "restart.sph: particle 2: X=nan is not finite")
+    add("dump_nnopt_above_n", {"sph.input": sph_input(), "restart.sph": good},
+        "sph.input: NNOPT=48 must be below the N=3 particles of restart.sph")
     good8 = small_dump(8)
     add("dump_8byte_truncated", {**rin, "restart.sph": good8[:-1]},
         "restart.sph: truncated: expected 808 bytes for N=3, found 807")
