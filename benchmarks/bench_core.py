@@ -115,9 +115,11 @@ class Result:
     ngr: int
     setup_wall: float            # sc_start (setup + first NENE), wall s
     first_step_wall: float       # the untimed first sc_step, wall s
-    cpu_per_iter: float          # max over ranks of CPU seconds per iteration
-    cpu_per_iter_sum: float      # sum over ranks of CPU seconds per iteration
-    wall_per_iter: float         # max over ranks of wall seconds per iteration
+    cpu_per_iter: float          # median over iterations of the busiest rank's CPU s
+    cpu_per_iter_sum: float      # median over iterations of the CPU s summed over ranks
+    wall_per_iter: float         # median over iterations of the wall s (slowest rank)
+    cpu_mean: float              # mean over iterations of the busiest rank's CPU s
+    wall_mean: float             # mean over iterations of the wall s
     maxrss_kb: int               # max over ranks of ru_maxrss (kB)
     vmhwm_kb: int                # max over ranks of VmHWM (kB)
     vmrss_kb: int                # max over ranks of VmRSS right after the timed loop (kB)
@@ -220,32 +222,45 @@ def worker(setup: str, n_request: int, iters: int, ngr: int, out: Path, order: s
         first_wall = time.perf_counter() - w0
 
         comm.Barrier()
-        c0 = time.process_time()
-        w0 = time.perf_counter()
-        t = 0.0
-        nit = 0
-        for _ in range(iters):
+        # each iteration timed on its own: the median resists short bursts of other
+        # work on a shared machine, the mean is the plain average
+        cpu_it = np.zeros(iters)
+        wall_it = np.zeros(iters)
+        for k in range(iters):
+            c0 = time.process_time()
+            w0 = time.perf_counter()
             done, t, _dt, nit = _core.sc_step()
+            cpu_it[k] = time.process_time() - c0
+            wall_it[k] = time.perf_counter() - w0
             if done:
                 raise SystemExit("bench_core: the run ended inside the timed loop (TF too small)")
-        cpu = time.process_time() - c0
-        wall = time.perf_counter() - w0
         rss_loop = _proc_status_kb("VmRSS")  # steady state: what the iterations keep resident
         _core.sc_finish()
     finally:
         os.chdir(old)
         shutil.rmtree(workdir, ignore_errors=True)
 
-    per = 1.0 / max(iters, 1)  # iters = 0: set-up only (the profile's baseline run)
+    # per iteration: the busiest rank's CPU, the ranks' CPU summed, the slowest rank's wall
+    cpu_max = np.zeros(iters)
+    cpu_sum = np.zeros(iters)
+    wall_max = np.zeros(iters)
+    comm.Allreduce(cpu_it, cpu_max, op=MPI.MAX)
+    comm.Allreduce(cpu_it, cpu_sum, op=MPI.SUM)
+    comm.Allreduce(wall_it, wall_max, op=MPI.MAX)
+
+    def med(v: np.ndarray) -> float:
+        return float(np.median(v)) if len(v) else 0.0  # iters = 0: the profile's baseline run
+
+    def mean(v: np.ndarray) -> float:
+        return float(np.mean(v)) if len(v) else 0.0
     maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # kB on Linux
     vmhwm = _proc_status_kb("VmHWM")
     res = Result(
         setup=setup, n_request=n_request, npart=int(npart), ranks=comm.Get_size(), iters=iters,
         ngr=ngr, setup_wall=comm.allreduce(setup_wall, op=MPI.MAX),
         first_step_wall=comm.allreduce(first_wall, op=MPI.MAX),
-        cpu_per_iter=comm.allreduce(cpu, op=MPI.MAX) * per,
-        cpu_per_iter_sum=comm.allreduce(cpu, op=MPI.SUM) * per,
-        wall_per_iter=comm.allreduce(wall, op=MPI.MAX) * per,
+        cpu_per_iter=med(cpu_max), cpu_per_iter_sum=med(cpu_sum), wall_per_iter=med(wall_max),
+        cpu_mean=mean(cpu_max), wall_mean=mean(wall_max),
         maxrss_kb=comm.allreduce(maxrss, op=MPI.MAX), vmhwm_kb=comm.allreduce(vmhwm, op=MPI.MAX),
         vmrss_kb=comm.allreduce(rss_loop, op=MPI.MAX),
         base_rss_kb=comm.allreduce(base_rss, op=MPI.MAX),
@@ -657,8 +672,9 @@ def _demangle(name: str) -> str:
 
 COLUMNS = """Columns:
   set-up s   wall s of sc_start (setup, first NENE) plus the untimed first iteration
-  CPU s/it   CPU seconds per iteration of the busiest rank (time.process_time)
-  wall s/it  wall seconds per iteration
+  CPU s/it   CPU seconds per iteration of the busiest rank (time.process_time), median over the
+             timed iterations (resists short bursts of other work; the JSON also has the mean)
+  wall s/it  wall seconds per iteration, median
   us/upd     CPU microseconds per particle update, all ranks together
   upd/CPU-s  particle updates per CPU second, all ranks together (Phantom's unit, issue 8)
   HWM, RSS   peak resident set (VmHWM = ru_maxrss) and resident set after the timed loop of the

@@ -367,6 +367,10 @@ contains
   !> limits, NRELAX, TRELAX, and -- unlike the original (B22) -- NGRAVRAD and SOL; those
   !> stay available in dump_hdr_i/dump_hdr_r, dump_box, dump_ngravrad and dump_sol.
   !> DT, OMEGA2 and Q3 are set to 0; arrays not in the dump are 0 (allocate_state).
+  !> Refused, with a one-line message: every layout problem (the messages share their
+  !> wording with starcrash.io.read_dump), a particle count whose state cannot fit in
+  !> MemAvailable (parallel.run_memory_bytes), NNOPT >= N, and a NaN/Inf in T or in any
+  !> particle field (e.g. a crash_NNNNNN.sph renamed restart.sph).
   !> Collective over `comm` when nprocs > 1: rank 0 reads and broadcasts; every rank
   !> returns the same ierr (0 = success) and errmsg (one line naming the file).
   subroutine read_restart(filename, ierr, errmsg)

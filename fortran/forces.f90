@@ -7,6 +7,8 @@
 !>   dA_i += m_j/2 S_ij / rho_i^(G-1),  dA_j += m_i/2 S_ij / rho_j^(G-1),
 !>   S_ij = (G-1)/2 Pi_ij D_ij w_ij,
 !> so momentum and angular momentum are conserved to round-off (Pi_ij is symmetric).
+!> Every scheme reads the owner's list through the rank-local slot ii = i - n_lower + 1
+!> (spec §11 B4: NEWVDOTS used the global index), so results do not depend on the ranks.
 !> Pi_ij = 0 for receding pairs (w_ij >= 0), otherwise
 !>   NAV=1 Balsara (1995):   mu = h_ij w (f_i+f_j) / ((c_i+c_j)(r^2 + eta2 h_ij^2)),
 !>                           Pi = (G/2)(POR2_i+POR2_j)(-alpha mu + beta mu^2)
@@ -26,15 +28,16 @@
 !> Run-time parameters: NAV, ALPHA, BETA, ETA2, GAM, NGR, NRELAX, GRAVSELF.
 module forces
   use kinds, only: dp
-  use params, only: nav, ngr, nrelax, gravself, quiet, gam, alpha, beta, eta2, &
+  use params, only: nav, ngr, nrelax, ngravrad, gravself, quiet, gam, alpha, beta, eta2, &
        xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim
   use state, only: npart, t, x, y, z, vx, vy, vz, am, hp, a, rho, por2, vxdot, vydot, vzdot, &
-       adot, gx, gy, gz, grpot, divv, curlv, uijmax
+       adot, gx, gy, gz, grpot, divv, curlv, uijmax, freacx, freacy, freacz
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce, abort_run
   use neighbours, only: nbr_start, nbr_list
   use kernel, only: dwkern
   use viscosity, only: calcdivv, sound_speed, balsara_factor, hk_pressure
   use gravity_fft, only: qgrav
+  use radiation_reaction, only: doqgrav
   use relaxation, only: relax
   implicit none
   private
@@ -50,10 +53,21 @@ contains
   subroutine vdots()
     call hydro_accelerations()
     if (ngr > 0) then
-      call gravity()
+      ! spec §5 "After the hydro sums": BDS radiation reaction in dynamical runs (§7.2)
+      if (ngravrad == 1 .and. nrelax == 0) then
+        call doqgrav()
+      else
+        call gravity()
+      end if
       vxdot(1:npart) = vxdot(1:npart) + gx(1:npart)
       vydot(1:npart) = vydot(1:npart) + gy(1:npart)
       vzdot(1:npart) = vzdot(1:npart) + gz(1:npart)
+      if (ngravrad == 1) then
+        ! also while relaxing, as the original: FREAC is zero until DOQGRAV sets it
+        vxdot(1:npart) = vxdot(1:npart) + freacx(1:npart)
+        vydot(1:npart) = vydot(1:npart) + freacy(1:npart)
+        vzdot(1:npart) = vzdot(1:npart) + freacz(1:npart)
+      end if
     end if
     if (nrelax /= 0) call relax()
   end subroutine vdots

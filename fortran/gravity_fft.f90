@@ -13,6 +13,11 @@
 !>              (x, y as the original; z = 0 on plane 1 is the fix of B2), CIC interpolation;
 !>   spec §6.6  monopole of the inside mass for particles off the mesh, with the reaction;
 !>   optional   subtraction of each particle's interaction with its own CIC cloud (selfcorr).
+!> QGRAV2 (spec §7.1): QGRAV plus the tidal tensor g_ab = -d2 Phi/dx_a dx_b from second
+!>   differences of the same mesh potential (and its point-mass form off the mesh).
+!> QGRAVRAD (spec §7.3): the BDS radiation-reaction potential, lap R = 4 pi (Q3_ab x_b) d_a rho,
+!>   solved with the same plans and Green's spectrum; returns -grad R at the particles.
+!>   B11 fixed: the 4 pi lives in the Green's spectrum, so every source node is scaled.
 !>
 !> Parallel layout (replicated particles, spec §11 B3). FFTW3-MPI distributes the real mesh
 !> in z-slabs. Every rank loops over ALL particles in the same order and deposits only into
@@ -43,7 +48,7 @@ module gravity_fft
   private
   include 'fftw3-mpi.f03'
 
-  public :: qgrav_setup, qgrav, qgrav_release, qgrav_is_setup
+  public :: qgrav_setup, qgrav, qgrav_release, qgrav_is_setup, qgrav2, qgravrad
 
   integer, parameter :: namx = 2000          !< bins of the NGR = 9x mass histograms (spec §6.1)
   real(dp), parameter :: tgr = 5.0_dp        !< NGR = 21 switch time (spec §6.1)
@@ -73,6 +78,11 @@ module gravity_fft
   real(dp) :: hcache(3) = -1.0_dp      !< (HX, HY, HZ) of the spectrum in ghat
   !> 4 pi G at node offsets 0..2 in each dimension (= -1/r, origin -4/r_c): the self terms.
   real(dp) :: gnear(0:2, 0:2, 0:2) = 0.0_dp
+  !> Radiation-reaction potential R on nodes 1..NGRAV+1 (QGRAVRAD), the same on every rank.
+  real(dp), allocatable :: rrad(:, :, :)
+  !> CIC masses of QGRAVRAD on nodes 0..NGRAV+2 (a zero frame for the source stencil),
+  !> deposited on every rank from all particles in order (rank-independent bits).
+  real(dp), allocatable :: rho1(:, :, :)
 
 contains
 
@@ -177,6 +187,8 @@ contains
     rmesh => null()
     cmesh => null()
     deallocate(ghat, phi, gcounts, gdispls)
+    if (allocated(rrad)) deallocate(rrad)
+    if (allocated(rho1)) deallocate(rho1)
     call MPI_Comm_free(gcomm, ierr)
     gcomm = MPI_COMM_NULL
     user_comm = MPI_COMM_NULL
@@ -221,12 +233,7 @@ contains
       flush(output_unit)
     end if
 
-    ! §6.2 geometry.
-    call check_extent(box(1), box(2), 'x')
-    call check_extent(box(3), box(4), 'y')
-    call check_extent(box(5), box(6), 'z')
-    h = [box(2) - box(1), box(4) - box(3), box(6) - box(5)] / (real(ng, dp) - 2.2_dp)
-    gmin = [box(1), box(3), box(5)] - 1.1_dp * h
+    call geometry(box, h, gmin)
 
     if (first_call .and. verbose .and. grank == 0) then
       write(output_unit, '(a)') ' QGRAV: INITIALIZING GT'
@@ -248,7 +255,7 @@ contains
     ! §6.4 and B1: the product over exactly the half spectrum that FFTW holds.
     cmesh = cmesh * ghat
     call fftw_mpi_execute_dft_c2r(plan_bwd, cmesh, rmesh)
-    call gather_potential()
+    call gather_mesh(phi)
 
     call interpolate(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout)
     if (npout > 0) call off_grid(n, x, y, z, am, h, gmin, gx, gy, gz, grpot, npout, verbose)
@@ -261,6 +268,18 @@ contains
       end if
     end if
   end subroutine qgrav
+
+  !> §6.2 geometry of the box: spacing h = (max - min)/(NGRAV - 2.2) and node 1 at
+  !> gmin = min - 1.1 h, per dimension (stops on an empty or non-finite box).
+  subroutine geometry(box, h, gmin)
+    real(dp), intent(in)  :: box(9)
+    real(dp), intent(out) :: h(3), gmin(3)
+    call check_extent(box(1), box(2), 'x')
+    call check_extent(box(3), box(4), 'y')
+    call check_extent(box(5), box(6), 'z')
+    h = [box(2) - box(1), box(4) - box(3), box(6) - box(5)] / (real(ng, dp) - 2.2_dp)
+    gmin = [box(1), box(3), box(5)] - 1.1_dp * h
+  end subroutine geometry
 
   !> Stop with a one-line message when a box side is empty or not finite.
   subroutine check_extent(lo, hi, axis)
@@ -490,15 +509,17 @@ contains
     end do
   end subroutine deposit
 
-  !> Potential planes 1..NGRAV+1 (nodes 1..NGRAV+1 in x and y) onto every rank.
-  subroutine gather_potential()
+  !> Mesh planes 1..NGRAV+1 (nodes 1..NGRAV+1 in x and y) of rmesh onto every rank
+  !> (the potential Phi for QGRAV, R for QGRAVRAD).
+  subroutine gather_mesh(dest)
+    real(dp), intent(inout) :: dest(ng + 1, ng + 1, ng + 1)
     integer :: k, ierr
     do k = klo, khi
-      phi(:, :, k) = rmesh(1:ng + 1, 1:ng + 1, k - int(z0))
+      dest(:, :, k) = rmesh(1:ng + 1, 1:ng + 1, k - int(z0))
     end do
-    if (gsize > 1) call MPI_Allgatherv(MPI_IN_PLACE, 0, MPI_DATATYPE_NULL, phi, gcounts, &
+    if (gsize > 1) call MPI_Allgatherv(MPI_IN_PLACE, 0, MPI_DATATYPE_NULL, dest, gcounts, &
          gdispls, MPI_DOUBLE_PRECISION, gcomm, ierr)
-  end subroutine gather_potential
+  end subroutine gather_mesh
 
   !> §6.5: CIC interpolation of Phi and of the central-difference mesh forces
   !> F_x(a) = (Phi(a-1) - Phi(a+1))/(2HX), zero on a = 1 (likewise y; z zero on plane 1, B2).
@@ -659,5 +680,206 @@ contains
       gz(ip) = gz(ip) + dg(3)
     end do
   end subroutine off_grid
+
+  !> QGRAV2 (spec §7.1): everything QGRAV does (same box logic, outputs and mesh potential),
+  !> plus the tidal tensor tid(:, i) = (g_xx, g_xy, g_xz, g_yy, g_yz, g_zz) at every
+  !> particle, g_ab = -d2 Phi/dx_a dx_b (code sign: Phi < 0, g = -grad Phi).
+  !> Mesh second differences, CIC-interpolated like GX; a stencil that would leave the
+  !> gathered planes (node 1 of a dimension) gives 0 there, as for the forces (B2).
+  !> Particles off the mesh: the point-mass tensor of the inside mass, with the reaction.
+  !> Collective; the outputs are identical on every rank.
+  subroutine qgrav2(n, x, y, z, am, ngr, box, t, gx, gy, gz, grpot, tid, npout, selfcorr, &
+       verbose)
+    integer,  intent(in)    :: n
+    real(dp), intent(in)    :: x(n), y(n), z(n), am(n)
+    integer,  intent(inout) :: ngr
+    real(dp), intent(inout) :: box(9)
+    real(dp), intent(in)    :: t
+    real(dp), intent(out)   :: gx(n), gy(n), gz(n), grpot(n)
+    real(dp), intent(out)   :: tid(6, n)
+    integer,  intent(out)   :: npout
+    logical,  intent(in)    :: selfcorr, verbose
+    real(dp) :: h(3), gmin(3), f(3), wx(0:1), wy(0:1), wz(0:1), w, s(6), ih2(3), ihh(3), &
+         p0, amin, cm(3), d(3), r2, r5, ext(6)
+    integer :: ip, ijk(3), p, q, r, a, b, c
+    logical :: inside
+
+    call qgrav(n, x, y, z, am, ngr, box, t, gx, gy, gz, grpot, npout, selfcorr, verbose)
+    tid = 0.0_dp
+    if (n < 1) return
+    ! qgrav left the box it used in `box` and the mesh potential in phi.
+    call geometry(box, h, gmin)
+    ih2 = 1.0_dp / h**2
+    ihh = 0.25_dp / [h(1) * h(2), h(1) * h(3), h(2) * h(3)]
+    do ip = 1, n
+      call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
+      if (.not. inside) cycle
+      wx = [1.0_dp - f(1), f(1)]
+      wy = [1.0_dp - f(2), f(2)]
+      wz = [1.0_dp - f(3), f(3)]
+      s = 0.0_dp
+      do r = 0, 1
+        c = ijk(3) + r
+        do q = 0, 1
+          b = ijk(2) + q
+          do p = 0, 1
+            a = ijk(1) + p
+            w = wx(p) * wy(q) * wz(r)
+            p0 = 2.0_dp * phi(a, b, c)
+            if (a > 1) s(1) = s(1) + w * (p0 - phi(a - 1, b, c) - phi(a + 1, b, c))
+            if (b > 1) s(4) = s(4) + w * (p0 - phi(a, b - 1, c) - phi(a, b + 1, c))
+            if (c > 1) s(6) = s(6) + w * (p0 - phi(a, b, c - 1) - phi(a, b, c + 1))
+            if (a > 1 .and. b > 1) s(2) = s(2) + w * (phi(a - 1, b + 1, c) &
+                 + phi(a + 1, b - 1, c) - phi(a + 1, b + 1, c) - phi(a - 1, b - 1, c))
+            if (a > 1 .and. c > 1) s(3) = s(3) + w * (phi(a - 1, b, c + 1) &
+                 + phi(a + 1, b, c - 1) - phi(a + 1, b, c + 1) - phi(a - 1, b, c - 1))
+            if (b > 1 .and. c > 1) s(5) = s(5) + w * (phi(a, b - 1, c + 1) &
+                 + phi(a, b + 1, c - 1) - phi(a, b + 1, c + 1) - phi(a, b - 1, c - 1))
+          end do
+        end do
+      end do
+      tid(:, ip) = s * [ih2(1), ihh(1), ihh(2), ih2(2), ihh(3), ih2(3)]
+    end do
+    if (npout < 1) return
+
+    ! Off the mesh (§7.1): g_ab = M (3 D_a D_b - delta_ab r^2)/r^5, D = R_in - r_p.
+    amin = 0.0_dp
+    cm = 0.0_dp
+    do ip = 1, n
+      call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
+      if (.not. inside) cycle
+      amin = amin + am(ip)
+      cm = cm + am(ip) * [x(ip), y(ip), z(ip)]
+    end do
+    if (.not. (amin > 0.0_dp)) return
+    cm = cm / amin
+    ext = 0.0_dp
+    do ip = 1, n
+      call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
+      if (inside) cycle
+      d = cm - [x(ip), y(ip), z(ip)]
+      r2 = d(1)**2 + d(2)**2 + d(3)**2
+      r5 = r2 * r2 * sqrt(r2)
+      s = [3 * d(1) * d(1) - r2, 3 * d(1) * d(2), 3 * d(1) * d(3), &
+           3 * d(2) * d(2) - r2, 3 * d(2) * d(3), 3 * d(3) * d(3) - r2] / r5
+      tid(:, ip) = amin * s
+      ext = ext + am(ip) * s
+    end do
+    do ip = 1, n
+      call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
+      if (inside) tid(:, ip) = tid(:, ip) + ext
+    end do
+  end subroutine qgrav2
+
+  !> QGRAVRAD (spec §7.3): the radiation-reaction potential R of BDS, lap R = +4 pi S with
+  !> S = (Q3_ab x_b) d_a rho on the mesh (rho = CIC mass per node, x = absolute node
+  !> coordinates), on the box and Green's spectrum of the preceding QGRAV/QGRAV2 call.
+  !> Returns (dpx, dpy, dpz) = -grad R, CIC sums of central differences of R.
+  !> Particles must be strictly inside (2 <= I, J, K <= NGRAV-1); others get 0 (spec).
+  !> q3: (xx, xy, xz, yy, yz, zz). Sane B11: the 4 pi is part of the Green's spectrum,
+  !> so every source node is scaled alike (the original missed row NGRAV+1 in x and y).
+  !> Collective; the outputs are identical on every rank.
+  subroutine qgravrad(n, x, y, z, am, box, q3, dpx, dpy, dpz)
+    integer,  intent(in)  :: n
+    real(dp), intent(in)  :: x(n), y(n), z(n), am(n)
+    real(dp), intent(in)  :: box(9)
+    real(dp), intent(in)  :: q3(6)
+    real(dp), intent(out) :: dpx(n), dpy(n), dpz(n)
+    real(dp) :: h(3), gmin(3), f(3), wx(0:1), wy(0:1), wz(0:1), w, inv2h(3), sx, sy, sz, &
+         xa, yb, zc, qx, qy, qz
+    integer :: ip, ijk(3), p, q, r, a, b, c, kl
+    logical :: inside
+
+    if (.not. ready) call abort_run('QGRAVRAD: qgrav_setup was not called', 2)
+    dpx = 0.0_dp
+    dpy = 0.0_dp
+    dpz = 0.0_dp
+    if (n < 1) return
+    call geometry(box, h, gmin)
+    if (.not. green_ok .or. any(abs(h - hcache) > 0.0_dp)) call green_spectrum(h)
+    if (.not. allocated(rho1)) allocate(rho1(0:ng + 2, 0:ng + 2, 0:ng + 2))
+    if (.not. allocated(rrad)) allocate(rrad(ng + 1, ng + 1, ng + 1))
+    inv2h = 0.5_dp / h
+
+    ! CIC masses of the strictly inside particles, on every rank (all particles, in order).
+    rho1 = 0.0_dp
+    do ip = 1, n
+      call strict_cell(ip)
+      if (.not. inside) cycle
+      wx = [1.0_dp - f(1), f(1)]
+      wy = [1.0_dp - f(2), f(2)]
+      wz = [1.0_dp - f(3), f(3)]
+      do r = 0, 1
+        do q = 0, 1
+          do p = 0, 1
+            rho1(ijk(1) + p, ijk(2) + q, ijk(3) + r) = rho1(ijk(1) + p, ijk(2) + q, ijk(3) + r) &
+                 + am(ip) * wx(p) * wy(q) * wz(r)
+          end do
+        end do
+      end do
+    end do
+
+    ! Source S = (Q3 r)_a (rho(+e_a) - rho(-e_a))/(2 h_a) on the owned planes (nodes
+    ! 1..NGRAV+1: rho lives on 2..NGRAV, so S does on 1..NGRAV+1, inside the zero padding).
+    rmesh = 0.0_dp
+    do kl = 1, int(local_nz)
+      c = int(z0) + kl
+      if (c > ng + 1) cycle
+      zc = gmin(3) + real(c - 1, dp) * h(3)
+      do b = 1, ng + 1
+        yb = gmin(2) + real(b - 1, dp) * h(2)
+        do a = 1, ng + 1
+          xa = gmin(1) + real(a - 1, dp) * h(1)
+          qx = q3(1) * xa + q3(2) * yb + q3(3) * zc
+          qy = q3(2) * xa + q3(4) * yb + q3(5) * zc
+          qz = q3(3) * xa + q3(5) * yb + q3(6) * zc
+          rmesh(a, b, kl) = qx * (rho1(a + 1, b, c) - rho1(a - 1, b, c)) * inv2h(1) &
+               + qy * (rho1(a, b + 1, c) - rho1(a, b - 1, c)) * inv2h(2) &
+               + qz * (rho1(a, b, c + 1) - rho1(a, b, c - 1)) * inv2h(3)
+        end do
+      end do
+    end do
+    call fftw_mpi_execute_dft_r2c(plan_fwd, rmesh, cmesh)
+    cmesh = cmesh * ghat
+    call fftw_mpi_execute_dft_c2r(plan_bwd, cmesh, rmesh)
+    call gather_mesh(rrad)
+
+    do ip = 1, n
+      call strict_cell(ip)
+      if (.not. inside) cycle
+      wx = [1.0_dp - f(1), f(1)]
+      wy = [1.0_dp - f(2), f(2)]
+      wz = [1.0_dp - f(3), f(3)]
+      sx = 0.0_dp
+      sy = 0.0_dp
+      sz = 0.0_dp
+      do r = 0, 1
+        c = ijk(3) + r
+        do q = 0, 1
+          b = ijk(2) + q
+          do p = 0, 1
+            a = ijk(1) + p
+            w = wx(p) * wy(q) * wz(r)
+            sx = sx + w * (rrad(a - 1, b, c) - rrad(a + 1, b, c))
+            sy = sy + w * (rrad(a, b - 1, c) - rrad(a, b + 1, c))
+            sz = sz + w * (rrad(a, b, c - 1) - rrad(a, b, c + 1))
+          end do
+        end do
+      end do
+      dpx(ip) = sx * inv2h(1)
+      dpy(ip) = sy * inv2h(2)
+      dpz(ip) = sz * inv2h(3)
+    end do
+
+  contains
+
+    !> Cell of particle ip, inside only when 2 <= I, J, K <= NGRAV-1 (§7.3).
+    subroutine strict_cell(ip)
+      integer, intent(in) :: ip
+      call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
+      if (inside) inside = all(ijk >= 2)
+    end subroutine strict_cell
+
+  end subroutine qgravrad
 
 end module gravity_fft

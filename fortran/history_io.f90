@@ -34,6 +34,7 @@ module history_io
   use parallel, only: is_root, abort_run
   use dump_io, only: duout
   use binary_output, only: biout
+  use gw_output, only: gwout
   use density_plot, only: densplot, densplot_due
   implicit none
   private
@@ -228,8 +229,11 @@ contains
     vzs = vz - 0.5_dp * dt * vzdot
 
     call enout()
-    ! BIOUT and GWOUT: binaries/GW issues
-    if (nrelax == 0) call biout(u_biout)
+    ! BIOUT and GWOUT (§10.3, §10.7) only in the dynamical phase
+    if (nrelax == 0) then
+      call biout(u_biout)
+      call gwout(u_gwdata)
+    end if
 
     if (densplot_due()) call densplot()   ! DENSPLOT (§10.8), every NDENSPLOT iterations
     due = .false.

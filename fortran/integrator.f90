@@ -14,13 +14,14 @@
 module integrator
   use kinds, only: dp
   use params, only: tf, gam, nav, nrelax, cn, tiny, alpha, beta, quiet
-  use state, only: npart, t, dt, x, y, z, vx, vy, vz, ux, uy, uz, hp, a, rho, nn, &
+  use state, only: npart, t, dt, initgr, x, y, z, vx, vy, vz, ux, uy, uz, hp, a, rho, nn, &
        vxdot, vydot, vzdot, adot, uijmax, divv
   use parallel, only: gravquant, is_root
   use neighbours, only: nene
   use density, only: rhos
   use forces, only: vdots, adots
   use relaxation, only: cmadj
+  use radiation_reaction, only: u_from_v
   implicit none
   private
   public :: tstep, advance, lfstart
@@ -57,7 +58,7 @@ contains
     if (t + dt > tf) dt = tf - t
   end subroutine tstep
 
-  !> ADVANCE: one step of length DT (spec §8.2; no radiation reaction).
+  !> ADVANCE: one step of length DT (spec §8.2, with the u/v distinction of §7.4).
   subroutine advance()
     real(dp) :: dth
     logical :: entropy
@@ -68,9 +69,7 @@ contains
       ao(1:npart) = a(1:npart)
       a(1:npart) = a(1:npart) + dth * adot(1:npart)
     end if
-    x(1:npart) = x(1:npart) + dth * vx(1:npart)
-    y(1:npart) = y(1:npart) + dth * vy(1:npart)
-    z(1:npart) = z(1:npart) + dth * vz(1:npart)
+    call drift(dth)
     if (entropy) then
       ! dA/dt at the half step, with v^{n+1/2}: a time-centred entropy update
       call nene(.not. quiet)
@@ -78,9 +77,7 @@ contains
       call adots()
       a(1:npart) = ao(1:npart) + dt * adot(1:npart)
     end if
-    x(1:npart) = x(1:npart) + dth * vx(1:npart)
-    y(1:npart) = y(1:npart) + dth * vy(1:npart)
-    z(1:npart) = z(1:npart) + dth * vz(1:npart)
+    call drift(dth)
     if (nrelax >= 1) call cmadj()
     call nene(.not. quiet)
     call rhos()
@@ -93,9 +90,25 @@ contains
     vx(1:npart) = vxo(1:npart) + dt * vxdot(1:npart)
     vy(1:npart) = vyo(1:npart) + dt * vydot(1:npart)
     vz(1:npart) = vzo(1:npart) + dt * vzdot(1:npart)
-    ux(1:npart) = vx(1:npart); uy(1:npart) = vy(1:npart); uz(1:npart) = vz(1:npart)
+    ! §7.4: u = v + (0.8/SOL^5) Q3 v once radiation reaction runs (INITGR = 3), else u = v
+    call u_from_v()
     t = t + dt
   end subroutine advance
+
+  !> Drift x by dth with the coordinate velocity: u when INITGR = 3 (radiation reaction,
+  !> spec §7.4, §8.2 steps 3 and 5), else the leapfrog v.
+  subroutine drift(dth)
+    real(dp), intent(in) :: dth
+    if (initgr == 3) then
+      x(1:npart) = x(1:npart) + dth * ux(1:npart)
+      y(1:npart) = y(1:npart) + dth * uy(1:npart)
+      z(1:npart) = z(1:npart) + dth * uz(1:npart)
+    else
+      x(1:npart) = x(1:npart) + dth * vx(1:npart)
+      y(1:npart) = y(1:npart) + dth * vy(1:npart)
+      z(1:npart) = z(1:npart) + dth * vz(1:npart)
+    end if
+  end subroutine drift
 
   subroutine ensure_scratch()
     if (allocated(vxo)) then

@@ -120,7 +120,9 @@ contains
       if (nprocs > 1) call MPI_Barrier(comm, ierr)
       call MPI_Finalize(ierr)
     end if
-    error stop code, quiet=.true.
+    ! STOP, not ERROR STOP: the decision is collective and MPI is finalised, and
+    ! libgfortran would print a backtrace after ERROR STOP
+    stop code, quiet=.true.
   end subroutine stop_run
 
   !> MemAvailable of /proc/meminfo in bytes, or -1 where it cannot be read.
@@ -241,12 +243,16 @@ contains
     character(len=*), intent(in) :: msg
     integer, intent(in) :: code
     integer :: ierr
+    logical :: up, down
     write(error_unit, '(a)') 'starcrash: error: '//trim(msg)
     flush(error_unit)
     if (nprocs > 1) then
       call MPI_Abort(comm, code, ierr)
     end if
-    error stop code, quiet=.true.
+    call MPI_Initialized(up, ierr)
+    call MPI_Finalized(down, ierr)
+    if (up .and. .not. down) call MPI_Finalize(ierr)
+    stop code, quiet=.true.
   end subroutine abort_run
 
 end module parallel

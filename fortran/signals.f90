@@ -22,17 +22,23 @@
 !> log are lost then, which nobody would have seen anyway; a terminal of a process
 !> started without a launcher, and a regular file, are left alone.
 !>
+!> SIGXFSZ (a file size limit, `ulimit -f`, exceeded) is ignored, so that the write
+!> fails with EFBIG and dump_io reports it in one line like a full disk and keeps the
+!> old file (by default the process would be killed, by libgfortran's handler).
+!>
 !> Only starcrash_main installs the handlers: when the core runs inside Python
 !> (the f2py api), Python keeps its own SIGINT handling (KeyboardInterrupt).
-!> The numbers are those of Linux (and every other POSIX system in use):
-!> SIGINT = 2, SIGTERM = 15.
+!> The numbers are those of Linux: SIGINT = 2, SIGTERM = 15, SIGXFSZ = 25.
 module signals
   use, intrinsic :: iso_c_binding, only: c_int, c_long, c_char, c_funptr, c_funloc, &
-       c_null_funptr, c_null_char
+       c_null_funptr, c_null_char, c_intptr_t
   implicit none
   private
 
   integer(c_int), parameter, public :: sigint = 2, sigterm = 15
+  integer(c_int), parameter :: sigxfsz = 25
+  !> SIG_IGN is the handler address 1
+  integer(c_intptr_t), parameter :: sig_ign = 1
 
   !> The last signal received (0: none). Written by the handler, hence volatile.
   integer(c_int), volatile :: received = 0
@@ -49,6 +55,12 @@ module signals
       type(c_funptr), value :: handler
       type(c_funptr) :: old
     end function c_signal
+    function c_signal_ign(signum, handler) bind(c, name='signal') result(old)
+      import :: c_int, c_intptr_t
+      integer(c_int), value :: signum
+      integer(c_intptr_t), value :: handler
+      integer(c_intptr_t) :: old
+    end function c_signal_ign
     function c_isatty(fd) bind(c, name='isatty') result(r)
       import :: c_int
       integer(c_int), value :: fd
@@ -84,6 +96,7 @@ contains
   !> Install the flag-setting handler for SIGINT and SIGTERM.
   subroutine install_stop_handlers()
     type(c_funptr) :: old
+    integer(c_intptr_t) :: old_ign
     integer :: k, st
     character(len=20), parameter :: launcher_vars(3) = [character(len=20) :: &
          'OMPI_COMM_WORLD_SIZE', 'PMIX_RANK', 'PMI_RANK']
@@ -99,6 +112,7 @@ contains
          (launched .or. c_isatty(1_c_int) == 0)
     old = c_signal(sigint, c_funloc(on_signal))
     old = c_signal(sigterm, c_funloc(on_signal))
+    old_ign = c_signal_ign(sigxfsz, sig_ign)
   end subroutine install_stop_handlers
 
   !> The signal received since install_stop_handlers (0: none).

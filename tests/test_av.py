@@ -3,7 +3,7 @@
 * The AV forces conserve momentum and angular momentum to round-off, and the viscous power is
   exactly the AV heating: sum m v . a_AV + sum m rho^(G-1) dA/dt / (G-1) = 0.
 * dA/dt >= 0 (> 0 in a converging flow, = 0 in an expanding one); A is constant with NAV = 0
-  and never decreases in a run with AV.
+  and never decreases in a run with AV; dA/dt = 0 for Gamma = 1 (spec §11 B28).
 * An illegal NAV is refused before the run starts (starcrash.x and `starcrash run`).
 * Runs on 1 and 2 ranks agree to round-off with every NAV (spec §11 B4: the local list slot).
 * The restart of the original's relaxed star with Monaghan AV (reference dyn1es_av2).
@@ -104,6 +104,19 @@ def test_entropy_grows_in_converging_flow(nav: int) -> None:
     # an expanding flow (v = r) is not heated at all
     _, da_exp, _ = _forces(nav, x, y, z, m, h, a, r)
     assert np.all(da_exp == 0)
+
+
+def test_isothermal_gamma_one_has_no_entropy_rate() -> None:
+    """B28: for GAM = 1 the original left ADOT at its old value; here dA/dt = 0."""
+    x, y, z, m, h, a, v = _cloud(seed=3)
+    n = len(x)
+    _, da, _ = _forces(2, x, y, z, m, h, a, v)
+    assert np.max(da) > 0
+    # same particles (ADOT now nonzero in the core), Gamma = 1 set behind the validation
+    set_input(nnopt=48, nnmax=400, gam=1.0, nav=2, nrelax=0, ngr=0, **AV)
+    core().sc_nene(n, 1)
+    core().sc_rhos(n)
+    assert np.all(np.asarray(core().sc_adots(n)) == 0)
 
 
 def _small_sphere(tmp: Path, nav: int, tf: float, n: int = 1200, dtout: float = -5,
@@ -245,7 +258,7 @@ def test_dyn1es_av2_final_state_close_to_original(dyn_av2: Path) -> None:
     assert np.max(np.abs(a_ours - a_ref) / a_ref) < 2e-3
     m = np.asarray(ref.am, dtype=float)
     heat_ours, heat_ref = np.sum(m * (a_ours - a0)), np.sum(m * (a_ref - a0))
-    assert heat_ref > 0 and abs(heat_ours - heat_ref) < 0.05 * heat_ref  # measured 1%
+    assert heat_ref > 0 and abs(heat_ours - heat_ref) < 0.05 * heat_ref  # measured 0.3%
 
 
 def test_dyn1es_av2_energies_close_to_original(dyn_av2: Path) -> None:

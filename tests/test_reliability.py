@@ -21,7 +21,6 @@ from __future__ import annotations
 import os
 import random
 import re
-import resource
 import shutil
 import signal
 import struct
@@ -287,19 +286,22 @@ def test_nnmax_lists_grow_and_warn_once(tmp_path: Path) -> None:
     assert int(m.group(3)) == -(-int(m.group(2)) // 10)
 
 
-def _limit_file_size() -> None:
-    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # write(2) then fails with EFBIG
-    resource.setrlimit(resource.RLIMIT_FSIZE, (60_000, 60_000))
-
-
 def test_failed_dump_leaves_the_old_file(tmp_path: Path) -> None:
-    """A write error (here EFBIG from a file size limit, as ENOSPC from a full disk)."""
+    """A write error (EFBIG from a 60 kB file size limit, as ENOSPC from a full disk).
+
+    The limit is set by a shell inside mpirun (only starcrash.x gets it: OpenMPI's own
+    session files are larger); starcrash.x ignores SIGXFSZ, so the write fails cleanly.
+    """
     d = _setup(tmp_path / "full")
     (d / "out000.sph").write_bytes(b"an older dump")
-    proc = _exe(d, preexec_fn=_limit_file_size)
+    proc = subprocess.run(["mpirun", "-n", "1", "bash", "-c",
+                           f"ulimit -f 60; exec {starcrash_exe()}"], cwd=d, env=mpi_env(),
+                          capture_output=True, text=True, timeout=120)
     assert proc.returncode == 3, proc.stdout[-2000:] + proc.stderr
     errs = [ln for ln in proc.stderr.splitlines() if "error" in ln]
-    assert len(errs) == 1 and "out000.sph" in errs[0] and "target left unchanged" in errs[0], errs
+    assert len(errs) == 1, proc.stderr
+    assert errs[0].startswith("starcrash: error: DUMP: out000.sph: write failed (target left "
+                              "unchanged)"), errs
     assert (d / "out000.sph").read_bytes() == b"an older dump"
     _no_temporaries(d)
 
