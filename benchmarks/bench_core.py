@@ -87,6 +87,7 @@ SIZES: dict[str, list[int]] = {
     "1es": [10000, 40000, 200000],
     "1em": [4921, 19477, 97713],
 }
+SIZE_CLASSES = ["5k", "20k", "100k"]
 QUICK_SIZES: dict[str, list[int]] = {
     "1es": [10000, 40000],
     "1em": [4921, 19477],
@@ -321,24 +322,33 @@ def wait_idle(limit: float, threshold: float = 0.15) -> float:
     return busy
 
 
+#: A run whose CPU time per iteration is below this fraction of its wall time shared
+#: the cores with other work (on 2 ranks MPI busy-waits, so CPU ~ wall there too).
+NOISY_CPU_OVER_WALL = 0.9
+
+
 def run_one(setup: str, n: int, ranks: int, iters: int, ngr: int = 1, repeat: int = 1,
-            idle_wait: float = 0.0, order: str = "") -> Result:
+            idle_wait: float = 0.0, order: str = "", retries: int = 0) -> Result:
     """Start one worker under mpirun (`repeat` times) and return the fastest result (by wall time).
 
     On a shared machine other work inflates wall time more than CPU time; the
-    fastest of a few repeats is the best estimate of the undisturbed cost.
-    Before each start, up to `idle_wait` s are spent waiting for idle CPUs; the
-    busy fraction seen just before the start is kept in the result.
+    fastest of a few repeats is the best estimate of the undisturbed cost, and a
+    disturbed result (CPU/wall below NOISY_CPU_OVER_WALL) is run again up to
+    `retries` more times. Before each start, up to `idle_wait` s are spent
+    waiting for idle CPUs; the busy fraction seen just before the start is kept.
     """
     best: Result | None = None
-    for _ in range(max(1, repeat)):
+    runs = 0
+    while True:
         busy = wait_idle(idle_wait) if idle_wait > 0 else _cpu_busy()
         res = _run_workers([(setup, n, ranks, iters, ngr, order)])[0]
         res.busy_before = busy
+        runs += 1
         if best is None or res.wall_per_iter < best.wall_per_iter:
             best = res
-    assert best is not None
-    return best
+        disturbed = best.cpu_per_iter < NOISY_CPU_OVER_WALL * best.wall_per_iter
+        if runs >= max(1, repeat) and (not disturbed or runs >= max(1, repeat) + retries):
+            return best
 
 
 class WorkerError(RuntimeError):
@@ -704,6 +714,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ranks", default="1,2", help="comma-separated rank counts (1,2)")
     p.add_argument("--repeat", type=int, default=1,
                    help="run each configuration this many times, keep the fastest (1)")
+    p.add_argument("--retries", type=int, default=2,
+                   help="run a configuration again (up to this many times) when other work "
+                        "disturbed it (CPU/wall < 0.9); keep the fastest (2)")
+    p.add_argument("--sizes", default="5k,20k,100k",
+                   help="comma-separated size classes to run (5k,20k,100k)")
     p.add_argument("--idle-wait", type=float, default=0.0, metavar="S",
                    help="before each run wait up to S seconds for idle CPUs (0: do not wait)")
     p.add_argument("--nnmax", type=int, default=0,
@@ -729,6 +744,13 @@ def main(argv: list[str] | None = None) -> int:
         os.environ["STARCRASH_BENCH_NNMAX"] = str(a.nnmax)  # inherited by the workers
     iters = 5 if a.quick and a.iters == 20 else a.iters
     sizes = QUICK_SIZES if a.quick else SIZES
+    classes = [c.strip() for c in a.sizes.split(",") if c.strip()]
+    for c in classes:
+        if c not in SIZE_CLASSES:
+            p.error(f"--sizes: unknown size class '{c}' (known: {', '.join(SIZE_CLASSES)})")
+    if not a.quick:
+        keep = [SIZE_CLASSES.index(c) for c in classes]
+        sizes = {k: [v[i] for i in keep] for k, v in SIZES.items()}
     setups = [s.strip() for s in a.setups.split(",") if s.strip()]
     for setup in setups:
         if setup not in SIZES:
@@ -747,7 +769,8 @@ def main(argv: list[str] | None = None) -> int:
             for n in sizes[setup]:
                 for r in ranks:
                     try:
-                        res = run_one(setup, n, r, iters, repeat=a.repeat, idle_wait=a.idle_wait)
+                        res = run_one(setup, n, r, iters, repeat=a.repeat, idle_wait=a.idle_wait,
+                                      retries=a.retries)
                     except WorkerError as exc:
                         failures.append(f"{setup} N={n} (requested) ranks={r}: {exc.message}")
                         print(f"  {failures[-1]}", flush=True)
@@ -769,7 +792,8 @@ def main(argv: list[str] | None = None) -> int:
                 for order in ("none", "morton", "random"):
                     try:
                         orders.append(run_one(setup, sizes[setup][-1], 1, iters, repeat=a.repeat,
-                                              idle_wait=a.idle_wait, order=order))
+                                              idle_wait=a.idle_wait, order=order,
+                                              retries=a.retries))
                     except WorkerError as exc:
                         failures.append(f"{setup} N={sizes[setup][-1]} (requested) order={order}: "
                                         f"{exc.message}")

@@ -14,9 +14,9 @@
 !>   before OUTPUT), every NITCH iterations and, with CHECKMIN > 0, also when CHECKMIN
 !>   minutes of wall-clock time have passed since the last one (MPI_Wtime on rank 0,
 !>   the decision broadcast so that every rank agrees). It then holds exactly the
-!>   state the next iteration starts from: with DUMPBYTES = 8 and NAV = 0 a restart
-!>   reproduces the uninterrupted run bit for bit (with NAV > 0 the AV signal speeds
-!>   of the first TSTEP are not in the dump, §9.13).
+!>   state the next iteration starts from: with DUMPBYTES = 8 a restart reproduces the
+!>   uninterrupted run bit for bit (with NAV > 0 thanks to restart.aux, which holds the
+!>   AV signal speeds of the first TSTEP that the legacy layout has no room for).
 !> * a restart continues the history files (history_open with the restart time).
 !> * a restart from a dump written with NRELAX = 0 at T >= TRELOFF keeps relaxation
 !>   off whatever NRELAX sph.input gives (sane §11 B22: the original ran one more
@@ -41,7 +41,7 @@ module driver
   use integrator, only: tstep, advance
   use gravity_fft, only: qgrav_setup, qgrav_release
   use setups, only: run_setup
-  use dump_io, only: read_restart, checkpt, dump, dump_hdr_i
+  use dump_io, only: read_restart, read_restart_aux, checkpt, dump, dump_hdr_i, dump_realsize
   use history_io, only: history_open, history_close, output
   implicit none
   private
@@ -64,7 +64,7 @@ contains
     character(len=*), intent(out) :: errmsg
     logical, intent(in), optional :: open_history
 
-    logical :: restart
+    logical :: restart, found_aux
 
     call parallel_init(fcomm)
     call reset_neighbour_warning()
@@ -76,6 +76,14 @@ contains
     if (restart) then
       call read_restart(trim(restart_file), ierr, errmsg)
       if (ierr /= 0) return
+      ! the AV signal speeds of the last iteration (8-byte checkpoints), for an exact
+      ! first TSTEP; restart.aux sits next to the dump
+      if (dump_realsize == 8) then
+        call read_restart_aux(aux_name(trim(restart_file)), found_aux)
+        if (nav > 0 .and. .not. found_aux .and. is_root() .and. .not. quiet) write(*, '(a)') &
+             ' INIT: no matching restart.aux: the first step after this restart uses no AV '// &
+             'signal speeds (not bit-exact)'
+      end if
       omega2 = 0
       call gravquant(npart)
       ! Sane B22: the dump was written in the dynamical phase (its NRELAX is 0 and it
@@ -154,6 +162,15 @@ contains
     done = (t >= tf)
     if (done .and. is_root() .and. .not. quiet) write(*, '(a,es16.8)') ' MAIN: end of integration, t=', t
   end subroutine driver_step
+
+  !> restart.aux beside `dumpfile` (the same folder).
+  function aux_name(dumpfile) result(name)
+    character(len=*), intent(in) :: dumpfile
+    character(len=:), allocatable :: name
+    integer :: islash
+    islash = index(dumpfile, '/', back=.true.)
+    name = dumpfile(1:islash)//'restart.aux'
+  end function aux_name
 
   !> Write restart.sph now (collective), unless it already holds this iteration;
   !> `reason` goes into the CHECKPT message.

@@ -29,25 +29,33 @@
 !> failed write stops every rank cleanly with one line (parallel.stop_run, exit
 !> code 3). read_restart is collective over `comm` (rank 0 reads and broadcasts).
 !>
+!> restart.aux (DUMPBYTES = 8 only): the legacy layout has no room for the state of
+!> the last iteration that the first TSTEP of a restart needs with artificial viscosity
+!> (UIJMAX for NAV = 1, 2; DIVV for NAV = 3, §8.1, not restored by the original, §9.13).
+!> CHECKPT writes it next to restart.sph (atomically, after it): 8-byte magic
+!> 'SCAUX001', N, NIT (int64), T (float64, bit-identical to the dump's), then UIJMAX(N),
+!> DIVV(N) (float64), native byte order. read_restart_aux loads it only when N, NIT
+!> and T match the dump just read, so a stale or missing file only costs bit-exactness.
+!>
 !> Run-time parameters: DUMPBYTES (params; the REALSIZE of CHECKPT/DUOUT), NITCH.
 module dump_io
   use, intrinsic :: iso_fortran_env, only: int8, int64, output_unit
   use, intrinsic :: iso_c_binding, only: c_int, c_char, c_null_char
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
-  use mpi, only: MPI_Bcast, MPI_INTEGER, MPI_DOUBLE_PRECISION, MPI_CHARACTER
+  use mpi, only: MPI_Bcast, MPI_INTEGER, MPI_DOUBLE_PRECISION, MPI_CHARACTER, MPI_LOGICAL
   use kinds, only: dp, sp, i4
   use params, only: tf, dtout, gam, nnopt, nav, alpha, beta, eta2, ngr, &
        xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, &
        hmin, hmax, nrelax, trelax, sep0, ngravrad, sol, nitch, dumpbytes, ngrav
   use state, only: npart, nleft, nit, nout, initgr, t, dt, omega2, q2, q3, allocate_state, &
        x, y, z, am, hp, rho, vx, vy, vz, vxdot, vydot, vzdot, a, adot, gx, gy, gz, grpot, &
-       ux, uy, uz
+       ux, uy, uz, uijmax, divv
   use parallel, only: comm, nprocs, is_root, abort_run, stop_run, mem_available_bytes, &
        run_memory_bytes, format_gbytes, repr_real
   implicit none
   private
 
-  public :: dump, checkpt, duout, read_restart
+  public :: dump, checkpt, duout, read_restart, read_restart_aux
 
   !> Values of the last dump read by read_restart that sph.input overrides
   !> (§9.13): the lead may compare them with params and warn.
@@ -158,7 +166,78 @@ contains
       flush(output_unit)
     end if
     call collective_dump('restart.sph', dumpbytes)
+    if (dumpbytes == 8 .and. is_root()) call write_restart_aux('restart.aux')
   end subroutine checkpt
+
+  !> restart.aux for the restart.sph just written (see the module header). A failure
+  !> is only reported: restart.sph is complete, a restart from it is merely not bit-exact.
+  subroutine write_restart_aux(filename)
+    character(len=*), intent(in) :: filename
+    character(len=:), allocatable :: tmpname
+    integer :: unit, ios, ios2
+    character(len=256) :: iom
+    tmpname = '.'//filename//'.tmp'
+    open(newunit=unit, file=tmpname, access='stream', form='unformatted', status='replace', &
+         action='write', iostat=ios, iomsg=iom)
+    if (ios == 0) then
+      write(unit, iostat=ios, iomsg=iom) 'SCAUX001', int(npart, int64), int(nit, int64), t, &
+           uijmax(1:npart), divv(1:npart)
+      close(unit, iostat=ios2)
+      if (ios == 0) ios = ios2
+    end if
+    if (ios == 0) then
+      if (.not. fsync_path(tmpname)) ios = 1
+    end if
+    if (ios == 0) then
+      if (c_rename(tmpname//c_null_char, filename//c_null_char) /= 0) ios = 1
+    end if
+    if (ios /= 0) then
+      call delete_file(tmpname)
+      write(output_unit, '(a)') ' CHECKPT: warning: '//filename//' not written: '//trim(iom)
+    end if
+  end subroutine write_restart_aux
+
+  !> After read_restart: load UIJMAX and DIVV from `filename` if it belongs to the dump
+  !> just read (same N, NIT and T); found = .false. otherwise (missing, stale, other
+  !> byte order). Collective over `comm` when nprocs > 1.
+  subroutine read_restart_aux(filename, found)
+    character(len=*), intent(in) :: filename
+    logical, intent(out) :: found
+    character(len=8) :: magic
+    integer(int64) :: n8, nit8, fsize
+    real(dp) :: t8
+    integer :: unit, ios, mpierr
+    logical :: exists
+    found = .false.
+    if (is_root()) then
+      inquire(file=filename, exist=exists)
+      if (exists) then
+        open(newunit=unit, file=filename, access='stream', form='unformatted', status='old', &
+             action='read', iostat=ios)
+        if (ios == 0) then
+          inquire(unit=unit, size=fsize)
+          read(unit, iostat=ios) magic, n8, nit8, t8
+          if (ios == 0 .and. magic == 'SCAUX001' .and. n8 == npart .and. nit8 == nit .and. &
+               t8 == t .and. fsize == 32 + 16 * int(npart, int64)) then
+            read(unit, iostat=ios) uijmax(1:npart), divv(1:npart)
+            found = (ios == 0)
+          end if
+          close(unit)
+        end if
+      end if
+      if (.not. found) then
+        uijmax(1:npart) = 0
+        divv(1:npart) = 0
+      end if
+    end if
+    if (nprocs > 1) then
+      call MPI_Bcast(found, 1, MPI_LOGICAL, 0, comm, mpierr)
+      if (found) then
+        call MPI_Bcast(uijmax, npart, MPI_DOUBLE_PRECISION, 0, comm, mpierr)
+        call MPI_Bcast(divv, npart, MPI_DOUBLE_PRECISION, 0, comm, mpierr)
+      end if
+    end if
+  end subroutine read_restart_aux
 
   !> dump() from every rank: rank 0 writes, every rank learns the outcome, and a
   !> failure stops the run (exit code 3) with one line naming the file.

@@ -699,8 +699,8 @@ contains
     real(dp), intent(out)   :: tid(6, n)
     integer,  intent(out)   :: npout
     logical,  intent(in)    :: selfcorr, verbose
-    real(dp) :: h(3), gmin(3), f(3), wx(0:1), wy(0:1), wz(0:1), w, s(6), ih2(3), ihh(3), &
-         p0, amin, cm(3), d(3), r2, r5, ext(6)
+    real(dp) :: h(3), gmin(3), f(3), wx(0:1), wy(0:1), wz(0:1), w, s(6), inv2h(3), &
+         amin, cm(3), d(3), r2, r5, ext(6)
     integer :: ip, ijk(3), p, q, r, a, b, c
     logical :: inside
 
@@ -709,8 +709,7 @@ contains
     if (n < 1) return
     ! qgrav left the box it used in `box` and the mesh potential in phi.
     call geometry(box, h, gmin)
-    ih2 = 1.0_dp / h**2
-    ihh = 0.25_dp / [h(1) * h(2), h(1) * h(3), h(2) * h(3)]
+    inv2h = 0.5_dp / h
     do ip = 1, n
       call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
       if (.not. inside) cycle
@@ -725,20 +724,17 @@ contains
           do p = 0, 1
             a = ijk(1) + p
             w = wx(p) * wy(q) * wz(r)
-            p0 = 2.0_dp * phi(a, b, c)
-            if (a > 1) s(1) = s(1) + w * (p0 - phi(a - 1, b, c) - phi(a + 1, b, c))
-            if (b > 1) s(4) = s(4) + w * (p0 - phi(a, b - 1, c) - phi(a, b + 1, c))
-            if (c > 1) s(6) = s(6) + w * (p0 - phi(a, b, c - 1) - phi(a, b, c + 1))
-            if (a > 1 .and. b > 1) s(2) = s(2) + w * (phi(a - 1, b + 1, c) &
-                 + phi(a + 1, b - 1, c) - phi(a + 1, b + 1, c) - phi(a - 1, b - 1, c))
-            if (a > 1 .and. c > 1) s(3) = s(3) + w * (phi(a - 1, b, c + 1) &
-                 + phi(a + 1, b, c - 1) - phi(a + 1, b, c + 1) - phi(a - 1, b, c - 1))
-            if (b > 1 .and. c > 1) s(5) = s(5) + w * (phi(a, b - 1, c + 1) &
-                 + phi(a, b + 1, c - 1) - phi(a, b + 1, c + 1) - phi(a, b - 1, c - 1))
+            ! g_ab = d_b F_a: central differences of the mesh force F = -D Phi
+            s(1) = s(1) + w * (fmesh(1, a + 1, b, c) - fmesh(1, a - 1, b, c))
+            s(2) = s(2) + w * (fmesh(1, a, b + 1, c) - fmesh(1, a, b - 1, c))
+            s(3) = s(3) + w * (fmesh(1, a, b, c + 1) - fmesh(1, a, b, c - 1))
+            s(4) = s(4) + w * (fmesh(2, a, b + 1, c) - fmesh(2, a, b - 1, c))
+            s(5) = s(5) + w * (fmesh(2, a, b, c + 1) - fmesh(2, a, b, c - 1))
+            s(6) = s(6) + w * (fmesh(3, a, b, c + 1) - fmesh(3, a, b, c - 1))
           end do
         end do
       end do
-      tid(:, ip) = s * [ih2(1), ihh(1), ihh(2), ih2(2), ihh(3), ih2(3)]
+      tid(:, ip) = s * [inv2h(1), inv2h(2), inv2h(3), inv2h(2), inv2h(3), inv2h(3)]
     end do
     if (npout < 1) return
 
@@ -769,6 +765,23 @@ contains
       call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
       if (inside) tid(:, ip) = tid(:, ip) + ext
     end do
+
+  contains
+
+    !> Mesh force component k, F_k = -D_k Phi (central difference), at node (a, b, c); 0
+    !> where its stencil leaves the gathered nodes 1..NGRAV+1 (node 1 as in §6.5, B2).
+    pure real(dp) function fmesh(k, a, b, c)
+      integer, intent(in) :: k, a, b, c
+      integer :: e(3), lo(3), hi(3)
+      fmesh = 0.0_dp
+      e = 0
+      e(k) = 1
+      lo = [a, b, c] - e
+      hi = [a, b, c] + e
+      if (any(lo < 1) .or. any(hi > ng + 1)) return
+      fmesh = (phi(lo(1), lo(2), lo(3)) - phi(hi(1), hi(2), hi(3))) * inv2h(k)
+    end function fmesh
+
   end subroutine qgrav2
 
   !> QGRAVRAD (spec §7.3): the radiation-reaction potential R of BDS, lap R = +4 pi S with

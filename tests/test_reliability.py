@@ -220,6 +220,30 @@ def test_restart_from_last_checkpoint_rewrites_the_same_files(straight: dict[int
             assert rb[name] == ra[name], name
 
 
+def test_restart_exact_with_artificial_viscosity(tmp_path: Path) -> None:
+    """NAV=2 (Monaghan): the first TSTEP needs the AV signal speeds of the last iteration,
+    which the legacy layout cannot hold; restart.aux carries them (2 ranks)."""
+    av = dict(nav=2, alpha=0.5, beta=1.0, eta2=0.01)
+    part = _setup(tmp_path / "part", tf=1.5, **av)  # its last checkpoint is mid-way
+    _ok(_exe(part, 2))
+    full = _setup(tmp_path / "full", tf=3.0, **av)
+    _ok(_exe(full, 2))
+    assert scio.read_dump(part / "restart.sph").t < 1.5
+    for with_aux in (True, False):
+        d = tmp_path / f"resumed_{with_aux}"
+        d.mkdir()
+        shutil.copy(full / "sph.input", d / "sph.input")
+        shutil.copy(part / "restart.sph", d / "restart.sph")
+        if with_aux:
+            shutil.copy(part / "restart.aux", d / "restart.aux")
+        proc = _exe(d, 2)
+        _ok(proc)
+        outs = [n for n in _results(d) if n.startswith("out")]
+        same = all((d / n).read_bytes() == (full / n).read_bytes() for n in outs)
+        assert same == with_aux, (with_aux, outs)
+        assert ("no matching restart.aux" in proc.stdout) == (not with_aux)
+
+
 def test_reproducible_run_to_run_and_ranks_agree(straight: dict[int, Path],
                                                  tmp_path: Path) -> None:
     again = _setup(tmp_path / "again2")

@@ -6,6 +6,7 @@
     starcrash convert FILE... --to hdf5|sph                  legacy dump <-> GADGET HDF5
     starcrash plot DIR                                       PNG pictures of the run
     starcrash b2pos FILE [-o pos.sph]                        relaxed dump -> pos.sph
+    starcrash gw DIR [--axis z]                              GW waveforms and luminosity (PNG)
 
 Errors in the inputs are reported as one line naming the file and the field, with exit code
 2, before any file is written. A run stopped by Ctrl-C (or SIGTERM / SIGUSR1) writes
@@ -275,6 +276,21 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_gw(args: argparse.Namespace) -> int:
+    from . import gw
+
+    try:
+        res = gw.analyse_directory(args.directory, out=args.output, direction=args.axis,
+                                   mass=args.mass, sol=args.sol)
+    except gw.GWError as exc:
+        raise CliError(str(exc)) from None
+    print(f"{res.gwdata}: {res.rows} rows, t = {res.t0:g} .. {res.t1:g}; observer on "
+          f"{res.direction}, M = {res.mass:g}, c = {res.sol:g}")
+    print(f"  max |h| r c^2/(G M) = {res.hmax:.4e}; mean GW luminosity = {res.lmean:.4e}")
+    print(f"wrote {res.png}")
+    return 0
+
+
 # ---------------------------------------------------------------------------------------------
 # init
 # ---------------------------------------------------------------------------------------------
@@ -441,6 +457,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output file (default pos.sph; pos2.sph for star 2)")
     b.add_argument("--force", action="store_true", help="overwrite an existing output")
     b.set_defaults(func=_cmd_b2pos)
+
+    g = sub.add_parser("gw", help="GW waveforms h+, hx and luminosity from gwdata.sph (PNG)",
+                       description="Quadrupole waveforms r h c^2/(G M) for an observer on an "
+                       "axis and the GW luminosity L = (1/5c^5) sum (d^3Q/dt^3)^2 from "
+                       "DIR/gwdata.sph, plotted into DIR/gw.png (or -o). M comes from the "
+                       "newest dump, c from SOL in sph.input, unless given.")
+    g.add_argument("directory", metavar="DIR")
+    g.add_argument("-o", "--output", metavar="PNG", help="output PNG (default DIR/gw.png)")
+    g.add_argument("--axis", default="z", choices=["x", "y", "z", "-x", "-y", "-z"],
+                   help="observer direction (default z: face-on for an orbit in the x-y plane)")
+    g.add_argument("--mass", type=float, help="total mass M (default: from the newest dump)")
+    g.add_argument("--sol", type=float, help="speed of light c (default: SOL of sph.input)")
+    g.set_defaults(func=_cmd_gw)
     return p
 
 
