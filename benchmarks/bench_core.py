@@ -40,7 +40,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -119,8 +119,6 @@ class Result:
     cpu_per_iter: float          # median over iterations of the busiest rank's CPU s
     cpu_per_iter_sum: float      # median over iterations of the CPU s summed over ranks
     wall_per_iter: float         # median over iterations of the wall s (slowest rank)
-    cpu_mean: float              # mean over iterations of the busiest rank's CPU s
-    wall_mean: float             # mean over iterations of the wall s
     maxrss_kb: int               # max over ranks of ru_maxrss (kB)
     vmhwm_kb: int                # max over ranks of VmHWM (kB)
     vmrss_kb: int                # max over ranks of VmRSS right after the timed loop (kB)
@@ -130,6 +128,8 @@ class Result:
     nit_end: int
     busy_before: float = 0.0     # fraction of the CPUs busy (other work) just before the start
     order: str = ""              # particle order of a reloaded run ('' = as the setup made it)
+    cpu_mean: float = 0.0        # mean over iterations of the busiest rank's CPU s
+    wall_mean: float = 0.0       # mean over iterations of the wall s
 
 
 # ---------------------------------------------------------------------------
@@ -680,6 +680,113 @@ def _demangle(name: str) -> str:
     return name
 
 
+@dataclass
+class Report:
+    """Everything one benchmark run measured."""
+
+    results: list[Result] = field(default_factory=list)
+    failures: list[str] = field(default_factory=list)
+    grid: dict[int, tuple[Result, Result]] = field(default_factory=dict)
+    ceiling: tuple[Result, list[Result]] | None = None
+    orders: list[Result] = field(default_factory=list)
+
+
+def report_to_json(rep: Report) -> dict[str, object]:
+    """A JSON-ready dict of a Report."""
+    return {
+        "results": [asdict(r) for r in rep.results],
+        "failures": rep.failures,
+        "grid": {str(k): [asdict(v[0]), asdict(v[1])] for k, v in rep.grid.items()},
+        "ceiling": (None if rep.ceiling is None
+                    else [asdict(rep.ceiling[0]), [asdict(r) for r in rep.ceiling[1]]]),
+        "orders": [asdict(r) for r in rep.orders],
+    }
+
+
+def load_report(path: Path) -> Report:
+    """Read a --json file (a Report, or a bare list of results)."""
+    data = json.loads(path.read_text())
+    if isinstance(data, list):
+        return Report(results=[Result(**d) for d in data])
+    ceil = data.get("ceiling")
+    return Report(
+        results=[Result(**d) for d in data.get("results", [])],
+        failures=list(data.get("failures", [])),
+        grid={int(k): (Result(**v[0]), Result(**v[1])) for k, v in data.get("grid", {}).items()},
+        ceiling=None if not ceil else (Result(**ceil[0]), [Result(**d) for d in ceil[1]]),
+        orders=[Result(**d) for d in data.get("orders", [])],
+    )
+
+
+def _undisturbed(r: Result) -> bool:
+    return r.cpu_per_iter >= NOISY_CPU_OVER_WALL * r.wall_per_iter
+
+
+def _better(a: Result, b: Result) -> Result:
+    """The more trustworthy of two runs of one configuration: undisturbed first, then faster."""
+    if _undisturbed(a) != _undisturbed(b):
+        return a if _undisturbed(a) else b
+    return a if a.wall_per_iter <= b.wall_per_iter else b
+
+
+def merge_reports(reps: list[Report]) -> Report:
+    """One Report from several runs: per configuration the best run (see _better)."""
+    def pick(lists: list[list[Result]]) -> list[Result]:
+        best: dict[tuple[str, int, int, int, str], Result] = {}
+        for rs in lists:
+            for r in rs:
+                key = (r.setup, r.n_request, r.ranks, r.ngr, r.order)
+                best[key] = _better(best[key], r) if key in best else r
+        return list(best.values())
+
+    out = Report(results=pick([r.results for r in reps]), orders=pick([r.orders for r in reps]))
+    done = {(r.setup, r.n_request, r.ranks) for r in out.results}
+    for rep in reps:
+        out.failures += [f for f in rep.failures if f not in out.failures]
+        out.grid.update(rep.grid)
+        if rep.ceiling is not None:
+            solo, pair = rep.ceiling
+            if out.ceiling is None or (max(p.wall_per_iter for p in pair) / solo.wall_per_iter <
+                                       max(p.wall_per_iter for p in out.ceiling[1])
+                                       / out.ceiling[0].wall_per_iter):
+                out.ceiling = rep.ceiling
+    out.failures = [f for f in out.failures
+                    if not any(f.startswith(f"{s} N={n} (requested) ranks={k}:")
+                               for s, n, k in done)]
+    order = {s: i for i, s in enumerate(SIZES)}
+    out.results.sort(key=lambda r: (order.get(r.setup, 99), r.n_request, r.ranks))
+    out.orders.sort(key=lambda r: (order.get(r.setup, 99), r.ranks, r.order))
+    return out
+
+
+def print_report(rep: Report) -> None:
+    """The table, the memory and target summary, the two-core and particle-order checks."""
+    print(format_table(rep.results))
+    for f in rep.failures:
+        print(f"FAILED {f}")
+    print()
+    print(summary(rep.results, rep.grid))
+    if rep.ceiling is not None:
+        solo, pair = rep.ceiling
+        slow = max(r.wall_per_iter for r in pair) / solo.wall_per_iter
+        cslow = max(r.cpu_per_iter for r in pair) / solo.cpu_per_iter
+        print(f"Two cores at once ({solo.setup}, N={solo.npart}): two independent 1-rank runs "
+              f"together each take {cslow:.2f}x the CPU time\n  of one alone ({slow:.2f}x the "
+              f"wall time; more than the CPU ratio means other work shared the cores):\n"
+              f"  shared caches and memory bandwidth let 2 ranks be at most {2.0 / cslow:.2f}x "
+              f"faster than 1 here.")
+    if rep.orders:
+        print("Particle order (memory locality): the set-up's particles reloaded "
+              "(INAME 'arr') in another order:")
+        for r in rep.orders:
+            print(f"  {r.setup} N={r.npart} ranks={r.ranks} {r.order:7s} {r.cpu_per_iter:.4f} "
+                  f"CPU s/it  {r.wall_per_iter:.4f} wall s/it  (c/w "
+                  f"{r.cpu_per_iter / r.wall_per_iter:.2f})")
+    print()
+    if rep.results:
+        print(COLUMNS.format(base=_mb(max(r.base_rss_kb for r in rep.results))))
+
+
 COLUMNS = """Columns:
   set-up s   wall s of sc_start (setup, first NENE) plus the untimed first iteration
   CPU s/it   CPU seconds per iteration of the busiest rank (time.process_time), median over the
@@ -734,6 +841,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--profile-iters", type=int, default=10,
                    help="iterations of the profiled run (10)")
     p.add_argument("--json", type=Path, help="write the raw results to this file")
+    p.add_argument("--from-json", type=Path, nargs="+", metavar="FILE",
+                   help="print the report of saved --json files instead of running; with several "
+                        "files, each configuration takes its least disturbed, fastest run")
     a = p.parse_args(argv)
 
     if a.worker:
@@ -756,15 +866,15 @@ def main(argv: list[str] | None = None) -> int:
         if setup not in SIZES:
             p.error(f"--setups: unknown setup '{setup}' (known: {', '.join(SIZES)})")
     ranks = [int(r) for r in a.ranks.split(",")]
-    results: list[Result] = []
-    failures: list[str] = []
-    grid: dict[int, tuple[Result, Result]] = {}
     t0 = time.perf_counter()
-    if not a.profile_only:
+    if a.from_json:
+        print_report(merge_reports([load_report(f) for f in a.from_json]))
+    elif not a.profile_only:
         print(f"starcrash core benchmark: {iters} timed iterations per line, NGRAV=64, NNOPT=48, "
               f"NGR=1 (box +-1.5), NRELAX=1, NNMAX={core_arguments(1, 1)['nnmax']}; "
               f"{os.cpu_count()} CPUs; load average before: "
               f"{_loadavg()}\n  core: {_core_identity()}", flush=True)
+        rep = Report()
         for setup in setups:
             for n in sizes[setup]:
                 for r in ranks:
@@ -772,56 +882,36 @@ def main(argv: list[str] | None = None) -> int:
                         res = run_one(setup, n, r, iters, repeat=a.repeat, idle_wait=a.idle_wait,
                                       retries=a.retries)
                     except WorkerError as exc:
-                        failures.append(f"{setup} N={n} (requested) ranks={r}: {exc.message}")
-                        print(f"  {failures[-1]}", flush=True)
+                        rep.failures.append(f"{setup} N={n} (requested) ranks={r}: {exc.message}")
+                        print(f"  {rep.failures[-1]}", flush=True)
                         continue
-                    results.append(res)
+                    rep.results.append(res)
                     print(f"  {setup} N={res.npart} ranks={r}: {res.cpu_per_iter:.4f} CPU s/it, "
                           f"{res.wall_per_iter:.4f} wall s/it, {_mb(res.vmhwm_kb):.0f} MB "
                           f"(CPUs {100 * res.busy_before:.0f}% busy before)", flush=True)
         # Gravity grid: the same small run with and without the grid.
         for r in ranks:
-            grid[r] = (run_one("1es", 10000, r, 2, ngr=1), run_one("1es", 10000, r, 2, ngr=0))
-        pair_check = None
+            rep.grid[r] = (run_one("1es", 10000, r, 2, ngr=1), run_one("1es", 10000, r, 2, ngr=0))
         if not a.no_ceiling and not a.quick and 2 in ranks:
             setup = setups[0]
-            pair_check = ceiling(setup, sizes[setup][-1], iters, a.idle_wait)
-        orders: list[Result] = []
+            rep.ceiling = ceiling(setup, sizes[setup][-1], iters, a.idle_wait)
         if not a.no_order and not a.quick:
+            plan = [(1, o) for o in ("none", "morton", "random")]
+            plan += [(2, o) for o in ("none", "morton") if 2 in ranks]
             for setup in setups:
-                for order in ("none", "morton", "random"):
+                for nr, order in plan:
                     try:
-                        orders.append(run_one(setup, sizes[setup][-1], 1, iters, repeat=a.repeat,
-                                              idle_wait=a.idle_wait, order=order,
-                                              retries=a.retries))
+                        rep.orders.append(run_one(setup, sizes[setup][-1], nr, iters,
+                                                  repeat=a.repeat, idle_wait=a.idle_wait,
+                                                  order=order, retries=a.retries))
                     except WorkerError as exc:
-                        failures.append(f"{setup} N={sizes[setup][-1]} (requested) order={order}: "
-                                        f"{exc.message}")
+                        rep.failures.append(f"{setup} N={sizes[setup][-1]} (requested) ranks={nr} "
+                                            f"order={order}: {exc.message}")
         print(f"load average after: {_loadavg()} (other work on the machine inflates wall times)")
         print()
-        print(format_table(results))
-        for f in failures:
-            print(f"FAILED {f}")
-        print()
-        print(summary(results, grid))
-        if pair_check is not None:
-            solo, pair = pair_check
-            slow = max(r.wall_per_iter for r in pair) / solo.wall_per_iter
-            cslow = max(r.cpu_per_iter for r in pair) / solo.cpu_per_iter
-            print(f"Two cores at once ({solo.setup}, N={solo.npart}): two independent 1-rank runs "
-                  f"together each take {cslow:.2f}x the CPU time\n  of one alone ({slow:.2f}x the "
-                  f"wall time; more than the CPU ratio means other work shared the cores):\n"
-                  f"  shared caches and memory bandwidth let 2 ranks be at most {2.0 / cslow:.2f}x "
-                  f"faster than 1 here.")
-        if orders:
-            print("Particle order (memory locality), 1 rank: the set-up's particles reloaded "
-                  "(INAME 'arr') in another order:")
-            for r in orders:
-                print(f"  {r.setup} N={r.npart} {r.order:7s} {r.cpu_per_iter:.4f} CPU s/it  "
-                      f"{r.wall_per_iter:.4f} wall s/it")
-        print()
-        base = _mb(max(r.base_rss_kb for r in results))
-        print(COLUMNS.format(base=base))
+        print_report(rep)
+        if a.json:
+            a.json.write_text(json.dumps(report_to_json(rep), indent=1))
     if a.profile or a.profile_only:
         print()
         for setup in (s for s in ("1es", "1em") if s in setups):
@@ -831,8 +921,6 @@ def main(argv: list[str] | None = None) -> int:
                 print(profile(setup, SIZES[setup][-1], a.profile_iters, 15, ranks=r), flush=True)
                 print()
     print(f"\n(total benchmark time {time.perf_counter() - t0:.0f} s)")
-    if a.json:
-        a.json.write_text(json.dumps([asdict(r) for r in results], indent=1))
     return 0
 
 

@@ -229,7 +229,7 @@ def test_validate_programmatic():
 @pytest.mark.parametrize("iname,changes,message", [
     ("2cs", {}, "SEP0=0.0 must be > 0 for INAME '2cs'"),
     ("2qm", {"sep0": 3.0, "qdar": 1.5}, "QDAR=1.5 must be in (0, 1] for INAME '2qm'"),
-    ("2qs", {"sep0": 3.0, "qdar": 0.5, "gam": 1.3}, "GAM=1.3 must be >= 4/3 for INAME '2qs'"),
+    ("2qs", {"sep0": 3.0, "qdar": 0.5, "gam": 1.3}, "GAM=1.3 must be > 4/3 for INAME '2qs'"),
     ("hy1", {"sep0": 3.5, "vpeak": 0.3}, "RP=0.0 must be > 0 for INAME 'hy1'"),
     ("hyq", {"sep0": 3.5, "rp": 0.5}, "VPEAK=0.0 must be > 0 for INAME 'hyq'"),
     ("abc", {}, f"unknown INAME 'abc' (known: {KNOWN})"),

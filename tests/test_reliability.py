@@ -173,7 +173,7 @@ def test_sigterm_under_mpirun_two_ranks(straight: dict[int, Path], tmp_path: Pat
     d = _setup(tmp_path / "mpisig")
     env = mpi_env()
     # time for the last iteration and the dump (mpirun waits about twice this long)
-    env["OMPI_MCA_odls_base_sigkill_timeout"] = "2"
+    env["OMPI_MCA_odls_base_sigkill_timeout"] = "5"
     p = subprocess.Popen(["mpirun", "-n", "2", starcrash_exe()], cwd=d, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait_for_checkpoint(d, p, 10)

@@ -573,7 +573,7 @@ def validate(run: RunInput, source: str, iname: str | None = None,
       compared with MemAvailable of /proc/meminfo.
 
     With ``iname`` the setup-specific rules are checked too: binaries need SEP0 > 0, the 2q*
-    setups need 0 < QDAR <= 1 and GAM >= 4/3, hyperbolic setups need RP > 0 and VPEAK > 0.
+    setups need 0 < QDAR <= 1 and GAM > 4/3, hyperbolic setups need RP > 0 and VPEAK > 0.
     """
     s = source
     _check_types(run, s)
@@ -665,8 +665,9 @@ def validate(run: RunInput, source: str, iname: str | None = None,
     if code in ("2qs", "2qm", "2qr"):
         if not 0 < r.qdar <= 1:
             bad(f"QDAR={_show(r.qdar)} must be in (0, 1] for INAME {code!r}")
-        if r.gam < 4.0 / 3.0:
-            bad(f"GAM={_show(r.gam)} must be >= 4/3 for INAME {code!r}")
+        if r.gam <= 4.0 / 3.0:
+            # R2 = RNS q^((G-2)/(3G-4)) is undefined at G = 4/3 (the core refuses it too)
+            bad(f"GAM={_show(r.gam)} must be > 4/3 for INAME {code!r}")
     if code in ("hy1", "hyq"):
         if not r.rp > 0:
             bad(f"RP={_show(r.rp)} must be > 0 for INAME {code!r}")
