@@ -68,10 +68,12 @@ def starcrash_exe() -> str:
     return found
 
 
-def run_exe(rundir: Path, nranks: int = 1, timeout: float = 900) -> subprocess.CompletedProcess[str]:
+def run_exe(rundir: Path, nranks: int = 1,
+            timeout: float = 900) -> subprocess.CompletedProcess[str]:
     """Run starcrash.x in `rundir` under mpirun with `nranks` ranks."""
     cmd = ["mpirun", "-n", str(nranks), starcrash_exe()]
-    return subprocess.run(cmd, cwd=rundir, env=mpi_env(), capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(cmd, cwd=rundir, env=mpi_env(), capture_output=True, text=True,
+                          timeout=timeout)
 
 
 def run_cli(args: list[str], cwd: Path | None = None, nranks: int = 0,
@@ -80,7 +82,8 @@ def run_cli(args: list[str], cwd: Path | None = None, nranks: int = 0,
     cmd = [sys.executable, "-m", "starcrash.cli", *args]
     if nranks > 0:
         cmd = ["mpirun", "-n", str(nranks), *cmd]
-    return subprocess.run(cmd, cwd=cwd, env=mpi_env(), capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(cmd, cwd=cwd, env=mpi_env(), capture_output=True, text=True,
+                          timeout=timeout)
 
 
 def write_input(path: Path, **overrides: float | int) -> None:

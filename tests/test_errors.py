@@ -14,7 +14,8 @@ REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
 
 
 def _snapshot(d: Path) -> dict[str, str]:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(d.iterdir()) if p.is_file()}
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(d.iterdir()) if p.is_file()}
 
 
 def _folder(tmp_path: Path, case: str) -> Path:

@@ -6,6 +6,7 @@ import dataclasses
 import re
 
 import pytest
+
 from starcrash import inputs
 from starcrash.inputs import InputError, RunInput
 

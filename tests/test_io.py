@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from starcrash import io as scio
 from starcrash.inputs import read_input
 
@@ -430,7 +431,7 @@ end program fe
     values = [float(v) for v in v32] + [float(v) for v in v64]
     assert len(lines) == len(values)
     specs = ((15, 7), (14, 6), (13, 7), (9, 2))
-    bad = [(v, ln) for v, ln in zip(values, lines)
+    bad = [(v, ln) for v, ln in zip(values, lines, strict=True)
            if "".join(scio.format_e(v, w, d) for w, d in specs) != ln]
     assert bad == []
 
@@ -457,7 +458,7 @@ def test_history_reformat_identical(reference_dir):
         lines = path.read_text().splitlines()
         assert len(h) == len(lines) > 0, path
         assert h.dtype.names == columns
-        for row, line in zip(h, lines):
+        for row, line in zip(h, lines, strict=True):
             assert scio.format_history_line(row, width, digits) == line, (path, line)
         checked += 1
     assert checked >= 19

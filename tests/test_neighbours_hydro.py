@@ -86,5 +86,6 @@ def test_hydro_forces_conserve_momentum():
     # pairwise antisymmetric terms: the sum vanishes to round-off (~1e-16 per term)
     assert np.all(np.abs(p) < 1e-13 * scale)
     # and angular momentum too: each pair force is along r_ij
-    tq = np.array([np.sum(m * (y * az - z * ay)), np.sum(m * (z * ax - x * az)), np.sum(m * (x * ay - y * ax))])
+    tq = np.array([np.sum(m * (y * az - z * ay)), np.sum(m * (z * ax - x * az)),
+                   np.sum(m * (x * ay - y * ax))])
     assert np.all(np.abs(tq) < 1e-13 * scale)

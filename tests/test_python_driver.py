@@ -1,4 +1,4 @@
-"""`starcrash run` (Python + f2py + mpi4py) runs the same core as starcrash.x, with the same results."""
+"""`starcrash run` (Python, f2py, mpi4py) runs the same core as starcrash.x: same results."""
 
 from __future__ import annotations
 

@@ -71,11 +71,12 @@ def test_relaxed_1es_profile(relaxed_1es: Path) -> None:
     assert ours.n == ref.n == 7803
     edges = np.linspace(0.0, 0.9, 10)
     p_ours, p_ref = _profile(ours, edges), _profile(ref, edges)
-    # against the original's relaxed star (same particles and physics; we reach 0.1%): 0.5% per shell
+    # against the original's relaxed star (same particles and physics; we reach 0.1%): 0.5%/shell
     np.testing.assert_allclose(p_ours, p_ref, rtol=0.005)
     # against Lane-Emden rho_c sin(pi r)/(pi r), rho_c = pi/4: SPH smoothing over h ~ 0.1 lowers the
     # central peak (we reach 1.5% in the central shell, 0.6% elsewhere inside r < 0.8) and the
-    # outer shells, where h is comparable to the distance to the surface, deviate most (4.9% at r = 0.85)
+    # outer shells, where h is comparable to the distance to the surface, deviate most
+    # (4.9% at r = 0.85)
     inner = edges[:9]
     rc = 0.5 * (inner[1:] + inner[:-1])
     np.testing.assert_allclose(_profile(ours, inner), (np.pi / 4) * np.sinc(rc), rtol=0.025)
@@ -105,8 +106,8 @@ def _small_run(d: Path, nranks: int, **overrides) -> None:
 
 
 def _arrays(dump: scio.Dump) -> np.ndarray:
-    return np.stack([np.asarray(getattr(dump, k)) for k in
-                     ("x", "y", "z", "vx", "vy", "vz", "hp", "rho", "vxdot", "vydot", "vzdot", "grpot")])
+    names = ("x", "y", "z", "vx", "vy", "vz", "hp", "rho", "vxdot", "vydot", "vzdot", "grpot")
+    return np.stack([np.asarray(getattr(dump, k)) for k in names])
 
 
 def test_one_and_two_ranks_agree(tmp_path: Path) -> None:
@@ -138,7 +139,7 @@ def test_restart_is_bit_exact(tmp_path: Path, nranks: int) -> None:
 
 
 def test_1em_star_builds_and_relaxes(tmp_path: Path) -> None:
-    """1em with N=4000 for 2 time units: all particles placed, neighbours near NNOPT, star near equilibrium."""
+    """1em, N=4000, 2 time units: all particles placed, equal masses, star near equilibrium."""
     write_input(tmp_path / "sph.input", n=4000, tf=2.0)
     write_init(tmp_path / "sph.init", "1em")
     _check(run_exe(tmp_path, nranks=2))

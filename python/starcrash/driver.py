@@ -576,8 +576,9 @@ def energy_drift(t: np.ndarray, etot: np.ndarray, t_start: float
     """Relative change of E after `t_start`: (end - start)/|start|, the max |E - E_start|/|E_start|
     and the time span used; None with fewer than two rows after `t_start`.
 
-    With a finite `t_start` (TRELOFF) the first row at t >= t_start is still the relaxed state: it is
-    written before the relaxation-off switch sets v = Omega x r, so the dynamical phase starts one row later.
+    With a finite `t_start` (TRELOFF) the first row at t >= t_start is still the relaxed state:
+    it is written before the relaxation-off switch sets v = Omega x r, so the dynamical phase
+    starts one row later.
     """
     sel = t >= t_start
     if np.isfinite(t_start) and np.any(sel):

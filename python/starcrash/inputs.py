@@ -193,7 +193,7 @@ _DEFAULTS: dict[str, Any] = {
     f.name: f.default for f in fields(RunInput) if f.name not in REQUIRED_VARIABLES
 }
 
-#: Message for a group without its terminator (the wording of gfortran and f90nml).
+#: Message for a group without its terminator (the wording of gfortran).
 _EOF_MSG = "malformed namelist file: End-of-file reached before end of namelist."
 _NAME_RE = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
 _INT_RE = re.compile(r"[+-]?[0-9]+\Z")
@@ -206,7 +206,7 @@ _WORD_END = frozenset(" \t\r\n\f\v,=/!'\"")
 
 
 class _Null:
-    """A null namelist value (``X= ,``); shown as None, like f90nml did."""
+    """A null namelist value (``X= ,``); shown as None."""
 
 
 _NULL = _Null()

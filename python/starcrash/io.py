@@ -793,7 +793,7 @@ def read_pos(path: PathLike) -> Pos:
         raise _perr(p, f"line 1: N and NNOPT must be integers, found {toks[0].strip()!r} and "
                        f"{toks[1].strip()!r}") from None
     reals = []
-    for name, tok in zip(("HMIN", "HMAX", "GAM", "TRELAX"), toks[2:]):
+    for name, tok in zip(("HMIN", "HMAX", "GAM", "TRELAX"), toks[2:], strict=False):
         try:
             reals.append(_parse_token(tok))
         except ValueError:
