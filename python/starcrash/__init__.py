@@ -11,7 +11,8 @@ are imported explicitly by the user, or lazily on first attribute access
 (``starcrash.io`` works after ``import starcrash``):
 
 * ``starcrash.io``       -- legacy dumps (restart.sph, outNNN.sph), pos.sph, history files
-* ``starcrash.inputs``   -- the sph.input / sph.init namelists (a strict reader sharing its rules with starcrash.x) and their validation
+* ``starcrash.inputs``   -- the sph.input / sph.init namelists and their validation
+  (a strict reader sharing its rules with starcrash.x)
 * ``starcrash.driver``   -- runs through the compiled core, with the communicator from mpi4py
 * ``starcrash.cli``      -- the ``starcrash`` command
 * ``starcrash.analysis`` -- energies, profiles and other diagnostics of runs
