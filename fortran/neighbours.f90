@@ -1,8 +1,10 @@
 !> neighbours: neighbour lists by a cell search (NENE) and the smoothing-length
 !> update (ADJUST), spec §3.
 !>
-!> NENE: particles are binned into cubic cells of side HH = 1.3 <h> (spec §3.1)
-!> over the particle extent; each owner particle i of this rank gets the list of
+!> NENE: particles are binned into cubic cells of side HH = 0.65 <h> (half of spec §3.1's)
+!> over the particle extent and sorted by cell (a counting sort with copies of
+!> their coordinates, so the search streams through memory instead of following
+!> the original's linked lists); each owner particle i of this rank gets the list of
 !> all j (i itself included) with |r_i - r_j|^2 < 4 h_i^2. Lists hold indices
 !> only, in compressed rows (nbr_start/nbr_list), so memory is ~4 bytes per actual
 !> neighbour; the separations are recomputed by the pair loops (no stored XIJ/YIJ/ZIJ).
@@ -37,7 +39,12 @@ module neighbours
   integer, parameter, public :: guard_factor = 10
   logical :: warned = .false.                    !< the NNMAX warning was printed in this run
 
-  integer, allocatable :: head(:), next(:)
+  ! particles sorted by cell (counting sort): cell c holds sorted slots cstart(c)..cstart(c+1)-1,
+  ! with their indices in sidx and their coordinates copied to sx, sy, sz, so that the
+  ! candidate loop streams through contiguous memory (a linked list chases one cache miss
+  ! per candidate)
+  integer, allocatable :: cstart(:), cfill(:), sidx(:)
+  real(dp), allocatable :: sx(:), sy(:), sz(:)
 
   public :: nene, adjust, neighbour_stats, reset_neighbour_warning
 
@@ -52,8 +59,9 @@ contains
   subroutine nene(verbose)
     logical, intent(in), optional :: verbose
     real(dp) :: xmin, xmax, ymin, ymax, zmin, zmax, hh, hbar, r2, h2, xi, yi, zi, dx, dy, dz
-    integer :: ncx, ncy, ncz, i, j, k, l, m, icell, ii, nlocal, cnt, pos
-    integer :: k1, k2, l1, l2, m1, m2, cap, guard
+    integer :: ncx, ncy, ncz, i, l, m, icell, ii, nlocal, cnt, pos, js, jrow, jlast
+    integer :: k1, k2, l1, l2, m1, m2, kk1, kk2, cap, guard
+    real(dp) :: dyb, dzb, rem, chord
     integer(i8) :: ncells
     character(len=400) :: msg
 
@@ -62,7 +70,9 @@ contains
     ymin = minval(y(1:npart)); ymax = maxval(y(1:npart))
     zmin = minval(z(1:npart)); zmax = maxval(z(1:npart))
     hbar = sum(hp(1:npart)) / real(npart, dp)
-    hh = 1.3_dp * hbar
+    ! half the original's cell side 1.3 <h>: with rows cut to the 2h sphere the search then
+    ! tests about 2 candidates per neighbour instead of 6 (the lists are the same sets)
+    hh = 0.65_dp * hbar
     if (.not. (ieee_is_finite(xmax - xmin) .and. ieee_is_finite(ymax - ymin) .and. &
          ieee_is_finite(zmax - zmin) .and. ieee_is_finite(hh) .and. hh > 0)) then
       ! a NaN/Inf position or h (never from a validated dump; the driver checks every
@@ -83,23 +93,32 @@ contains
       hh = hh * 1.25_dp
     end do
 
-    if (allocated(head)) then
-      if (size(head) < ncells) deallocate(head)
+    if (allocated(cstart)) then
+      if (size(cstart) < ncells + 1) deallocate(cstart, cfill)
     end if
-    if (.not. allocated(head)) allocate(head(ncells))
-    if (allocated(next)) then
-      if (size(next) < npart) deallocate(next)
+    if (.not. allocated(cstart)) allocate(cstart(ncells + 1), cfill(ncells))
+    if (allocated(sidx)) then
+      if (size(sidx) < npart) deallocate(sidx, sx, sy, sz)
     end if
-    if (.not. allocated(next)) allocate(next(npart))
-    head(1:ncells) = 0
-    ! pushed at the head of its cell, so a cell is walked in decreasing index (spec §3.1)
+    if (.not. allocated(sidx)) allocate(sidx(npart), sx(npart), sy(npart), sz(npart))
+    ! counting sort by cell; within a cell the particles are in decreasing index, the
+    ! order in which the original walked its cell lists (spec §3.1)
+    cfill(1:ncells) = 0
     do i = 1, npart
-      k = min(int((x(i) - xmin) / hh) + 1, ncx)
-      l = min(int((y(i) - ymin) / hh) + 1, ncy)
-      m = min(int((z(i) - zmin) / hh) + 1, ncz)
-      icell = k + ncx * ((l - 1) + ncy * (m - 1))
-      next(i) = head(icell)
-      head(icell) = i
+      icell = cell_of(i)
+      cfill(icell) = cfill(icell) + 1
+    end do
+    cstart(1) = 1
+    do icell = 1, int(ncells)
+      cstart(icell + 1) = cstart(icell) + cfill(icell)
+    end do
+    cfill(1:ncells) = cstart(1:ncells)
+    do i = npart, 1, -1
+      icell = cell_of(i)
+      js = cfill(icell)
+      cfill(icell) = js + 1
+      sidx(js) = i
+      sx(js) = x(i); sy(js) = y(i); sz(js) = z(i)
     end do
 
     if (allocated(nbr_start)) then
@@ -123,22 +142,31 @@ contains
       l1 = max(1, int((yi - 2*hp(i) - ymin) / hh) + 1); l2 = min(ncy, int((yi + 2*hp(i) - ymin) / hh) + 1)
       m1 = max(1, int((zi - 2*hp(i) - zmin) / hh) + 1); m2 = min(ncz, int((zi + 2*hp(i) - zmin) / hh) + 1)
       cnt = 0
-      do k = k1, k2
+      ! cells k1..k2 of one (l, m) row are consecutive, so their particles are one
+      ! contiguous run of sorted slots; rows that the 2h sphere cannot reach are skipped
+      ! and each row is cut to the sphere's chord (kk1..kk2), so few candidates fail
+      do m = m1, m2
+        dzb = band_gap(zi, zmin, m)
         do l = l1, l2
-          do m = m1, m2
-            j = head(k + ncx * ((l - 1) + ncy * (m - 1)))
-            do while (j > 0)
-              dx = xi - x(j); dy = yi - y(j); dz = zi - z(j)
-              r2 = dx*dx + dy*dy + dz*dz
-              if (r2 < h2) then
-                cnt = cnt + 1
-                if (cnt <= guard) then
-                  if (pos + cnt > size(nbr_list)) call grow(pos + cnt)
-                  nbr_list(pos + cnt) = j
-                end if
+          dyb = band_gap(yi, ymin, l)
+          rem = h2 - dyb*dyb - dzb*dzb
+          if (rem <= 0) cycle
+          chord = sqrt(rem) * (1 + 1.0e-12_dp)
+          kk1 = max(k1, int((xi - chord - xmin) / hh) + 1)
+          kk2 = min(k2, int((xi + chord - xmin) / hh) + 1)
+          if (kk2 < kk1) cycle
+          jrow = kk1 + ncx * ((l - 1) + ncy * (m - 1))
+          jlast = cstart(jrow + (kk2 - kk1) + 1) - 1
+          do js = cstart(jrow), jlast
+            dx = xi - sx(js); dy = yi - sy(js); dz = zi - sz(js)
+            r2 = dx*dx + dy*dy + dz*dz
+            if (r2 < h2) then
+              cnt = cnt + 1
+              if (cnt <= guard) then
+                if (pos + cnt > size(nbr_list)) call grow(pos + cnt)
+                nbr_list(pos + cnt) = sidx(js)
               end if
-              j = next(j)
-            end do
+            end if
           end do
         end do
       end do
@@ -175,6 +203,25 @@ contains
       end if
     end if
   contains
+    !> Distance from coordinate v to the band of cell c along one axis (0 inside), less a
+    !> round-off margin so that a particle binned into the cell is never judged out of reach.
+    real(dp) function band_gap(v, vmin, c)
+      real(dp), intent(in) :: v, vmin
+      integer, intent(in) :: c
+      band_gap = max(0.0_dp, vmin + (c - 1) * hh - v, v - (vmin + c * hh)) - 1.0e-12_dp * hh
+      band_gap = max(0.0_dp, band_gap)
+    end function band_gap
+
+    !> The cell of particle i (clamped: the particle at the maximum lands in the last cell).
+    integer function cell_of(ip)
+      integer, intent(in) :: ip
+      integer :: kc, lc, mc
+      kc = min(int((x(ip) - xmin) / hh) + 1, ncx)
+      lc = min(int((y(ip) - ymin) / hh) + 1, ncy)
+      mc = min(int((z(ip) - zmin) / hh) + 1, ncz)
+      cell_of = kc + ncx * ((lc - 1) + ncy * (mc - 1))
+    end function cell_of
+
     !> Enlarge nbr_list to hold at least `need` entries, keeping the first need-1.
     subroutine grow(need)
       integer, intent(in) :: need
