@@ -383,6 +383,30 @@ def _run_workers(configs: list[Config]) -> list[Result]:
         return results
 
 
+def paired_runs(setup: str, n: int, iters: int, count: int, idle_wait: float,
+                retries: int) -> list[tuple[Result, Result]]:
+    """`count` pairs of a 1-rank and a 2-rank run made back to back.
+
+    A shared machine's speed drifts over minutes (other work, the host of the
+    virtual machine); the ratio of two runs made seconds apart is much steadier
+    than the ratio of two runs from different parts of a long benchmark. A pair
+    in which either run was disturbed (CPU/wall < NOISY_CPU_OVER_WALL) is made
+    again, up to `retries` more times per pair; one still disturbed is kept but
+    left out of the target (see summary).
+    """
+    out = []
+    for _ in range(count):
+        for attempt in range(retries + 1):
+            if idle_wait > 0:
+                wait_idle(idle_wait)
+            one = _run_workers([(setup, n, 1, iters, 1, "")])[0]
+            two = _run_workers([(setup, n, 2, iters, 1, "")])[0]
+            if (_undisturbed(one) and _undisturbed(two)) or attempt == retries:
+                break
+        out.append((one, two))
+    return out
+
+
 def ceiling(setup: str, n: int, iters: int, idle_wait: float) -> tuple[Result, list[Result]]:
     """One 1-rank worker alone, then two independent 1-rank workers at the same time.
 
@@ -511,8 +535,15 @@ def _verdict(ok: bool) -> str:
     return "MET" if ok else "MISSED"
 
 
-def summary(results: list[Result], grid: dict[int, tuple[Result, Result]]) -> str:
-    """Memory slopes, gravity-grid memory and the targets."""
+def summary(results: list[Result], grid: dict[int, tuple[Result, Result]],
+            pairs: list[tuple[Result, Result]] | None = None) -> str:
+    """Memory slopes, gravity-grid memory and the targets.
+
+    With `pairs` (1-rank and 2-rank runs made back to back, see paired_runs) the
+    targets use the medians over all runs of the configuration, which resist the
+    drift of a shared machine's speed better than one run.
+    """
+    pairs = pairs or []
     lines = ["Memory per particle and rank (slope between the smallest and largest N):"]
     slopes = memory_slopes(results)
     for sl in slopes:
@@ -527,12 +558,18 @@ def summary(results: list[Result], grid: dict[int, tuple[Result, Result]]) -> st
         lines.append(f"  {ranks} rank(s): measured {measured:5.1f} MB (VmHWM, NGR=1 minus NGR=0, "
                      f"N={with_grid.npart}); arrays {sum(expect.values()) / 1e6:.1f} MB = {parts}")
     lines += ["", "Targets (issue 2):"]
-    big = [r for r in results if r.setup == "1es" and r.ranks == 1
-           and _original_cpu(r.npart) == ORIGINAL_CPU[97713]]
+    def is97(r: Result) -> bool:
+        return _original_cpu(r.npart) == ORIGINAL_CPU[97713]
+
+    big = [r for r in results if r.setup == "1es" and r.ranks == 1 and is97(r)]
+    big += [p[0] for p in pairs if p[0].setup == "1es" and is97(p[0]) and _undisturbed(p[0])]
     if big:
-        sp = ORIGINAL_CPU[97713] / big[0].cpu_per_iter
+        cpus = np.array([r.cpu_per_iter for r in big])
+        sp = ORIGINAL_CPU[97713] / float(np.median(cpus))
         lines.append(f"  >= {TARGET_SPEEDUP_97K:.0f}x faster per iteration than the original at "
-                     f"97.7k (1es, 1 rank, CPU): {sp:.2f}x  {_verdict(sp >= TARGET_SPEEDUP_97K)}")
+                     f"97.7k (1es, 1 rank, CPU): {sp:.2f}x  {_verdict(sp >= TARGET_SPEEDUP_97K)}"
+                     f"  (median of {len(cpus)} run(s): {np.median(cpus):.4f} s/it; fastest "
+                     f"{cpus.min():.4f} s/it = {ORIGINAL_CPU[97713] / cpus.min():.2f}x)")
         lines.append(f"  peak resident at 97.7k: {_mb(big[0].vmhwm_kb):.0f} MB, Python and MPI "
                      f"included (original {ORIGINAL_RSS_MB_97K:.0f} MB)")
     for setup in dict.fromkeys(r.setup for r in results):
@@ -540,10 +577,16 @@ def summary(results: list[Result], grid: dict[int, tuple[Result, Result]]) -> st
         nmax = max(r.npart for r in mine)
         r1 = [r for r in mine if r.npart == nmax and r.ranks == 1]
         r2 = [r for r in mine if r.npart == nmax and r.ranks == 2]
-        if r1 and r2:
-            sp = rank_speedup(r1[0], r2[0])
+        ratios = [rank_speedup(a, b) for a, b in pairs if a.setup == setup and a.npart == nmax
+                  and _undisturbed(a) and _undisturbed(b)]
+        if r1 and r2 and not ratios:
+            ratios = [rank_speedup(r1[0], r2[0])]
+        if ratios:
+            sp = float(np.median(ratios))
+            each = ", ".join(f"{x:.2f}" for x in ratios)
             lines.append(f"  2 ranks >= {TARGET_RANK_SPEEDUP}x faster than 1 ({setup}, N={nmax}): "
-                         f"{sp:.2f}x  {_verdict(sp >= TARGET_RANK_SPEEDUP)}")
+                         f"{sp:.2f}x  {_verdict(sp >= TARGET_RANK_SPEEDUP)}"
+                         + (f"  (median of back-to-back pairs: {each})" if len(ratios) > 1 else ""))
     for sl in slopes:
         worst = max(sl.peak, sl.steady)
         lines.append(f"  <= 1 KB per particle beyond the grid ({sl.setup}, {sl.ranks} rank(s)): "
@@ -689,6 +732,7 @@ class Report:
     grid: dict[int, tuple[Result, Result]] = field(default_factory=dict)
     ceiling: tuple[Result, list[Result]] | None = None
     orders: list[Result] = field(default_factory=list)
+    pairs: list[tuple[Result, Result]] = field(default_factory=list)
 
 
 def report_to_json(rep: Report) -> dict[str, object]:
@@ -700,6 +744,7 @@ def report_to_json(rep: Report) -> dict[str, object]:
         "ceiling": (None if rep.ceiling is None
                     else [asdict(rep.ceiling[0]), [asdict(r) for r in rep.ceiling[1]]]),
         "orders": [asdict(r) for r in rep.orders],
+        "pairs": [[asdict(a), asdict(b)] for a, b in rep.pairs],
     }
 
 
@@ -715,6 +760,7 @@ def load_report(path: Path) -> Report:
         grid={int(k): (Result(**v[0]), Result(**v[1])) for k, v in data.get("grid", {}).items()},
         ceiling=None if not ceil else (Result(**ceil[0]), [Result(**d) for d in ceil[1]]),
         orders=[Result(**d) for d in data.get("orders", [])],
+        pairs=[(Result(**a), Result(**b)) for a, b in data.get("pairs", [])],
     )
 
 
@@ -742,6 +788,7 @@ def merge_reports(reps: list[Report]) -> Report:
     out = Report(results=pick([r.results for r in reps]), orders=pick([r.orders for r in reps]))
     done = {(r.setup, r.n_request, r.ranks) for r in out.results}
     for rep in reps:
+        out.pairs += rep.pairs
         out.failures += [f for f in rep.failures if f not in out.failures]
         out.grid.update(rep.grid)
         if rep.ceiling is not None:
@@ -765,7 +812,7 @@ def print_report(rep: Report) -> None:
     for f in rep.failures:
         print(f"FAILED {f}")
     print()
-    print(summary(rep.results, rep.grid))
+    print(summary(rep.results, rep.grid, rep.pairs))
     if rep.ceiling is not None:
         solo, pair = rep.ceiling
         slow = max(r.wall_per_iter for r in pair) / solo.wall_per_iter
@@ -831,6 +878,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--nnmax", type=int, default=0,
                    help="NNMAX of every run (default: the reference value, 200)")
     p.add_argument("--quick", action="store_true", help="the two small sizes, 5 iterations")
+    p.add_argument("--pairs", type=int, default=2,
+                   help="back-to-back 1-rank/2-rank pairs at the largest N per setup, for the "
+                        "rank-speedup target (2; 0: use the table's runs)")
     p.add_argument("--no-ceiling", action="store_true",
                    help="skip the two-independent-processes check of what 2 cores can give")
     p.add_argument("--no-order", action="store_true",
@@ -892,6 +942,10 @@ def main(argv: list[str] | None = None) -> int:
         # Gravity grid: the same small run with and without the grid.
         for r in ranks:
             rep.grid[r] = (run_one("1es", 10000, r, 2, ngr=1), run_one("1es", 10000, r, 2, ngr=0))
+        if a.pairs > 0 and not a.quick and 1 in ranks and 2 in ranks:
+            for setup in setups:
+                rep.pairs += paired_runs(setup, sizes[setup][-1], min(iters, 10), a.pairs,
+                                         a.idle_wait, a.retries)
         if not a.no_ceiling and not a.quick and 2 in ranks:
             setup = setups[0]
             rep.ceiling = ceiling(setup, sizes[setup][-1], iters, a.idle_wait)
