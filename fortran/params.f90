@@ -71,12 +71,8 @@ contains
 
     n = n_input
     errmsg = ''
-    open(newunit=unit, file=filename, status='old', action='read', iostat=ios, iomsg=iom)
-    if (ios /= 0) then
-      ierr = 1
-      errmsg = trim(filename)//': cannot open: '//trim(iom)
-      return
-    end if
+    call open_namelist_file(filename, unit, ierr, errmsg)
+    if (ierr /= 0) return
     read(unit, nml=input, iostat=ios, iomsg=iom)
     close(unit)
     if (ios /= 0) then
@@ -88,6 +84,22 @@ contains
     ierr = 0
   end subroutine read_input_namelist
 
+  !> Open `filename` for reading; ierr = 1 and a one-line message naming it if it cannot be.
+  subroutine open_namelist_file(filename, unit, ierr, errmsg)
+    character(len=*), intent(in)  :: filename
+    integer,          intent(out) :: unit, ierr
+    character(len=*), intent(out) :: errmsg
+    integer :: ios
+    character(len=256) :: iom
+    errmsg = ''
+    ierr = 0
+    open(newunit=unit, file=filename, status='old', action='read', iostat=ios, iomsg=iom)
+    if (ios /= 0) then
+      ierr = 1
+      errmsg = trim(filename)//': cannot open: '//trim(iom)
+    end if
+  end subroutine open_namelist_file
+
   !> Read &INITT (INAME) from `filename`.
   subroutine read_init_namelist(filename, ierr, errmsg)
     character(len=*), intent(in)  :: filename
@@ -97,12 +109,8 @@ contains
     character(len=256) :: iom
     namelist /initt/ iname
     errmsg = ''
-    open(newunit=unit, file=filename, status='old', action='read', iostat=ios, iomsg=iom)
-    if (ios /= 0) then
-      ierr = 1
-      errmsg = trim(filename)//': cannot open: '//trim(iom)
-      return
-    end if
+    call open_namelist_file(filename, unit, ierr, errmsg)
+    if (ierr /= 0) return
     read(unit, nml=initt, iostat=ios, iomsg=iom)
     close(unit)
     if (ios /= 0) then
