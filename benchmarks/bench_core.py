@@ -5,12 +5,15 @@ MPI ranks (1, 2), a worker process started under ``mpirun`` drives the compiled
 core through the f2py module exactly as ``starcrash run`` does:
 ``sc_set_input`` (the reference 1es inputs: NGRAV=64, NNOPT=48, NGR=1 on a fixed
 box of +-1.5, NRELAX=1), ``sc_start`` (the setup and the first neighbour
-search, timed separately and excluded), then K calls of ``sc_step`` (one MAINIT
-each), timed with ``time.process_time`` (CPU seconds of each rank) and wall
-time. The table reports, per configuration, the largest CPU time of any rank
-per iteration, the wall time per iteration, the peak resident set of the
-largest rank (``ru_maxrss`` and ``VmHWM``) and the ratios to the original
-StarCrash 1.0 measured on this kind of machine.
+search, timed separately and excluded), one untimed ``sc_step`` (one-off work),
+then K calls of ``sc_step`` (one MAINIT each), each timed with
+``time.process_time`` (CPU seconds of each rank) and wall time. The table
+reports, per configuration, the median over the iterations of the largest CPU
+time of any rank and of the wall time, the peak resident set of the largest
+rank (``ru_maxrss`` = ``VmHWM``) and the ratios to the original StarCrash 1.0
+measured on this kind of machine. Further checks: back-to-back 1-rank/2-rank
+pairs, two independent 1-rank runs at once, the particle order (as built,
+Morton, random), and a ``perf`` profile by phase. See benchmarks/README.md.
 
 The per-particle memory is the slope of the peak resident set between the
 smallest and the largest N of one setup and rank count, so the fixed costs
@@ -23,8 +26,9 @@ Usage (from the repository root, with the virtual environment active)::
 
     python benchmarks/bench_core.py                 # full table (a few minutes on 2 cores)
     python benchmarks/bench_core.py --quick         # small sizes only, 5 iterations
-    python benchmarks/bench_core.py --profile       # plus a perf breakdown at ~100k, 1 rank
+    python benchmarks/bench_core.py --profile       # plus a perf breakdown at ~100k
     python benchmarks/bench_core.py --json out.json # also save the raw results
+    python benchmarks/bench_core.py --from-json a.json b.json   # report saved runs
 
 Time unit: seconds; memory: MB = 10^6 bytes (the original's 465 MB is taken as such).
 """
