@@ -56,8 +56,10 @@ contains
   end subroutine reset_neighbour_warning
 
   !> NENE: build the neighbour lists of this rank's owner particles; NN on all ranks.
-  subroutine nene(verbose)
-    logical, intent(in), optional :: verbose
+  !> h_passes = .true. for the OPTHP smoothing-length passes of a setup: the first guesses
+  !> may give huge lists that ADJUST shrinks at once, so the memory guard only counts there.
+  subroutine nene(verbose, h_passes)
+    logical, intent(in), optional :: verbose, h_passes
     real(dp) :: xmin, xmax, ymin, ymax, zmin, zmax, hh, hbar, r2, h2, xi, yi, zi, dx, dy, dz
     integer :: ncx, ncy, ncz, i, l, m, icell, ii, nlocal, cnt, pos, js, jrow, jlast
     integer :: k1, k2, l1, l2, m1, m2, kk1, kk2, cap, guard
@@ -178,7 +180,7 @@ contains
     ! NN is now the same on every rank, so every rank takes the same decisions
     nex = count(nn(1:npart) > nnmax)
     nnbig = maxval(nn(1:npart))
-    if (nnbig > guard) then
+    if (nnbig > guard .and. .not. present_true(h_passes)) then
       write(msg, '(a,i0,a,i0,a,i0,a,i0,a,i0,a,i0,a)') 'NENE: ', nex, &
            ' particles have more than NNMAX=', nnmax, ' neighbours and the largest list (', &
            nnbig, ') exceeds the memory guard ', guard_factor, '*NNMAX=', guard, &
@@ -186,7 +188,7 @@ contains
            ' to allow it (or check HMIN/HMAX and the smoothing lengths)'
       call stop_run(msg, 3)
     end if
-    if (nex > 0 .and. .not. warned) then
+    if (nex > 0 .and. .not. warned .and. .not. present_true(h_passes)) then
       warned = .true.
       if (is_root()) then
         write(*, '(a,i0,a,i0,a,i0,a)') ' NENE: warning: ', nex, &
@@ -203,6 +205,12 @@ contains
       end if
     end if
   contains
+    logical function present_true(flag)
+      logical, intent(in), optional :: flag
+      present_true = .false.
+      if (present(flag)) present_true = flag
+    end function present_true
+
     !> Distance from coordinate v to the band of cell c along one axis (0 inside), less a
     !> round-off margin so that a particle binned into the cell is never judged out of reach.
     real(dp) function band_gap(v, vmin, c)

@@ -127,7 +127,7 @@ contains
     call opthp2_guess(npart, x, y, z, nnopt, gam, amns, rns, hp, ierr, errmsg)
     if (ierr /= 0) return
     do pass = 1, 10
-      call nene(.false.)
+      call nene(.false., h_passes=.true.)
       call adjust()
       if (is_root() .and. .not. quiet) write(*, '(a,i3,a,2es16.8)') ' OPTHP2: pass', pass, &
            ' HPMIN, HPMAX=', minval(hp), maxval(hp)

@@ -227,7 +227,7 @@ contains
     nleft = n
     call gravquant(npart)
     do pass = 1, npasses
-      call nene(.false.)
+      call nene(.false., h_passes=.true.)
       call adjust()
       if (talk()) write(*, '(1x,a,a,i3,a,2es16.8)') who, ': pass', pass, ' HPMIN, HPMAX=', &
            minval(hp), maxval(hp)
@@ -791,7 +791,7 @@ contains
     real(dp) :: trelax_in, om, f, c1, c2
 
     do pass = 1, irr_passes
-      call nene(.false.)
+      call nene(.false., h_passes=.true.)
       call adjust()
       if (talk()) write(*, '(1x,a,a,i3,a,2es16.8)') who, ': pass', pass, ' HPMIN, HPMAX=', &
            minval(hp(1:npart)), maxval(hp(1:npart))
