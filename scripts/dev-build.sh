@@ -17,6 +17,6 @@ VENV="${STARCRASH_VENV:-$PWD/.venv}"
 export PATH="$VENV/bin:$PATH"
 t0=$EPOCHREALTIME
 "$VENV/bin/python" -m pip install --disable-pip-version-check --progress-bar off -q \
-  --no-build-isolation --no-deps -Cbuild-dir=build/dev "$@" .
+  --no-build-isolation --no-deps -Cbuild-dir="${STARCRASH_BUILD_DIR:-build/dev}" "$@" .
 awk -v a="$t0" -v b="$EPOCHREALTIME" -v v="$VENV" \
   'BEGIN { printf "==> starcrash rebuilt and installed into %s in %.1f s\n", v, b - a }'
