@@ -26,7 +26,11 @@ cc = meson.get_compiler('c')
 # ~2009), not -march=native, so a built wheel stays valid on any machine it is
 # copied to.  No -ffast-math: the core must be reproducible to round-off
 # between rank counts and across restarts (spec §11).
-opt_args = ['-funroll-loops']
+# -fno-semantic-interposition: calls inside the -fPIC core may be inlined (nobody
+# interposes them).  -fno-trapping-math: the compiler may compute both sides of a
+# select (the kernel's two pieces) and vectorise; values are unchanged (only the
+# assumption that floating-point operations never trap), unlike -ffast-math.
+opt_args = ['-funroll-loops', '-fno-semantic-interposition', '-fno-trapping-math']
 if host_machine.cpu_family() == 'x86_64'
   opt_args += ['-march=x86-64-v2']
 endif

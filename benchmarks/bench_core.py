@@ -134,6 +134,8 @@ class Result:
     order: str = ""              # particle order of a reloaded run ('' = as the setup made it)
     cpu_mean: float = 0.0        # mean over iterations of the busiest rank's CPU s
     wall_mean: float = 0.0       # mean over iterations of the wall s
+    nene_built: int = 0          # NENE calls in the timed loop that built the lists afresh
+    nene_reused: int = 0         # ... that reused them (Verlet skin, module neighbours)
 
 
 # ---------------------------------------------------------------------------
@@ -226,6 +228,7 @@ def worker(setup: str, n_request: int, iters: int, ngr: int, out: Path, order: s
         comm.Barrier()
         first_wall = time.perf_counter() - w0
 
+        nb0, nr0 = _core.sc_nene_counts()
         comm.Barrier()
         # each iteration timed on its own: the median resists short bursts of other
         # work on a shared machine, the mean is the plain average
@@ -239,6 +242,7 @@ def worker(setup: str, n_request: int, iters: int, ngr: int, out: Path, order: s
             wall_it[k] = time.perf_counter() - w0
             if done:
                 raise SystemExit("bench_core: the run ended inside the timed loop (TF too small)")
+        nb1, nr1 = _core.sc_nene_counts()
         rss_loop = _proc_status_kb("VmRSS")  # steady state: what the iterations keep resident
         _core.sc_finish()
     finally:
@@ -270,7 +274,7 @@ def worker(setup: str, n_request: int, iters: int, ngr: int, out: Path, order: s
         vmrss_kb=comm.allreduce(rss_loop, op=MPI.MAX),
         base_rss_kb=comm.allreduce(base_rss, op=MPI.MAX),
         maxrss_kb_sum=comm.allreduce(maxrss, op=MPI.SUM), t_end=float(t), nit_end=int(nit),
-        order=order,
+        order=order, nene_built=int(nb1 - nb0), nene_reused=int(nr1 - nr0),
     )
     if rank == 0:
         out.write_text(json.dumps(asdict(res)))

@@ -166,7 +166,7 @@ end subroutine sc_tables
 subroutine sc_nene(n, maxnb, nn, lists)
   use state, only: snn => nn
   use parallel, only: n_lower, n_upper
-  use neighbours, only: nene, nbr_start, nbr_list
+  use neighbours, only: nene, nbr_start, nbr_end, nbr_list
   implicit none
   integer, intent(in) :: n, maxnb
   integer, intent(out) :: nn(n), lists(maxnb, n)
@@ -177,7 +177,7 @@ subroutine sc_nene(n, maxnb, nn, lists)
   lists = 0
   do i = n_lower, n_upper
     ii = i - n_lower + 1
-    k = min(maxnb, nbr_start(ii + 1) - nbr_start(ii))
+    k = min(maxnb, nbr_end(ii) - nbr_start(ii) + 1)
     lists(1:k, i) = nbr_list(nbr_start(ii):nbr_start(ii) + k - 1)
   end do
 end subroutine sc_nene
@@ -272,3 +272,14 @@ subroutine sc_npout(npout)
   !f2py intent(out) npout
   npout = npout_grav
 end subroutine sc_npout
+
+!> How many NENE calls of this process built the neighbour lists afresh and how many
+!> reused them (Verlet skin, module neighbours).
+subroutine sc_nene_counts(nbuilt, nreused)
+  use neighbours, only: nb => nbuilt, nr => nreused
+  implicit none
+  integer, intent(out) :: nbuilt, nreused
+  !f2py intent(out) nbuilt, nreused
+  nbuilt = nb
+  nreused = nr
+end subroutine sc_nene_counts

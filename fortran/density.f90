@@ -6,34 +6,44 @@
 !> m_i W_ij(h_i)/2 to j (j in L(i) exactly when r_ij < 2 h_i), then the partial
 !> sums are all-reduced. Then rho = max(rho, RHOTINY) and POR2 = A rho^(GAM-2).
 module density
-  use kinds, only: dp
+  use kinds, only: dp, pi
   use params, only: gam, rhotiny
   use state, only: npart, x, y, z, am, hp, a, rho, por2
   use parallel, only: n_lower, n_upper, sum_reduce
-  use neighbours, only: nbr_start, nbr_list
-  use kernel, only: wkern
+  use neighbours, only: nbr_start, nbr_end, nbr_list
   implicit none
   private
   public :: rhos
 
+  real(dp), allocatable :: wbuf(:)   !< kernel values of one owner's list
+
 contains
 
   subroutine rhos()
-    integer :: i, ii, jj, j
-    real(dp) :: hi2inv, hi3inv, dx, dy, dz, wij, rhoi, halfmi
+    integer :: i, ii, jj, j, k, nlist
+    real(dp) :: hi2inv, hi3inv, dx, dy, dz, xi, yi, zi, rhoi, halfmi
+    call ensure_buffer()
     rho(1:npart) = 0
     do i = n_lower, n_upper
       ii = i - n_lower + 1
       hi2inv = 1.0_dp / (hp(i) * hp(i))
       hi3inv = hi2inv / hp(i)
       halfmi = 0.5_dp * am(i)
+      xi = x(i); yi = y(i); zi = z(i)
+      nlist = nbr_end(ii) - nbr_start(ii) + 1
+      ! two passes: the kernel values first (a loop without stores to shared arrays,
+      ! which the compiler vectorises), then the gather-scatter sums
+      do k = 1, nlist
+        j = nbr_list(nbr_start(ii) + k - 1)
+        dx = xi - x(j); dy = yi - y(j); dz = zi - z(j)
+        wbuf(k) = wkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi3inv
+      end do
       rhoi = 0
-      do jj = nbr_start(ii), nbr_start(ii + 1) - 1
+      do k = 1, nlist
+        jj = nbr_start(ii) + k - 1
         j = nbr_list(jj)
-        dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
-        wij = wkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi3inv
-        rhoi = rhoi + 0.5_dp * am(j) * wij
-        rho(j) = rho(j) + halfmi * wij
+        rhoi = rhoi + 0.5_dp * am(j) * wbuf(k)
+        rho(j) = rho(j) + halfmi * wbuf(k)
       end do
       rho(i) = rho(i) + rhoi
     end do
@@ -41,5 +51,19 @@ contains
     rho(1:npart) = max(rho(1:npart), rhotiny)
     por2(1:npart) = a(1:npart) * rho(1:npart)**(gam - 2.0_dp)
   end subroutine rhos
+
+  !> wbuf large enough for the longest list of this rank.
+  subroutine ensure_buffer()
+    integer :: need
+    need = 1
+    if (size(nbr_start) > 0) need = max(1, maxval(nbr_end - nbr_start + 1))
+    if (allocated(wbuf)) then
+      if (size(wbuf) >= need) return
+      deallocate(wbuf)
+    end if
+    allocate(wbuf(need))
+  end subroutine ensure_buffer
+
+  include 'kernel_spline.inc'
 
 end module density

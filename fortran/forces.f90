@@ -27,14 +27,13 @@
 !> original's mu would be 0/0 there).
 !> Run-time parameters: NAV, ALPHA, BETA, ETA2, GAM, NGR, NRELAX, GRAVSELF.
 module forces
-  use kinds, only: dp
+  use kinds, only: dp, pi
   use params, only: nav, ngr, nrelax, ngravrad, gravself, quiet, gam, alpha, beta, eta2, &
        xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim
   use state, only: npart, t, x, y, z, vx, vy, vz, am, hp, a, rho, por2, vxdot, vydot, vzdot, &
        adot, gx, gy, gz, grpot, divv, curlv, uijmax, freacx, freacy, freacz
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce, abort_run
-  use neighbours, only: nbr_start, nbr_list
-  use kernel, only: dwkern
+  use neighbours, only: nbr_start, nbr_end, nbr_list
   use viscosity, only: calcdivv, sound_speed, balsara_factor, hk_pressure
   use gravity_fft, only: qgrav
   use radiation_reaction, only: doqgrav
@@ -44,6 +43,8 @@ module forces
 
   integer, public :: npout_grav = 0   !< particles off the gravity grid at the last QGRAV
   real(dp), allocatable :: acc(:), cs(:), fac(:), rgm1(:)
+  !> separations and kernel gradients of one owner's list (pair_sums)
+  real(dp), allocatable :: bdx(:), bdy(:), bdz(:), bdw(:)
 
   public :: vdots, adots, hydro_accelerations, gravity
 
@@ -98,12 +99,13 @@ contains
   !> The pair loop. want_acc: VXDOT..; want_adot: ADOT.
   subroutine pair_sums(with_av, want_acc, want_adot)
     logical, intent(in) :: with_av, want_acc, want_adot
-    integer :: i, ii, jj, j, n
+    integer :: i, ii, k, j, n, nlist
     real(dp) :: hi, hi2inv, hi5inv, dx, dy, dz, r2, dij, wij, hij, mu, pij, cij, sij, &
-         axi, ayi, azi, adi, halfmi, halfmj, umax, ci2
+         axi, ayi, azi, adi, halfmi, halfmj, umax, ci2, xi, yi, zi
 
     n = npart
     call ensure_work(n)
+    call ensure_pair_buffers()
     acc = 0
     if (with_av) then
       cs(1:n) = sound_speed(a(1:n), rho(1:n))
@@ -124,11 +126,21 @@ contains
       hi5inv = hi2inv * hi2inv / hi
       halfmi = 0.5_dp * am(i)
       axi = 0; ayi = 0; azi = 0; adi = 0; umax = 0
-      do jj = nbr_start(ii), nbr_start(ii + 1) - 1
-        j = nbr_list(jj)
-        dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
+      xi = x(i); yi = y(i); zi = z(i)
+      nlist = nbr_end(ii) - nbr_start(ii) + 1
+      ! two passes: separations and kernel gradients first (no stores to shared arrays:
+      ! the compiler vectorises it), then the sums
+      do k = 1, nlist
+        j = nbr_list(nbr_start(ii) + k - 1)
+        dx = xi - x(j); dy = yi - y(j); dz = zi - z(j)
+        bdx(k) = dx; bdy(k) = dy; bdz(k) = dz
+        bdw(k) = dwkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi5inv
+      end do
+      do k = 1, nlist
+        j = nbr_list(nbr_start(ii) + k - 1)
+        dx = bdx(k); dy = bdy(k); dz = bdz(k)
         r2 = dx*dx + dy*dy + dz*dz
-        dij = dwkern(r2 * hi2inv) * hi5inv
+        dij = bdw(k)
         pij = 0
         if (with_av) then
           wij = dx*(vx(i) - vx(j)) + dy*(vy(i) - vy(j)) + dz*(vz(i) - vz(j))
@@ -198,6 +210,18 @@ contains
     allocate(acc(3 * n), cs(n), fac(n), rgm1(n))
   end subroutine ensure_work
 
+  !> bdx.. large enough for the longest list of this rank.
+  subroutine ensure_pair_buffers()
+    integer :: need
+    need = 1
+    if (size(nbr_start) > 0) need = max(1, maxval(nbr_end - nbr_start + 1))
+    if (allocated(bdx)) then
+      if (size(bdx) >= need) return
+      deallocate(bdx, bdy, bdz, bdw)
+    end if
+    allocate(bdx(need), bdy(need), bdz(need), bdw(need))
+  end subroutine ensure_pair_buffers
+
   !> QGRAV on the current positions, with the box of the namelist (updated for NGR > 1).
   subroutine gravity()
     real(dp) :: box(9)
@@ -208,5 +232,7 @@ contains
     xgrmin = box(1); xgrmax = box(2); ygrmin = box(3); ygrmax = box(4)
     zgrmin = box(5); zgrmax = box(6)
   end subroutine gravity
+
+  include 'kernel_spline.inc'
 
 end module forces

@@ -4,7 +4,8 @@
 !>                  { 1/4 (2-u)^3             (1 <= u < 2),   0 beyond
 !>   DW(u) = W'(u)/u, so that grad_i W(r_ij, h) = DW(u) r_ij / h^5.
 !>
-!> The pair loops evaluate W and DW analytically (wkern, dwkern, from u^2 = r^2/h^2).
+!> The pair loops evaluate W and DW analytically (wkern, dwkern, from u^2 = r^2/h^2),
+!> from kernel_spline.inc, which those modules include so that it is inlined there.
 !> TABULINIT builds the original's NTAB-point tables in u^2 (spec §2, Appendix B4)
 !> for users who want them; they are not used by the loops (README: differences).
 module kernel
@@ -46,17 +47,7 @@ contains
     end if
   end function dw
 
-  !> W as a function of u^2 (the pair loops have r^2 and 1/h^2 at hand).
-  elemental real(dp) function wkern(u2)
-    real(dp), intent(in) :: u2
-    wkern = w(sqrt(u2))
-  end function wkern
-
-  !> DW as a function of u^2.
-  elemental real(dp) function dwkern(u2)
-    real(dp), intent(in) :: u2
-    dwkern = dw(sqrt(u2))
-  end function dwkern
+  include 'kernel_spline.inc'
 
   !> TABULINIT: WTAB(t) = W(sqrt(s_t)), DWTAB(t) = DW(sqrt(s_t)), s_t = 4(t-1)/(NTAB-1) + 1e-15.
   subroutine tabulinit()

@@ -31,7 +31,8 @@ module neighbours
   implicit none
   private
 
-  integer, allocatable, public :: nbr_start(:)   !< row starts, owner slot ii = i - n_lower + 1
+  !> the list of owner slot ii = i - n_lower + 1 is nbr_list(nbr_start(ii):nbr_end(ii))
+  integer, allocatable, public :: nbr_start(:), nbr_end(:)
   integer, allocatable, public :: nbr_list(:)    !< neighbour indices (global)
   integer, public :: nex = 0                     !< particles with more than NNMAX neighbours (last NENE)
   integer, public :: nnbig = 0                   !< the longest list of the last NENE
@@ -44,7 +45,26 @@ module neighbours
   ! candidate loop streams through contiguous memory (a linked list chases one cache miss
   ! per candidate)
   integer, allocatable :: cstart(:), cfill(:), sidx(:)
-  real(dp), allocatable :: sx(:), sy(:), sz(:)
+  real(dp), allocatable :: sx(:), sy(:), sz(:), chmax(:)
+  ! the candidates of the current cell (see nene)
+  real(dp), allocatable :: cx(:), cy(:), cz(:)
+  integer, allocatable :: cid(:)
+  !> cell side in units of the mean h: the candidates of a cell grow with it, the
+  !> per-cell set-up cost per particle falls with it; 1.5 was the fastest of 1-2 (1es, 1em)
+  real(dp) :: cell_side = 1.5_dp
+  real(dp) :: hh = 1
+  !> Verlet skin: a list holds every j with r_ij < 2 h_i (1 + skin), filtered to
+  !> r_ij < 2 h_i at each NENE, and is rebuilt only when a particle may have come
+  !> into reach (lists_reusable).  The partition puts the true neighbours first.
+  real(dp), public :: skin = 0.1_dp
+  !> the superset of owner slot ii, sorted by index: sup_list(sup_start(ii):sup_end(ii))
+  integer, allocatable :: sup_start(:), sup_end(:), sup_list(:)
+  real(dp), allocatable :: reach_built(:)         !< 2 h_i (1 + skin) at the build
+  real(dp), allocatable :: xbuilt(:), ybuilt(:), zbuilt(:)   !< positions at the build
+  real(dp), allocatable :: displ(:)               !< |r - r_built| of every particle
+  integer :: built_npart = -1, built_lower = 0, built_upper = -1
+  logical :: truncated = .false.                  !< a list was cut at the memory guard
+  integer, public :: nbuilt = 0, nreused = 0      !< NENE calls that built / reused the lists
 
   public :: nene, adjust, neighbour_stats, reset_neighbour_warning
 
@@ -58,124 +78,36 @@ contains
   !> NENE: build the neighbour lists of this rank's owner particles; NN on all ranks.
   !> h_passes = .true. for the OPTHP smoothing-length passes of a setup: the first guesses
   !> may give huge lists that ADJUST shrinks at once, so the memory guard only counts there.
-  subroutine nene(verbose, h_passes)
-    logical, intent(in), optional :: verbose, h_passes
-    real(dp) :: xmin, xmax, ymin, ymax, zmin, zmax, hh, hbar, r2, h2, xi, yi, zi, dx, dy, dz
-    integer :: ncx, ncy, ncz, i, l, m, icell, ii, nlocal, cnt, pos, js, jrow, jlast
-    integer :: k1, k2, l1, l2, m1, m2, kk1, kk2, cap, guard
-    real(dp) :: dyb, dzb, rem, chord
+  subroutine nene(verbose, h_passes, rebuild)
+    logical, intent(in), optional :: verbose, h_passes, rebuild
+    real(dp) :: xmin, xmax, ymin, ymax, zmin, zmax, hbar, h2, xi, yi, zi, dx, dy, dz, r2
+    real(dp) :: reach, gy, gz, rem, chord
+    integer :: ncx, ncy, ncz, i, icell, ii, nlocal, pos, pos0, js, k, kc, lc, mc, l, m
+    integer :: dcell, dk, kk1, kk2, jrow, ncand, guard, ntrue, supcap
+    real(dp) :: r2sup
+    integer, allocatable :: nn_exact(:)
     integer(i8) :: ncells
     character(len=400) :: msg
 
     nlocal = max(0, n_upper - n_lower + 1)
-    xmin = minval(x(1:npart)); xmax = maxval(x(1:npart))
-    ymin = minval(y(1:npart)); ymax = maxval(y(1:npart))
-    zmin = minval(z(1:npart)); zmax = maxval(z(1:npart))
-    hbar = sum(hp(1:npart)) / real(npart, dp)
-    ! half the original's cell side 1.3 <h>: with rows cut to the 2h sphere the search then
-    ! tests about 2 candidates per neighbour instead of 6 (the lists are the same sets)
-    hh = 0.65_dp * hbar
-    if (.not. (ieee_is_finite(xmax - xmin) .and. ieee_is_finite(ymax - ymin) .and. &
-         ieee_is_finite(zmax - zmin) .and. ieee_is_finite(hh) .and. hh > 0)) then
-      ! a NaN/Inf position or h (never from a validated dump; the driver checks every
-      ! step): stop cleanly instead of computing cell indices from it
-      call stop_run('NENE: non-finite particle positions or smoothing lengths '// &
-           '(or all h = 0); cannot build the neighbour lists', 3)
-    end if
-    do
-      ! cell counts in real arithmetic first, so that a huge extent cannot overflow INT
-      if ((xmax - xmin) / hh + 1 <= 1.0e6_dp .and. (ymax - ymin) / hh + 1 <= 1.0e6_dp .and. &
-           (zmax - zmin) / hh + 1 <= 1.0e6_dp) then
-        ncx = int((xmax - xmin) / hh) + 1
-        ncy = int((ymax - ymin) / hh) + 1
-        ncz = int((zmax - zmin) / hh) + 1
-        ncells = int(ncx, i8) * int(ncy, i8) * int(ncz, i8)
-        if (ncells <= max(8_i8 * int(npart, i8), 4096_i8)) exit
-      end if
-      hh = hh * 1.25_dp
-    end do
-
-    if (allocated(cstart)) then
-      if (size(cstart) < ncells + 1) deallocate(cstart, cfill)
-    end if
-    if (.not. allocated(cstart)) allocate(cstart(ncells + 1), cfill(ncells))
-    if (allocated(sidx)) then
-      if (size(sidx) < npart) deallocate(sidx, sx, sy, sz)
-    end if
-    if (.not. allocated(sidx)) allocate(sidx(npart), sx(npart), sy(npart), sz(npart))
-    ! counting sort by cell; within a cell the particles are in decreasing index, the
-    ! order in which the original walked its cell lists (spec §3.1)
-    cfill(1:ncells) = 0
-    do i = 1, npart
-      icell = cell_of(i)
-      cfill(icell) = cfill(icell) + 1
-    end do
-    cstart(1) = 1
-    do icell = 1, int(ncells)
-      cstart(icell + 1) = cstart(icell) + cfill(icell)
-    end do
-    cfill(1:ncells) = cstart(1:ncells)
-    do i = npart, 1, -1
-      icell = cell_of(i)
-      js = cfill(icell)
-      cfill(icell) = js + 1
-      sidx(js) = i
-      sx(js) = x(i); sy(js) = y(i); sz(js) = z(i)
-    end do
-
-    if (allocated(nbr_start)) then
-      if (size(nbr_start) /= nlocal + 1) deallocate(nbr_start)
-    end if
-    if (.not. allocated(nbr_start)) allocate(nbr_start(nlocal + 1))
-    if (.not. allocated(nbr_list)) allocate(nbr_list(max(1, nlocal) * min(nnmax, 2 * nnopt + 16)))
-
-    nn(1:npart) = 0
-    nex = 0
-    pos = 0
-    ! past the guard a list is only counted, not stored, so memory stays bounded
-    ! and the message can give the exact count
     guard = guard_factor * nnmax
-    do i = n_lower, n_upper
-      ii = i - n_lower + 1
-      nbr_start(ii) = pos + 1
-      xi = x(i); yi = y(i); zi = z(i)
-      h2 = 4.0_dp * hp(i) * hp(i)
-      k1 = max(1, int((xi - 2*hp(i) - xmin) / hh) + 1); k2 = min(ncx, int((xi + 2*hp(i) - xmin) / hh) + 1)
-      l1 = max(1, int((yi - 2*hp(i) - ymin) / hh) + 1); l2 = min(ncy, int((yi + 2*hp(i) - ymin) / hh) + 1)
-      m1 = max(1, int((zi - 2*hp(i) - zmin) / hh) + 1); m2 = min(ncz, int((zi + 2*hp(i) - zmin) / hh) + 1)
-      cnt = 0
-      ! cells k1..k2 of one (l, m) row are consecutive, so their particles are one
-      ! contiguous run of sorted slots; rows that the 2h sphere cannot reach are skipped
-      ! and each row is cut to the sphere's chord (kk1..kk2), so few candidates fail
-      do m = m1, m2
-        dzb = band_gap(zi, zmin, m)
-        do l = l1, l2
-          dyb = band_gap(yi, ymin, l)
-          rem = h2 - dyb*dyb - dzb*dzb
-          if (rem <= 0) cycle
-          chord = sqrt(rem) * (1 + 1.0e-12_dp)
-          kk1 = max(k1, int((xi - chord - xmin) / hh) + 1)
-          kk2 = min(k2, int((xi + chord - xmin) / hh) + 1)
-          if (kk2 < kk1) cycle
-          jrow = kk1 + ncx * ((l - 1) + ncy * (m - 1))
-          jlast = cstart(jrow + (kk2 - kk1) + 1) - 1
-          do js = cstart(jrow), jlast
-            dx = xi - sx(js); dy = yi - sy(js); dz = zi - sz(js)
-            r2 = dx*dx + dy*dy + dz*dz
-            if (r2 < h2) then
-              cnt = cnt + 1
-              if (cnt <= guard) then
-                if (pos + cnt > size(nbr_list)) call grow(pos + cnt)
-                nbr_list(pos + cnt) = sidx(js)
-              end if
-            end if
-          end do
-        end do
-      end do
-      pos = pos + min(cnt, guard)
-      nn(i) = cnt
-    end do
-    nbr_start(nlocal + 1) = pos + 1
+    nn(1:npart) = 0
+    if (.not. (present_true(rebuild) .or. .not. lists_reusable(nlocal))) then
+      call filter_lists(nlocal)
+      nreused = nreused + 1
+    else
+      call build_lists()
+      call sort_rows(nlocal)
+      if (truncated) then
+        ! a list cut at the guard: keep the exact counts of the build
+        nn_exact = nn(n_lower:n_upper)
+        call filter_lists(nlocal)
+        nn(n_lower:n_upper) = nn_exact
+      else
+        call filter_lists(nlocal)
+      end if
+      nbuilt = nbuilt + 1
+    end if
     call sum_reduce_int(nn(1:npart))
     ! NN is now the same on every rank, so every rank takes the same decisions
     nex = count(nn(1:npart) > nnmax)
@@ -190,7 +122,7 @@ contains
     end if
     if (nex > 0 .and. .not. warned .and. .not. present_true(h_passes)) then
       warned = .true.
-      if (is_root()) then
+      if (is_root() .and. .not. quiet) then
         write(*, '(a,i0,a,i0,a,i0,a)') ' NENE: warning: ', nex, &
              ' particles have more than NNMAX=', nnmax, ' neighbours (largest list ', nnbig, &
              '); the lists grow, nothing is dropped (printed once per run)'
@@ -205,41 +137,286 @@ contains
       end if
     end if
   contains
+    !> A fresh superset list for every owner: all j with r_ij < 2 h_i (1 + skin).
+    subroutine build_lists()
+      xmin = minval(x(1:npart)); xmax = maxval(x(1:npart))
+      ymin = minval(y(1:npart)); ymax = maxval(y(1:npart))
+      zmin = minval(z(1:npart)); zmax = maxval(z(1:npart))
+      hbar = sum(hp(1:npart)) / real(npart, dp)
+      block
+        character(len=32) :: ev
+        integer :: st
+        call get_environment_variable('SC_CELLSIDE', ev, status=st)
+        if (st == 0) read(ev, *) cell_side
+      call get_environment_variable('SC_SKIN', ev, status=st)
+      if (st == 0) read(ev, *) skin
+      end block
+      hh = cell_side * hbar
+      if (.not. (ieee_is_finite(xmax - xmin) .and. ieee_is_finite(ymax - ymin) .and. &
+           ieee_is_finite(zmax - zmin) .and. ieee_is_finite(hh) .and. hh > 0)) then
+        ! a NaN/Inf position or h (never from a validated dump; the driver checks every
+        ! step): stop cleanly instead of computing cell indices from it
+        call stop_run('NENE: non-finite particle positions or smoothing lengths '// &
+             '(or all h = 0); cannot build the neighbour lists', 3)
+      end if
+      do
+        ! cell counts in real arithmetic first, so that a huge extent cannot overflow INT
+        if ((xmax - xmin) / hh + 1 <= 1.0e6_dp .and. (ymax - ymin) / hh + 1 <= 1.0e6_dp .and. &
+             (zmax - zmin) / hh + 1 <= 1.0e6_dp) then
+          ncx = int((xmax - xmin) / hh) + 1
+          ncy = int((ymax - ymin) / hh) + 1
+          ncz = int((zmax - zmin) / hh) + 1
+          ncells = int(ncx, i8) * int(ncy, i8) * int(ncz, i8)
+          if (ncells <= max(2_i8 * int(npart, i8), 4096_i8)) exit
+        end if
+        hh = hh * 1.25_dp
+      end do
+
+      if (allocated(cstart)) then
+        if (size(cstart) < ncells + 1) deallocate(cstart, cfill, chmax)
+      end if
+      if (.not. allocated(cstart)) allocate(cstart(ncells + 1), cfill(ncells), chmax(ncells))
+      if (allocated(sidx)) then
+        if (size(sidx) < npart) deallocate(sidx, sx, sy, sz)
+      end if
+      if (.not. allocated(sidx)) allocate(sidx(npart), sx(npart), sy(npart), sz(npart))
+      ! counting sort by cell; within a cell the particles are in decreasing index, the
+      ! order in which the original walked its cell lists (spec §3.1); chmax = the largest
+      ! h of a cell, which sets how far its particles can reach
+      cfill(1:ncells) = 0
+      chmax(1:ncells) = 0
+      do i = 1, npart
+        icell = cell_of(i)
+        cfill(icell) = cfill(icell) + 1
+        chmax(icell) = max(chmax(icell), hp(i))
+      end do
+      cstart(1) = 1
+      do icell = 1, int(ncells)
+        cstart(icell + 1) = cstart(icell) + cfill(icell)
+      end do
+      cfill(1:ncells) = cstart(1:ncells)
+      do i = npart, 1, -1
+        icell = cell_of(i)
+        js = cfill(icell)
+        cfill(icell) = js + 1
+        sidx(js) = i
+        sx(js) = x(i); sy(js) = y(i); sz(js) = z(i)
+      end do
+
+      if (allocated(nbr_start)) then
+        if (size(nbr_start) /= nlocal) deallocate(nbr_start, nbr_end, sup_start, sup_end, &
+             reach_built)
+      end if
+      if (.not. allocated(nbr_start)) allocate(nbr_start(nlocal), nbr_end(nlocal), &
+           sup_start(nlocal), sup_end(nlocal), reach_built(nlocal))
+      if (allocated(xbuilt)) then
+        if (size(xbuilt) /= npart) deallocate(xbuilt, ybuilt, zbuilt)
+      end if
+      if (.not. allocated(xbuilt)) allocate(xbuilt(npart), ybuilt(npart), zbuilt(npart))
+      xbuilt = x(1:npart); ybuilt = y(1:npart); zbuilt = z(1:npart)
+      built_npart = npart; built_lower = n_lower; built_upper = n_upper
+      if (.not. allocated(sup_list)) allocate(sup_list(max(1, nlocal) * min(nnmax, 2 * nnopt + 16)))
+      if (.not. allocated(cx)) allocate(cx(1024), cy(1024), cz(1024), cid(1024))
+
+      pos = 0
+      ! past the guard a list is only counted, not kept, so memory stays bounded
+      ! and the message can give the exact count (the list is then not reused)
+      supcap = int(guard * (1 + skin)**3) + 1
+      truncated = .false.
+      ! Cell by cell: the candidates of a cell are the particles of the cells its
+      ! particles can reach (within 2 chmax of the cell, rows cut to that rounded box),
+      ! copied once into cx, cy, cz, cid; each owner of the cell then tests them all in
+      ! one branch-free loop (the store is unconditional, the count advances on r < 2h).
+      do mc = 1, ncz
+        do lc = 1, ncy
+          do kc = 1, ncx
+            icell = kc + ncx * ((lc - 1) + ncy * (mc - 1))
+            ncand = -1
+            do js = cstart(icell), cstart(icell + 1) - 1
+              i = sidx(js)
+              if (i < n_lower .or. i > n_upper) cycle
+              if (ncand < 0) call gather_candidates()
+              ii = i - n_lower + 1
+              if (pos + ncand > size(sup_list)) call grow(pos + ncand)
+              xi = sx(js); yi = sy(js); zi = sz(js)
+              h2 = 4.0_dp * hp(i) * hp(i)
+              r2sup = h2 * (1 + skin)**2
+              pos0 = pos
+              ntrue = 0
+              do k = 1, ncand
+                dx = xi - cx(k); dy = yi - cy(k); dz = zi - cz(k)
+                r2 = dx*dx + dy*dy + dz*dz
+                sup_list(pos + 1) = cid(k)
+                if (r2 < r2sup) pos = pos + 1
+                if (r2 < h2) ntrue = ntrue + 1
+              end do
+              sup_start(ii) = pos0 + 1
+              if (pos - pos0 > supcap) then
+                truncated = .true.
+                pos = pos0 + supcap
+              end if
+              sup_end(ii) = pos
+              nn(i) = ntrue
+              reach_built(ii) = 2.0_dp * hp(i) * (1 + skin)
+            end do
+          end do
+        end do
+      end do
+    end subroutine build_lists
+
     logical function present_true(flag)
       logical, intent(in), optional :: flag
       present_true = .false.
       if (present(flag)) present_true = flag
     end function present_true
 
-    !> Distance from coordinate v to the band of cell c along one axis (0 inside), less a
-    !> round-off margin so that a particle binned into the cell is never judged out of reach.
-    real(dp) function band_gap(v, vmin, c)
-      real(dp), intent(in) :: v, vmin
-      integer, intent(in) :: c
-      band_gap = max(0.0_dp, vmin + (c - 1) * hh - v, v - (vmin + c * hh)) - 1.0e-12_dp * hh
-      band_gap = max(0.0_dp, band_gap)
-    end function band_gap
-
     !> The cell of particle i (clamped: the particle at the maximum lands in the last cell).
     integer function cell_of(ip)
       integer, intent(in) :: ip
-      integer :: kc, lc, mc
-      kc = min(int((x(ip) - xmin) / hh) + 1, ncx)
-      lc = min(int((y(ip) - ymin) / hh) + 1, ncy)
-      mc = min(int((z(ip) - zmin) / hh) + 1, ncz)
-      cell_of = kc + ncx * ((lc - 1) + ncy * (mc - 1))
+      integer :: kq, lq, mq
+      kq = min(int((x(ip) - xmin) / hh) + 1, ncx)
+      lq = min(int((y(ip) - ymin) / hh) + 1, ncy)
+      mq = min(int((z(ip) - zmin) / hh) + 1, ncz)
+      cell_of = kq + ncx * ((lq - 1) + ncy * (mq - 1))
     end function cell_of
 
-    !> Enlarge nbr_list to hold at least `need` entries, keeping the first need-1.
+    !> The candidates of cell (kc, lc, mc) into cx, cy, cz, cid (ncand of them): every
+    !> particle of a cell whose band is closer than 2 chmax to this cell's band, along
+    !> rows of consecutive cells (one contiguous run of sorted slots each). The gaps are
+    !> whole cells, less a round-off margin, so that a particle binned into a cell by a
+    !> rounded division is never judged out of reach.
+    subroutine gather_candidates()
+      integer :: nrow, newcap
+      reach = 2.0_dp * chmax(icell) * (1 + 1.0e-9_dp) + 1.0e-9_dp * hh
+      dcell = int(reach / hh) + 1
+      ncand = 0
+      do m = max(1, mc - dcell), min(ncz, mc + dcell)
+        gz = max(0, abs(m - mc) - 1) * hh
+        do l = max(1, lc - dcell), min(ncy, lc + dcell)
+          gy = max(0, abs(l - lc) - 1) * hh
+          rem = reach * reach - gy * gy - gz * gz
+          if (rem <= 0) cycle
+          chord = sqrt(rem)
+          dk = int(chord / hh) + 1
+          kk1 = max(1, kc - dk)
+          kk2 = min(ncx, kc + dk)
+          jrow = kk1 + ncx * ((l - 1) + ncy * (m - 1))
+          nrow = cstart(jrow + (kk2 - kk1) + 1) - cstart(jrow)
+          if (ncand + nrow > size(cx)) then
+            newcap = max(ncand + nrow, 2 * size(cx))
+            call grow_real(cx, ncand, newcap)
+            call grow_real(cy, ncand, newcap)
+            call grow_real(cz, ncand, newcap)
+            call grow_int(cid, ncand, newcap)
+          end if
+          cx(ncand + 1:ncand + nrow) = sx(cstart(jrow):cstart(jrow) + nrow - 1)
+          cy(ncand + 1:ncand + nrow) = sy(cstart(jrow):cstart(jrow) + nrow - 1)
+          cz(ncand + 1:ncand + nrow) = sz(cstart(jrow):cstart(jrow) + nrow - 1)
+          cid(ncand + 1:ncand + nrow) = sidx(cstart(jrow):cstart(jrow) + nrow - 1)
+          ncand = ncand + nrow
+        end do
+      end do
+    end subroutine gather_candidates
+
+    !> Enlarge sup_list to hold at least `need` entries, keeping the first pos.
     subroutine grow(need)
       integer, intent(in) :: need
-      integer, allocatable :: tmp(:)
-      cap = max(need, 2 * size(nbr_list))
-      allocate(tmp(cap))
-      tmp(1:need-1) = nbr_list(1:need-1)
-      call move_alloc(tmp, nbr_list)
+      call grow_int(sup_list, pos, max(need, 2 * size(sup_list)))
     end subroutine grow
   end subroutine nene
+
+  !> Enlarge buf to newcap entries, keeping the first nkeep.
+  pure subroutine grow_real(buf, nkeep, newcap)
+    real(dp), allocatable, intent(inout) :: buf(:)
+    integer, intent(in) :: nkeep, newcap
+    real(dp), allocatable :: tmp(:)
+    allocate(tmp(newcap))
+    tmp(1:nkeep) = buf(1:nkeep)
+    call move_alloc(tmp, buf)
+  end subroutine grow_real
+
+  pure subroutine grow_int(buf, nkeep, newcap)
+    integer, allocatable, intent(inout) :: buf(:)
+    integer, intent(in) :: nkeep, newcap
+    integer, allocatable :: tmp(:)
+    allocate(tmp(newcap))
+    tmp(1:nkeep) = buf(1:nkeep)
+    call move_alloc(tmp, buf)
+  end subroutine grow_int
+
+  !> Whether the lists of the last build still hold every neighbour: for owner i and any
+  !> j, |r_ij| <= |r_ij(built)| + d_i + d_j, so r_ij < 2 h_i implies that j is in the
+  !> superset when 2 h_i + d_i + max_j d_j <= 2 h_i(built) (1 + skin), d = displacement
+  !> since the build (a relative margin of 1e-10 covers round-off).  Local to the rank.
+  logical function lists_reusable(nlocal) result(ok)
+    integer, intent(in) :: nlocal
+    integer :: i, ii
+    real(dp) :: dmax
+    ok = .false.
+    if (built_npart /= npart .or. built_lower /= n_lower .or. built_upper /= n_upper) return
+    if (truncated .or. .not. allocated(sup_start)) return
+    if (size(nbr_start) /= nlocal) return
+    if (allocated(displ)) then
+      if (size(displ) /= npart) deallocate(displ)
+    end if
+    if (.not. allocated(displ)) allocate(displ(npart))
+    displ = sqrt((x(1:npart) - xbuilt)**2 + (y(1:npart) - ybuilt)**2 + (z(1:npart) - zbuilt)**2)
+    dmax = maxval(displ)
+    do i = n_lower, n_upper
+      ii = i - n_lower + 1
+      if (2.0_dp * hp(i) + displ(i) + dmax > reach_built(ii) * (1 - 1.0e-10_dp)) return
+    end do
+    ok = .true.
+  end function lists_reusable
+
+  !> The neighbour lists from the supersets: each owner's j with r_ij < 2 h_i, in
+  !> increasing index (the supersets are sorted), into nbr_list; NN_i = their number.
+  !> Branch-free: every j is stored and the position advances only for a neighbour.
+  !> The order depends only on the neighbour set, not on when the superset was built, so
+  !> reusing lists changes no sum: results are the same bits as with fresh lists.
+  subroutine filter_lists(nlocal)
+    integer, intent(in) :: nlocal
+    integer :: i, ii, jj, j, pos
+    real(dp) :: xi, yi, zi, h2, dx, dy, dz, r2
+    if (.not. allocated(nbr_list)) allocate(nbr_list(max(1, nlocal) * (nnopt + 8)))
+    pos = 0
+    do i = n_lower, n_upper
+      ii = i - n_lower + 1
+      if (pos + sup_end(ii) - sup_start(ii) + 1 > size(nbr_list)) &
+           call grow_int(nbr_list, pos, max(pos + sup_end(ii) - sup_start(ii) + 1, &
+           size(nbr_list) + size(nbr_list) / 2))
+      xi = x(i); yi = y(i); zi = z(i)
+      h2 = 4.0_dp * hp(i) * hp(i)
+      nbr_start(ii) = pos + 1
+      do jj = sup_start(ii), sup_end(ii)
+        j = sup_list(jj)
+        dx = xi - x(j); dy = yi - y(j); dz = zi - z(j)
+        r2 = dx*dx + dy*dy + dz*dz
+        nbr_list(pos + 1) = j
+        if (r2 < h2) pos = pos + 1
+      end do
+      nbr_end(ii) = pos
+      nn(i) = pos - nbr_start(ii) + 1
+    end do
+  end subroutine filter_lists
+
+  !> Sort each superset row by index (insertion sort: rows are short, ~NNOPT (1+skin)^3).
+  subroutine sort_rows(nlocal)
+    integer, intent(in) :: nlocal
+    integer :: ii, jj, kk, key
+    do ii = 1, nlocal
+      do jj = sup_start(ii) + 1, sup_end(ii)
+        key = sup_list(jj)
+        kk = jj - 1
+        do while (kk >= sup_start(ii))
+          if (sup_list(kk) <= key) exit
+          sup_list(kk + 1) = sup_list(kk)
+          kk = kk - 1
+        end do
+        sup_list(kk + 1) = key
+      end do
+    end do
+  end subroutine sort_rows
 
   !> NNMIN, NNMAX, AVG, SIG over particles with a list (spec §3.1 item 7; int64 sums, B21).
   subroutine neighbour_stats(nnmin, nnmx, avg, sig)

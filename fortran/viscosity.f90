@@ -7,41 +7,54 @@
 !>   Hernquist & Katz (1989) q_i = alpha h rho c |div v| + beta h^2 rho (div v)^2 for div v < 0
 !> Run-time parameters: GAM, ALPHA, BETA (module params).
 module viscosity
-  use kinds, only: dp
+  use kinds, only: dp, pi
   use params, only: gam, alpha, beta
   use state, only: npart, x, y, z, vx, vy, vz, am, hp, a, rho, divv, curlv
   use parallel, only: n_lower, n_upper, sum_reduce
-  use neighbours, only: nbr_start, nbr_list
-  use kernel, only: dwkern
+  use neighbours, only: nbr_start, nbr_end, nbr_list
   implicit none
   private
   public :: calcdivv, sound_speed, balsara_factor, hk_pressure
 
   real(dp), allocatable :: work(:)
+  real(dp), allocatable :: bdw(:)   !< kernel gradients of one owner's list
 
 contains
 
   !> CALCDIVV and GETCURLV in one pass over the lists: DIVV and |curl v| (CURLV).
   subroutine calcdivv()
-    integer :: i, ii, jj, j, n
+    integer :: i, ii, k, j, n, nlist
     real(dp) :: hi2inv, hi5inv, dx, dy, dz, dvx, dvy, dvz, dij, tij, kx, ky, kz, halfmi, halfmj
     n = npart
     if (allocated(work)) then
       if (size(work) /= 4 * n) deallocate(work)
     end if
     if (.not. allocated(work)) allocate(work(4 * n))
+    nlist = 1
+    if (size(nbr_start) > 0) nlist = max(1, maxval(nbr_end - nbr_start + 1))
+    if (allocated(bdw)) then
+      if (size(bdw) < nlist) deallocate(bdw)
+    end if
+    if (.not. allocated(bdw)) allocate(bdw(nlist))
     work = 0
     do i = n_lower, n_upper
       ii = i - n_lower + 1
       hi2inv = 1.0_dp / (hp(i) * hp(i))
       hi5inv = hi2inv * hi2inv / hp(i)
       halfmi = 0.5_dp * am(i)
-      do jj = nbr_start(ii), nbr_start(ii + 1) - 1
-        j = nbr_list(jj)
+      nlist = nbr_end(ii) - nbr_start(ii) + 1
+      ! kernel gradients first (a loop the compiler vectorises), then the sums
+      do k = 1, nlist
+        j = nbr_list(nbr_start(ii) + k - 1)
+        dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
+        bdw(k) = dwkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi5inv
+      end do
+      do k = 1, nlist
+        j = nbr_list(nbr_start(ii) + k - 1)
         if (j == i) cycle
         dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
         dvx = vx(i) - vx(j); dvy = vy(i) - vy(j); dvz = vz(i) - vz(j)
-        dij = dwkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi5inv
+        dij = bdw(k)
         tij = dij * (dx*dvx + dy*dvy + dz*dvz)
         ! v_ij x r_ij
         kx = dz*dvy - dy*dvz
@@ -91,5 +104,7 @@ contains
       hk_pressure = 0
     end if
   end function hk_pressure
+
+  include 'kernel_spline.inc'
 
 end module viscosity
