@@ -80,6 +80,7 @@ fortranobject_c = files(incdir_f2py / 'fortranobject.c')
 # The Fortran core (meson scans `use` statements for the compile order).
 core_sources = files(
   'fortran/kinds.f90',
+  'fortran/timing.f90',
   'fortran/params.f90',
   'fortran/state.f90',
   'fortran/parallel.f90',

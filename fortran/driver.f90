@@ -6,7 +6,7 @@
 !>   driver_step   - one MAINIT (TSTEP, ADVANCE, ADJUST, NIT+1, OUTPUT), then the
 !>                   relaxation-off switch, CHECKPT and the end test of MAIN
 !>   driver_checkpoint - write restart.sph now (starcrash.x on SIGTERM/SIGINT)
-!>   driver_finish - close the history files and free the core
+!>   driver_finish - print the timing table, close the history files and free the core
 !> Files are read and written in the current working directory (the run folder).
 !>
 !> Reliability (README, "Differences from StarCrash 1.0"):
@@ -25,6 +25,12 @@
 !>   NaN/Inf; the first bad particle stops the run (exit code 3) after the state is
 !>   written to crash_NNNNNN.sph (NNNNNN = NIT; 8-byte reals), a name no restart or
 !>   outNNN.sph can be confused with.
+!>
+!> Timing (module timing, README "Performance"): driver_start runs under ph_setup (not
+!> in the per-iteration figures), each driver_step under ph_other, so everything an
+!> iteration does that no inner phase claims counts as "other". The table of seconds by
+!> phase is printed (rank 0, collective) after each outNNN.sph before the last and by
+!> driver_finish, unless QUIET (timing.timer_print can force it on or off).
 module driver
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite, ieee_is_nan
   use mpi, only: MPI_Wtime, MPI_Bcast, MPI_LOGICAL, MPI_INTEGER
@@ -43,6 +49,9 @@ module driver
   use setups, only: run_setup
   use dump_io, only: read_restart, read_restart_aux, checkpt, dump, dump_hdr_i, dump_realsize
   use history_io, only: history_open, history_close, output
+  use timing, only: timers_init, timers_begin_iterations, timer_push, timer_pop, &
+       timer_iteration, timers_report, timers_values, timer_report_wanted, ph_setup, &
+       ph_other, ph_comm, nphase
   implicit none
   private
   public :: driver_start, driver_step, driver_finish, driver_checkpoint
@@ -57,7 +66,22 @@ contains
   !> INIT (spec §9.13). restart_file = '' starts a new run with setup `code`,
   !> otherwise the run continues from that dump. ierr /= 0 and a one-line message on failure.
   !> open_history = .false. skips opening (and so truncating) the history files.
+  !> Timed as setup; the per-iteration timers start when it returns.
   subroutine driver_start(fcomm, code, restart_file, ierr, errmsg, open_history)
+    integer, intent(in) :: fcomm
+    character(len=*), intent(in) :: code, restart_file
+    integer, intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    logical, intent(in), optional :: open_history
+    call timers_init(fcomm)
+    call timer_push(ph_setup)
+    call start_run(fcomm, code, restart_file, ierr, errmsg, open_history)
+    call timer_pop()
+    call timers_begin_iterations()
+  end subroutine driver_start
+
+  !> The work of driver_start (INIT).
+  subroutine start_run(fcomm, code, restart_file, ierr, errmsg, open_history)
     integer, intent(in) :: fcomm
     character(len=*), intent(in) :: code, restart_file
     integer, intent(out) :: ierr
@@ -112,14 +136,13 @@ contains
     else
       call history_open()
     end if
-  end subroutine driver_start
+  end subroutine start_run
 
   !> One iteration (MAINIT, spec §8.6) and the checks that follow it in MAIN (§8.7).
-  !> Collective: every rank calls it.
+  !> Collective: every rank calls it. Timed as ph_other (the inner phases apart) and
+  !> counted as one iteration of the timing table.
   subroutine driver_step(done)
     logical, intent(out) :: done
-    real(dp) :: omega
-    logical :: timed
     if (t >= tf) then
       ! a restart from the end of a finished run: nothing to do (the original ran one
       ! zero-length step and rewrote the last dump)
@@ -128,13 +151,29 @@ contains
       done = .true.
       return
     end if
+    call timer_push(ph_other)
+    call step(done)
+    call timer_pop()
+  end subroutine driver_step
+
+  !> The work of driver_step.
+  subroutine step(done)
+    logical, intent(out) :: done
+    real(dp) :: omega
+    logical :: timed
+    integer :: nout_before
     call tstep()
     if (.not. ieee_is_finite(dt)) call stop_bad_step()
     call advance()
     call check_finite()
     call adjust()
     nit = nit + 1
+    call timer_iteration()
+    nout_before = nout
     call output()
+    ! the table after each outNNN.sph; the last one is followed by driver_finish's
+    if (nout /= nout_before .and. t < tf .and. timer_report_wanted(quiet)) &
+         call timers_report(nit, t)
     if (t >= treloff .and. nrelax >= 1) then
       if (is_root() .and. .not. quiet) write(*, '(a)') ' MAIN: relaxation off'
       ! rigid rotation in the inertial frame (v = 0 for a single star, OMEGA2 = 0)
@@ -161,7 +200,7 @@ contains
     end if
     done = (t >= tf)
     if (done .and. is_root() .and. .not. quiet) write(*, '(a,es16.8)') ' MAIN: end of integration, t=', t
-  end subroutine driver_step
+  end subroutine step
 
   !> restart.aux beside `dumpfile` (the same folder).
   function aux_name(dumpfile) result(name)
@@ -186,7 +225,10 @@ contains
   subroutine share_logical(flag)
     logical, intent(inout) :: flag
     integer :: mpierr
-    if (nprocs > 1) call MPI_Bcast(flag, 1, MPI_LOGICAL, 0, comm, mpierr)
+    if (nprocs <= 1) return
+    call timer_push(ph_comm)
+    call MPI_Bcast(flag, 1, MPI_LOGICAL, 0, comm, mpierr)
+    call timer_pop()
   end subroutine share_logical
 
   !> NaN/Inf check after ADVANCE (README, "Differences"): over this rank's owners,
@@ -279,10 +321,22 @@ contains
     call stop_run(msg, 3)
   end subroutine stop_bad_step
 
+  !> End of a run (collective): the timing table of the iterations of this launch (when
+  !> there were any and it is wanted), then the history files are closed.
   subroutine driver_finish()
+    call finish_timing()
     call history_close()
     call qgrav_release()
   end subroutine driver_finish
+
+  !> The timing table of driver_finish.
+  subroutine finish_timing()
+    real(dp) :: vl(nphase + 2), vx(nphase + 2), vm(nphase + 2)
+    integer :: niter, nranks
+    if (.not. timer_report_wanted(quiet)) return
+    call timers_values(.false., vl, vx, vm, niter, nranks)
+    if (niter > 0) call timers_report(nit, t)
+  end subroutine finish_timing
 
   subroutine print_parameters()
     write(*, '(a,es16.8,a,i10)') ' INIT: T=', t, '      NIT=', nit

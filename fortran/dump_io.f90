@@ -37,6 +37,9 @@
 !> DIVV(N) (float64), native byte order. read_restart_aux loads it only when N, NIT
 !> and T match the dump just read, so a stale or missing file only costs bit-exactness.
 !>
+!> Timing (module timing): DUMP, CHECKPT and DUOUT are timed as I/O (ph_io), the
+!> broadcast of the outcome included.
+!>
 !> Run-time parameters: DUMPBYTES (params; the REALSIZE of CHECKPT/DUOUT), NITCH.
 module dump_io
   use, intrinsic :: iso_fortran_env, only: int8, int64, output_unit
@@ -52,6 +55,7 @@ module dump_io
        ux, uy, uz, uijmax, divv
   use parallel, only: comm, nprocs, is_root, abort_run, stop_run, mem_available_bytes, &
        run_memory_bytes, format_gbytes, repr_real
+  use timing, only: timer_push, timer_pop, ph_io
   implicit none
   private
 
@@ -123,6 +127,7 @@ contains
     integer :: ios
     character(len=512) :: msg
 
+    call timer_push(ph_io)
     ios = 0
     msg = ''
     ! Checked on every rank, so that a bad REALSIZE gives the same ierr everywhere.
@@ -138,6 +143,7 @@ contains
     else if (ios /= 0) then
       call abort_run('DUMP: '//trim(msg), 3)
     end if
+    call timer_pop()
   end subroutine dump
 
   !> CHECKPT (§10.5): every NITCH iterations, overwrite restart.sph (DUMPBYTES reals);
@@ -156,6 +162,7 @@ contains
       if (nitch <= 0) return
       if (mod(nit, nitch) /= 0) return
     end if
+    call timer_push(ph_io)
     if (is_root()) then
       if (present(reason)) then
         write(output_unit, *) 'CHECKPT: writing local checkpt file at NIT=', nit, ' (', &
@@ -167,6 +174,7 @@ contains
     end if
     call collective_dump('restart.sph', dumpbytes)
     if (dumpbytes == 8 .and. is_root()) call write_restart_aux('restart.aux')
+    call timer_pop()
   end subroutine checkpt
 
   !> restart.aux for the restart.sph just written (see the module header). A failure
@@ -260,6 +268,7 @@ contains
   !> digits as it needs (out1000.sph) instead of the original's asterisks (out***.sph).
   subroutine duout()
     character(len=15) :: fname   ! 15 characters, as the original's message layout
+    call timer_push(ph_io)
     if (nout >= 0 .and. nout <= 999) then
       write(fname, '(a,i3.3,a)') 'out', nout, '.sph'
     else
@@ -271,6 +280,7 @@ contains
       flush(output_unit)
     end if
     call collective_dump(trim(fname), dumpbytes)
+    call timer_pop()
   end subroutine duout
 
   !> fsync(2) the file or folder `path` through a read-only descriptor (Linux and the

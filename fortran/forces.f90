@@ -39,6 +39,7 @@ module forces
   use gravity_fft, only: qgrav
   use radiation_reaction, only: doqgrav
   use relaxation, only: relax
+  use timing, only: timer_push, timer_pop, ph_hydro, ph_grav
   implicit none
   private
 
@@ -49,16 +50,21 @@ module forces
 
 contains
 
-  !> VDOTS: total acceleration into VXDOT, VYDOT, VZDOT.
+  !> VDOTS: total acceleration into VXDOT, VYDOT, VZDOT. Timed (module timing): the
+  !> hydro sums as ph_hydro, QGRAV/DOQGRAV as ph_grav; the rest counts to the caller's phase.
   subroutine vdots()
+    call timer_push(ph_hydro)
     call hydro_accelerations()
+    call timer_pop()
     if (ngr > 0) then
+      call timer_push(ph_grav)
       ! spec §5 "After the hydro sums": BDS radiation reaction in dynamical runs (§7.2)
       if (ngravrad == 1 .and. nrelax == 0) then
         call doqgrav()
       else
         call gravity()
       end if
+      call timer_pop()
       vxdot(1:npart) = vxdot(1:npart) + gx(1:npart)
       vydot(1:npart) = vydot(1:npart) + gy(1:npart)
       vzdot(1:npart) = vzdot(1:npart) + gz(1:npart)

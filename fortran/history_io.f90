@@ -24,6 +24,9 @@
 !> the original (§8.7); a restart continues them (sane B22): the lines up to the
 !> restart time are kept, later ones (from iterations after the checkpoint) dropped.
 !>
+!> Timing (module timing): OUTPUT (ENOUT, BIOUT, GWOUT, DENSPLOT, DUOUT) and ENOUT count
+!> as I/O (ph_io).
+!>
 !> Run-time parameters used: GAM, NGR, NRELAX, DTOUT, TF (params).
 module history_io
   use, intrinsic :: iso_fortran_env, only: output_unit, int64
@@ -36,6 +39,7 @@ module history_io
   use binary_output, only: biout
   use gw_output, only: gwout
   use density_plot, only: densplot, densplot_due
+  use timing, only: timer_push, timer_pop, ph_io
   implicit none
   private
 
@@ -223,6 +227,7 @@ contains
     logical :: due
 
     if (npart < 1) return
+    call timer_push(ph_io)
     ! Velocity at the position time: v runs half a step ahead (leapfrog, §8.2).
     vxs = vx - 0.5_dp * dt * vxdot
     vys = vy - 0.5_dp * dt * vydot
@@ -247,6 +252,7 @@ contains
       call duout()
       nout = nout + 1
     end if
+    call timer_pop()
   end subroutine output
 
   !> ENOUT (§10.2): per-star and system centre of mass, spins, energies and extremes;

@@ -11,10 +11,12 @@
 !> stop_run is the clean collective stop for run-time failures (NaN, NNMAX guard):
 !> every rank calls it with the same decision, rank 0 prints one line, MPI is
 !> finalised and the process ends with the given exit code.
+!> The reductions are timed as communication (module timing, ph_comm; nothing on 1 rank).
 module parallel
   use mpi
   use, intrinsic :: iso_fortran_env, only: int64
   use kinds, only: dp
+  use timing, only: timer_push, timer_pop, ph_comm
   implicit none
   private
 
@@ -66,37 +68,47 @@ contains
   subroutine sum_reduce_1d(arr)
     real(dp), intent(inout) :: arr(:)
     integer :: ierr
-    if (nprocs > 1) call MPI_Allreduce(MPI_IN_PLACE, arr, size(arr), MPI_DOUBLE_PRECISION, &
-         MPI_SUM, comm, ierr)
+    if (nprocs <= 1) return
+    call timer_push(ph_comm)
+    call MPI_Allreduce(MPI_IN_PLACE, arr, size(arr), MPI_DOUBLE_PRECISION, MPI_SUM, comm, ierr)
+    call timer_pop()
   end subroutine sum_reduce_1d
 
   subroutine sum_reduce_scalar(val)
     real(dp), intent(inout) :: val
     integer :: ierr
-    if (nprocs > 1) call MPI_Allreduce(MPI_IN_PLACE, val, 1, MPI_DOUBLE_PRECISION, &
-         MPI_SUM, comm, ierr)
+    if (nprocs <= 1) return
+    call timer_push(ph_comm)
+    call MPI_Allreduce(MPI_IN_PLACE, val, 1, MPI_DOUBLE_PRECISION, MPI_SUM, comm, ierr)
+    call timer_pop()
   end subroutine sum_reduce_scalar
 
   subroutine sum_reduce_int(arr)
     integer, intent(inout) :: arr(:)
     integer :: ierr
-    if (nprocs > 1) call MPI_Allreduce(MPI_IN_PLACE, arr, size(arr), MPI_INTEGER, &
-         MPI_SUM, comm, ierr)
+    if (nprocs <= 1) return
+    call timer_push(ph_comm)
+    call MPI_Allreduce(MPI_IN_PLACE, arr, size(arr), MPI_INTEGER, MPI_SUM, comm, ierr)
+    call timer_pop()
   end subroutine sum_reduce_int
 
   subroutine max_reduce(arr)
     real(dp), intent(inout) :: arr(:)
     integer :: ierr
-    if (nprocs > 1) call MPI_Allreduce(MPI_IN_PLACE, arr, size(arr), MPI_DOUBLE_PRECISION, &
-         MPI_MAX, comm, ierr)
+    if (nprocs <= 1) return
+    call timer_push(ph_comm)
+    call MPI_Allreduce(MPI_IN_PLACE, arr, size(arr), MPI_DOUBLE_PRECISION, MPI_MAX, comm, ierr)
+    call timer_pop()
   end subroutine max_reduce
 
   !> Maximum of integers over the ranks (in place).
   subroutine max_reduce_int(arr)
     integer, intent(inout) :: arr(:)
     integer :: ierr
-    if (nprocs > 1) call MPI_Allreduce(MPI_IN_PLACE, arr, size(arr), MPI_INTEGER, &
-         MPI_MAX, comm, ierr)
+    if (nprocs <= 1) return
+    call timer_push(ph_comm)
+    call MPI_Allreduce(MPI_IN_PLACE, arr, size(arr), MPI_INTEGER, MPI_MAX, comm, ierr)
+    call timer_pop()
   end subroutine max_reduce_int
 
   !> Collective clean stop: every rank calls it with the same decision. Rank 0 prints

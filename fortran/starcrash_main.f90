@@ -1076,8 +1076,9 @@ program starcrash_main
   use driver, only: driver_start, driver_step, driver_finish, driver_checkpoint
   use signals, only: install_stop_handlers, signal_received, sigint, sigterm
   use input_lint, only: lint_input, lint_init, check_setup_files
+  use timing, only: timer_push, timer_pop, ph_comm, ph_other
   implicit none
-  integer :: ierr, ios, sig(1), rank
+  integer :: ierr, ios, sig(1), rank, nranks
   character(len=512) :: errmsg
   character(len=3) :: code
   character(len=8) :: signame
@@ -1085,6 +1086,7 @@ program starcrash_main
 
   call MPI_Init(ierr)
   call MPI_Comm_rank(MPI_COMM_WORLD, rank, ierr)
+  call MPI_Comm_size(MPI_COMM_WORLD, nranks, ierr)
   ! Every rank runs the same checks on the same files, so every rank takes the same
   ! decision without communication; only rank 0 speaks.
   call lint_input('sph.input', ios, errmsg)
@@ -1114,9 +1116,12 @@ program starcrash_main
   done = .false.
   do while (.not. done)
     call driver_step(done)
-    ! the ranks agree on a signal any of them received
+    ! the ranks agree on a signal any of them received (timed as communication, so that
+    ! the timing table covers the whole loop)
     sig(1) = signal_received()
+    call timer_push(merge(ph_comm, ph_other, nranks > 1))
     call MPI_Allreduce(MPI_IN_PLACE, sig, 1, MPI_INTEGER, MPI_MAX, MPI_COMM_WORLD, ierr)
+    call timer_pop()
     if (sig(1) /= 0 .and. .not. done) then
       signame = 'signal'
       if (sig(1) == sigterm) signame = 'SIGTERM'
