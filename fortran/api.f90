@@ -6,6 +6,7 @@
 !>               sc_write_start_dump, sc_write_dump
 !> State access: sc_npart, sc_get_particles, sc_load_particles
 !> Pieces for tests: sc_kernel, sc_tables, sc_nene, sc_rhos, sc_hydro, sc_adjust
+!> Timing:       sc_timers, sc_timers_config, sc_timers_reset, sc_timers_report
 
 !> Set every run parameter (the &INPUT namelist plus the run-time sizes).
 subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
@@ -272,3 +273,46 @@ subroutine sc_npout(npout)
   !f2py intent(out) npout
   npout = npout_grav
 end subroutine sc_npout
+
+!> Wall seconds by phase since the end of the last sc_start (module timing), in the
+!> fixed order of starcrash.driver.TIMER_PHASES:
+!>   1 NENE, 2 RHOS, 3 VDOTS hydro (and ADOTS), 4 QGRAV, 5 I/O, 6 comm, 7 other,
+!>   8 setup (the sc_start itself, not in the total), 9 the per-iteration total (1..7),
+!>   10 the wall time since the end of sc_start.
+!> tlocal: this rank; tmax, tmean: maximum and mean over the ranks when reduce /= 0
+!> (collective: every rank must call it), else this rank's values again. niter: the
+!> iterations (sc_step) timed; nranks: the ranks reduced over (1 without reduce).
+subroutine sc_timers(reduce, tlocal, tmax, tmean, niter, nranks)
+  use kinds, only: dp
+  use timing, only: timers_values
+  implicit none
+  integer, intent(in) :: reduce
+  real(dp), intent(out) :: tlocal(10), tmax(10), tmean(10)
+  integer, intent(out) :: niter, nranks
+  !f2py intent(out) tlocal, tmax, tmean, niter, nranks
+  call timers_values(reduce /= 0, tlocal, tmax, tmean, niter, nranks)
+end subroutine sc_timers
+
+!> When the core prints the timing table (after each outNNN.sph before the last and at
+!> sc_finish): mode = -1 unless QUIET (the default), 0 never, 1 always. The same on every rank.
+subroutine sc_timers_config(mode)
+  use timing, only: timer_print
+  implicit none
+  integer, intent(in) :: mode
+  timer_print = max(-1, min(1, mode))
+end subroutine sc_timers_config
+
+!> Every phase and the iteration count to zero (the clock of the table restarts now).
+subroutine sc_timers_reset()
+  use timing, only: timers_reset
+  implicit none
+  call timers_reset()
+end subroutine sc_timers_reset
+
+!> Print the timing table now on rank 0, whatever QUIET (collective).
+subroutine sc_timers_report()
+  use state, only: nit, t
+  use timing, only: timers_report
+  implicit none
+  call timers_report(nit, t)
+end subroutine sc_timers_report

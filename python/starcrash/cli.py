@@ -74,6 +74,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             progress_every=args.progress_every,
             hdf5=args.hdf5,
             warn=_warn,
+            timing=not args.no_timing,
         )
     except driver.RunInterrupted as exc:
         if rank == 0:
@@ -417,6 +418,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="progress line every K iterations (default 10)")
     r.add_argument("--hdf5", action="store_true",
                    help="also write snapshot_NNN.hdf5 (GADGET layout) beside every outNNN.sph")
+    r.add_argument("--no-timing", action="store_true",
+                   help="do not print the table of wall seconds by phase (NENE, RHOS, hydro, "
+                   "QGRAV, I/O, comm) after each outNNN.sph and at the end")
     r.set_defaults(func=_cmd_run)
 
     f = sub.add_parser("info", help="summarise dumps, HDF5 snapshots or pos.sph files",

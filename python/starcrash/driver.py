@@ -19,6 +19,10 @@ returns a summary of the run. The MPI communicator comes from mpi4py.
   :class:`RunInterrupted` is raised. A second signal interrupts at once.
 * HDF5 (``hdf5=True``): a GADGET-layout snapshot_NNN.hdf5 beside every outNNN.sph
   as soon as the dump appears (rank 0, :mod:`starcrash.hdf5`).
+* Timing (``timing=True``, as ``starcrash run`` does): the core prints its table of wall
+  seconds by phase (NENE, RHOS, VDOTS hydro, QGRAV, I/O, comm, other) after each
+  outNNN.sph and at the end; :func:`timings` returns the same numbers as a dict and
+  :attr:`RunSummary.timings` holds them for the finished run.
 
 Units are StarCrash code units (G = 1; AMNS and RNS set mass and length).
 """
@@ -43,6 +47,13 @@ from . import io as scio
 
 #: Setups the compiled core can build (the others stop with a clear message).
 BUILT_INAMES: tuple[str, ...] = inputs.BUILT_INAMES
+
+#: The phases of the core's timing table (module fortran/timing.f90), in the order of
+#: ``_core.sc_timers``: NENE, RHOS, VDOTS hydro (and ADOTS), QGRAV (and radiation reaction),
+#: I/O (dumps, history files, ENOUT), comm (the all-reduces), other (the rest of an
+#: iteration), setup (INIT: the setup, the first NENE, LFSTART; not per iteration).
+TIMER_PHASES: tuple[str, ...] = ("nene", "rhos", "hydro", "qgrav", "io", "comm", "other",
+                                 "setup")
 
 #: Signals that ask a run to stop cleanly after the current iteration. mpirun turns a
 #: Ctrl-C into SIGTERM for the ranks (and SIGKILL a second later unless
@@ -123,7 +134,11 @@ def _hms(seconds: float) -> str:
 
 @dataclass
 class RunSummary:
-    """What a finished run reports (code units)."""
+    """What a finished run reports (code units).
+
+    ``timings``: wall seconds by phase of this launch, mean over the ranks (see
+    :func:`timings`); ``timed_iterations``: the iterations they cover.
+    """
 
     directory: Path
     npart: int
@@ -143,6 +158,8 @@ class RunSummary:
     wall_seconds: float = 0.0
     files: list[str] = field(default_factory=list)
     nleft: int | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+    timed_iterations: int = 0
 
     @property
     def virial_ratio(self) -> float:
@@ -452,6 +469,7 @@ def run(
     hdf5: bool = False,
     handle_signals: bool = True,
     warn: Callable[[str], None] | None = None,
+    timing: bool | None = None,
 ) -> RunSummary:
     """Run the StarCrash calculation in `directory` and return its summary.
 
@@ -462,7 +480,9 @@ def run(
     snapshot_NNN.hdf5 beside every outNNN.sph (rank 0). handle_signals: SIGINT,
     SIGTERM and SIGUSR1 stop the run cleanly after the current iteration with
     restart.sph written, raising :class:`RunInterrupted` on every rank.
-    warn(line) receives the validation warnings (rank 0).
+    warn(line) receives the validation warnings (rank 0). timing: the core prints its
+    table of wall seconds by phase after each outNNN.sph and at the end (rank 0) -- True
+    always, False never, None (default) only when not quiet, like the rest of its log.
     """
     from mpi4py import MPI
 
@@ -484,6 +504,8 @@ def run(
     try:
         with _in_directory(d):
             _core.sc_set_input(**_core_arguments(run_input, quiet))
+            if hasattr(_core, "sc_timers_config"):
+                _core.sc_timers_config(-1 if timing is None else int(bool(timing)))
             ierr, msg = _core.sc_check_input("sph.input", 0 if restart else 1)
             if ierr != 0:
                 raise inputs.InputError(_text(msg))
@@ -536,6 +558,8 @@ def run(
                                      d / "restart.sph", int(flag_all[0]))
             epot, ekin, eint, etot, vir = _core.sc_energies()
             npart, nleft = _core.sc_npart()
+            timed = timings(reduce="mean") if hasattr(_core, "sc_timers") else {}
+            niter_timed = timed_iterations() if timed else 0
             _core.sc_finish()
     finally:
         stop.restore()
@@ -543,10 +567,38 @@ def run(
         directory=d, npart=int(npart), nit=int(nit), t=float(t), epot=float(epot), ekin=float(ekin),
         eint=float(eint), etot=float(etot), virial=float(vir), gam=run_input.gam,
         amns=run_input.amns, rns=run_input.rns, wall_seconds=time.perf_counter() - start,
-        nleft=int(nleft),
+        nleft=int(nleft), timings=timed, timed_iterations=niter_timed,
     )
     _add_history(summary, run_input)
     return summary
+
+
+def timings(reduce: str = "local") -> dict[str, float]:
+    """Wall seconds by phase of the core since the end of the last ``sc_start`` (in this process).
+
+    Keys: :data:`TIMER_PHASES` (``"setup"`` is the start itself and is not in the total),
+    ``"total"`` (the sum of the per-iteration phases: the wall time spent inside ``sc_step``)
+    and ``"wall"`` (the wall time since the end of ``sc_start``). The accounting is exclusive:
+    time in a phase nested in another (an all-reduce inside NENE) counts once, to the inner
+    one. ``reduce``: ``"local"`` for this rank's seconds (no communication), ``"mean"`` or
+    ``"max"`` over the ranks of the communicator of the run (collective: every rank must call
+    it). Unit: seconds.
+    """
+    from . import _core
+
+    if reduce not in ("local", "mean", "max"):
+        raise ValueError(f"timings: reduce={reduce!r} is not one of 'local', 'mean', 'max'")
+    tlocal, tmax, tmean, _niter, _nranks = _core.sc_timers(0 if reduce == "local" else 1)
+    values = {"local": tlocal, "mean": tmean, "max": tmax}[reduce]
+    keys = (*TIMER_PHASES, "total", "wall")
+    return {k: float(v) for k, v in zip(keys, values, strict=True)}
+
+
+def timed_iterations() -> int:
+    """The iterations (``sc_step`` calls) that :func:`timings` covers."""
+    from . import _core
+
+    return int(_core.sc_timers(0)[3])
 
 
 def _adapt_progress(cb: Callable[..., None] | None) -> Callable[[Progress], None] | None:
