@@ -115,7 +115,7 @@ contains
     depth = depth - 1
   end subroutine timer_pop
 
-  !> One more iteration in the per-iteration figures (the driver, after each MAINIT).
+  !> One more iteration in the per-iteration figures (the driver, as MAINIT advances NIT).
   subroutine timer_iteration()
     n_iter = n_iter + 1
   end subroutine timer_iteration
@@ -134,10 +134,10 @@ contains
     end select
   end function timer_report_wanted
 
-  !> The numbers since timers_init/timers_reset: seconds by phase (vals(1:nphase), in
-  !> the order of the ph_ parameters), then vals(nphase+1) = the per-iteration total
-  !> (phases 1..nphase_iter), vals(nphase+2) = the wall time since the start of the
-  !> iterations (the end of INIT), all in seconds, and niter = the iterations counted.
+  !> The numbers since timers_init/timers_reset, in each of vlocal, vmax, vmean: seconds
+  !> by phase (1:nphase, in the order of the ph_ parameters), then (nphase+1) the
+  !> per-iteration total (phases 1..nphase_iter) and (nphase+2) the wall time since the
+  !> start of the iterations (the end of INIT), all in seconds; niter = the iterations counted.
   !> The open phases are charged up to now first. With reduce (collective over the
   !> communicator of timers_init) vmax gets the maximum and vmean the mean over the
   !> ranks; without, both are this rank's values.
