@@ -284,6 +284,15 @@ subroutine sc_nene_counts(nbuilt, nreused)
   nbuilt = nb
   nreused = nr
 end subroutine sc_nene_counts
+
+!> reuse /= 0: NENE may reuse the Verlet-skin lists (the default); 0: it builds them
+!> afresh at every call (for tests that compare the two).
+subroutine sc_nene_reuse(reuse)
+  use neighbours, only: reuse_lists
+  implicit none
+  integer, intent(in) :: reuse
+  reuse_lists = (reuse /= 0)
+end subroutine sc_nene_reuse
 !> Wall seconds by phase since the end of the last sc_start (module timing), in the
 !> fixed order of starcrash.driver.TIMER_PHASES:
 !>   1 NENE, 2 RHOS, 3 VDOTS hydro (and ADOTS), 4 QGRAV, 5 I/O, 6 comm, 7 other,
@@ -326,3 +335,14 @@ subroutine sc_timers_report()
   implicit none
   call timers_report(nit, t)
 end subroutine sc_timers_report
+
+!> Move the n loaded particles to new positions, keeping everything else (the neighbour
+!> lists included: tests of their reuse).
+subroutine sc_set_positions(n, x, y, z)
+  use kinds, only: dp
+  use state, only: sx => x, sy => y, sz => z
+  implicit none
+  integer, intent(in) :: n
+  real(dp), intent(in) :: x(n), y(n), z(n)
+  sx(1:n) = x; sy(1:n) = y; sz(1:n) = z
+end subroutine sc_set_positions

@@ -46,25 +46,27 @@ module neighbours
   ! per candidate)
   integer, allocatable :: cstart(:), cfill(:), sidx(:)
   real(dp), allocatable :: sx(:), sy(:), sz(:), chmax(:)
-  ! the candidates of the current cell (see nene)
-  real(dp), allocatable :: cx(:), cy(:), cz(:)
-  integer, allocatable :: cid(:)
+  ! the candidates of the current cell: runs rs(r)..re(r) of sorted slots (see nene)
+  integer, allocatable :: rs(:), re(:)
   !> cell side in units of the mean h: the candidates of a cell grow with it, the
-  !> per-cell set-up cost per particle falls with it; 1.5 was the fastest of 1-2 (1es, 1em)
-  real(dp) :: cell_side = 1.5_dp
+  !> per-cell set-up cost per particle falls with it; 1.2 was the fastest of 0.7-1.5 (1es)
+  real(dp), parameter :: cell_side = 1.2_dp
   real(dp) :: hh = 1
   !> Verlet skin: a list holds every j with r_ij < 2 h_i (1 + skin), filtered to
   !> r_ij < 2 h_i at each NENE, and is rebuilt only when a particle may have come
   !> into reach (lists_reusable).  The partition puts the true neighbours first.
-  real(dp), public :: skin = 0.1_dp
+  real(dp), parameter, public :: skin = 0.1_dp
   !> the superset of owner slot ii, sorted by index: sup_list(sup_start(ii):sup_end(ii))
   integer, allocatable :: sup_start(:), sup_end(:), sup_list(:)
+  integer, allocatable :: colstart(:)             !< scratch of sort_rows (N + 1)
   real(dp), allocatable :: reach_built(:)         !< 2 h_i (1 + skin) at the build
   real(dp), allocatable :: xbuilt(:), ybuilt(:), zbuilt(:)   !< positions at the build
   real(dp), allocatable :: displ(:)               !< |r - r_built| of every particle
   integer :: built_npart = -1, built_lower = 0, built_upper = -1
   logical :: truncated = .false.                  !< a list was cut at the memory guard
   integer, public :: nbuilt = 0, nreused = 0      !< NENE calls that built / reused the lists
+  !> .false.: every NENE builds afresh (tests: the results must not change by one bit)
+  logical, public :: reuse_lists = .true.
 
   public :: nene, adjust, neighbour_stats, reset_neighbour_warning
 
@@ -83,7 +85,7 @@ contains
     real(dp) :: xmin, xmax, ymin, ymax, zmin, zmax, hbar, h2, xi, yi, zi, dx, dy, dz, r2
     real(dp) :: reach, gy, gz, rem, chord
     integer :: ncx, ncy, ncz, i, icell, ii, nlocal, pos, pos0, js, k, kc, lc, mc, l, m
-    integer :: dcell, dk, kk1, kk2, jrow, ncand, guard, ntrue, supcap
+    integer :: dcell, dk, kk1, kk2, jrow, ncand, guard, ntrue, supcap, nrows, jq
     real(dp) :: r2sup
     integer, allocatable :: nn_exact(:)
     integer(i8) :: ncells
@@ -92,7 +94,7 @@ contains
     nlocal = max(0, n_upper - n_lower + 1)
     guard = guard_factor * nnmax
     nn(1:npart) = 0
-    if (.not. (present_true(rebuild) .or. .not. lists_reusable(nlocal))) then
+    if (reuse_lists .and. .not. present_true(rebuild) .and. lists_reusable(nlocal)) then
       call filter_lists(nlocal)
       nreused = nreused + 1
     else
@@ -143,14 +145,6 @@ contains
       ymin = minval(y(1:npart)); ymax = maxval(y(1:npart))
       zmin = minval(z(1:npart)); zmax = maxval(z(1:npart))
       hbar = sum(hp(1:npart)) / real(npart, dp)
-      block
-        character(len=32) :: ev
-        integer :: st
-        call get_environment_variable('SC_CELLSIDE', ev, status=st)
-        if (st == 0) read(ev, *) cell_side
-      call get_environment_variable('SC_SKIN', ev, status=st)
-      if (st == 0) read(ev, *) skin
-      end block
       hh = cell_side * hbar
       if (.not. (ieee_is_finite(xmax - xmin) .and. ieee_is_finite(ymax - ymin) .and. &
            ieee_is_finite(zmax - zmin) .and. ieee_is_finite(hh) .and. hh > 0)) then
@@ -195,7 +189,7 @@ contains
         cstart(icell + 1) = cstart(icell) + cfill(icell)
       end do
       cfill(1:ncells) = cstart(1:ncells)
-      do i = npart, 1, -1
+      do i = 1, npart
         icell = cell_of(i)
         js = cfill(icell)
         cfill(icell) = js + 1
@@ -215,8 +209,10 @@ contains
       if (.not. allocated(xbuilt)) allocate(xbuilt(npart), ybuilt(npart), zbuilt(npart))
       xbuilt = x(1:npart); ybuilt = y(1:npart); zbuilt = z(1:npart)
       built_npart = npart; built_lower = n_lower; built_upper = n_upper
-      if (.not. allocated(sup_list)) allocate(sup_list(max(1, nlocal) * min(nnmax, 2 * nnopt + 16)))
-      if (.not. allocated(cx)) allocate(cx(1024), cy(1024), cz(1024), cid(1024))
+      ! room for the expected superset, NNOPT (1 + skin)^3, and 10% more; rows grow as needed
+      if (.not. allocated(sup_list)) allocate(sup_list(max(1, nlocal) * &
+           (int(1.1_dp * nnopt * (1 + skin)**3) + 4)))
+      if (.not. allocated(rs)) allocate(rs(64), re(64))
 
       pos = 0
       ! past the guard a list is only counted, not kept, so memory stays bounded
@@ -224,9 +220,10 @@ contains
       supcap = int(guard * (1 + skin)**3) + 1
       truncated = .false.
       ! Cell by cell: the candidates of a cell are the particles of the cells its
-      ! particles can reach (within 2 chmax of the cell, rows cut to that rounded box),
-      ! copied once into cx, cy, cz, cid; each owner of the cell then tests them all in
-      ! one branch-free loop (the store is unconditional, the count advances on r < 2h).
+      ! particles can reach (within 2 chmax (1 + skin) of the cell, rows cut to that
+      ! rounded box), found once per cell as runs of sorted slots; each owner of the cell
+      ! then tests them all in a branch-free loop (the store is unconditional, the
+      ! position advances on r < 2 h (1 + skin)).
       do mc = 1, ncz
         do lc = 1, ncy
           do kc = 1, ncx
@@ -242,18 +239,22 @@ contains
               h2 = 4.0_dp * hp(i) * hp(i)
               r2sup = h2 * (1 + skin)**2
               pos0 = pos
-              ntrue = 0
-              do k = 1, ncand
-                dx = xi - cx(k); dy = yi - cy(k); dz = zi - cz(k)
-                r2 = dx*dx + dy*dy + dz*dz
-                sup_list(pos + 1) = cid(k)
-                if (r2 < r2sup) pos = pos + 1
-                if (r2 < h2) ntrue = ntrue + 1
+              do k = 1, nrows
+                do jq = rs(k), re(k)
+                  dx = xi - sx(jq); dy = yi - sy(jq); dz = zi - sz(jq)
+                  r2 = dx*dx + dy*dy + dz*dz
+                  sup_list(pos + 1) = sidx(jq)
+                  if (r2 < r2sup) pos = pos + 1
+                end do
               end do
               sup_start(ii) = pos0 + 1
-              if (pos - pos0 > supcap) then
+              ! NN is counted by filter_lists, except for a list past the memory guard,
+              ! which is counted here and cut (the run then stops unless in OPTHP)
+              ntrue = pos - pos0
+              if (ntrue > guard) ntrue = count_true(pos0 + 1, pos)
+              if (ntrue > guard) then
                 truncated = .true.
-                pos = pos0 + supcap
+                pos = pos0 + min(pos - pos0, supcap)
               end if
               sup_end(ii) = pos
               nn(i) = ntrue
@@ -263,6 +264,17 @@ contains
         end do
       end do
     end subroutine build_lists
+
+    !> How many entries of sup_list(k1:k2) (the superset of owner i) are within 2 h_i.
+    integer function count_true(k1, k2)
+      integer, intent(in) :: k1, k2
+      integer :: kk, jq
+      count_true = 0
+      do kk = k1, k2
+        jq = sup_list(kk)
+        if ((xi - x(jq))**2 + (yi - y(jq))**2 + (zi - z(jq))**2 < h2) count_true = count_true + 1
+      end do
+    end function count_true
 
     logical function present_true(flag)
       logical, intent(in), optional :: flag
@@ -280,16 +292,20 @@ contains
       cell_of = kq + ncx * ((lq - 1) + ncy * (mq - 1))
     end function cell_of
 
-    !> The candidates of cell (kc, lc, mc) into cx, cy, cz, cid (ncand of them): every
-    !> particle of a cell whose band is closer than 2 chmax to this cell's band, along
-    !> rows of consecutive cells (one contiguous run of sorted slots each). The gaps are
-    !> whole cells, less a round-off margin, so that a particle binned into a cell by a
-    !> rounded division is never judged out of reach.
+    !> The candidates of cell (kc, lc, mc): every particle of a cell whose band is closer
+    !> than 2 chmax (1 + skin) to this cell's band, as nrows runs of consecutive sorted
+    !> slots rs(r)..re(r) (a row of cells along x). The gaps are whole cells, less a
+    !> round-off margin, so that a particle binned into a cell by a rounded division is
+    !> never judged out of reach. ncand = the number of candidates.
     subroutine gather_candidates()
-      integer :: nrow, newcap
-      reach = 2.0_dp * chmax(icell) * (1 + 1.0e-9_dp) + 1.0e-9_dp * hh
+      reach = 2.0_dp * chmax(icell) * (1 + skin) * (1 + 1.0e-9_dp) + 1.0e-9_dp * hh
       dcell = int(reach / hh) + 1
+      if (size(rs) < (2 * dcell + 1)**2) then
+        deallocate(rs, re)
+        allocate(rs((2 * dcell + 1)**2), re((2 * dcell + 1)**2))
+      end if
       ncand = 0
+      nrows = 0
       do m = max(1, mc - dcell), min(ncz, mc + dcell)
         gz = max(0, abs(m - mc) - 1) * hh
         do l = max(1, lc - dcell), min(ncy, lc + dcell)
@@ -301,19 +317,11 @@ contains
           kk1 = max(1, kc - dk)
           kk2 = min(ncx, kc + dk)
           jrow = kk1 + ncx * ((l - 1) + ncy * (m - 1))
-          nrow = cstart(jrow + (kk2 - kk1) + 1) - cstart(jrow)
-          if (ncand + nrow > size(cx)) then
-            newcap = max(ncand + nrow, 2 * size(cx))
-            call grow_real(cx, ncand, newcap)
-            call grow_real(cy, ncand, newcap)
-            call grow_real(cz, ncand, newcap)
-            call grow_int(cid, ncand, newcap)
-          end if
-          cx(ncand + 1:ncand + nrow) = sx(cstart(jrow):cstart(jrow) + nrow - 1)
-          cy(ncand + 1:ncand + nrow) = sy(cstart(jrow):cstart(jrow) + nrow - 1)
-          cz(ncand + 1:ncand + nrow) = sz(cstart(jrow):cstart(jrow) + nrow - 1)
-          cid(ncand + 1:ncand + nrow) = sidx(cstart(jrow):cstart(jrow) + nrow - 1)
-          ncand = ncand + nrow
+          if (cstart(jrow + (kk2 - kk1) + 1) == cstart(jrow)) cycle
+          nrows = nrows + 1
+          rs(nrows) = cstart(jrow)
+          re(nrows) = cstart(jrow + (kk2 - kk1) + 1) - 1
+          ncand = ncand + re(nrows) - rs(nrows) + 1
         end do
       end do
     end subroutine gather_candidates
@@ -400,21 +408,57 @@ contains
     end do
   end subroutine filter_lists
 
-  !> Sort each superset row by index (insertion sort: rows are short, ~NNOPT (1+skin)^3).
+  !> Sort each superset row by index, in linear time: transpose the rows (owner slots
+  !> in increasing order into per-j columns, a counting sort by j), then transpose back
+  !> (j in increasing order into the rows, which keep their places in sup_list).  The
+  !> transposed table is held in nbr_list, which filter_lists overwrites next anyway.
   subroutine sort_rows(nlocal)
     integer, intent(in) :: nlocal
-    integer :: ii, jj, kk, key
+    integer :: ii, jj, j, total, c, nxt
+    total = 0
     do ii = 1, nlocal
-      do jj = sup_start(ii) + 1, sup_end(ii)
-        key = sup_list(jj)
-        kk = jj - 1
-        do while (kk >= sup_start(ii))
-          if (sup_list(kk) <= key) exit
-          sup_list(kk + 1) = sup_list(kk)
-          kk = kk - 1
-        end do
-        sup_list(kk + 1) = key
+      total = total + sup_end(ii) - sup_start(ii) + 1
+    end do
+    if (allocated(nbr_list)) then
+      if (size(nbr_list) < total) deallocate(nbr_list)
+    end if
+    if (.not. allocated(nbr_list)) allocate(nbr_list(max(1, total)))
+    if (allocated(colstart)) then
+      if (size(colstart) /= npart + 1) deallocate(colstart)
+    end if
+    if (.not. allocated(colstart)) allocate(colstart(npart + 1))
+    ! colstart(j) = entries in column j, then the running sum: where column j starts
+    colstart = 0
+    do ii = 1, nlocal
+      do jj = sup_start(ii), sup_end(ii)
+        j = sup_list(jj)
+        colstart(j) = colstart(j) + 1
       end do
+    end do
+    c = 1
+    do j = 1, npart + 1
+      nxt = c + colstart(j)
+      colstart(j) = c
+      c = nxt
+    end do
+    ! colstart(j) now points to the free slot of column j (it ends at the start of j + 1)
+    do ii = 1, nlocal
+      do jj = sup_start(ii), sup_end(ii)
+        j = sup_list(jj)
+        nbr_list(colstart(j)) = ii
+        colstart(j) = colstart(j) + 1
+      end do
+    end do
+    ! column j is now nbr_list(colstart(j - 1) : colstart(j) - 1) (colstart(0) = 1)
+    sup_end(1:nlocal) = sup_start(1:nlocal) - 1
+    c = 1
+    do j = 1, npart
+      do jj = c, colstart(j) - 1
+        ii = nbr_list(jj)
+        sup_end(ii) = sup_end(ii) + 1
+        sup_list(sup_end(ii)) = j
+      end do
+      c = colstart(j)
     end do
   end subroutine sort_rows
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from corehelp import core, load_particles, set_input
+from corehelp import comm_handle, core, load_particles, set_input
 
 
 def _cloud(n=3000, seed=1):
@@ -89,3 +89,58 @@ def test_hydro_forces_conserve_momentum():
     tq = np.array([np.sum(m * (y * az - z * ay)), np.sum(m * (z * ax - x * az)),
                    np.sum(m * (x * ay - y * ax))])
     assert np.all(np.abs(tq) < 1e-13 * scale)
+
+
+def test_reused_lists_equal_brute_force_after_small_and_large_moves():
+    """Verlet-skin lists (module neighbours): after moves within the skin NENE reuses its
+    superset and the lists are still exact; a large move makes it build afresh."""
+    set_input(nnopt=48, nnmax=400)
+    x, y, z, m, h, a = _cloud()
+    load_particles(x, y, z, m, h, a)
+    core().sc_nene(len(x), 400)
+    rng = np.random.default_rng(5)
+    for step, scale in enumerate([0.001, 0.001, 0.05]):
+        x, y, z = (c + rng.normal(size=len(c)) * scale for c in (x, y, z))
+        # load_particles resets the lists: move the particles inside the core instead
+        core().sc_set_positions(x, y, z)
+        built0, reused0 = core().sc_nene_counts()
+        nn, lists = core().sc_nene(len(x), 400)
+        built1, reused1 = core().sc_nene_counts()
+        if scale < 0.01:
+            assert (built1, reused1) == (built0, reused0 + 1), "a small move reuses the lists"
+        else:
+            assert (built1, reused1) == (built0 + 1, reused0), "a large move rebuilds them"
+        pos = np.stack([x, y, z], axis=1)
+        for i in range(0, len(x), 7):
+            r2 = np.sum((pos - pos[i]) ** 2, axis=1)
+            expect = np.nonzero(r2 < 4 * h[i] ** 2)[0] + 1
+            # exact sets, in increasing index (the order the pair loops sum in)
+            np.testing.assert_array_equal(lists[: nn[i], i], expect, err_msg=f"step {step}, {i + 1}")
+
+
+def test_reusing_lists_changes_no_bit(tmp_path, monkeypatch):
+    """30 iterations of a relaxing 1es star with Verlet-skin reuse and with lists built
+    afresh at every NENE give bit-identical particles (the lists are sorted by index)."""
+    monkeypatch.chdir(tmp_path)
+    results = []
+    counts = []
+    for reuse in (1, 0):
+        set_input(n=3000, tf=1e30, dtout=1e30, treloff=1e30, nitch=1_000_000, quiet=1)
+        core().sc_nene_reuse(reuse)
+        try:
+            ierr, msg = core().sc_start(comm_handle(), "1es", "")
+            assert ierr == 0, msg
+            b0, r0 = core().sc_nene_counts()
+            for _ in range(30):
+                core().sc_step()
+            b1, r1 = core().sc_nene_counts()
+            n, _ = core().sc_npart()
+            results.append(core().sc_get_particles(n))
+            core().sc_finish()
+        finally:
+            core().sc_nene_reuse(1)
+        counts.append((b1 - b0, r1 - r0))
+    assert counts[0][1] > 10, f"the lists were reused only {counts[0][1]} times in 30 steps"
+    assert counts[1][1] == 0
+    for got, want in zip(results[0], results[1]):
+        np.testing.assert_array_equal(got, want)
