@@ -1,13 +1,24 @@
 !> neighbours: neighbour lists by a cell search (NENE) and the smoothing-length
 !> update (ADJUST), spec §3.
 !>
-!> NENE: particles are binned into cubic cells of side HH = 0.65 <h> (half of spec §3.1's)
-!> over the particle extent and sorted by cell (a counting sort with copies of
-!> their coordinates, so the search streams through memory instead of following
-!> the original's linked lists); each owner particle i of this rank gets the list of
-!> all j (i itself included) with |r_i - r_j|^2 < 4 h_i^2. Lists hold indices
-!> only, in compressed rows (nbr_start/nbr_list), so memory is ~4 bytes per actual
-!> neighbour; the separations are recomputed by the pair loops (no stored XIJ/YIJ/ZIJ).
+!> NENE gives each owner particle i of this rank the list of all j (i itself
+!> included) with |r_i - r_j|^2 < 4 h_i^2, in increasing j, as compressed rows
+!> (nbr_list(nbr_start(ii):nbr_end(ii)), ii = i - n_lower + 1): indices only, ~4 bytes
+!> per neighbour; the pair loops recompute the separations (no stored XIJ/YIJ/ZIJ).
+!> How (README "Performance"; the original searched 27 cells of side 1.3 <h> through
+!> linked lists at every call):
+!> * Verlet skin. A build stores, per owner, the superset of all j within
+!>   2 h_i (1 + skin); each NENE filters it to r < 2 h_i. The superset is rebuilt only
+!>   when a particle may have come into reach: 2 h_i + d_i + max_j d_j > 2 h_i(built)
+!>   (1 + skin) for some owner, d = displacement since the build (lists_reusable).
+!> * Builds: particles are binned into cubic cells of side 1.2 <h> over their extent
+!>   and sorted by cell (a counting sort with copies of the coordinates, so the search
+!>   streams through memory); cell by cell, the candidates are the runs of sorted slots
+!>   of the cell rows within 2 chmax (1 + skin) of the cell (chmax = the largest h in
+!>   it), tested by every owner of the cell in a branch-free loop.
+!> * Order: every row is sorted by index (sort_rows, a linear-time double transpose),
+!>   so a list depends only on the neighbour set, never on when or how its superset
+!>   was built: reuse changes no sum, restarts and checkpoints stay bit-exact.
 !> NNMAX (spec §3.1 step 5): the original stopped a list at NNMAX entries and
 !> silently dropped the rest, which changes the physics (densities, forces, the
 !> momentum balance). Here a list is never cut: it grows as far as needed, a
@@ -15,7 +26,7 @@
 !> printed once per run, and NNMAX becomes a memory guard only: a list longer than
 !> 10*NNMAX stops the run with a message giving the NNMAX that would allow it.
 !> The cell grid always covers every particle: where the extent would need more
-!> than max(8N, 4096) cells, HH is enlarged instead of dropping particles (the
+!> than max(2N, 4096) cells, the cell side is enlarged instead of dropping particles (the
 !> original capped it at 256^3 and took outliers out of the hydrodynamics).
 !>
 !> ADJUST: h_i <- h_i (1 + (NNOPT/NN_i)^(1/3))/2, then the HMIN/HMAX clamps
