@@ -346,3 +346,13 @@ subroutine sc_set_positions(n, x, y, z)
   real(dp), intent(in) :: x(n), y(n), z(n)
   sx(1:n) = x; sy(1:n) = y; sz(1:n) = z
 end subroutine sc_set_positions
+
+!> Entries held and allocated by the neighbour lists of this rank: the filtered lists
+!> (nbr) and the Verlet-skin supersets (sup), in units of 4-byte indices.
+subroutine sc_nene_memory(nbr_used, nbr_cap, sup_used, sup_cap)
+  use neighbours, only: list_sizes
+  implicit none
+  integer, intent(out) :: nbr_used, nbr_cap, sup_used, sup_cap
+  !f2py intent(out) nbr_used, nbr_cap, sup_used, sup_cap
+  call list_sizes(nbr_used, nbr_cap, sup_used, sup_cap)
+end subroutine sc_nene_memory

@@ -79,7 +79,7 @@ module neighbours
   !> .false.: every NENE builds afresh (tests: the results must not change by one bit)
   logical, public :: reuse_lists = .true.
 
-  public :: nene, adjust, neighbour_stats, reset_neighbour_warning
+  public :: nene, adjust, neighbour_stats, reset_neighbour_warning, list_sizes
 
 contains
 
@@ -98,18 +98,28 @@ contains
     integer :: ncx, ncy, ncz, i, icell, ii, nlocal, pos, pos0, js, k, kc, lc, mc, l, m
     integer :: dcell, dk, kk1, kk2, jrow, ncand, guard, ntrue, supcap, nrows, jq
     real(dp) :: r2sup
+    integer(i8) :: nn_prev, want
     integer, allocatable :: nn_exact(:)
     integer(i8) :: ncells
     character(len=400) :: msg
 
     nlocal = max(0, n_upper - n_lower + 1)
     guard = guard_factor * nnmax
+    ! the neighbours of the last NENE (0 before the first): the size the lists will need
+    nn_prev = 0
+    if (nlocal > 0) nn_prev = sum(int(nn(n_lower:n_upper), i8))
     nn(1:npart) = 0
     if (reuse_lists .and. .not. present_true(rebuild) .and. lists_reusable(nlocal)) then
       call filter_lists(nlocal)
       nreused = nreused + 1
+    else if (present_true(h_passes)) then
+      ! OPTHP passes only need NN (ADJUST follows): count, store nothing, and let the
+      ! next NENE build the lists of the final h
+      call build_lists(count_only=.true.)
+      built_npart = -1
     else
-      call build_lists()
+      call build_lists(count_only=.false.)
+      call size_lists(nlocal, nn_prev)
       call sort_rows(nlocal)
       if (truncated) then
         ! a list cut at the guard: keep the exact counts of the build
@@ -151,7 +161,8 @@ contains
     end if
   contains
     !> A fresh superset list for every owner: all j with r_ij < 2 h_i (1 + skin).
-    subroutine build_lists()
+    subroutine build_lists(count_only)
+      logical, intent(in) :: count_only
       xmin = minval(x(1:npart)); xmax = maxval(x(1:npart))
       ymin = minval(y(1:npart)); ymax = maxval(y(1:npart))
       zmin = minval(z(1:npart)); zmax = maxval(z(1:npart))
@@ -221,8 +232,15 @@ contains
       xbuilt = x(1:npart); ybuilt = y(1:npart); zbuilt = z(1:npart)
       built_npart = npart; built_lower = n_lower; built_upper = n_upper
       ! room for the expected superset, NNOPT (1 + skin)^3, and 10% more; rows grow as needed
-      if (.not. allocated(sup_list)) allocate(sup_list(max(1, nlocal) * &
-           (int(1.1_dp * nnopt * (1 + skin)**3) + 4)))
+      ! sup_list is rewritten from the start: size it now, without a copy, for the expected
+      ! superset (the last NN, or NNOPT, times (1 + skin)^3 and 10% more), so that the
+      ! build rarely grows it (a grow holds old and new copies at once: peak memory)
+      want = int(1.1_dp * (1 + skin)**3 * max(nn_prev, int(nlocal, i8) * nnopt), i8) + 1024
+      if (allocated(sup_list)) then
+        if (size(sup_list, kind=i8) < want .or. 10 * size(sup_list, kind=i8) > 13 * want) &
+             deallocate(sup_list)
+      end if
+      if (.not. allocated(sup_list)) allocate(sup_list(want))
       if (.not. allocated(rs)) allocate(rs(64), re(64))
 
       pos = 0
@@ -245,10 +263,21 @@ contains
               if (i < n_lower .or. i > n_upper) cycle
               if (ncand < 0) call gather_candidates()
               ii = i - n_lower + 1
-              if (pos + ncand > size(sup_list)) call grow(pos + ncand)
               xi = sx(js); yi = sy(js); zi = sz(js)
               h2 = 4.0_dp * hp(i) * hp(i)
               r2sup = h2 * (1 + skin)**2
+              if (count_only) then
+                ntrue = 0
+                do k = 1, nrows
+                  do jq = rs(k), re(k)
+                    dx = xi - sx(jq); dy = yi - sy(jq); dz = zi - sz(jq)
+                    ntrue = ntrue + merge(1, 0, dx*dx + dy*dy + dz*dz < h2)
+                  end do
+                end do
+                nn(i) = ntrue
+                cycle
+              end if
+              if (pos + ncand > size(sup_list)) call grow(pos + ncand)
               pos0 = pos
               do k = 1, nrows
                 do jq = rs(k), re(k)
@@ -340,7 +369,8 @@ contains
     !> Enlarge sup_list to hold at least `need` entries, keeping the first pos.
     subroutine grow(need)
       integer, intent(in) :: need
-      call grow_int(sup_list, pos, max(need, 2 * size(sup_list)))
+      ! by a quarter: these lists are most of the memory per particle
+      call grow_int(sup_list, pos, max(need, size(sup_list) + size(sup_list) / 4))
     end subroutine grow
   end subroutine nene
 
@@ -403,7 +433,7 @@ contains
       ii = i - n_lower + 1
       if (pos + sup_end(ii) - sup_start(ii) + 1 > size(nbr_list)) &
            call grow_int(nbr_list, pos, max(pos + sup_end(ii) - sup_start(ii) + 1, &
-           size(nbr_list) + size(nbr_list) / 2))
+           size(nbr_list) + size(nbr_list) / 8))
       xi = x(i); yi = y(i); zi = z(i)
       h2 = 4.0_dp * hp(i) * hp(i)
       nbr_start(ii) = pos + 1
@@ -421,57 +451,102 @@ contains
 
   !> Sort each superset row by index, in linear time: transpose the rows (owner slots
   !> in increasing order into per-j columns, a counting sort by j), then transpose back
-  !> (j in increasing order into the rows, which keep their places in sup_list).  The
-  !> transposed table is held in nbr_list, which filter_lists overwrites next anyway.
+  !> (j in increasing order into the rows, which keep their places in sup_list). The
+  !> transposed table is held in nbr_list, which filter_lists overwrites next anyway; the
+  !> owners go in blocks that fit into it (each block costs one pass over the N columns).
   subroutine sort_rows(nlocal)
     integer, intent(in) :: nlocal
-    integer :: ii, jj, j, total, c, nxt
-    total = 0
-    do ii = 1, nlocal
-      total = total + sup_end(ii) - sup_start(ii) + 1
-    end do
-    if (allocated(nbr_list)) then
-      if (size(nbr_list) < total) deallocate(nbr_list)
-    end if
-    if (.not. allocated(nbr_list)) allocate(nbr_list(max(1, total)))
+    integer :: ii, ii0, ii1, jj, j, c, nxt, tot, rowlen
+    if (.not. allocated(nbr_list)) allocate(nbr_list(max(1, nlocal) * (nnopt + 8)))
     if (allocated(colstart)) then
       if (size(colstart) /= npart + 1) deallocate(colstart)
     end if
     if (.not. allocated(colstart)) allocate(colstart(npart + 1))
-    ! colstart(j) = entries in column j, then the running sum: where column j starts
-    colstart = 0
-    do ii = 1, nlocal
-      do jj = sup_start(ii), sup_end(ii)
-        j = sup_list(jj)
-        colstart(j) = colstart(j) + 1
+    ii0 = 1
+    do while (ii0 <= nlocal)
+      ! the block ii0..ii1: as many rows as nbr_list holds (at least one)
+      tot = 0
+      ii1 = ii0 - 1
+      do while (ii1 < nlocal)
+        rowlen = sup_end(ii1 + 1) - sup_start(ii1 + 1) + 1
+        if (tot + rowlen > size(nbr_list) .and. ii1 >= ii0) exit
+        tot = tot + rowlen
+        ii1 = ii1 + 1
       end do
-    end do
-    c = 1
-    do j = 1, npart + 1
-      nxt = c + colstart(j)
-      colstart(j) = c
-      c = nxt
-    end do
-    ! colstart(j) now points to the free slot of column j (it ends at the start of j + 1)
-    do ii = 1, nlocal
-      do jj = sup_start(ii), sup_end(ii)
-        j = sup_list(jj)
-        nbr_list(colstart(j)) = ii
-        colstart(j) = colstart(j) + 1
+      if (tot > size(nbr_list)) call grow_int(nbr_list, 0, tot)
+      ! colstart(j) = entries in column j, then the running sum: where column j starts
+      colstart = 0
+      do ii = ii0, ii1
+        do jj = sup_start(ii), sup_end(ii)
+          j = sup_list(jj)
+          colstart(j) = colstart(j) + 1
+        end do
       end do
-    end do
-    ! column j is now nbr_list(colstart(j - 1) : colstart(j) - 1) (colstart(0) = 1)
-    sup_end(1:nlocal) = sup_start(1:nlocal) - 1
-    c = 1
-    do j = 1, npart
-      do jj = c, colstart(j) - 1
-        ii = nbr_list(jj)
-        sup_end(ii) = sup_end(ii) + 1
-        sup_list(sup_end(ii)) = j
+      c = 1
+      do j = 1, npart + 1
+        nxt = c + colstart(j)
+        colstart(j) = c
+        c = nxt
       end do
-      c = colstart(j)
+      ! scatter: afterwards colstart(j) points past column j (= the start of column j + 1)
+      do ii = ii0, ii1
+        do jj = sup_start(ii), sup_end(ii)
+          j = sup_list(jj)
+          nbr_list(colstart(j)) = ii
+          colstart(j) = colstart(j) + 1
+        end do
+      end do
+      ! gather: column j is nbr_list(c : colstart(j) - 1), c = the end of column j - 1
+      sup_end(ii0:ii1) = sup_start(ii0:ii1) - 1
+      c = 1
+      do j = 1, npart
+        do jj = c, colstart(j) - 1
+          ii = nbr_list(jj)
+          sup_end(ii) = sup_end(ii) + 1
+          sup_list(sup_end(ii)) = j
+        end do
+        c = colstart(j)
+      end do
+      ii0 = ii1 + 1
     end do
   end subroutine sort_rows
+
+  !> Size nbr_list, before filter_lists rewrites it, for about the last NN (the true part
+  !> of the new supersets) plus the longest superset row (stores run ahead of the count);
+  !> filter_lists grows it by 1/8 where that is short. No copy: nothing in it is kept.
+  subroutine size_lists(nlocal, nn_prev)
+    integer, intent(in) :: nlocal
+    integer(i8), intent(in) :: nn_prev
+    integer(i8) :: want
+    integer :: ii, longest, total
+    longest = 0
+    total = 0
+    do ii = 1, nlocal
+      longest = max(longest, sup_end(ii) - sup_start(ii) + 1)
+      total = total + sup_end(ii) - sup_start(ii) + 1
+    end do
+    ! without an earlier NN, the superset over (1 + skin)^3
+    want = nn_prev
+    if (want == 0) want = int(total / (1 + skin)**3, i8)
+    want = int(1.05_dp * want, i8) + longest + 1024
+    if (allocated(nbr_list)) then
+      if (size(nbr_list, kind=i8) < want .or. 10 * size(nbr_list, kind=i8) > 13 * want) &
+           deallocate(nbr_list)
+    end if
+    if (.not. allocated(nbr_list)) allocate(nbr_list(want))
+  end subroutine size_lists
+
+  !> Entries used and allocated: the filtered lists and the supersets of this rank.
+  subroutine list_sizes(nbr_used, nbr_cap, sup_used, sup_cap)
+    integer, intent(out) :: nbr_used, nbr_cap, sup_used, sup_cap
+    nbr_used = 0; nbr_cap = 0; sup_used = 0; sup_cap = 0
+    if (allocated(nbr_list)) nbr_cap = size(nbr_list)
+    if (allocated(sup_list)) sup_cap = size(sup_list)
+    if (allocated(nbr_start)) then
+      nbr_used = sum(nbr_end - nbr_start + 1)
+      sup_used = sum(sup_end - sup_start + 1)
+    end if
+  end subroutine list_sizes
 
   !> NNMIN, NNMAX, AVG, SIG over particles with a list (spec §3.1 item 7; int64 sums, B21).
   subroutine neighbour_stats(nnmin, nnmx, avg, sig)
