@@ -38,7 +38,7 @@ module neighbours
   use kinds, only: dp, i8
   use params, only: nnopt, nnmax, hmin, hmax, quiet
   use state, only: npart, x, y, z, hp, nn
-  use parallel, only: n_lower, n_upper, sum_reduce_int, is_root, stop_run
+  use parallel, only: n_lower, n_upper, sum_reduce_int, max_reduce_int, is_root, stop_run
   implicit none
   private
 
@@ -67,6 +67,10 @@ module neighbours
   !> r_ij < 2 h_i at each NENE, and is rebuilt only when a particle may have come
   !> into reach (lists_reusable).  The partition puts the true neighbours first.
   real(dp), parameter, public :: skin = 0.1_dp
+  real(dp) :: skin_now = skin                     !< the skin of the current build (0 or skin)
+  !> the next build is the first of a run or after the OPTHP passes: NN of the last call
+  !> does not tell how long the lists will be, so it builds exact lists only
+  logical :: first_build = .true.
   !> the superset of owner slot ii, sorted by index: sup_list(sup_start(ii):sup_end(ii))
   integer, allocatable :: sup_start(:), sup_end(:), sup_list(:)
   integer, allocatable :: colstart(:)             !< scratch of sort_rows (N + 1)
@@ -83,9 +87,11 @@ module neighbours
 
 contains
 
-  !> A new run: the NNMAX warning may be printed again (once).
+  !> A new run: the NNMAX warning may be printed again (once), and the first lists are
+  !> built without a skin.
   subroutine reset_neighbour_warning()
     warned = .false.
+    first_build = .true.
   end subroutine reset_neighbour_warning
 
   !> NENE: build the neighbour lists of this rank's owner particles; NN on all ranks.
@@ -109,15 +115,35 @@ contains
     nn_prev = 0
     if (nlocal > 0) nn_prev = sum(int(nn(n_lower:n_upper), i8))
     nn(1:npart) = 0
-    if (reuse_lists .and. .not. present_true(rebuild) .and. lists_reusable(nlocal)) then
+    if (reuse_lists .and. .not. present_true(rebuild) .and. all_reusable(nlocal)) then
       call filter_lists(nlocal)
       nreused = nreused + 1
     else if (present_true(h_passes)) then
       ! OPTHP passes only need NN (ADJUST follows): count, store nothing, and let the
       ! next NENE build the lists of the final h
+      skin_now = 0
       call build_lists(count_only=.true.)
       built_npart = -1
+      first_build = .true.
+    else if (first_build .or. nn_prev > int(1.25_dp * nnopt * nlocal, i8) .or. &
+         .not. reuse_lists) then
+      ! lists much longer than NNOPT (h still far from equilibrium, as in the first
+      ! iterations of a setup): h changes too fast for a superset to be reused, so
+      ! build the exact lists only, in place (memory: one copy of the lists)
+      skin_now = 0
+      ! the old lists are not needed by the build: free them first (peak memory)
+      if (allocated(nbr_list)) deallocate(nbr_list)
+      call build_lists(count_only=.false.)
+      call sort_rows(nlocal, scratch_fraction=4)
+      deallocate(nbr_list)
+      call move_alloc(sup_list, nbr_list)
+      nbr_start = sup_start
+      nbr_end = sup_end
+      built_npart = -1
+      first_build = .false.
+      nbuilt = nbuilt + 1
     else
+      skin_now = skin
       call build_lists(count_only=.false.)
       call size_lists(nlocal, nn_prev)
       call sort_rows(nlocal)
@@ -231,11 +257,10 @@ contains
       if (.not. allocated(xbuilt)) allocate(xbuilt(npart), ybuilt(npart), zbuilt(npart))
       xbuilt = x(1:npart); ybuilt = y(1:npart); zbuilt = z(1:npart)
       built_npart = npart; built_lower = n_lower; built_upper = n_upper
-      ! room for the expected superset, NNOPT (1 + skin)^3, and 10% more; rows grow as needed
       ! sup_list is rewritten from the start: size it now, without a copy, for the expected
       ! superset (the last NN, or NNOPT, times (1 + skin)^3 and 10% more), so that the
       ! build rarely grows it (a grow holds old and new copies at once: peak memory)
-      want = int(1.1_dp * (1 + skin)**3 * max(nn_prev, int(nlocal, i8) * nnopt), i8) + 1024
+      want = int(1.1_dp * (1 + skin_now)**3 * max(nn_prev, int(nlocal, i8) * nnopt), i8) + 1024
       if (allocated(sup_list)) then
         if (size(sup_list, kind=i8) < want .or. 10 * size(sup_list, kind=i8) > 13 * want) &
              deallocate(sup_list)
@@ -265,7 +290,7 @@ contains
               ii = i - n_lower + 1
               xi = sx(js); yi = sy(js); zi = sz(js)
               h2 = 4.0_dp * hp(i) * hp(i)
-              r2sup = h2 * (1 + skin)**2
+              r2sup = h2 * (1 + skin_now)**2
               if (count_only) then
                 ntrue = 0
                 do k = 1, nrows
@@ -298,7 +323,7 @@ contains
               end if
               sup_end(ii) = pos
               nn(i) = ntrue
-              reach_built(ii) = 2.0_dp * hp(i) * (1 + skin)
+              reach_built(ii) = 2.0_dp * hp(i) * (1 + skin_now)
             end do
           end do
         end do
@@ -338,7 +363,7 @@ contains
     !> round-off margin, so that a particle binned into a cell by a rounded division is
     !> never judged out of reach. ncand = the number of candidates.
     subroutine gather_candidates()
-      reach = 2.0_dp * chmax(icell) * (1 + skin) * (1 + 1.0e-9_dp) + 1.0e-9_dp * hh
+      reach = 2.0_dp * chmax(icell) * (1 + skin_now) * (1 + 1.0e-9_dp) + 1.0e-9_dp * hh
       dcell = int(reach / hh) + 1
       if (size(rs) < (2 * dcell + 1)**2) then
         deallocate(rs, re)
@@ -392,6 +417,17 @@ contains
     tmp(1:nkeep) = buf(1:nkeep)
     call move_alloc(tmp, buf)
   end subroutine grow_int
+
+  !> lists_reusable on every rank: one rank that builds makes all build (they would
+  !> otherwise wait for it in the next all-reduce, and the builds would drift apart).
+  logical function all_reusable(nlocal) result(ok)
+    integer, intent(in) :: nlocal
+    integer :: flag(1)
+    flag(1) = 0
+    if (.not. lists_reusable(nlocal)) flag(1) = 1
+    call max_reduce_int(flag)
+    ok = (flag(1) == 0)
+  end function all_reusable
 
   !> Whether the lists of the last build still hold every neighbour: for owner i and any
   !> j, |r_ij| <= |r_ij(built)| + d_i + d_j, so r_ij < 2 h_i implies that j is in the
@@ -454,10 +490,21 @@ contains
   !> (j in increasing order into the rows, which keep their places in sup_list). The
   !> transposed table is held in nbr_list, which filter_lists overwrites next anyway; the
   !> owners go in blocks that fit into it (each block costs one pass over the N columns).
-  subroutine sort_rows(nlocal)
+  subroutine sort_rows(nlocal, scratch_fraction)
     integer, intent(in) :: nlocal
+    integer, intent(in), optional :: scratch_fraction   !< scratch of 1/this of the entries
     integer :: ii, ii0, ii1, jj, j, c, nxt, tot, rowlen
-    if (.not. allocated(nbr_list)) allocate(nbr_list(max(1, nlocal) * (nnopt + 8)))
+    if (.not. allocated(nbr_list)) then
+      if (present(scratch_fraction)) then
+        tot = 0
+        do ii = 1, nlocal
+          tot = tot + sup_end(ii) - sup_start(ii) + 1
+        end do
+        allocate(nbr_list(tot / scratch_fraction + 4096))
+      else
+        allocate(nbr_list(max(1, nlocal) * (nnopt + 8)))
+      end if
+    end if
     if (allocated(colstart)) then
       if (size(colstart) /= npart + 1) deallocate(colstart)
     end if
