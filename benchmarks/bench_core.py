@@ -8,8 +8,9 @@ box of +-1.5, NRELAX=1), ``sc_start`` (the setup and the first neighbour
 search, timed separately and excluded), one untimed ``sc_step`` (one-off work),
 then K calls of ``sc_step`` (one MAINIT each), each timed with
 ``time.process_time`` (CPU seconds of each rank) and wall time. The table
-reports, per configuration, the median over the iterations of the largest CPU
-time of any rank and of the wall time, the peak resident set of the largest
+reports, per configuration, the mean over the iterations of the largest CPU
+time of any rank and of the wall time (the mean, not the median: the neighbour
+lists are rebuilt every few iterations), the peak resident set of the largest
 rank (``ru_maxrss`` = ``VmHWM``) and the ratios to the original StarCrash 1.0
 measured on this kind of machine. Further checks: back-to-back 1-rank/2-rank
 pairs, two independent 1-rank runs at once, the particle order (as built,
@@ -120,9 +121,9 @@ class Result:
     ngr: int
     setup_wall: float            # sc_start (setup + first NENE), wall s
     first_step_wall: float       # the untimed first sc_step, wall s
-    cpu_per_iter: float          # median over iterations of the busiest rank's CPU s
-    cpu_per_iter_sum: float      # median over iterations of the CPU s summed over ranks
-    wall_per_iter: float         # median over iterations of the wall s (slowest rank)
+    cpu_per_iter: float          # mean over iterations of the busiest rank's CPU s
+    cpu_per_iter_sum: float      # mean over iterations of the CPU s summed over ranks
+    wall_per_iter: float         # mean over iterations of the wall s (slowest rank)
     maxrss_kb: int               # max over ranks of ru_maxrss (kB)
     vmhwm_kb: int                # max over ranks of VmHWM (kB)
     vmrss_kb: int                # max over ranks of VmRSS right after the timed loop (kB)
@@ -132,8 +133,8 @@ class Result:
     nit_end: int
     busy_before: float = 0.0     # fraction of the CPUs busy (other work) just before the start
     order: str = ""              # particle order of a reloaded run ('' = as the setup made it)
-    cpu_mean: float = 0.0        # mean over iterations of the busiest rank's CPU s
-    wall_mean: float = 0.0       # mean over iterations of the wall s
+    cpu_median: float = 0.0      # median over iterations of the busiest rank's CPU s
+    wall_median: float = 0.0     # median over iterations of the wall s
     nene_built: int = 0          # NENE calls in the timed loop that built the lists afresh
     nene_reused: int = 0         # ... that reused them (Verlet skin, module neighbours)
 
@@ -268,8 +269,10 @@ def worker(setup: str, n_request: int, iters: int, ngr: int, out: Path, order: s
         setup=setup, n_request=n_request, npart=int(npart), ranks=comm.Get_size(), iters=iters,
         ngr=ngr, setup_wall=comm.allreduce(setup_wall, op=MPI.MAX),
         first_step_wall=comm.allreduce(first_wall, op=MPI.MAX),
-        cpu_per_iter=med(cpu_max), cpu_per_iter_sum=med(cpu_sum), wall_per_iter=med(wall_max),
-        cpu_mean=mean(cpu_max), wall_mean=mean(wall_max),
+        # the MEAN per iteration: the Verlet-skin lists are rebuilt every few iterations,
+        # so the median would be a step without a rebuild and flatter the core
+        cpu_per_iter=mean(cpu_max), cpu_per_iter_sum=mean(cpu_sum), wall_per_iter=mean(wall_max),
+        cpu_median=med(cpu_max), wall_median=med(wall_max),
         maxrss_kb=comm.allreduce(maxrss, op=MPI.MAX), vmhwm_kb=comm.allreduce(vmhwm, op=MPI.MAX),
         vmrss_kb=comm.allreduce(rss_loop, op=MPI.MAX),
         base_rss_kb=comm.allreduce(base_rss, op=MPI.MAX),
@@ -844,9 +847,10 @@ def print_report(rep: Report) -> None:
 
 COLUMNS = """Columns:
   set-up s   wall s of sc_start (setup, first NENE) plus the untimed first iteration
-  CPU s/it   CPU seconds per iteration of the busiest rank (time.process_time), median over the
-             timed iterations (resists short bursts of other work; the JSON also has the mean)
-  wall s/it  wall seconds per iteration, median
+  CPU s/it   CPU seconds per iteration of the busiest rank (time.process_time), mean over the
+             timed iterations (the Verlet-skin lists are rebuilt every few iterations: the mean
+             counts those; the JSON also has the median)
+  wall s/it  wall seconds per iteration, mean
   us/upd     CPU microseconds per particle update, all ranks together
   upd/CPU-s  particle updates per CPU second, all ranks together (Phantom's unit, issue 8)
   HWM, RSS   peak resident set (VmHWM = ru_maxrss) and resident set after the timed loop of the

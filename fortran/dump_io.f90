@@ -49,7 +49,7 @@ module dump_io
   use kinds, only: dp, sp, i4
   use params, only: tf, dtout, gam, nnopt, nav, alpha, beta, eta2, ngr, &
        xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, &
-       hmin, hmax, nrelax, trelax, sep0, ngravrad, sol, nitch, dumpbytes, ngrav
+       hmin, hmax, nrelax, trelax, sep0, ngravrad, sol, nitch, dumpbytes, ngrav, quiet
   use state, only: npart, nleft, nit, nout, initgr, t, dt, omega2, q2, q3, allocate_state, &
        x, y, z, am, hp, rho, vx, vy, vz, vxdot, vydot, vzdot, a, adot, gx, gy, gz, grpot, &
        ux, uy, uz, uijmax, divv
@@ -274,7 +274,7 @@ contains
     else
       write(fname, '(a,i0,a)') 'out', nout, '.sph'
     end if
-    if (is_root()) then
+    if (is_root() .and. .not. quiet) then
       ! The original prints T as a default (4-byte) REAL list-directed; keep that look.
       write(output_unit, *) 'DUOUT: writing file ', fname, ' at t=', real(t, sp)
       flush(output_unit)
