@@ -57,12 +57,15 @@ module neighbours
   ! per candidate)
   integer, allocatable :: cstart(:), cfill(:), sidx(:)
   real(dp), allocatable :: sx(:), sy(:), sz(:), chmax(:)
-  ! the candidates of the current cell: runs rs(r)..re(r) of sorted slots (see nene)
-  integer, allocatable :: rs(:), re(:)
+  ! the candidate rows of the current cell (see nene): band indices l, m, cells k1..k2 of
+  ! the row, and the cell index of (k1, l, m)
+  integer, allocatable :: rowl(:), rowm(:), rowk1(:), rowk2(:), rowbase(:)
   !> cell side in units of the mean h: the candidates of a cell grow with it, the
   !> per-cell set-up cost per particle falls with it; 1.2 was the fastest of 0.7-1.5 (1es)
   real(dp), parameter :: cell_side = 1.2_dp
-  real(dp) :: hh = 1
+  ! the cell grid of the last build: origin, cell side, cells per dimension
+  real(dp) :: xmin = 0, ymin = 0, zmin = 0, hh = 1
+  integer :: ncx = 1, ncy = 1, ncz = 1
   !> Verlet skin: a list holds every j with r_ij < 2 h_i (1 + skin), filtered to
   !> r_ij < 2 h_i at each NENE, and is rebuilt only when a particle may have come
   !> into reach (lists_reusable).  The partition puts the true neighbours first.
@@ -99,10 +102,10 @@ contains
   !> may give huge lists that ADJUST shrinks at once, so the memory guard only counts there.
   subroutine nene(verbose, h_passes, rebuild)
     logical, intent(in), optional :: verbose, h_passes, rebuild
-    real(dp) :: xmin, xmax, ymin, ymax, zmin, zmax, hbar, h2, xi, yi, zi, dx, dy, dz, r2
+    real(dp) :: xmax, ymax, zmax, hbar, h2, xi, yi, zi
     real(dp) :: reach, gy, gz, rem, chord
-    integer :: ncx, ncy, ncz, i, icell, ii, nlocal, pos, pos0, js, k, kc, lc, mc, l, m
-    integer :: dcell, dk, kk1, kk2, jrow, ncand, guard, ntrue, supcap, nrows, jq
+    integer :: i, icell, ii, nlocal, pos, pos0, js, k, kc, lc, mc, l, m
+    integer :: dcell, dk, kk1, kk2, jrow, ncand, guard, ntrue, supcap, nrows, jq, js1, js2
     real(dp) :: r2sup
     integer(i8) :: nn_prev, want
     integer, allocatable :: nn_exact(:)
@@ -192,7 +195,9 @@ contains
       xmin = minval(x(1:npart)); xmax = maxval(x(1:npart))
       ymin = minval(y(1:npart)); ymax = maxval(y(1:npart))
       zmin = minval(z(1:npart)); zmax = maxval(z(1:npart))
-      hbar = sum(hp(1:npart)) / real(npart, dp)
+      ! the geometric mean: a few particles with very large h (the outskirts of a star)
+      ! must not set the cell size of the whole grid
+      hbar = exp(sum(log(hp(1:npart))) / real(npart, dp))
       hh = cell_side * hbar
       if (.not. (ieee_is_finite(xmax - xmin) .and. ieee_is_finite(ymax - ymin) .and. &
            ieee_is_finite(zmax - zmin) .and. ieee_is_finite(hh) .and. hh > 0)) then
@@ -266,7 +271,7 @@ contains
              deallocate(sup_list)
       end if
       if (.not. allocated(sup_list)) allocate(sup_list(want))
-      if (.not. allocated(rs)) allocate(rs(64), re(64))
+      if (.not. allocated(rowl)) allocate(rowl(64), rowm(64), rowk1(64), rowk2(64), rowbase(64))
 
       pos = 0
       ! past the guard a list is only counted, not kept, so memory stays bounded
@@ -294,10 +299,8 @@ contains
               if (count_only) then
                 ntrue = 0
                 do k = 1, nrows
-                  do jq = rs(k), re(k)
-                    dx = xi - sx(jq); dy = yi - sy(jq); dz = zi - sz(jq)
-                    ntrue = ntrue + merge(1, 0, dx*dx + dy*dy + dz*dz < h2)
-                  end do
+                  call owner_run(k, xi, yi, zi, h2, js1, js2)
+                  ntrue = ntrue + count_within(js1, js2, xi, yi, zi, h2)
                 end do
                 nn(i) = ntrue
                 cycle
@@ -305,12 +308,8 @@ contains
               if (pos + ncand > size(sup_list)) call grow(pos + ncand)
               pos0 = pos
               do k = 1, nrows
-                do jq = rs(k), re(k)
-                  dx = xi - sx(jq); dy = yi - sy(jq); dz = zi - sz(jq)
-                  r2 = dx*dx + dy*dy + dz*dz
-                  sup_list(pos + 1) = sidx(jq)
-                  if (r2 < r2sup) pos = pos + 1
-                end do
+                call owner_run(k, xi, yi, zi, r2sup, js1, js2)
+                call append_within(js1, js2, xi, yi, zi, r2sup, pos)
               end do
               sup_start(ii) = pos0 + 1
               ! NN is counted by filter_lists, except for a list past the memory guard,
@@ -365,9 +364,10 @@ contains
     subroutine gather_candidates()
       reach = 2.0_dp * chmax(icell) * (1 + skin_now) * (1 + 1.0e-9_dp) + 1.0e-9_dp * hh
       dcell = int(reach / hh) + 1
-      if (size(rs) < (2 * dcell + 1)**2) then
-        deallocate(rs, re)
-        allocate(rs((2 * dcell + 1)**2), re((2 * dcell + 1)**2))
+      if (size(rowl) < (2 * dcell + 1)**2) then
+        deallocate(rowl, rowm, rowk1, rowk2, rowbase)
+        allocate(rowl((2 * dcell + 1)**2), rowm((2 * dcell + 1)**2), rowk1((2 * dcell + 1)**2), &
+             rowk2((2 * dcell + 1)**2), rowbase((2 * dcell + 1)**2))
       end if
       ncand = 0
       nrows = 0
@@ -384,12 +384,13 @@ contains
           jrow = kk1 + ncx * ((l - 1) + ncy * (m - 1))
           if (cstart(jrow + (kk2 - kk1) + 1) == cstart(jrow)) cycle
           nrows = nrows + 1
-          rs(nrows) = cstart(jrow)
-          re(nrows) = cstart(jrow + (kk2 - kk1) + 1) - 1
-          ncand = ncand + re(nrows) - rs(nrows) + 1
+          rowl(nrows) = l; rowm(nrows) = m
+          rowk1(nrows) = kk1; rowk2(nrows) = kk2; rowbase(nrows) = jrow
+          ncand = ncand + cstart(jrow + (kk2 - kk1) + 1) - cstart(jrow)
         end do
       end do
     end subroutine gather_candidates
+
 
     !> Enlarge sup_list to hold at least `need` entries, keeping the first pos.
     subroutine grow(need)
@@ -398,6 +399,63 @@ contains
       call grow_int(sup_list, pos, max(need, size(sup_list) + size(sup_list) / 4))
     end subroutine grow
   end subroutine nene
+
+  !> The slots js1..js2 of row k of the current cell that the owner at (xi, yi, zi) can
+  !> reach within sqrt(rr): none if the row's band is out of reach, else the cells of the
+  !> row within the chord (margins of 1e-9 cell: binning rounds).
+  subroutine owner_run(k, xi, yi, zi, rr, js1, js2)
+    integer, intent(in) :: k
+    real(dp), intent(in) :: xi, yi, zi, rr
+    integer, intent(out) :: js1, js2
+    real(dp) :: ey, ez, rm2, ch
+    integer :: q1, q2
+    ey = max(0.0_dp, ymin + (rowl(k) - 1) * hh - yi, yi - (ymin + rowl(k) * hh) - 1.0e-9_dp * hh)
+    ez = max(0.0_dp, zmin + (rowm(k) - 1) * hh - zi, zi - (zmin + rowm(k) * hh) - 1.0e-9_dp * hh)
+    ey = max(0.0_dp, ey - 1.0e-9_dp * hh)
+    ez = max(0.0_dp, ez - 1.0e-9_dp * hh)
+    rm2 = rr * (1 + 1.0e-9_dp) - ey * ey - ez * ez
+    js1 = 1
+    js2 = 0
+    if (rm2 <= 0) return
+    ch = sqrt(rm2) + 1.0e-9_dp * hh
+    q1 = max(rowk1(k), int((xi - ch - xmin) / hh) + 1)
+    q2 = min(rowk2(k), int((xi + ch - xmin) / hh) + 1)
+    if (q2 < q1) return
+    js1 = cstart(rowbase(k) + (q1 - rowk1(k)))
+    js2 = cstart(rowbase(k) + (q2 - rowk1(k)) + 1) - 1
+  end subroutine owner_run
+
+  !> Append to sup_list(pos+1:) the particles of sorted slots js1..js2 closer than
+  !> sqrt(rr) to (xi, yi, zi). Branch-free: every index is stored, pos advances only for
+  !> a hit (sup_list must have room for js2 - js1 + 1 more). A module procedure, not an
+  !> internal one, so that its loop runs in registers.
+  subroutine append_within(js1, js2, xi, yi, zi, rr, pos)
+    integer, intent(in) :: js1, js2
+    real(dp), intent(in) :: xi, yi, zi, rr
+    integer, intent(inout) :: pos
+    integer :: js, p
+    real(dp) :: dx, dy, dz
+    p = pos
+    do js = js1, js2
+      dx = xi - sx(js); dy = yi - sy(js); dz = zi - sz(js)
+      sup_list(p + 1) = sidx(js)
+      p = p + merge(1, 0, dx*dx + dy*dy + dz*dz < rr)
+    end do
+    pos = p
+  end subroutine append_within
+
+  !> How many particles of sorted slots js1..js2 are closer than sqrt(rr) to (xi, yi, zi).
+  integer function count_within(js1, js2, xi, yi, zi, rr) result(cnt)
+    integer, intent(in) :: js1, js2
+    real(dp), intent(in) :: xi, yi, zi, rr
+    integer :: js
+    real(dp) :: dx, dy, dz
+    cnt = 0
+    do js = js1, js2
+      dx = xi - sx(js); dy = yi - sy(js); dz = zi - sz(js)
+      cnt = cnt + merge(1, 0, dx*dx + dy*dy + dz*dz < rr)
+    end do
+  end function count_within
 
   !> Enlarge buf to newcap entries, keeping the first nkeep.
   pure subroutine grow_real(buf, nkeep, newcap)
@@ -447,6 +505,24 @@ contains
     if (.not. allocated(displ)) allocate(displ(npart))
     displ = sqrt((x(1:npart) - xbuilt)**2 + (y(1:npart) - ybuilt)**2 + (z(1:npart) - zbuilt)**2)
     dmax = maxval(displ)
+    block
+      integer :: nfail_h, nfail_own, nfail_all, st
+      character(len=8) :: ev
+      real(dp) :: slack
+      call get_environment_variable('SC_DEBUG', ev, status=st)
+      if (st == 0) then
+        nfail_h = 0; nfail_own = 0; nfail_all = 0
+        do i = n_lower, n_upper
+          ii = i - n_lower + 1
+          slack = reach_built(ii) - 2.0_dp * hp(i)
+          if (slack <= 0) nfail_h = nfail_h + 1
+          if (2 * displ(i) > slack) nfail_own = nfail_own + 1
+          if (displ(i) + dmax > slack) nfail_all = nfail_all + 1
+        end do
+        write(0, '(a,3i8,3es11.3)') 'DBG fail h/own/all', nfail_h, nfail_own, nfail_all, dmax, &
+             sum(displ) / npart, sum(hp(1:npart)) / npart
+      end if
+    end block
     do i = n_lower, n_upper
       ii = i - n_lower + 1
       if (2.0_dp * hp(i) + displ(i) + dmax > reach_built(ii) * (1 - 1.0e-10_dp)) return
