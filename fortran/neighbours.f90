@@ -80,6 +80,8 @@ module neighbours
   real(dp), allocatable :: reach_built(:)         !< 2 h_i (1 + skin) at the build
   real(dp), allocatable :: xbuilt(:), ybuilt(:), zbuilt(:)   !< positions at the build
   real(dp), allocatable :: displ(:)               !< |r - r_built| of every particle
+  logical, allocatable :: volatile(:)             !< owner slot searched afresh at each NENE
+  real(dp) :: chmax_all = 0                       !< the largest h of the last build
   integer :: built_npart = -1, built_lower = 0, built_upper = -1
   logical :: truncated = .false.                  !< a list was cut at the memory guard
   integer, public :: nbuilt = 0, nreused = 0      !< NENE calls that built / reused the lists
@@ -237,6 +239,7 @@ contains
         cfill(icell) = cfill(icell) + 1
         chmax(icell) = max(chmax(icell), hp(i))
       end do
+      chmax_all = maxval(hp(1:npart))
       cstart(1) = 1
       do icell = 1, int(ncells)
         cstart(icell + 1) = cstart(icell) + cfill(icell)
@@ -260,6 +263,11 @@ contains
         if (size(xbuilt) /= npart) deallocate(xbuilt, ybuilt, zbuilt)
       end if
       if (.not. allocated(xbuilt)) allocate(xbuilt(npart), ybuilt(npart), zbuilt(npart))
+      if (allocated(volatile)) then
+        if (size(volatile) /= nlocal) deallocate(volatile)
+      end if
+      if (.not. allocated(volatile)) allocate(volatile(nlocal))
+      volatile = .false.
       xbuilt = x(1:npart); ybuilt = y(1:npart); zbuilt = z(1:npart)
       built_npart = npart; built_lower = n_lower; built_upper = n_upper
       ! sup_list is rewritten from the start: size it now, without a copy, for the expected
@@ -487,14 +495,22 @@ contains
     ok = (flag(1) == 0)
   end function all_reusable
 
-  !> Whether the lists of the last build still hold every neighbour: for owner i and any
-  !> j, |r_ij| <= |r_ij(built)| + d_i + d_j, so r_ij < 2 h_i implies that j is in the
-  !> superset when 2 h_i + d_i + max_j d_j <= 2 h_i(built) (1 + skin), d = displacement
-  !> since the build (a relative margin of 1e-10 covers round-off).  Local to the rank.
+  !> Whether the supersets of the last build can serve this NENE; owners whose superset
+  !> may miss a neighbour are marked volatile and searched afresh (search_owner) at every
+  !> NENE until the next build. With d = displacement since the build, for owner i and any
+  !> j: |r_ij(built)| <= |r_ij| + d_i + d_j. So a neighbour j (r_ij < 2 h_i) is in the
+  !> superset (r_ij(built) < R_i = 2 h_i(built)(1 + skin)) when d_i + d_j <= R_i - 2 h_i.
+  !> * Slow particles (d_j <= tau, tau = half the smallest slack R_i - 2 h_i): covered
+  !>   for every owner with d_i + tau <= R_i - 2 h_i; the others are volatile.
+  !> * Fast particles (d_j > tau, few): each is looked up among the owners around it in
+  !>   the build grid (fast_particle_check); an owner that has it as a neighbour but not
+  !>   in its superset becomes volatile.
+  !> Too many fast particles (N/50) or volatile owners (1/20 of them), a shrinking h, or
+  !> a wide lookup: rebuild. A relative margin of 1e-10 covers round-off. Local to a rank.
   logical function lists_reusable(nlocal) result(ok)
     integer, intent(in) :: nlocal
-    integer :: i, ii
-    real(dp) :: dmax
+    integer :: i, ii, nfast, nvol
+    real(dp) :: dmax, tau, slack
     ok = .false.
     if (built_npart /= npart .or. built_lower /= n_lower .or. built_upper /= n_upper) return
     if (truncated .or. .not. allocated(sup_start)) return
@@ -505,30 +521,153 @@ contains
     if (.not. allocated(displ)) allocate(displ(npart))
     displ = sqrt((x(1:npart) - xbuilt)**2 + (y(1:npart) - ybuilt)**2 + (z(1:npart) - zbuilt)**2)
     dmax = maxval(displ)
-    block
-      integer :: nfail_h, nfail_own, nfail_all, st
-      character(len=8) :: ev
-      real(dp) :: slack
-      call get_environment_variable('SC_DEBUG', ev, status=st)
-      if (st == 0) then
-        nfail_h = 0; nfail_own = 0; nfail_all = 0
-        do i = n_lower, n_upper
-          ii = i - n_lower + 1
-          slack = reach_built(ii) - 2.0_dp * hp(i)
-          if (slack <= 0) nfail_h = nfail_h + 1
-          if (2 * displ(i) > slack) nfail_own = nfail_own + 1
-          if (displ(i) + dmax > slack) nfail_all = nfail_all + 1
-        end do
-        write(0, '(a,3i8,3es11.3)') 'DBG fail h/own/all', nfail_h, nfail_own, nfail_all, dmax, &
-             sum(displ) / npart, sum(hp(1:npart)) / npart
-      end if
-    end block
+    ! the plain bound first: the largest displacement of all as d_j
+    ok = .true.
     do i = n_lower, n_upper
       ii = i - n_lower + 1
-      if (2.0_dp * hp(i) + displ(i) + dmax > reach_built(ii) * (1 - 1.0e-10_dp)) return
+      if (volatile(ii)) cycle
+      if (2.0_dp * hp(i) + displ(i) + dmax > reach_built(ii) * (1 - 1.0e-10_dp)) then
+        ok = .false.
+        exit
+      end if
     end do
-    ok = .true.
+    if (ok) return
+    ! slow and fast particles
+    tau = huge(1.0_dp)
+    do i = n_lower, n_upper
+      ii = i - n_lower + 1
+      tau = min(tau, reach_built(ii) * (1 - 1.0e-10_dp) - 2.0_dp * hp(i))
+    end do
+    tau = 0.5_dp * tau
+    if (tau <= 0) return
+    nfast = count(displ > tau)
+    if (nfast > max(64, npart / 10)) return
+    nvol = 0
+    do i = n_lower, n_upper
+      ii = i - n_lower + 1
+      slack = reach_built(ii) * (1 - 1.0e-10_dp) - 2.0_dp * hp(i)
+      if (displ(i) + tau > slack) volatile(ii) = .true.
+      if (volatile(ii)) nvol = nvol + 1
+    end do
+    if (nvol > max(16, nlocal / 20)) return
+    do i = 1, npart
+      if (displ(i) > tau) then
+        if (.not. fast_particle_check(i)) return
+      end if
+    end do
+    nvol = count(volatile(1:nlocal))
+    ok = (nvol <= max(16, nlocal / 20))
   end function lists_reusable
+
+  !> For a fast particle j: every owner i of this rank that is not volatile and has j as a
+  !> neighbour (r_ij < 2 h_i) but not in its superset becomes volatile. Such an owner was
+  !> binned at the build within 2 h_i + d_i < R_i <= 2 chmax (1 + skin) of r_j, so the
+  !> cells of the build grid closer than 2 chmax (1 + skin) to r_j hold them all.
+  !> .false. when the lookup would be too wide (then the lists are rebuilt).
+  logical function fast_particle_check(j) result(ok)
+    integer, intent(in) :: j
+    integer :: k, l, m, k0, l0, m0, dc, c, js, i, ii
+    real(dp) :: gx_, gy_, gz_, reach, dx, dy, dz
+    ok = .false.
+    dc = int(2.0_dp * chmax_all * (1 + skin) * (1 + 1.0e-9_dp) / hh) + 1
+    if (dc > 4) return
+    ok = .true.
+    k0 = min(max(int((x(j) - xmin) / hh) + 1, 1), ncx)
+    l0 = min(max(int((y(j) - ymin) / hh) + 1, 1), ncy)
+    m0 = min(max(int((z(j) - zmin) / hh) + 1, 1), ncz)
+    do m = max(1, m0 - dc), min(ncz, m0 + dc)
+      gz_ = max(0.0_dp, zmin + (m - 1) * hh - z(j), z(j) - (zmin + m * hh))
+      do l = max(1, l0 - dc), min(ncy, l0 + dc)
+        gy_ = max(0.0_dp, ymin + (l - 1) * hh - y(j), y(j) - (ymin + l * hh))
+        do k = max(1, k0 - dc), min(ncx, k0 + dc)
+          c = k + ncx * ((l - 1) + ncy * (m - 1))
+          if (cstart(c + 1) == cstart(c)) cycle
+          gx_ = max(0.0_dp, xmin + (k - 1) * hh - x(j), x(j) - (xmin + k * hh))
+          reach = 2.0_dp * chmax(c) * (1 + skin) * (1 + 1.0e-9_dp) + 1.0e-9_dp * hh
+          if (gx_ * gx_ + gy_ * gy_ + gz_ * gz_ >= reach * reach) cycle
+          do js = cstart(c), cstart(c + 1) - 1
+            i = sidx(js)
+            if (i < n_lower .or. i > n_upper) cycle
+            ii = i - n_lower + 1
+            if (volatile(ii)) cycle
+            dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
+            if (dx*dx + dy*dy + dz*dz >= 4.0_dp * hp(i) * hp(i)) cycle
+            if (.not. in_sorted(sup_list, sup_start(ii), sup_end(ii), j)) volatile(ii) = .true.
+          end do
+        end do
+      end do
+    end do
+  end function fast_particle_check
+
+  !> Whether key is in the increasing list(k1:k2) (binary search).
+  pure logical function in_sorted(list, k1, k2, key)
+    integer, intent(in) :: list(:), k1, k2, key
+    integer :: lo, hi, mid
+    lo = k1
+    hi = k2
+    in_sorted = .false.
+    do while (lo <= hi)
+      mid = lo + (hi - lo) / 2
+      if (list(mid) == key) then
+        in_sorted = .true.
+        return
+      else if (list(mid) < key) then
+        lo = mid + 1
+      else
+        hi = mid - 1
+      end if
+    end do
+  end function in_sorted
+
+  !> The list of a volatile owner i by a direct search at the current positions: every
+  !> particle is within d_max of its build position, so the cells of the build grid within
+  !> 2 h_i + d_max of r_i hold all its neighbours; written in increasing index at
+  !> nbr_list(pos+1:), pos advanced.
+  subroutine search_owner(i, dmax, pos)
+    integer, intent(in) :: i
+    real(dp), intent(in) :: dmax
+    integer, intent(inout) :: pos
+    integer :: k1, k2, l, m, js, j, p0, jj, kk, key
+    real(dp) :: rs2, h2, gy_, gz_, rem, ch, dx, dy, dz, rsearch
+    rsearch = (2.0_dp * hp(i) + dmax) * (1 + 1.0e-9_dp) + 1.0e-9_dp * hh
+    rs2 = rsearch * rsearch
+    h2 = 4.0_dp * hp(i) * hp(i)
+    p0 = pos
+    do m = max(1, int((z(i) - rsearch - zmin) / hh) + 1), min(ncz, int((z(i) + rsearch - zmin) / hh) + 1)
+      gz_ = max(0.0_dp, zmin + (m - 1) * hh - z(i), z(i) - (zmin + m * hh))
+      do l = max(1, int((y(i) - rsearch - ymin) / hh) + 1), min(ncy, int((y(i) + rsearch - ymin) / hh) + 1)
+        gy_ = max(0.0_dp, ymin + (l - 1) * hh - y(i), y(i) - (ymin + l * hh))
+        rem = rs2 - gy_ * gy_ - gz_ * gz_
+        if (rem <= 0) cycle
+        ch = sqrt(rem) + 1.0e-9_dp * hh
+        k1 = max(1, int((x(i) - ch - xmin) / hh) + 1)
+        k2 = min(ncx, int((x(i) + ch - xmin) / hh) + 1)
+        if (k2 < k1) cycle
+        do js = cstart(k1 + ncx * ((l - 1) + ncy * (m - 1))), &
+             cstart(k2 + ncx * ((l - 1) + ncy * (m - 1)) + 1) - 1
+          j = sidx(js)
+          dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
+          if (dx*dx + dy*dy + dz*dz < h2) then
+            if (pos + 1 > size(nbr_list)) &
+                 call grow_int(nbr_list, pos, size(nbr_list) + size(nbr_list) / 8 + 1024)
+            pos = pos + 1
+            nbr_list(pos) = j
+          end if
+        end do
+      end do
+    end do
+    ! increasing index, as every list (insertion sort: one short list)
+    do jj = p0 + 2, pos
+      key = nbr_list(jj)
+      kk = jj - 1
+      do while (kk > p0)
+        if (nbr_list(kk) <= key) exit
+        nbr_list(kk + 1) = nbr_list(kk)
+        kk = kk - 1
+      end do
+      nbr_list(kk + 1) = key
+    end do
+  end subroutine search_owner
 
   !> The neighbour lists from the supersets: each owner's j with r_ij < 2 h_i, in
   !> increasing index (the supersets are sorted), into nbr_list; NN_i = their number.
@@ -538,11 +677,20 @@ contains
   subroutine filter_lists(nlocal)
     integer, intent(in) :: nlocal
     integer :: i, ii, jj, j, pos
-    real(dp) :: xi, yi, zi, h2, dx, dy, dz, r2
+    real(dp) :: xi, yi, zi, h2, dx, dy, dz, r2, dmax
     if (.not. allocated(nbr_list)) allocate(nbr_list(max(1, nlocal) * (nnopt + 8)))
     pos = 0
+    dmax = 0
+    if (any(volatile(1:nlocal))) dmax = maxval(displ)
     do i = n_lower, n_upper
       ii = i - n_lower + 1
+      if (volatile(ii)) then
+        nbr_start(ii) = pos + 1
+        call search_owner(i, dmax, pos)
+        nbr_end(ii) = pos
+        nn(i) = pos - nbr_start(ii) + 1
+        cycle
+      end if
       if (pos + sup_end(ii) - sup_start(ii) + 1 > size(nbr_list)) &
            call grow_int(nbr_list, pos, max(pos + sup_end(ii) - sup_start(ii) + 1, &
            size(nbr_list) + size(nbr_list) / 8))
