@@ -356,3 +356,13 @@ subroutine sc_nene_memory(nbr_used, nbr_cap, sup_used, sup_cap)
   !f2py intent(out) nbr_used, nbr_cap, sup_used, sup_cap
   call list_sizes(nbr_used, nbr_cap, sup_used, sup_cap)
 end subroutine sc_nene_memory
+
+!> How many owner lists this process searched afresh during reuse (volatile owners of
+!> the Verlet-skin scheme, module neighbours).
+subroutine sc_nene_volatile(nsearched)
+  use neighbours, only: nvolatile
+  implicit none
+  integer, intent(out) :: nsearched
+  !f2py intent(out) nsearched
+  nsearched = nvolatile
+end subroutine sc_nene_volatile

@@ -85,6 +85,7 @@ module neighbours
   integer :: built_npart = -1, built_lower = 0, built_upper = -1
   logical :: truncated = .false.                  !< a list was cut at the memory guard
   integer, public :: nbuilt = 0, nreused = 0      !< NENE calls that built / reused the lists
+  integer, public :: nvolatile = 0                !< owner lists searched afresh while reusing
   !> .false.: every NENE builds afresh (tests: the results must not change by one bit)
   logical, public :: reuse_lists = .true.
 
@@ -685,6 +686,7 @@ contains
     do i = n_lower, n_upper
       ii = i - n_lower + 1
       if (volatile(ii)) then
+        nvolatile = nvolatile + 1
         nbr_start(ii) = pos + 1
         call search_owner(i, dmax, pos)
         nbr_end(ii) = pos

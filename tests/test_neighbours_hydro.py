@@ -118,9 +118,36 @@ def test_reused_lists_equal_brute_force_after_small_and_large_moves():
             np.testing.assert_array_equal(lists[: nn[i], i], expect, err_msg=f"step {step}, {i + 1}")
 
 
+def test_fast_particles_make_their_neighbours_search_afresh():
+    """A few particles moved far (the rest barely): NENE keeps the supersets, looks the fast
+    ones up, searches the owners they reach afresh, and the lists stay exact."""
+    set_input(nnopt=48, nnmax=400)
+    x, y, z, m, h, a = _cloud()
+    load_particles(x, y, z, m, h, a)
+    core().sc_nene(len(x), 400)
+    rng = np.random.default_rng(11)
+    fast = rng.choice(len(x), size=20, replace=False)
+    x, y, z = x.copy(), y.copy(), z.copy()
+    x[fast] += 0.3 * h[fast]          # far beyond the skin (0.1 of 2h)
+    y[fast] -= 0.2 * h[fast]
+    core().sc_set_positions(x, y, z)
+    built0, reused0 = core().sc_nene_counts()
+    searched0 = core().sc_nene_volatile()
+    nn, lists = core().sc_nene(len(x), 400)
+    built1, reused1 = core().sc_nene_counts()
+    assert (built1, reused1) == (built0, reused0 + 1), "the supersets are kept"
+    assert core().sc_nene_volatile() > searched0, "some owners were searched afresh"
+    pos = np.stack([x, y, z], axis=1)
+    for i in range(len(x)):
+        r2 = np.sum((pos - pos[i]) ** 2, axis=1)
+        expect = np.nonzero(r2 < 4 * h[i] ** 2)[0] + 1
+        np.testing.assert_array_equal(lists[: nn[i], i], expect, err_msg=f"particle {i + 1}")
+
+
 def test_reusing_lists_changes_no_bit(tmp_path, monkeypatch):
-    """30 iterations of a relaxing 1es star with Verlet-skin reuse and with lists built
-    afresh at every NENE give bit-identical particles (the lists are sorted by index)."""
+    """30 iterations of a relaxing 1es star with Verlet-skin reuse (some owners searched
+    afresh around fast particles) and with lists built afresh at every NENE give
+    bit-identical particles (every list is sorted by index)."""
     monkeypatch.chdir(tmp_path)
     results = []
     counts = []
@@ -131,16 +158,19 @@ def test_reusing_lists_changes_no_bit(tmp_path, monkeypatch):
             ierr, msg = core().sc_start(comm_handle(), "1es", "")
             assert ierr == 0, msg
             b0, r0 = core().sc_nene_counts()
+            v0 = core().sc_nene_volatile()
             for _ in range(30):
                 core().sc_step()
             b1, r1 = core().sc_nene_counts()
+            volatile = core().sc_nene_volatile() - v0
             n, _ = core().sc_npart()
             results.append(core().sc_get_particles(n))
             core().sc_finish()
         finally:
             core().sc_nene_reuse(1)
-        counts.append((b1 - b0, r1 - r0))
+        counts.append((b1 - b0, r1 - r0, volatile))
     assert counts[0][1] > 10, f"the lists were reused only {counts[0][1]} times in 30 steps"
+    assert counts[0][2] > 0, "no owner was searched afresh: the fast-particle path was not tried"
     assert counts[1][1] == 0
     for got, want in zip(results[0], results[1]):
         np.testing.assert_array_equal(got, want)
