@@ -115,7 +115,8 @@ def test_reused_lists_equal_brute_force_after_small_and_large_moves():
             r2 = np.sum((pos - pos[i]) ** 2, axis=1)
             expect = np.nonzero(r2 < 4 * h[i] ** 2)[0] + 1
             # exact sets, in increasing index (the order the pair loops sum in)
-            np.testing.assert_array_equal(lists[: nn[i], i], expect, err_msg=f"step {step}, {i + 1}")
+            np.testing.assert_array_equal(lists[: nn[i], i], expect,
+                                          err_msg=f"step {step}, particle {i + 1}")
 
 
 def test_fast_particles_make_their_neighbours_search_afresh():
@@ -172,5 +173,5 @@ def test_reusing_lists_changes_no_bit(tmp_path, monkeypatch):
     assert counts[0][1] > 10, f"the lists were reused only {counts[0][1]} times in 30 steps"
     assert counts[0][2] > 0, "no owner was searched afresh: the fast-particle path was not tried"
     assert counts[1][1] == 0
-    for got, want in zip(results[0], results[1]):
+    for got, want in zip(results[0], results[1], strict=True):
         np.testing.assert_array_equal(got, want)
