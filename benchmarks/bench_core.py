@@ -611,6 +611,11 @@ def summary(results: list[Result], grid: dict[int, tuple[Result, Result]],
 #: Phase of a profile entry, by the first matching (dso substring, symbol prefix).
 PHASES: list[tuple[str, str, str]] = [
     ("_core", "__neighbours_MOD_", "NENE + ADJUST (neighbours)"),
+    # internal procedures of neighbours::nene carry no module prefix
+    ("_core", "build_lists", "NENE + ADJUST (neighbours)"),
+    ("_core", "gather_candidates", "NENE + ADJUST (neighbours)"),
+    ("_core", "cell_of", "NENE + ADJUST (neighbours)"),
+    ("_core", "count_true", "NENE + ADJUST (neighbours)"),
     ("_core", "__density_MOD_", "RHOS (density)"),
     ("_core", "__kernel_MOD_", "kernel W/DW calls (RHOS and forces)"),
     ("_core", "__forces_MOD_", "VDOTS hydro pair sums (forces)"),
