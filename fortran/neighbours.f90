@@ -8,14 +8,18 @@
 !> How (README "Performance"; the original searched 27 cells of side 1.3 <h> through
 !> linked lists at every call):
 !> * Verlet skin. A build stores, per owner, the superset of all j within
-!>   2 h_i (1 + skin); each NENE filters it to r < 2 h_i. The superset is rebuilt only
-!>   when a particle may have come into reach: 2 h_i + d_i + max_j d_j > 2 h_i(built)
-!>   (1 + skin) for some owner, d = displacement since the build (lists_reusable).
-!> * Builds: particles are binned into cubic cells of side 1.2 <h> over their extent
-!>   and sorted by cell (a counting sort with copies of the coordinates, so the search
-!>   streams through memory); cell by cell, the candidates are the runs of sorted slots
-!>   of the cell rows within 2 chmax (1 + skin) of the cell (chmax = the largest h in
-!>   it), tested by every owner of the cell in a branch-free loop.
+!>   2 h_i (1 + skin); each NENE filters it to r < 2 h_i. From displacement bounds since
+!>   the build (lists_reusable), an owner whose superset may miss a neighbour (it moved
+!>   far, or a fast particle came near) is searched afresh at every NENE until the next
+!>   build (volatile); too many of them, or of fast particles, and the lists are rebuilt.
+!>   The first build of a run, and any while the lists are far longer than NNOPT, store
+!>   the exact lists only (memory); the OPTHP passes only count.
+!> * Builds: particles are binned into cubic cells of side 1.2 times the geometric mean
+!>   of h over their extent and sorted by cell (a counting sort with copies of the
+!>   coordinates, so the search streams through memory); cell by cell, the candidate
+!>   rows of cells within 2 chmax (1 + skin) of the cell (chmax = the largest h in it)
+!>   are found once, and each owner of the cell cuts every row to its own sphere and
+!>   tests the rest in a branch-free loop.
 !> * Order: every row is sorted by index (sort_rows, a linear-time double transpose),
 !>   so a list depends only on the neighbour set, never on when or how its superset
 !>   was built: reuse changes no sum, restarts and checkpoints stay bit-exact.
@@ -60,15 +64,15 @@ module neighbours
   ! the candidate rows of the current cell (see nene): band indices l, m, cells k1..k2 of
   ! the row, and the cell index of (k1, l, m)
   integer, allocatable :: rowl(:), rowm(:), rowk1(:), rowk2(:), rowbase(:)
-  !> cell side in units of the mean h: the candidates of a cell grow with it, the
-  !> per-cell set-up cost per particle falls with it; 1.2 was the fastest of 0.7-1.5 (1es)
+  !> cell side in units of the geometric mean of h: the candidates of a cell grow with it,
+  !> the per-cell set-up cost per particle falls with it; 1.2 was the fastest of 0.7-1.5 (1es)
   real(dp), parameter :: cell_side = 1.2_dp
   ! the cell grid of the last build: origin, cell side, cells per dimension
   real(dp) :: xmin = 0, ymin = 0, zmin = 0, hh = 1
   integer :: ncx = 1, ncy = 1, ncz = 1
-  !> Verlet skin: a list holds every j with r_ij < 2 h_i (1 + skin), filtered to
-  !> r_ij < 2 h_i at each NENE, and is rebuilt only when a particle may have come
-  !> into reach (lists_reusable).  The partition puts the true neighbours first.
+  !> Verlet skin: a superset holds every j with r_ij < 2 h_i (1 + skin), filtered to
+  !> r_ij < 2 h_i at each NENE (lists_reusable says when that is exact). 0.1: 0.15 was
+  !> 12% faster (fewer builds) but took more than 1 KB per particle.
   real(dp), parameter, public :: skin = 0.1_dp
   real(dp) :: skin_now = skin                     !< the skin of the current build (0 or skin)
   !> the next build is the first of a run or after the OPTHP passes: NN of the last call
@@ -108,7 +112,7 @@ contains
     real(dp) :: xmax, ymax, zmax, hbar, h2, xi, yi, zi
     real(dp) :: reach, gy, gz, rem, chord
     integer :: i, icell, ii, nlocal, pos, pos0, js, k, kc, lc, mc, l, m
-    integer :: dcell, dk, kk1, kk2, jrow, ncand, guard, ntrue, supcap, nrows, jq, js1, js2
+    integer :: dcell, dk, kk1, kk2, jrow, ncand, guard, ntrue, supcap, nrows, js1, js2
     real(dp) :: r2sup
     integer(i8) :: nn_prev, want
     integer, allocatable :: nn_exact(:)
@@ -467,15 +471,6 @@ contains
   end function count_within
 
   !> Enlarge buf to newcap entries, keeping the first nkeep.
-  pure subroutine grow_real(buf, nkeep, newcap)
-    real(dp), allocatable, intent(inout) :: buf(:)
-    integer, intent(in) :: nkeep, newcap
-    real(dp), allocatable :: tmp(:)
-    allocate(tmp(newcap))
-    tmp(1:nkeep) = buf(1:nkeep)
-    call move_alloc(tmp, buf)
-  end subroutine grow_real
-
   pure subroutine grow_int(buf, nkeep, newcap)
     integer, allocatable, intent(inout) :: buf(:)
     integer, intent(in) :: nkeep, newcap
