@@ -563,7 +563,7 @@ contains
   logical function fast_particle_check(j) result(ok)
     integer, intent(in) :: j
     integer :: k, l, m, k0, l0, m0, dc, c, js, i, ii
-    real(dp) :: gx_, gy_, gz_, reach, dx, dy, dz
+    real(dp) :: gx_, gy_, gz_, reach, dx, dy, dz, rmax, ch
     ok = .false.
     dc = int(2.0_dp * chmax_all * (1 + skin) * (1 + 1.0e-9_dp) / hh) + 1
     if (dc > 4) return
@@ -571,11 +571,16 @@ contains
     k0 = min(max(int((x(j) - xmin) / hh) + 1, 1), ncx)
     l0 = min(max(int((y(j) - ymin) / hh) + 1, 1), ncy)
     m0 = min(max(int((z(j) - zmin) / hh) + 1, 1), ncz)
+    ! rows of cells first, cut to the largest reach; then each cell by its own reach
+    rmax = 2.0_dp * chmax_all * (1 + skin) * (1 + 1.0e-9_dp) + 1.0e-9_dp * hh
     do m = max(1, m0 - dc), min(ncz, m0 + dc)
       gz_ = max(0.0_dp, zmin + (m - 1) * hh - z(j), z(j) - (zmin + m * hh))
       do l = max(1, l0 - dc), min(ncy, l0 + dc)
         gy_ = max(0.0_dp, ymin + (l - 1) * hh - y(j), y(j) - (ymin + l * hh))
-        do k = max(1, k0 - dc), min(ncx, k0 + dc)
+        if (gy_ * gy_ + gz_ * gz_ >= rmax * rmax) cycle
+        ch = sqrt(rmax * rmax - gy_ * gy_ - gz_ * gz_) + 1.0e-9_dp * hh
+        do k = max(1, int((x(j) - ch - xmin) / hh) + 1, k0 - dc), &
+             min(ncx, int((x(j) + ch - xmin) / hh) + 1, k0 + dc)
           c = k + ncx * ((l - 1) + ncy * (m - 1))
           if (cstart(c + 1) == cstart(c)) cycle
           gx_ = max(0.0_dp, xmin + (k - 1) * hh - x(j), x(j) - (xmin + k * hh))
