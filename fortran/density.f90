@@ -49,7 +49,12 @@ contains
     end do
     call sum_reduce(rho(1:npart))
     rho(1:npart) = max(rho(1:npart), rhotiny)
-    por2(1:npart) = a(1:npart) * rho(1:npart)**(gam - 2.0_dp)
+    if (gam == 2.0_dp) then
+      ! rho^0 = 1 exactly: the same bits without N calls of pow (the n = 1 polytropes)
+      por2(1:npart) = a(1:npart)
+    else
+      por2(1:npart) = a(1:npart) * rho(1:npart)**(gam - 2.0_dp)
+    end if
   end subroutine rhos
 
   !> wbuf large enough for the longest list of this rank.

@@ -41,7 +41,11 @@ contains
     dtvel = 0
     do i = 1, npart
       if (nn(i) == 0) cycle
-      ci = sqrt(gam * a(i) * rho(i)**(gam - 1.0_dp))
+      if (gam == 2.0_dp) then
+        ci = sqrt(gam * a(i) * rho(i))   ! rho^1 = rho exactly: no call of pow
+      else
+        ci = sqrt(gam * a(i) * rho(i)**(gam - 1.0_dp))
+      end if
       select case (nav)
       case (0)
         dtvel = hp(i) / ci
