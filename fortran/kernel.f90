@@ -17,34 +17,21 @@ module kernel
   real(dp), allocatable, public :: wtab(:), dwtab(:)
   real(dp), public :: ctab = 0
 
-  real(dp), parameter :: invpi = 1.0_dp / pi
-
   public :: tabulinit, wkern, dwkern, w, dw
 
 contains
 
-  !> W(u) for u = r/h.
+  !> W(u) for u = r/h: the spline of kernel_spline.inc, the one the pair loops use
+  !> (sqrt(u*u) = u exactly, so nothing is lost by going through u^2).
   elemental real(dp) function w(u)
     real(dp), intent(in) :: u
-    if (u < 1.0_dp) then
-      w = invpi * (1.0_dp - 1.5_dp*u*u + 0.75_dp*u*u*u)
-    else if (u < 2.0_dp) then
-      w = invpi * 0.25_dp * (2.0_dp - u)**3
-    else
-      w = 0.0_dp
-    end if
+    w = wkern(u * u)
   end function w
 
-  !> DW(u) = W'(u)/u for u = r/h (finite at u = 0: -3/pi).
+  !> DW(u) = W'(u)/u for u = r/h (finite at u = 0: -3/pi), as w.
   elemental real(dp) function dw(u)
     real(dp), intent(in) :: u
-    if (u < 1.0_dp) then
-      dw = invpi * (-3.0_dp + 2.25_dp*u)
-    else if (u < 2.0_dp) then
-      dw = -invpi * 0.75_dp * (2.0_dp - u)**2 / u
-    else
-      dw = 0.0_dp
-    end if
+    dw = dwkern(u * u)
   end function dw
 
   include 'kernel_spline.inc'
