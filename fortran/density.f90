@@ -10,7 +10,7 @@ module density
   use params, only: gam, rhotiny
   use state, only: npart, x, y, z, am, hp, a, rho, por2
   use parallel, only: n_lower, n_upper, sum_reduce
-  use neighbours, only: nbr_start, nbr_end, nbr_list
+  use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   implicit none
   private
   public :: rhos
@@ -60,8 +60,7 @@ contains
   !> wbuf large enough for the longest list of this rank.
   subroutine ensure_buffer()
     integer :: need
-    need = 1
-    if (size(nbr_start) > 0) need = max(1, maxval(nbr_end - nbr_start + 1))
+    need = longest_list()
     if (allocated(wbuf)) then
       if (size(wbuf) >= need) return
       deallocate(wbuf)

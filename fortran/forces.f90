@@ -33,7 +33,7 @@ module forces
   use state, only: npart, t, x, y, z, vx, vy, vz, am, hp, a, rho, por2, vxdot, vydot, vzdot, &
        adot, gx, gy, gz, grpot, divv, curlv, uijmax, freacx, freacy, freacz
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce, abort_run
-  use neighbours, only: nbr_start, nbr_end, nbr_list
+  use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   use viscosity, only: calcdivv, sound_speed, balsara_factor, hk_pressure
   use gravity_fft, only: qgrav
   use radiation_reaction, only: doqgrav
@@ -219,8 +219,7 @@ contains
   !> bdx.. large enough for the longest list of this rank.
   subroutine ensure_pair_buffers()
     integer :: need
-    need = 1
-    if (size(nbr_start) > 0) need = max(1, maxval(nbr_end - nbr_start + 1))
+    need = longest_list()
     if (allocated(bdx)) then
       if (size(bdx) >= need) return
       deallocate(bdx, bdy, bdz, bdw)

@@ -93,7 +93,7 @@ module neighbours
   !> .false.: every NENE builds afresh (tests: the results must not change by one bit)
   logical, public :: reuse_lists = .true.
 
-  public :: nene, adjust, neighbour_stats, reset_neighbour_warning, list_sizes
+  public :: nene, adjust, neighbour_stats, reset_neighbour_warning, list_sizes, longest_list
 
 contains
 
@@ -234,9 +234,9 @@ contains
         if (size(sidx) < npart) deallocate(sidx, sx, sy, sz)
       end if
       if (.not. allocated(sidx)) allocate(sidx(npart), sx(npart), sy(npart), sz(npart))
-      ! counting sort by cell; within a cell the particles are in decreasing index, the
-      ! order in which the original walked its cell lists (spec §3.1); chmax = the largest
-      ! h of a cell, which sets how far its particles can reach
+      ! counting sort by cell (within a cell in increasing index; the lists are sorted
+      ! afterwards anyway); chmax = the largest h of a cell, which sets how far its
+      ! particles can reach
       cfill(1:ncells) = 0
       chmax(1:ncells) = 0
       do i = 1, npart
@@ -291,11 +291,11 @@ contains
       ! and the message can give the exact count (the list is then not reused)
       supcap = int(guard * (1 + skin)**3) + 1
       truncated = .false.
-      ! Cell by cell: the candidates of a cell are the particles of the cells its
-      ! particles can reach (within 2 chmax (1 + skin) of the cell, rows cut to that
-      ! rounded box), found once per cell as runs of sorted slots; each owner of the cell
-      ! then tests them all in a branch-free loop (the store is unconditional, the
-      ! position advances on r < 2 h (1 + skin)).
+      ! Cell by cell: the candidate rows of a cell are the rows of cells its particles can
+      ! reach (within 2 chmax (1 + skin) of the cell), found once per cell; each owner of
+      ! the cell cuts every row to its own sphere (owner_run) and tests the slots left in
+      ! a branch-free loop (append_within: the store is unconditional, the position
+      ! advances on r < 2 h (1 + skin)).
       do mc = 1, ncz
         do lc = 1, ncy
           do kc = 1, ncx
@@ -369,11 +369,11 @@ contains
       cell_of = kq + ncx * ((lq - 1) + ncy * (mq - 1))
     end function cell_of
 
-    !> The candidates of cell (kc, lc, mc): every particle of a cell whose band is closer
-    !> than 2 chmax (1 + skin) to this cell's band, as nrows runs of consecutive sorted
-    !> slots rs(r)..re(r) (a row of cells along x). The gaps are whole cells, less a
-    !> round-off margin, so that a particle binned into a cell by a rounded division is
-    !> never judged out of reach. ncand = the number of candidates.
+    !> The candidate rows of cell (kc, lc, mc): the nrows rows of cells along x (band l, m;
+    !> cells rowk1..rowk2) closer than 2 chmax (1 + skin) to this cell's band. The gaps
+    !> are whole cells and the reach has a round-off margin, so that a particle binned
+    !> into a cell by a rounded division is never judged out of reach. ncand = the
+    !> number of particles in them.
     subroutine gather_candidates()
       reach = 2.0_dp * chmax(icell) * (1 + skin_now) * (1 + 1.0e-9_dp) + 1.0e-9_dp * hh
       dcell = int(reach / hh) + 1
@@ -422,8 +422,8 @@ contains
     integer, intent(out) :: js1, js2
     real(dp) :: ey, ez, rm2, ch
     integer :: q1, q2
-    ey = max(0.0_dp, ymin + (rowl(k) - 1) * hh - yi, yi - (ymin + rowl(k) * hh) - 1.0e-9_dp * hh)
-    ez = max(0.0_dp, zmin + (rowm(k) - 1) * hh - zi, zi - (zmin + rowm(k) * hh) - 1.0e-9_dp * hh)
+    ey = max(0.0_dp, ymin + (rowl(k) - 1) * hh - yi, yi - (ymin + rowl(k) * hh))
+    ez = max(0.0_dp, zmin + (rowm(k) - 1) * hh - zi, zi - (zmin + rowm(k) * hh))
     ey = max(0.0_dp, ey - 1.0e-9_dp * hh)
     ez = max(0.0_dp, ez - 1.0e-9_dp * hh)
     rm2 = rr * (1 + 1.0e-9_dp) - ey * ey - ez * ez
@@ -808,6 +808,13 @@ contains
     end if
     if (.not. allocated(nbr_list)) allocate(nbr_list(want))
   end subroutine size_lists
+
+  !> The longest list of this rank's owners (at least 1): the size of per-list buffers.
+  integer function longest_list()
+    longest_list = 1
+    if (.not. allocated(nbr_start)) return
+    if (size(nbr_start) > 0) longest_list = max(1, maxval(nbr_end - nbr_start + 1))
+  end function longest_list
 
   !> Entries used and allocated: the filtered lists and the supersets of this rank.
   subroutine list_sizes(nbr_used, nbr_cap, sup_used, sup_cap)

@@ -11,7 +11,7 @@ module viscosity
   use params, only: gam, alpha, beta
   use state, only: npart, x, y, z, vx, vy, vz, am, hp, a, rho, divv, curlv
   use parallel, only: n_lower, n_upper, sum_reduce
-  use neighbours, only: nbr_start, nbr_end, nbr_list
+  use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   implicit none
   private
   public :: calcdivv, sound_speed, balsara_factor, hk_pressure
@@ -30,8 +30,7 @@ contains
       if (size(work) /= 4 * n) deallocate(work)
     end if
     if (.not. allocated(work)) allocate(work(4 * n))
-    nlist = 1
-    if (size(nbr_start) > 0) nlist = max(1, maxval(nbr_end - nbr_start + 1))
+    nlist = longest_list()
     if (allocated(bdw)) then
       if (size(bdw) < nlist) deallocate(bdw)
     end if
