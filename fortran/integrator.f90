@@ -15,7 +15,7 @@
 !> Run-time parameters: TF, NAV, NRELAX, CN = 0.6.
 module integrator
   use kinds, only: dp
-  use params, only: tf, gam, nav, nrelax, cn, tiny, alpha, beta, quiet
+  use params, only: tf, nav, nrelax, cn, tiny, alpha, beta, quiet
   use state, only: npart, t, dt, initgr, x, y, z, vx, vy, vz, ux, uy, uz, hp, a, rho, nn, &
        vxdot, vydot, vzdot, adot, uijmax, divv
   use parallel, only: gravquant, is_root
@@ -24,6 +24,7 @@ module integrator
   use forces, only: vdots, adots
   use relaxation, only: cmadj
   use radiation_reaction, only: u_from_v
+  use viscosity, only: sound_speed
   use timing, only: timer_push, timer_pop, ph_nene, ph_rhos, ph_hydro
   implicit none
   private
@@ -41,11 +42,7 @@ contains
     dtvel = 0
     do i = 1, npart
       if (nn(i) == 0) cycle
-      if (gam == 2.0_dp) then
-        ci = sqrt(gam * a(i) * rho(i))   ! rho^1 = rho exactly: no call of pow
-      else
-        ci = sqrt(gam * a(i) * rho(i)**(gam - 1.0_dp))
-      end if
+      ci = sound_speed(a(i), rho(i))
       select case (nav)
       case (0)
         dtvel = hp(i) / ci

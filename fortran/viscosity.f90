@@ -78,7 +78,11 @@ contains
   !> Adiabatic sound speed c = sqrt(GAM A rho^(GAM-1)).
   elemental real(dp) function sound_speed(ai, rhoi)
     real(dp), intent(in) :: ai, rhoi
-    sound_speed = sqrt(gam * ai * rhoi**(gam - 1.0_dp))
+    if (gam == 2.0_dp) then
+      sound_speed = sqrt(gam * ai * rhoi)   ! rho^1 = rho exactly: the same bits, no pow
+    else
+      sound_speed = sqrt(gam * ai * rhoi**(gam - 1.0_dp))
+    end if
   end function sound_speed
 
   !> Balsara's switch f_i (spec §5.3); 0 where the velocity field is locally uniform and
