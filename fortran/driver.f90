@@ -50,8 +50,8 @@ module driver
   use dump_io, only: read_restart, read_restart_aux, checkpt, dump, dump_hdr_i, dump_realsize
   use history_io, only: history_open, history_close, output
   use timing, only: timers_init, timers_begin_iterations, timer_push, timer_pop, &
-       timer_iteration, timers_report, timers_values, timer_report_wanted, ph_setup, &
-       ph_other, ph_comm, nphase
+       timer_iteration, timers_report, timed_iterations, timer_report_wanted, ph_setup, &
+       ph_other, ph_comm
   implicit none
   private
   public :: driver_start, driver_step, driver_finish, driver_checkpoint
@@ -331,11 +331,8 @@ contains
 
   !> The timing table of driver_finish.
   subroutine finish_timing()
-    real(dp) :: vl(nphase + 2), vx(nphase + 2), vm(nphase + 2)
-    integer :: niter, nranks
     if (.not. timer_report_wanted(quiet)) return
-    call timers_values(.false., vl, vx, vm, niter, nranks)
-    if (niter > 0) call timers_report(nit, t)
+    if (timed_iterations() > 0) call timers_report(nit, t)
   end subroutine finish_timing
 
   subroutine print_parameters()

@@ -41,7 +41,7 @@ module timing
   integer, public :: timer_print = -1
 
   public :: timer_push, timer_pop, timers_init, timers_reset, timers_begin_iterations
-  public :: timer_iteration
+  public :: timer_iteration, timed_iterations
   public :: timers_report, timers_values, timer_report_wanted
 
   integer, parameter :: maxdepth = 32
@@ -133,6 +133,11 @@ contains
       wanted = .not. quiet
     end select
   end function timer_report_wanted
+
+  !> The iterations counted since the start of the iterations (this rank; the same on all).
+  integer function timed_iterations()
+    timed_iterations = n_iter
+  end function timed_iterations
 
   !> The numbers since timers_init/timers_reset, in each of vlocal, vmax, vmean: seconds
   !> by phase (1:nphase, in the order of the ph_ parameters), then (nphase+1) the
