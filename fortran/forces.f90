@@ -31,7 +31,7 @@ module forces
   use params, only: nav, ngr, nrelax, ngravrad, gravself, quiet, gam, alpha, beta, eta2, &
        xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim
   use state, only: npart, t, x, y, z, vx, vy, vz, am, hp, a, rho, por2, vxdot, vydot, vzdot, &
-       adot, gx, gy, gz, grpot, divv, curlv, uijmax, freacx, freacy, freacz
+       adot, gx, gy, gz, grpot, divv, curlv, uijmax, freacx, freacy, freacz, ensure_freac
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce, abort_run
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   use viscosity, only: calcdivv, sound_speed, balsara_factor, hk_pressure
@@ -71,6 +71,7 @@ contains
       vzdot(1:npart) = vzdot(1:npart) + gz(1:npart)
       if (ngravrad == 1) then
         ! also while relaxing, as the original: FREAC is zero until DOQGRAV sets it
+        call ensure_freac()
         vxdot(1:npart) = vxdot(1:npart) + freacx(1:npart)
         vydot(1:npart) = vydot(1:npart) + freacy(1:npart)
         vzdot(1:npart) = vzdot(1:npart) + freacz(1:npart)

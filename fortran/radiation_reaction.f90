@@ -23,7 +23,7 @@ module radiation_reaction
   use params, only: ngr, sol, quiet, gravself, &
        xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim
   use state, only: npart, nleft, t, dt, initgr, q2, q3, x, y, z, vx, vy, vz, ux, uy, uz, &
-       am, gx, gy, gz, grpot, freacx, freacy, freacz
+       am, gx, gy, gz, grpot, freacx, freacy, freacz, ensure_freac
   use parallel, only: is_root
   use gravity_fft, only: qgrav2, qgravrad
   implicit none
@@ -74,6 +74,7 @@ contains
 
     n = npart
     call ensure_work(n)
+    call ensure_freac()
     if (initgr == 0) then
       initgr = 1
       q2 = 0.0_dp

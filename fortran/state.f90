@@ -26,12 +26,12 @@ module state
   real(dp), allocatable, public :: vxdot(:), vydot(:), vzdot(:), adot(:)
   real(dp), allocatable, public :: gx(:), gy(:), gz(:)
   real(dp), allocatable, public :: divv(:), curlv(:), uijmax(:)
-  real(dp), allocatable, public :: freacx(:), freacy(:), freacz(:)
+  real(dp), allocatable, public :: freacx(:), freacy(:), freacz(:) !< NGRAVRAD = 1 only (ensure_freac)
   real(dp), allocatable, public :: vxs(:), vys(:), vzs(:)     !< output scratch (ENOUT)
   real(dp), allocatable, public :: xm2(:), ym2(:), zm2(:)     !< output scratch (ENOUT, GWOUT)
   integer,  allocatable, public :: nn(:)                      !< neighbours incl. self; 0 = off the cell grid
 
-  public :: allocate_state, free_state
+  public :: allocate_state, free_state, ensure_freac
 
 contains
 
@@ -42,11 +42,11 @@ contains
     allocate(x(n), y(n), z(n), vx(n), vy(n), vz(n), ux(n), uy(n), uz(n), &
          am(n), hp(n), a(n), rho(n), por2(n), grpot(n), vxdot(n), vydot(n), vzdot(n), &
          adot(n), gx(n), gy(n), gz(n), divv(n), curlv(n), uijmax(n), &
-         freacx(n), freacy(n), freacz(n), vxs(n), vys(n), vzs(n), xm2(n), ym2(n), zm2(n), nn(n))
+         vxs(n), vys(n), vzs(n), xm2(n), ym2(n), zm2(n), nn(n))
     x = 0; y = 0; z = 0; vx = 0; vy = 0; vz = 0; ux = 0; uy = 0; uz = 0
     am = 0; hp = 0; a = 0; rho = 0; por2 = 0; grpot = 0
     vxdot = 0; vydot = 0; vzdot = 0; adot = 0; gx = 0; gy = 0; gz = 0
-    divv = 0; curlv = 0; uijmax = 0; freacx = 0; freacy = 0; freacz = 0
+    divv = 0; curlv = 0; uijmax = 0
     vxs = 0; vys = 0; vzs = 0; xm2 = 0; ym2 = 0; zm2 = 0; nn = 0
     npart = n
   end subroutine allocate_state
@@ -54,8 +54,20 @@ contains
   subroutine free_state()
     if (allocated(x)) deallocate(x, y, z, vx, vy, vz, ux, uy, uz, am, hp, a, rho, por2, &
          grpot, vxdot, vydot, vzdot, adot, gx, gy, gz, divv, curlv, uijmax, &
-         freacx, freacy, freacz, vxs, vys, vzs, xm2, ym2, zm2, nn)
+         vxs, vys, vzs, xm2, ym2, zm2, nn)
+    if (allocated(freacx)) deallocate(freacx, freacy, freacz)
     npart = 0
   end subroutine free_state
+
+  !> The radiation-reaction force FREAC exists only in runs that use it (NGRAVRAD = 1:
+  !> 24 bytes per particle less elsewhere); zero when first made.
+  subroutine ensure_freac()
+    if (allocated(freacx)) then
+      if (size(freacx) == npart) return
+      deallocate(freacx, freacy, freacz)
+    end if
+    allocate(freacx(npart), freacy(npart), freacz(npart))
+    freacx = 0; freacy = 0; freacz = 0
+  end subroutine ensure_freac
 
 end module state
