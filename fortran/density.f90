@@ -20,32 +20,12 @@ module density
 contains
 
   subroutine rhos()
-    integer :: i, ii, jj, j, k, nlist
-    real(dp) :: hi2inv, hi3inv, dx, dy, dz, xi, yi, zi, rhoi, halfmi
+    integer :: i, ii
     call ensure_buffer()
     rho(1:npart) = 0
     do i = n_lower, n_upper
       ii = i - n_lower + 1
-      hi2inv = 1.0_dp / (hp(i) * hp(i))
-      hi3inv = hi2inv / hp(i)
-      halfmi = 0.5_dp * am(i)
-      xi = x(i); yi = y(i); zi = z(i)
-      nlist = nbr_end(ii) - nbr_start(ii) + 1
-      ! two passes: the kernel values first (a loop without stores to shared arrays,
-      ! which the compiler vectorises), then the gather-scatter sums
-      do k = 1, nlist
-        j = nbr_list(nbr_start(ii) + k - 1)
-        dx = xi - x(j); dy = yi - y(j); dz = zi - z(j)
-        wbuf(k) = wkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi3inv
-      end do
-      rhoi = 0
-      do k = 1, nlist
-        jj = nbr_start(ii) + k - 1
-        j = nbr_list(jj)
-        rhoi = rhoi + 0.5_dp * am(j) * wbuf(k)
-        rho(j) = rho(j) + halfmi * wbuf(k)
-      end do
-      rho(i) = rho(i) + rhoi
+      call owner_density(i, nbr_start(ii), nbr_end(ii), nbr_list, x, y, z, am, hp, wbuf, rho)
     end do
     call sum_reduce(rho(1:npart))
     rho(1:npart) = max(rho(1:npart), rhotiny)
@@ -56,6 +36,35 @@ contains
       por2(1:npart) = a(1:npart) * rho(1:npart)**(gam - 2.0_dp)
     end if
   end subroutine rhos
+
+  !> The contributions of owner i's list (entries k1..k2 of list): m_j W_ij(h_i)/2 to
+  !> rho_i, m_i W_ij(h_i)/2 to rho_j. Two passes: the kernel values first (a loop without
+  !> stores to shared arrays, which the compiler vectorises), then the gather-scatter
+  !> sums. The arrays are dummy arguments, so that the loops run in registers (the
+  !> module's arrays are re-read through their descriptors after every store).
+  subroutine owner_density(i, k1, k2, list, px, py, pz, pm, ph, w, dens)
+    integer, intent(in) :: i, k1, k2, list(*)
+    real(dp), intent(in) :: px(*), py(*), pz(*), pm(*), ph(*)
+    real(dp), intent(inout) :: w(*), dens(*)
+    integer :: j, k
+    real(dp) :: hi2inv, hi3inv, dx, dy, dz, xi, yi, zi, rhoi, halfmi
+    hi2inv = 1.0_dp / (ph(i) * ph(i))
+    hi3inv = hi2inv / ph(i)
+    halfmi = 0.5_dp * pm(i)
+    xi = px(i); yi = py(i); zi = pz(i)
+    do k = 1, k2 - k1 + 1
+      j = list(k1 + k - 1)
+      dx = xi - px(j); dy = yi - py(j); dz = zi - pz(j)
+      w(k) = wkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi3inv
+    end do
+    rhoi = 0
+    do k = 1, k2 - k1 + 1
+      j = list(k1 + k - 1)
+      rhoi = rhoi + 0.5_dp * pm(j) * w(k)
+      dens(j) = dens(j) + halfmi * w(k)
+    end do
+    dens(i) = dens(i) + rhoi
+  end subroutine owner_density
 
   !> wbuf large enough for the longest list of this rank.
   subroutine ensure_buffer()

@@ -106,9 +106,8 @@ contains
   !> The pair loop. want_acc: VXDOT..; want_adot: ADOT.
   subroutine pair_sums(with_av, want_acc, want_adot)
     logical, intent(in) :: with_av, want_acc, want_adot
-    integer :: i, ii, k, j, n, nlist
-    real(dp) :: hi, hi2inv, hi5inv, dx, dy, dz, r2, dij, wij, hij, mu, pij, cij, sij, &
-         axi, ayi, azi, adi, halfmi, halfmj, umax, ci2, xi, yi, zi
+    integer :: i, ii, n
+    real(dp) :: umax
 
     n = npart
     call ensure_work(n)
@@ -128,72 +127,9 @@ contains
 
     do i = n_lower, n_upper
       ii = i - n_lower + 1
-      hi = hp(i)
-      hi2inv = 1.0_dp / (hi * hi)
-      hi5inv = hi2inv * hi2inv / hi
-      halfmi = 0.5_dp * am(i)
-      axi = 0; ayi = 0; azi = 0; adi = 0; umax = 0
-      xi = x(i); yi = y(i); zi = z(i)
-      nlist = nbr_end(ii) - nbr_start(ii) + 1
-      ! two passes: separations and kernel gradients first (no stores to shared arrays:
-      ! the compiler vectorises it), then the sums
-      do k = 1, nlist
-        j = nbr_list(nbr_start(ii) + k - 1)
-        dx = xi - x(j); dy = yi - y(j); dz = zi - z(j)
-        bdx(k) = dx; bdy(k) = dy; bdz(k) = dz
-        bdw(k) = dwkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi5inv
-      end do
-      do k = 1, nlist
-        j = nbr_list(nbr_start(ii) + k - 1)
-        dx = bdx(k); dy = bdy(k); dz = bdz(k)
-        r2 = dx*dx + dy*dy + dz*dz
-        dij = bdw(k)
-        pij = 0
-        if (with_av) then
-          wij = dx*(vx(i) - vx(j)) + dy*(vy(i) - vy(j)) + dz*(vz(i) - vz(j))
-          if (wij < 0) then
-            hij = 0.5_dp * (hi + hp(j))
-            select case (nav)
-            case (1)
-              if (cs(i) + cs(j) > 0) then
-                mu = hij * wij * (fac(i) + fac(j)) / ((cs(i) + cs(j)) * (r2 + eta2 * hij * hij))
-                pij = 0.5_dp * gam * (por2(i) + por2(j)) * (-alpha * mu + beta * mu * mu)
-                umax = max(umax, 0.5_dp * (cs(i) + cs(j)) * abs(mu))
-              end if
-            case (2)
-              mu = wij / (hij * (r2 / (hij * hij) + eta2))
-              ci2 = 0.5_dp * (cs(i)**2 + cs(j)**2)
-              pij = (-alpha * mu * sqrt(ci2) + beta * mu * mu) / (0.5_dp * (rho(i) + rho(j)))
-              umax = max(umax, abs(mu))
-            case (3)
-              pij = fac(i) + fac(j)
-            end select
-            if (want_adot) then
-              sij = 0.5_dp * (gam - 1.0_dp) * pij * dij * wij
-              halfmj = 0.5_dp * am(j)
-              adi = adi + halfmj * sij
-              acc(j) = acc(j) + halfmi * sij / rgm1(j)
-            end if
-          end if
-        end if
-        if (want_acc) then
-          cij = (por2(i) + por2(j) + pij) * dij
-          halfmj = 0.5_dp * am(j)
-          axi = axi - halfmj * cij * dx
-          ayi = ayi - halfmj * cij * dy
-          azi = azi - halfmj * cij * dz
-          acc(j)       = acc(j)       + halfmi * cij * dx
-          acc(n + j)   = acc(n + j)   + halfmi * cij * dy
-          acc(2*n + j) = acc(2*n + j) + halfmi * cij * dz
-        end if
-      end do
-      if (want_acc) then
-        acc(i) = acc(i) + axi
-        acc(n + i) = acc(n + i) + ayi
-        acc(2*n + i) = acc(2*n + i) + azi
-        if (with_av .and. (nav == 1 .or. nav == 2)) uijmax(i) = umax
-      end if
-      if (want_adot) acc(i) = acc(i) + adi / rgm1(i)
+      call owner_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, with_av, want_acc, want_adot, &
+           x, y, z, vx, vy, vz, am, hp, por2, rho, cs, fac, rgm1, bdx, bdy, bdz, bdw, acc, umax)
+      if (want_acc .and. with_av .and. (nav == 1 .or. nav == 2)) uijmax(i) = umax
     end do
 
     if (want_acc) then
@@ -207,6 +143,90 @@ contains
       adot(1:n) = acc(1:n)
     end if
   end subroutine pair_sums
+
+  !> The pairs of owner i (entries k1..k2 of list) into acc: the accelerations at
+  !> acc(j), acc(n+j), acc(2n+j) (want_acc) or dA/dt at acc(j) (want_adot); umax =
+  !> max_j |mu_ij| as a speed (NAV = 1, 2). Two passes: separations and kernel gradients
+  !> first (no stores to shared arrays: the compiler vectorises it), then the sums. The
+  !> arrays are dummy arguments so that the loops run in registers (module arrays are
+  !> re-read through their descriptors after every store).
+  subroutine owner_pairs(i, k1, k2, list, n, with_av, want_acc, want_adot, px, py, pz, &
+       pvx, pvy, pvz, pm, ph, pp, prho, pcs, pfac, prgm1, bx, by, bz, bw, acc, umax)
+    integer, intent(in) :: i, k1, k2, list(*), n
+    logical, intent(in) :: with_av, want_acc, want_adot
+    real(dp), intent(in) :: px(*), py(*), pz(*), pvx(*), pvy(*), pvz(*), pm(*), ph(*), pp(*), &
+         prho(*), pcs(*), pfac(*), prgm1(*)
+    real(dp), intent(inout) :: bx(*), by(*), bz(*), bw(*), acc(*)
+    real(dp), intent(out) :: umax
+    integer :: k, j, nlist
+    real(dp) :: hi, hi2inv, hi5inv, dx, dy, dz, r2, dij, wij, hij, mu, pij, cij, sij, &
+         axi, ayi, azi, adi, halfmi, halfmj, ci2, xi, yi, zi
+    hi = ph(i)
+    hi2inv = 1.0_dp / (hi * hi)
+    hi5inv = hi2inv * hi2inv / hi
+    halfmi = 0.5_dp * pm(i)
+    axi = 0; ayi = 0; azi = 0; adi = 0; umax = 0
+    xi = px(i); yi = py(i); zi = pz(i)
+    nlist = k2 - k1 + 1
+    ! two passes: separations and kernel gradients first (no stores to shared arrays:
+    ! the compiler vectorises it), then the sums
+    do k = 1, nlist
+      j = list(k1 + k - 1)
+      dx = xi - px(j); dy = yi - py(j); dz = zi - pz(j)
+      bx(k) = dx; by(k) = dy; bz(k) = dz
+      bw(k) = dwkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi5inv
+    end do
+    do k = 1, nlist
+      j = list(k1 + k - 1)
+      dx = bx(k); dy = by(k); dz = bz(k)
+      r2 = dx*dx + dy*dy + dz*dz
+      dij = bw(k)
+      pij = 0
+      if (with_av) then
+        wij = dx*(pvx(i) - pvx(j)) + dy*(pvy(i) - pvy(j)) + dz*(pvz(i) - pvz(j))
+        if (wij < 0) then
+          hij = 0.5_dp * (hi + ph(j))
+          select case (nav)
+          case (1)
+            if (pcs(i) + pcs(j) > 0) then
+              mu = hij * wij * (pfac(i) + pfac(j)) / ((pcs(i) + pcs(j)) * (r2 + eta2 * hij * hij))
+              pij = 0.5_dp * gam * (pp(i) + pp(j)) * (-alpha * mu + beta * mu * mu)
+              umax = max(umax, 0.5_dp * (pcs(i) + pcs(j)) * abs(mu))
+            end if
+          case (2)
+            mu = wij / (hij * (r2 / (hij * hij) + eta2))
+            ci2 = 0.5_dp * (pcs(i)**2 + pcs(j)**2)
+            pij = (-alpha * mu * sqrt(ci2) + beta * mu * mu) / (0.5_dp * (prho(i) + prho(j)))
+            umax = max(umax, abs(mu))
+          case (3)
+            pij = pfac(i) + pfac(j)
+          end select
+          if (want_adot) then
+            sij = 0.5_dp * (gam - 1.0_dp) * pij * dij * wij
+            halfmj = 0.5_dp * pm(j)
+            adi = adi + halfmj * sij
+            acc(j) = acc(j) + halfmi * sij / prgm1(j)
+          end if
+        end if
+      end if
+      if (want_acc) then
+        cij = (pp(i) + pp(j) + pij) * dij
+        halfmj = 0.5_dp * pm(j)
+        axi = axi - halfmj * cij * dx
+        ayi = ayi - halfmj * cij * dy
+        azi = azi - halfmj * cij * dz
+        acc(j)       = acc(j)       + halfmi * cij * dx
+        acc(n + j)   = acc(n + j)   + halfmi * cij * dy
+        acc(2*n + j) = acc(2*n + j) + halfmi * cij * dz
+      end if
+    end do
+    if (want_acc) then
+      acc(i) = acc(i) + axi
+      acc(n + i) = acc(n + i) + ayi
+      acc(2*n + i) = acc(2*n + i) + azi
+    end if
+    if (want_adot) acc(i) = acc(i) + adi / prgm1(i)
+  end subroutine owner_pairs
 
   subroutine ensure_work(n)
     integer, intent(in) :: n
