@@ -80,7 +80,7 @@ module neighbours
   logical :: first_build = .true.
   !> the superset of owner slot ii, sorted by index: sup_list(sup_start(ii):sup_end(ii))
   integer, allocatable :: sup_start(:), sup_end(:), sup_list(:)
-  integer, allocatable :: colstart(:)             !< scratch of sort_rows (N + 1)
+  integer, allocatable :: colstart(:)             !< scratch of sort_rows (N), zero between calls
   real(dp), allocatable :: reach_built(:)         !< 2 h_i (1 + skin) at the build
   real(dp), allocatable :: xbuilt(:), ybuilt(:), zbuilt(:)   !< positions at the build
   real(dp), allocatable :: displ(:)               !< |r - r_built| of every particle
@@ -144,7 +144,7 @@ contains
       ! the old lists are not needed by the build: free them first (peak memory)
       if (allocated(nbr_list)) deallocate(nbr_list)
       call build_lists(count_only=.false.)
-      call sort_rows(nlocal, scratch_fraction=4)
+      call sort_rows(nlocal)
       deallocate(nbr_list)
       call move_alloc(sup_list, nbr_list)
       nbr_start = sup_start
@@ -760,49 +760,53 @@ contains
   !> Sort each superset row by index, in linear time: transpose the rows (owner slots
   !> in increasing order into per-j columns, a counting sort by j), then transpose back
   !> (j in increasing order into the rows, which keep their places in sup_list). The
-  !> transposed table is held in nbr_list, which filter_lists overwrites next anyway; the
-  !> owners go in blocks that fit into it (each block costs one pass over the N columns).
-  subroutine sort_rows(nlocal, scratch_fraction)
+  !> owners go in blocks of about block_entries entries, so that the transposed block
+  !> (held in nbr_list, which filter_lists overwrites next anyway) and its columns stay
+  !> in cache; a block only visits the columns jlo..jhi its entries use (for particles
+  !> stored in spatial order a narrow band). colstart is all zero between calls.
+  subroutine sort_rows(nlocal)
     integer, intent(in) :: nlocal
-    integer, intent(in), optional :: scratch_fraction   !< scratch of 1/this of the entries
-    integer :: ii, ii0, ii1, jj, j, c, nxt, tot, rowlen
-    if (.not. allocated(nbr_list)) then
-      if (present(scratch_fraction)) then
-        tot = 0
-        do ii = 1, nlocal
-          tot = tot + sup_end(ii) - sup_start(ii) + 1
-        end do
-        allocate(nbr_list(tot / scratch_fraction + 4096))
-      else
-        allocate(nbr_list(max(1, nlocal) * (nnopt + 8)))
-      end if
+    integer, parameter :: block_entries = 65536
+    integer :: ii, ii0, ii1, jj, j, c, nxt, tot, rowlen, need, jlo, jhi
+    need = block_entries
+    do ii = 1, nlocal
+      need = max(need, sup_end(ii) - sup_start(ii) + 1)
+    end do
+    if (allocated(nbr_list)) then
+      if (size(nbr_list) < need) deallocate(nbr_list)
     end if
+    if (.not. allocated(nbr_list)) allocate(nbr_list(need))
     if (allocated(colstart)) then
-      if (size(colstart) /= npart + 1) deallocate(colstart)
+      if (size(colstart) /= npart) deallocate(colstart)
     end if
-    if (.not. allocated(colstart)) allocate(colstart(npart + 1))
+    if (.not. allocated(colstart)) then
+      allocate(colstart(npart))
+      colstart = 0
+    end if
     ii0 = 1
     do while (ii0 <= nlocal)
-      ! the block ii0..ii1: as many rows as nbr_list holds (at least one)
+      ! the block ii0..ii1: rows up to `need` entries (at least one row)
       tot = 0
       ii1 = ii0 - 1
       do while (ii1 < nlocal)
         rowlen = sup_end(ii1 + 1) - sup_start(ii1 + 1) + 1
-        if (tot + rowlen > size(nbr_list) .and. ii1 >= ii0) exit
+        if (tot + rowlen > need .and. ii1 >= ii0) exit
         tot = tot + rowlen
         ii1 = ii1 + 1
       end do
-      if (tot > size(nbr_list)) call grow_int(nbr_list, 0, tot)
       ! colstart(j) = entries in column j, then the running sum: where column j starts
-      colstart = 0
+      jlo = npart + 1
+      jhi = 0
       do ii = ii0, ii1
         do jj = sup_start(ii), sup_end(ii)
           j = sup_list(jj)
           colstart(j) = colstart(j) + 1
+          jlo = min(jlo, j)
+          jhi = max(jhi, j)
         end do
       end do
       c = 1
-      do j = 1, npart + 1
+      do j = jlo, jhi
         nxt = c + colstart(j)
         colstart(j) = c
         c = nxt
@@ -818,13 +822,14 @@ contains
       ! gather: column j is nbr_list(c : colstart(j) - 1), c = the end of column j - 1
       sup_end(ii0:ii1) = sup_start(ii0:ii1) - 1
       c = 1
-      do j = 1, npart
+      do j = jlo, jhi
         do jj = c, colstart(j) - 1
           ii = nbr_list(jj)
           sup_end(ii) = sup_end(ii) + 1
           sup_list(sup_end(ii)) = j
         end do
         c = colstart(j)
+        colstart(j) = 0
       end do
       ii0 = ii1 + 1
     end do
