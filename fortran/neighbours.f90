@@ -904,10 +904,18 @@ contains
 
   !> ADJUST: move every h towards NNOPT neighbours, then clamp (spec §3.2).
   subroutine adjust()
-    integer :: i, nlow, nhigh
+    integer :: i, k, nlow, nhigh, kmax
     real(dp), parameter :: third = 1.0_dp / 3.0_dp
+    real(dp), allocatable :: factor(:)
+    ! NN takes few distinct values: 1 + (NNOPT/NN)^(1/3) from a table of them, the same
+    ! bits as a pow per particle (which was 2% of an iteration)
+    kmax = max(1, maxval(nn(1:npart)))
+    allocate(factor(kmax))
+    do k = 1, kmax
+      factor(k) = 1.0_dp + (real(nnopt, dp) / real(k, dp))**third
+    end do
     do i = 1, npart
-      if (nn(i) /= 0) hp(i) = hp(i) * 0.5_dp * (1.0_dp + (real(nnopt, dp) / nn(i))**third)
+      if (nn(i) > 0) hp(i) = hp(i) * 0.5_dp * factor(nn(i))
     end do
     if (hmin > 0) then
       nlow = count(hp(1:npart) < hmin)
