@@ -364,7 +364,11 @@ contains
     if (abs(gm1) > epsilon(1.0_dp)) then
       do i = 1, npart
         if (nn(i) == 0) cycle
-        eint = eint + am(i) * a(i) * rho(i)**gm1
+        if (gm1 == 1.0_dp) then
+          eint = eint + am(i) * a(i) * rho(i)   ! GAM = 2: rho^1 is rho, the same bits, no pow
+        else
+          eint = eint + am(i) * a(i) * rho(i)**gm1
+        end if
         stot = stot + am(i) * log((a(i) + 1.0e-10_dp) / gm1)
       end do
       eint = eint / gm1

@@ -14,7 +14,7 @@
 !>   build (volatile); too many of them, or of fast particles, and the lists are rebuilt.
 !>   The first build of a run, and any while the lists are far longer than NNOPT, store
 !>   the exact lists only (memory); the OPTHP passes only count.
-!> * Builds: particles are binned into cubic cells of side 1.2 times the geometric mean
+!> * Builds: particles are binned into cubic cells of side 2 times the geometric mean
 !>   of h over their extent and sorted by cell (a counting sort with copies of the
 !>   coordinates, so the search streams through memory); cell by cell, the candidate
 !>   rows of cells within 2 chmax (1 + skin) of the cell (chmax = the largest h in it)
@@ -65,8 +65,10 @@ module neighbours
   ! the row, and the cell index of (k1, l, m)
   integer, allocatable :: rowl(:), rowm(:), rowk1(:), rowk2(:), rowbase(:)
   !> cell side in units of the geometric mean of h: the candidates of a cell grow with it,
-  !> the per-cell set-up cost per particle falls with it; 1.2 was the fastest of 0.7-1.5 (1es)
-  real(dp), parameter :: cell_side = 1.2_dp
+  !> the rows per owner (each cut to the owner's sphere) fall with it; since the rows are
+  !> cut in one call per owner, 2.0 is the fastest of 1.0-2.4 (1es and 1em: NENE 10% and
+  !> 17% faster than 1.2, the best of 0.7-1.5 with a call per row)
+  real(dp), parameter :: cell_side = 2.0_dp
   ! the cell grid of the last build: origin, cell side, cells per dimension
   real(dp) :: xmin = 0, ymin = 0, zmin = 0, hh = 1, hh_inv = 1
   integer :: ncx = 1, ncy = 1, ncz = 1
