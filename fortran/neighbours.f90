@@ -87,6 +87,7 @@ module neighbours
   real(dp), allocatable :: xbuilt(:), ybuilt(:), zbuilt(:)   !< positions at the build
   real(dp), allocatable :: displ(:)               !< |r - r_built| of every particle
   logical, allocatable :: volatile(:)             !< owner slot searched afresh at each NENE
+  real(dp), allocatable :: cell_margin(:)         !< per build cell: min slack_i - d_i (lists_reusable)
   real(dp) :: chmax_all = 0                       !< the largest h of the last build
   integer :: built_npart = -1, built_lower = 0, built_upper = -1
   logical :: truncated = .false.                  !< a list was cut at the memory guard
@@ -529,8 +530,8 @@ contains
   !> a wide lookup: rebuild. A relative margin of 1e-10 covers round-off. Local to a rank.
   logical function lists_reusable(nlocal) result(ok)
     integer, intent(in) :: nlocal
-    integer :: i, ii, nfast, nvol
-    real(dp) :: dmax, tau, slack
+    integer :: i, ii, nfast, nvol, c, js
+    real(dp) :: dmax, tau, slack, m
     ok = .false.
     if (built_npart /= npart .or. built_lower /= n_lower .or. built_upper /= n_upper) return
     if (truncated .or. .not. allocated(sup_start)) return
@@ -570,6 +571,25 @@ contains
       if (volatile(ii)) nvol = nvol + 1
     end do
     if (nvol > max(16, nlocal / 20)) return
+    ! the margin of each build cell: the smallest slack_i - d_i of its (non-volatile)
+    ! owners; every owner of a cell with margin >= d_j has a fast j, if a neighbour, in
+    ! its superset (r_ij(built) <= r_ij + d_i + d_j < 2 h_i + slack_i), so the check
+    ! of j skips that cell
+    if (allocated(cell_margin)) then
+      if (size(cell_margin) < ncx * ncy * ncz) deallocate(cell_margin)
+    end if
+    if (.not. allocated(cell_margin)) allocate(cell_margin(ncx * ncy * ncz))
+    do c = 1, ncx * ncy * ncz
+      m = huge(1.0_dp)
+      do js = cstart(c), cstart(c + 1) - 1
+        i = sidx(js)
+        if (i < n_lower .or. i > n_upper) cycle
+        ii = i - n_lower + 1
+        if (volatile(ii)) cycle
+        m = min(m, reach_built(ii) * (1 - 1.0e-10_dp) - 2.0_dp * hp(i) - displ(i))
+      end do
+      cell_margin(c) = m
+    end do
     do i = 1, npart
       if (displ(i) > tau) then
         if (.not. fast_particle_check(i)) return
@@ -590,8 +610,8 @@ contains
   !> (then the lists are rebuilt).
   logical function fast_particle_check(j) result(ok)
     integer, intent(in) :: j
-    integer :: l, m, k1, k2, l0, m0, dc, js, i, ii, base
-    real(dp) :: gy_, gz_, rmax, rmax2, ch, xj, yj, zj, dx, dy, dz, rb2, rr
+    integer :: l, m, k1, k2, l0, m0, dc, js, i, ii, base, c
+    real(dp) :: gy_, gz_, rmax, rmax2, ch, xj, yj, zj, dx, dy, dz, rb2, rr, dj
     ok = .false.
     rmax = 2.0_dp * chmax_all * (1 + skin) * (1 + 1.0e-9_dp) + 1.0e-9_dp * hh
     dc = int(rmax / hh) + 1
@@ -599,6 +619,7 @@ contains
     ok = .true.
     rmax2 = rmax * rmax
     xj = x(j); yj = y(j); zj = z(j)
+    dj = displ(j)
     l0 = min(max(int((yj - ymin) / hh) + 1, 1), ncy)
     m0 = min(max(int((zj - zmin) / hh) + 1, 1), ncz)
     do m = max(1, m0 - dc), min(ncz, m0 + dc)
@@ -611,24 +632,27 @@ contains
         k2 = min(ncx, int((xj + ch - xmin) / hh) + 1)
         if (k2 < k1) cycle
         base = ncx * ((l - 1) + ncy * (m - 1))
-        do js = cstart(k1 + base), cstart(k2 + base + 1) - 1
-          dx = sx(js) - xj; dy = sy(js) - yj; dz = sz(js) - zj
-          if (dx*dx + dy*dy + dz*dz >= rmax2) cycle
-          i = sidx(js)
-          if (i < n_lower .or. i > n_upper) cycle
-          ii = i - n_lower + 1
-          if (volatile(ii)) cycle
-          dx = x(i) - xj; dy = y(i) - yj; dz = z(i) - zj
-          if (dx*dx + dy*dy + dz*dz >= 4.0_dp * hp(i) * hp(i)) cycle
-          ! j is a neighbour of i now: is it in the superset of i?
-          dx = sx(js) - xbuilt(j); dy = sy(js) - ybuilt(j); dz = sz(js) - zbuilt(j)
-          rb2 = dx*dx + dy*dy + dz*dz
-          rr = reach_built(ii) * reach_built(ii)
-          if (rb2 < rr * (1 - 1.0e-9_dp)) cycle
-          if (rb2 <= rr * (1 + 1.0e-9_dp)) then
-            if (in_sorted(sup_list, sup_start(ii), sup_end(ii), j)) cycle
-          end if
-          volatile(ii) = .true.
+        do c = k1 + base, k2 + base
+          if (dj <= cell_margin(c)) cycle
+          do js = cstart(c), cstart(c + 1) - 1
+            dx = sx(js) - xj; dy = sy(js) - yj; dz = sz(js) - zj
+            if (dx*dx + dy*dy + dz*dz >= rmax2) cycle
+            i = sidx(js)
+            if (i < n_lower .or. i > n_upper) cycle
+            ii = i - n_lower + 1
+            if (volatile(ii)) cycle
+            dx = x(i) - xj; dy = y(i) - yj; dz = z(i) - zj
+            if (dx*dx + dy*dy + dz*dz >= 4.0_dp * hp(i) * hp(i)) cycle
+            ! j is a neighbour of i now: is it in the superset of i?
+            dx = sx(js) - xbuilt(j); dy = sy(js) - ybuilt(j); dz = sz(js) - zbuilt(j)
+            rb2 = dx*dx + dy*dy + dz*dz
+            rr = reach_built(ii) * reach_built(ii)
+            if (rb2 < rr * (1 - 1.0e-9_dp)) cycle
+            if (rb2 <= rr * (1 + 1.0e-9_dp)) then
+              if (in_sorted(sup_list, sup_start(ii), sup_end(ii), j)) cycle
+            end if
+            volatile(ii) = .true.
+          end do
         end do
       end do
     end do
