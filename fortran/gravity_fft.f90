@@ -19,18 +19,47 @@
 !>   solved with the same plans and Green's spectrum; returns -grad R at the particles.
 !>   B11 fixed: the 4 pi lives in the Green's spectrum, so every source node is scaled.
 !>
-!> Parallel layout (replicated particles, spec §11 B3). FFTW3-MPI distributes the real mesh
-!> in z-slabs. Every rank loops over ALL particles in the same order and deposits only into
-!> the z-planes it owns, so each mesh value is the same floating-point sum as on one rank.
-!> After the convolution the potential planes 1..NGRAV+1 (all that the interpolation reads)
-!> are gathered onto every rank with one MPI_Allgatherv, and every rank interpolates every
-!> particle: the outputs are identical on all ranks (no reduction of per-particle arrays, no
-!> owner ranges needed), and depend on the rank count only through the FFT's round-off.
-!> The interpolation is O(N) and cheap next to the O(NNGRAV^3 log) transform.
+!> Parallel layout (replicated particles, spec §11 B3). Only the planes z = 1..NGRAV+1 of
+!> the real mesh are ever non-zero or read (below), and only those are stored: they are split
+!> into z-slabs of ceil((NGRAV+1)/P) planes over the P ranks. Every rank loops over ALL
+!> particles in the same order and deposits only into the z-planes it owns, so each mesh value
+!> is the same floating-point sum as on one rank. After the convolution the potential planes
+!> (all that the interpolation reads) are gathered onto every rank with one MPI_Allgatherv, and
+!> every rank interpolates every particle: the outputs are identical on all ranks (no
+!> reduction of per-particle arrays, no owner ranges needed). The interpolation is O(N) and
+!> cheap next to the O(NNGRAV^3 log) transform.
 !>
-!> FFT: 3-D r2c / c2r in place, FFTW_MPI_TRANSPOSED_OUT / _IN (the spectrum stays in
-!> FFTW's y-distributed transposed order; the Green's spectrum is made by the same plan, so
-!> the product is elementwise and saves two global transposes per call).
+!> FFT, pruned (spec §6.4 allows any transform pair equivalent to the 3-D r2c/c2r). With
+!> m = NGRAV+1: the CIC masses live on nodes 1..NGRAV (I <= NGRAV-1, plus I+1), the QGRAVRAD
+!> source on 1..m, and phi, its differences (QGRAV2) and R (QGRAVRAD) are read on 1..m only.
+!> So the input is zero outside the cube 1..m of the padded NNGRAV^3 mesh and only that cube
+!> of the output is needed. Dimension by dimension (x fastest, z distributed):
+!>   forward : r2c along x for the m x m rows y, z <= m (a zero row transforms to zero);
+!>             c2c along y for all kx on the m planes z <= m; c2c along z for every (kx, ky);
+!>   product : with the real Green's spectrum;
+!>   backward: c2c along z for every (kx, ky), keeping z <= m; c2c along y on those m planes;
+!>             c2r along x for the rows y <= m of them.
+!> That is ~59 % of the line transforms of the full 3-D pair. The x and y stages run plane by
+!> plane (a plane, m x NNGRAV complex, stays in cache), the z stage one ky at a time through a
+!> scratch column block zbuf(m, NNGRAV) that is zero-padded in z, multiplied and transformed
+!> back in cache. Serial FFTW plans (advanced interface, FFTW_ESTIMATE: deterministic), made
+!> once in qgrav_setup. On P > 1 ranks an FFTW-MPI transpose (fftw_mpi_plan_many_transpose of
+!> the m x NNGRAV matrix of (z, y) with all kx as one element) moves the y-transformed planes
+!> into ky-slabs of ceil(NNGRAV/P) rows holding all z <= m, and back after the z stage; the
+!> zeros of z > m are never sent. On one rank no transpose is needed: the z stage gathers its
+!> columns straight from the planes. Every line transform is the same plan on the same data on
+!> any number of ranks, so the results do not depend on P (measured: bitwise identical).
+!>
+!> Green's spectrum (§6.3): G is even in every dimension (G(j) = G(NNGRAV-j)), so its DFT is
+!> real and even and equals the 3-D DCT-I (FFTW_REDFT00, size m: the NNGRAV/2+1 = m distinct
+!> values per dimension, which are exactly the nodes 1..m) of G on the octant 1..m. It is
+!> computed that way, replicated on every rank (m^3 values, 2.2 MB at NGRAV = 64), and the
+!> product reads it through the mirror k -> NNGRAV+2-k in ky and kz. The full padded mesh of G
+!> is never built.
+!> Memory (NGRAV = 64, one rank): the mesh buffer m x NNGRAV x m complex 8.7 MB (real mesh and
+!> spectrum share it), the Green's octant 2.2 MB, phi 2.2 MB; on P ranks the mesh buffer and the
+!> transposed buffer are each ~8.7/P MB (before: a 17 MB 3-D FFTW-MPI buffer and 8.5 MB of
+!> Green's spectrum on one rank).
 !> Planning: FFTW_ESTIMATE by default (see qgrav_setup): deterministic plans, hence the same
 !> bits from run to run, and no planning pause; FFTW_MEASURE on request.
 !>
@@ -57,25 +86,41 @@ module gravity_fft
   logical :: fftw_mpi_ready = .false.  !< fftw_mpi_init done (once per process)
   logical :: ready = .false.           !< plans and buffers exist
   logical :: first_call = .true.       !< print 'INITIALIZING GT' at the first qgrav call
-  logical :: green_ok = .false.        !< ghat holds the spectrum for hcache
+  logical :: green_ok = .false.        !< gred holds the spectrum for hcache
   integer :: user_comm = MPI_COMM_NULL !< the handle given to qgrav_setup
   integer :: gcomm = MPI_COMM_NULL     !< our duplicate of it
   integer :: grank = 0, gsize = 1
   integer :: ng = 0                    !< NGRAV
   integer :: nn = 0                    !< NNGRAV = 2 NGRAV
-  integer(C_INTPTR_T) :: local_nz = 0, z0 = 0   !< owned real z-planes z0+1..z0+local_nz
-  integer(C_INTPTR_T) :: local_ny = 0, y0 = 0   !< owned spectral y-rows (transposed order)
-  type(C_PTR) :: plan_fwd = C_NULL_PTR, plan_bwd = C_NULL_PTR, cbuf = C_NULL_PTR
-  real(C_DOUBLE), pointer :: rmesh(:, :, :) => null()            !< (2(nn/2+1), nn, local_nz)
-  complex(C_DOUBLE_COMPLEX), pointer :: cmesh(:, :, :) => null() !< (nn/2+1, nn, local_ny)
-  !> Green's spectrum times 4 pi / NNGRAV^3. G is even in every dimension, so its transform
-  !> is real: only the real part is kept (half the memory of a complex array).
-  real(dp), allocatable :: ghat(:, :, :)
+  integer :: m = 0                     !< NGRAV+1 = NNGRAV/2+1: stored planes, rows and kx
+  integer(C_INTPTR_T) :: local_nz = 0, z0 = 0   !< owned real z-planes z0+1..z0+local_nz (<= m)
+  integer(C_INTPTR_T) :: local_ny = 0, y0 = 0   !< owned spectral ky-rows y0+1..y0+local_ny
+  !> Serial line plans (pruned transform, see the header): r2c / c2r along x of the m rows of
+  !> one plane; c2c along the second index of an (m, nn) complex block, forward and backward
+  !> (the y stage on a plane, the z stage on zbuf); the 3-D DCT-I of the Green's octant.
+  type(C_PTR) :: plan_xf = C_NULL_PTR, plan_xb = C_NULL_PTR
+  type(C_PTR) :: plan_lf = C_NULL_PTR, plan_lb = C_NULL_PTR, plan_dct = C_NULL_PTR
+  !> FFTW-MPI transposes (only when P > 1): planes (kx, y, z-slab) -> (kx, z, ky-slab), back.
+  type(C_PTR) :: plan_tf = C_NULL_PTR, plan_tb = C_NULL_PTR
+  type(C_PTR) :: cbuf = C_NULL_PTR, tbuf = C_NULL_PTR, zbufp = C_NULL_PTR, gbuf = C_NULL_PTR
+  !> The mesh: real rows rmesh(1:nn, y, z) (r2c in-place padding to 2m), the same memory as
+  !> complex cmesh(kx, y, z); z-planes z0+1..z0+local_nz, all of them inside 1..m.
+  real(C_DOUBLE), pointer, contiguous :: rmesh(:, :, :) => null()            !< (2m, nn, local_nz)
+  complex(C_DOUBLE_COMPLEX), pointer, contiguous :: cmesh(:, :, :) => null() !< (m, nn, local_nz)
+  !> P > 1: the y-transformed mesh transposed, tmesh(kx, z, ky) for z <= m and owned ky.
+  complex(C_DOUBLE_COMPLEX), pointer, contiguous :: tmesh(:, :, :) => null() !< (m, m, local_ny)
+  real(C_DOUBLE), pointer, contiguous :: tflat(:) => null(), mflat(:) => null() !< flat views
+  !> Scratch of the z stage: all kx and the nn kz of one ky (zero padded from z = m+1).
+  complex(C_DOUBLE_COMPLEX), pointer, contiguous :: zbuf(:, :) => null()     !< (m, nn)
+  !> Green's spectrum times 4 pi / NNGRAV^3 on the octant kx, ky, kz <= m (real and even,
+  !> header): ghat(kx, ky, kz) = gred(kx, kfold(ky), kfold(kz)).
+  real(C_DOUBLE), pointer, contiguous :: gred(:, :, :) => null()             !< (m, m, m)
+  integer, allocatable :: kfold(:)     !< k -> k for k <= m, NNGRAV+2-k above (the mirror)
   !> Potential on nodes 1..NGRAV+1 in every dimension, the same on every rank.
   real(dp), allocatable :: phi(:, :, :)
   integer, allocatable :: gcounts(:), gdispls(:)   !< Allgatherv layout of phi (per rank)
   integer :: klo = 1, khi = 0          !< owned planes inside 1..NGRAV+1 (empty if klo > khi)
-  real(dp) :: hcache(3) = -1.0_dp      !< (HX, HY, HZ) of the spectrum in ghat
+  real(dp) :: hcache(3) = -1.0_dp      !< (HX, HY, HZ) of the spectrum in gred
   !> 4 pi G at node offsets 0..2 in each dimension (= -1/r, origin -4/r_c): the self terms.
   real(dp) :: gnear(0:2, 0:2, 0:2) = 0.0_dp
   !> Radiation-reaction potential R on nodes 1..NGRAV+1 (QGRAVRAD), the same on every rank.
@@ -102,9 +147,9 @@ contains
     integer, intent(in) :: fcomm
     integer, intent(in) :: ngrav
     logical, intent(in), optional :: measure
-    integer(C_INTPTR_T) :: alloc_local, nn8
-    integer(C_INT) :: flags
-    integer :: ierr, r, lo, hi, np1sq
+    integer(C_INTPTR_T) :: alloc_local, m8, nn8, bz, by, ln0, s0, ln1, s1, nmesh, ntr
+    integer(C_INT) :: flags, fc
+    integer :: ierr, r, lo, hi, np1sq, k
     integer, allocatable :: allz(:, :)
     logical :: mpi_up
     character(len=80) :: msg
@@ -131,27 +176,89 @@ contains
     call MPI_Comm_size(gcomm, gsize, ierr)
     ng = ngrav
     nn = 2 * ngrav
+    m = ngrav + 1
+    m8 = int(m, C_INTPTR_T)
     nn8 = int(nn, C_INTPTR_T)
+    fc = int(gcomm, C_INT32_T)
 
-    ! C order (z, y, x) = Fortran (x, y, z): FFTW distributes its first C dimension, z.
-    alloc_local = fftw_mpi_local_size_3d_transposed(nn8, nn8, nn8 / 2 + 1, &
-         int(gcomm, C_INT32_T), local_nz, z0, local_ny, y0)
-    cbuf = fftw_alloc_complex(max(alloc_local, 1_C_INTPTR_T))
-    call c_f_pointer(cbuf, rmesh, [2 * (nn8 / 2 + 1), nn8, local_nz])
-    call c_f_pointer(cbuf, cmesh, [nn8 / 2 + 1, nn8, local_ny])
+    ! Our own slabs (header): the m stored z-planes in blocks of ceil(m/P), the nn spectral
+    ! ky-rows in blocks of ceil(nn/P). FFTW reports the local sizes of those blocks and what
+    ! the transpose needs (counted in doubles: one matrix element is the m complex kx).
+    bz = (m8 + gsize - 1) / gsize
+    by = (nn8 + gsize - 1) / gsize
+    if (gsize > 1) then
+      alloc_local = fftw_mpi_local_size_many_transposed(2_C_INT, [m8, nn8], 2 * m8, bz, by, &
+           fc, ln0, s0, ln1, s1)
+      local_nz = ln0
+      z0 = s0
+      local_ny = ln1
+      y0 = s1
+    else
+      alloc_local = 0
+      local_nz = m8
+      z0 = 0
+      local_ny = nn8
+      y0 = 0
+    end if
+    nmesh = max(m8 * nn8 * max(local_nz, 1_C_INTPTR_T), (alloc_local + 1) / 2)
+    cbuf = fftw_alloc_complex(nmesh)
+    call c_f_pointer(cbuf, rmesh, [2 * m8, nn8, max(local_nz, 1_C_INTPTR_T)])
+    call c_f_pointer(cbuf, cmesh, [m8, nn8, max(local_nz, 1_C_INTPTR_T)])
+    call c_f_pointer(cbuf, mflat, [2 * nmesh])
+    if (gsize > 1) then
+      ntr = max(m8 * m8 * max(local_ny, 1_C_INTPTR_T), (alloc_local + 1) / 2)
+      tbuf = fftw_alloc_complex(ntr)
+      call c_f_pointer(tbuf, tmesh, [m8, m8, max(local_ny, 1_C_INTPTR_T)])
+      call c_f_pointer(tbuf, tflat, [2 * ntr])
+    end if
+    zbufp = fftw_alloc_complex(m8 * nn8)
+    call c_f_pointer(zbufp, zbuf, [m8, nn8])
+    gbuf = fftw_alloc_real(m8 * m8 * m8)
+    call c_f_pointer(gbuf, gred, [m8, m8, m8])
+    if (.not. (c_associated(cbuf) .and. c_associated(zbufp) .and. c_associated(gbuf) .and. &
+         (gsize == 1 .or. c_associated(tbuf)))) &
+         call abort_run('QGRAV: FFTW could not allocate the gravity buffers', 2)
+    ! The plane plans are made on plane 1 and executed on every plane and on zbuf (new-array
+    ! execute): plane offsets are m nn 16 = 32 m NGRAV bytes, a multiple of 64, so every
+    ! plane has the SIMD alignment of the first (checked, in case FFTW ever asks for more).
+    if (local_nz > 1) then
+      if (fftw_alignment_of(rmesh(:, :, 2)) /= fftw_alignment_of(rmesh(:, :, 1))) &
+           call abort_run('QGRAV: mesh planes are not equally aligned for FFTW', 2)
+    end if
 
     flags = FFTW_ESTIMATE
     if (present(measure)) then
       if (measure) flags = FFTW_MEASURE
     end if
-    plan_fwd = fftw_mpi_plan_dft_r2c_3d(nn8, nn8, nn8, rmesh, cmesh, int(gcomm, C_INT32_T), &
-         ior(flags, FFTW_MPI_TRANSPOSED_OUT))
-    plan_bwd = fftw_mpi_plan_dft_c2r_3d(nn8, nn8, nn8, cmesh, rmesh, int(gcomm, C_INT32_T), &
-         ior(flags, FFTW_MPI_TRANSPOSED_IN))
-    if (.not. (c_associated(plan_fwd) .and. c_associated(plan_bwd))) &
+    ! x: m rows of one plane, real length nn (in place, rows 2m reals = m complex apart).
+    plan_xf = fftw_plan_many_dft_r2c(1_C_INT, [int(nn, C_INT)], int(m, C_INT), &
+         rmesh(:, :, 1), [int(2 * m, C_INT)], 1_C_INT, int(2 * m, C_INT), &
+         cmesh(:, :, 1), [int(m, C_INT)], 1_C_INT, int(m, C_INT), flags)
+    plan_xb = fftw_plan_many_dft_c2r(1_C_INT, [int(nn, C_INT)], int(m, C_INT), &
+         cmesh(:, :, 1), [int(m, C_INT)], 1_C_INT, int(m, C_INT), &
+         rmesh(:, :, 1), [int(2 * m, C_INT)], 1_C_INT, int(2 * m, C_INT), flags)
+    ! Second index of an (m, nn) complex block: stride m, the m columns 1 apart.
+    plan_lf = fftw_plan_many_dft(1_C_INT, [int(nn, C_INT)], int(m, C_INT), &
+         zbuf, [int(nn, C_INT)], int(m, C_INT), 1_C_INT, &
+         zbuf, [int(nn, C_INT)], int(m, C_INT), 1_C_INT, FFTW_FORWARD, flags)
+    plan_lb = fftw_plan_many_dft(1_C_INT, [int(nn, C_INT)], int(m, C_INT), &
+         zbuf, [int(nn, C_INT)], int(m, C_INT), 1_C_INT, &
+         zbuf, [int(nn, C_INT)], int(m, C_INT), 1_C_INT, FFTW_BACKWARD, flags)
+    plan_dct = fftw_plan_r2r_3d(int(m, C_INT), int(m, C_INT), int(m, C_INT), gred, gred, &
+         FFTW_REDFT00, FFTW_REDFT00, FFTW_REDFT00, flags)
+    if (.not. (c_associated(plan_xf) .and. c_associated(plan_xb) .and. &
+         c_associated(plan_lf) .and. c_associated(plan_lb) .and. c_associated(plan_dct))) &
          call abort_run('QGRAV: FFTW could not plan the gravity transforms', 2)
+    if (gsize > 1) then
+      ! (z, y) -> (y, z) of the m x nn matrix whose elements are the 2m doubles of all kx.
+      plan_tf = fftw_mpi_plan_many_transpose(m8, nn8, 2 * m8, bz, by, mflat, tflat, fc, flags)
+      plan_tb = fftw_mpi_plan_many_transpose(nn8, m8, 2 * m8, by, bz, tflat, mflat, fc, flags)
+      if (.not. (c_associated(plan_tf) .and. c_associated(plan_tb))) &
+           call abort_run('QGRAV: FFTW could not plan the gravity transposes', 2)
+    end if
 
-    allocate(ghat(nn / 2 + 1, nn, local_ny))
+    allocate(kfold(nn))
+    kfold = [(merge(k, nn + 2 - k, k <= m), k = 1, nn)]
     allocate(phi(ng + 1, ng + 1, ng + 1))
 
     ! Who owns which of the planes 1..NGRAV+1 that the interpolation needs.
@@ -178,15 +285,36 @@ contains
   subroutine qgrav_release()
     integer :: ierr
     if (.not. ready) return
-    call fftw_destroy_plan(plan_fwd)
-    call fftw_destroy_plan(plan_bwd)
+    call fftw_destroy_plan(plan_xf)
+    call fftw_destroy_plan(plan_xb)
+    call fftw_destroy_plan(plan_lf)
+    call fftw_destroy_plan(plan_lb)
+    call fftw_destroy_plan(plan_dct)
+    if (c_associated(plan_tf)) call fftw_destroy_plan(plan_tf)
+    if (c_associated(plan_tb)) call fftw_destroy_plan(plan_tb)
     call fftw_free(cbuf)
-    plan_fwd = C_NULL_PTR
-    plan_bwd = C_NULL_PTR
+    call fftw_free(zbufp)
+    call fftw_free(gbuf)
+    if (c_associated(tbuf)) call fftw_free(tbuf)
+    plan_xf = C_NULL_PTR
+    plan_xb = C_NULL_PTR
+    plan_lf = C_NULL_PTR
+    plan_lb = C_NULL_PTR
+    plan_dct = C_NULL_PTR
+    plan_tf = C_NULL_PTR
+    plan_tb = C_NULL_PTR
     cbuf = C_NULL_PTR
+    zbufp = C_NULL_PTR
+    gbuf = C_NULL_PTR
+    tbuf = C_NULL_PTR
     rmesh => null()
     cmesh => null()
-    deallocate(ghat, phi, gcounts, gdispls)
+    mflat => null()
+    tmesh => null()
+    tflat => null()
+    zbuf => null()
+    gred => null()
+    deallocate(kfold, phi, gcounts, gdispls)
     if (allocated(rrad)) deallocate(rrad)
     if (allocated(rho1)) deallocate(rho1)
     call MPI_Comm_free(gcomm, ierr)
@@ -251,10 +379,7 @@ contains
     end if
 
     call deposit(n, x, y, z, am, h, gmin)
-    call fftw_mpi_execute_dft_r2c(plan_fwd, rmesh, cmesh)
-    ! §6.4 and B1: the product over exactly the half spectrum that FFTW holds.
-    cmesh = cmesh * ghat
-    call fftw_mpi_execute_dft_c2r(plan_bwd, cmesh, rmesh)
+    call convolve()
     call gather_mesh(phi)
 
     call interpolate(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout)
@@ -436,36 +561,37 @@ contains
     inside = all(ok)
   end subroutine locate3
 
-  !> §6.3: transform of G on the doubled mesh into ghat (scaled by 4 pi / NNGRAV^3, which
+  !> §6.3: transform of G on the doubled mesh into gred (scaled by 4 pi / NNGRAV^3, which
   !> replaces the original's 4 pi on the masses and 1/NNGRAV^3 on Phi), and the near-field
   !> table of 4 pi G for the self terms.
+  !> G(a) depends on d = min(a-1, NNGRAV+1-a): even, G(j) = G(NNGRAV-j) (j = a-1), in every
+  !> dimension. Its DFT is then sum_j G(j) cos(2 pi j k/NNGRAV) = G(0) + (-1)^k G(NNGRAV/2)
+  !> + 2 sum_{0<j<NNGRAV/2} G(j) cos(pi j k/(NNGRAV/2)), which is FFTW's REDFT00 of size
+  !> m = NNGRAV/2+1 on the nodes a = 1..m (where d = a-1), real and even in k as well.
+  !> The 3-D DCT-I of the m^3 octant is the full 3-D r2c of G (the real part the old code
+  !> kept; the imaginary part was round-off) at 1/8 of the points. Every rank computes all
+  !> of it (the same bits on every rank).
   subroutine green_spectrum(h)
     real(dp), intent(in) :: h(3)
     real(dp) :: rc, dz2, dy2, dx, r
-    integer :: a, b, kl, c, da, db, dc
+    integer :: a, b, c, da, db, dc
 
     rc = sqrt((h(1)**2 + h(2)**2 + h(3)**2) / 3.0_dp)
-    do kl = 1, int(local_nz)
-      c = int(z0) + kl
-      dc = min(c - 1, nn + 1 - c)
-      dz2 = (real(dc, dp) * h(3))**2
-      do b = 1, nn
-        db = min(b - 1, nn + 1 - b)
-        dy2 = (real(db, dp) * h(2))**2
-        do a = 1, nn
-          da = min(a - 1, nn + 1 - a)
-          dx = real(da, dp) * h(1)
+    do c = 1, m
+      dz2 = (real(c - 1, dp) * h(3))**2
+      do b = 1, m
+        dy2 = (real(b - 1, dp) * h(2))**2
+        do a = 1, m
+          dx = real(a - 1, dp) * h(1)
           r = sqrt(dx * dx + dy2 + dz2) + rtiny
-          rmesh(a, b, kl) = -1.0_dp / (fourpi * r)
+          gred(a, b, c) = -1.0_dp / (fourpi * r)
         end do
-        rmesh(nn + 1:, b, kl) = 0.0_dp
       end do
     end do
-    ! The origin node (1,1,1) lives on the rank that owns plane 1.
-    if (z0 == 0 .and. local_nz > 0) rmesh(1, 1, 1) = -1.0_dp / (pi * rc)
+    gred(1, 1, 1) = -1.0_dp / (pi * rc)
 
-    call fftw_mpi_execute_dft_r2c(plan_fwd, rmesh, cmesh)
-    ghat = real(cmesh, dp) * (fourpi / real(nn, dp)**3)
+    call fftw_execute_r2r(plan_dct, gred, gred)
+    gred = gred * (fourpi / real(nn, dp)**3)
 
     do dc = 0, 2
       do db = 0, 2
@@ -489,7 +615,9 @@ contains
     real(dp) :: f(3), wx(0:1), wy(0:1), wz
     logical :: inside
 
-    rmesh = 0.0_dp
+    ! Rows y <= m of the owned planes: the masses and the zero x padding that the r2c reads;
+    ! convolve zeroes the rows y > m itself.
+    rmesh(:, 1:m, :) = 0.0_dp
     do ip = 1, n
       call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
       if (.not. inside) cycle
@@ -508,6 +636,52 @@ contains
       end do
     end do
   end subroutine deposit
+
+  !> §6.4: Phi = IFFT[FFT(4 pi M) FFT(G)] / NNGRAV^3 on the nodes 1..m, in place in rmesh,
+  !> by the pruned transform of the header. In: the source on rmesh(1:m, 1:m, :) of the owned
+  !> planes, zero in rmesh(m+1:nn, 1:m, :). Out: the result in rmesh(1:m, 1:m, :); the rest of
+  !> the buffer is garbage. Collective when P > 1 (the two transposes).
+  subroutine convolve()
+    integer :: kl, jl, kz, fy
+
+    ! x then y, plane by plane (in cache); rows y > m are zero before the y transform.
+    do kl = 1, int(local_nz)
+      call fftw_execute_dft_r2c(plan_xf, rmesh(:, :, kl), cmesh(:, :, kl))
+      cmesh(:, m + 1:nn, kl) = (0.0_dp, 0.0_dp)
+      call fftw_execute_dft(plan_lf, cmesh(:, :, kl), cmesh(:, :, kl))
+    end do
+    if (gsize > 1) call fftw_mpi_execute_r2r(plan_tf, mflat, tflat)
+
+    ! z, one ky at a time: the m planes' columns, zero padded to nn, transformed, multiplied
+    ! by the Green's spectrum (§6.4, B1: exactly the kx = 1..m half spectrum), transformed
+    ! back; only z <= m is kept.
+    do jl = 1, int(local_ny)
+      if (gsize > 1) then
+        zbuf(:, 1:m) = tmesh(:, :, jl)
+      else
+        zbuf(:, 1:m) = cmesh(:, jl, 1:m)
+      end if
+      zbuf(:, m + 1:nn) = (0.0_dp, 0.0_dp)
+      call fftw_execute_dft(plan_lf, zbuf, zbuf)
+      fy = kfold(int(y0) + jl)
+      do kz = 1, nn
+        zbuf(:, kz) = zbuf(:, kz) * gred(:, fy, kfold(kz))
+      end do
+      call fftw_execute_dft(plan_lb, zbuf, zbuf)
+      if (gsize > 1) then
+        tmesh(:, :, jl) = zbuf(:, 1:m)
+      else
+        cmesh(:, jl, 1:m) = zbuf(:, 1:m)
+      end if
+    end do
+
+    if (gsize > 1) call fftw_mpi_execute_r2r(plan_tb, tflat, mflat)
+    ! y then x back, plane by plane; x only for the rows y <= m that are read.
+    do kl = 1, int(local_nz)
+      call fftw_execute_dft(plan_lb, cmesh(:, :, kl), cmesh(:, :, kl))
+      call fftw_execute_dft_c2r(plan_xb, cmesh(:, :, kl), rmesh(:, :, kl))
+    end do
+  end subroutine convolve
 
   !> Mesh planes 1..NGRAV+1 (nodes 1..NGRAV+1 in x and y) of rmesh onto every rank
   !> (the potential Phi for QGRAV, R for QGRAVRAD).
@@ -834,7 +1008,8 @@ contains
 
     ! Source S = (Q3 r)_a (rho(+e_a) - rho(-e_a))/(2 h_a) on the owned planes (nodes
     ! 1..NGRAV+1: rho lives on 2..NGRAV, so S does on 1..NGRAV+1, inside the zero padding).
-    rmesh = 0.0_dp
+    ! Rows y <= m of the owned planes, as in deposit (convolve zeroes the rows y > m).
+    rmesh(:, 1:m, :) = 0.0_dp
     do kl = 1, int(local_nz)
       c = int(z0) + kl
       if (c > ng + 1) cycle
@@ -852,9 +1027,7 @@ contains
         end do
       end do
     end do
-    call fftw_mpi_execute_dft_r2c(plan_fwd, rmesh, cmesh)
-    cmesh = cmesh * ghat
-    call fftw_mpi_execute_dft_c2r(plan_bwd, cmesh, rmesh)
+    call convolve()
     call gather_mesh(rrad)
 
     do ip = 1, n
