@@ -259,6 +259,81 @@ def test_selfcorr_uniform_sphere_energy(fcomm: int) -> None:
     assert w_on == pytest.approx(-0.6, rel=5e-3)
 
 
+# --- the pruned FFT against the full zero-padded transform ------------------------------------
+def full_fft_reference(pos: np.ndarray, am: np.ndarray, box: np.ndarray, ngrav: int
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """QGRAV without self-correction for particles all inside the mesh, straight from spec
+    §6.2-6.5 with numpy: CIC masses on the whole NNGRAV^3 mesh, G of §6.3 on the whole mesh,
+    Phi = irfftn(rfftn(4 pi M) rfftn(G)) (numpy's inverse includes the 1/NNGRAV^3), then the
+    CIC interpolation of Phi and of the central-difference forces (zero on node 1).
+    Returns (g (n, 3), grpot). No pruning, no symmetry of G used: the reference for
+    gravity_fft's pruned transform."""
+    nn = 2 * ngrav
+    h = spacing(box, ngrav)
+    xi = (pos - (box[0:6:2] - 1.1 * h)) / h + 1.0
+    assert np.all((xi >= 1.0) & (xi < ngrav)), "reference: particles must be inside"
+    i0 = np.floor(xi).astype(int) - 1  # 0-based node of the cell's lower corner
+    f = xi - np.floor(xi)
+    w = [np.stack([1.0 - f[:, k], f[:, k]]) for k in range(3)]
+    mass = np.zeros((nn, nn, nn))
+    for p in range(2):
+        for q in range(2):
+            for r in range(2):
+                np.add.at(mass, (i0[:, 0] + p, i0[:, 1] + q, i0[:, 2] + r),
+                          am * w[0][p] * w[1][q] * w[2][r])
+    j = np.arange(nn)
+    d = np.minimum(j, nn - j)
+    dx, dy, dz = np.meshgrid(d * h[0], d * h[1], d * h[2], indexing="ij")
+    green = -1.0 / (4.0 * np.pi * (np.sqrt(dx**2 + dy**2 + dz**2) + 1e-10))
+    green[0, 0, 0] = -1.0 / (np.pi * np.sqrt(np.sum(h**2) / 3.0))
+    phi = np.fft.irfftn(np.fft.rfftn(4.0 * np.pi * mass) * np.fft.rfftn(green),
+                        s=mass.shape, axes=(0, 1, 2))
+    grpot = np.zeros(len(am))
+    g = np.zeros((len(am), 3))
+    for p in range(2):
+        for q in range(2):
+            for r in range(2):
+                a = i0 + [p, q, r]
+                wt = w[0][p] * w[1][q] * w[2][r]
+                grpot += wt * phi[a[:, 0], a[:, 1], a[:, 2]]
+                for k in range(3):
+                    e = np.zeros(3, dtype=int)
+                    e[k] = 1
+                    lo, hi = a - e, a + e
+                    lo[:, k] = np.maximum(lo[:, k], 0)  # masked below where a = node 1
+                    fk = (phi[lo[:, 0], lo[:, 1], lo[:, 2]] - phi[hi[:, 0], hi[:, 1], hi[:, 2]])
+                    g[:, k] += np.where(a[:, k] > 0, wt * fk, 0.0) / (2.0 * h[k])
+    return g, grpot
+
+
+def assert_matches_reference(g: np.ndarray, grpot: np.ndarray, gref: np.ndarray,
+                             pref: np.ndarray) -> None:
+    """Round-off agreement (max abs difference relative to the largest value)."""
+    # Measured: g 7e-15 (NGRAV 20, 1 and 2 ranks), 1.4e-14 (33), 2.4e-14 (64); Phi 6e-16 to
+    # 8e-16. Tried: keeping z <= NGRAV instead of NGRAV+1 after the backward z transform, or
+    # mirroring the Green's spectrum by k -> NNGRAV+1-k, fails every case of both tests.
+    assert np.max(np.abs(g - gref)) <= 1e-12 * np.max(np.abs(gref))
+    assert np.max(np.abs(grpot - pref)) <= 1e-12 * np.max(np.abs(pref))
+
+
+@pytest.mark.parametrize("ngrav", [20, 33])
+def test_pruned_fft_matches_full_fft(fcomm: int, ngrav: int) -> None:
+    """gravity_fft transforms only the non-zero corner of the zero-padded mesh and keeps only
+    the nodes 1..NGRAV+1 it reads (and gets the Green's spectrum from a DCT of one octant):
+    the result must be the full transform's to round-off. Particles fill every cell, first
+    and last included, of an anisotropic mesh; NGRAV = 33 has an odd NGRAV and an FFT
+    length 66 = 2 3 11."""
+    from mpi_gravity_check import pruning_particles
+
+    box = np.array([-1.0, 1.0, -0.7, 1.1, -0.5, 0.4, 0.0, 0.0, 0.0])
+    pos, am = pruning_particles(ngrav, box, 3000, seed=ngrav)
+    hit = np.floor((pos - (box[0:6:2] - 1.1 * spacing(box, ngrav))) / spacing(box, ngrav))
+    assert hit.min() == 0 and hit.max() == ngrav - 2  # both edge cells, every dimension
+    _, _, g, grpot, npout = qgrav(fcomm, ngrav, pos, am, 1, box)
+    assert npout == 0
+    assert_matches_reference(g, grpot, *full_fft_reference(pos, am, box, ngrav))
+
+
 # --- decomposition independence (spec §11 B3) ----------------------------------------------------
 def _mpirun_check(nranks: int, outfile: Path) -> None:
     """Run tests/mpi_gravity_check.py on nranks ranks, writing outfile."""
@@ -273,7 +348,8 @@ def _mpirun_check(nranks: int, outfile: Path) -> None:
 
 @pytest.mark.skipif(shutil.which("mpirun") is None, reason="mpirun not installed")
 def test_one_vs_two_ranks(tmp_path: Path) -> None:
-    """1 and 2 ranks agree to round-off, and both ranks of the 2-rank run hold the same data."""
+    """1 and 2 ranks agree to round-off, both ranks of the 2-rank run hold the same data, and
+    the 2-rank pruned FFT matches the full transform."""
     one = tmp_path / "one.npz"
     two = tmp_path / "two.npz"
     _mpirun_check(1, one)
@@ -292,3 +368,11 @@ def test_one_vs_two_ranks(tmp_path: Path) -> None:
         assert np.max(np.abs(a[key] - b[key])) <= 1e-12 * scale, key
     assert int(a["ngr1_npout"]) >= 2  # the two far particles, and a few of the cloud's tail
     assert int(a["ngr2_npout"]) == 0
+    # The pruned FFT on 2 ranks (z-slabs 11 + 10, FFTW-MPI transposes) against the full one.
+    from mpi_gravity_check import BOX_PRUNE, NGRAV_PRUNE, pruning_particles
+
+    pos, am = pruning_particles(NGRAV_PRUNE, BOX_PRUNE, 1500, seed=4242)
+    gref, pref = full_fft_reference(pos, am, BOX_PRUNE, NGRAV_PRUNE)
+    assert int(b["ng20_npout"]) == 0
+    assert_matches_reference(np.stack([b[f"ng20_g{c}"] for c in "xyz"], axis=1),
+                             b["ng20_grpot"], gref, pref)
