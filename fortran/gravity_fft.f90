@@ -642,36 +642,24 @@ contains
   !> planes, zero in rmesh(m+1:nn, 1:m, :). Out: the result in rmesh(1:m, 1:m, :); the rest of
   !> the buffer is garbage. Collective when P > 1 (the two transposes).
   subroutine convolve()
-    integer :: kl, jl, kz, fy
+    integer :: kl, jl
 
     ! x then y, plane by plane (in cache); rows y > m are zero before the y transform.
+    ! (Zeroing and copies go through the real views: plain contiguous double loops.)
     do kl = 1, int(local_nz)
       call fftw_execute_dft_r2c(plan_xf, rmesh(:, :, kl), cmesh(:, :, kl))
-      cmesh(:, m + 1:nn, kl) = (0.0_dp, 0.0_dp)
+      rmesh(:, m + 1:nn, kl) = 0.0_dp
       call fftw_execute_dft(plan_lf, cmesh(:, :, kl), cmesh(:, :, kl))
     end do
     if (gsize > 1) call fftw_mpi_execute_r2r(plan_tf, mflat, tflat)
 
-    ! z, one ky at a time: the m planes' columns, zero padded to nn, transformed, multiplied
-    ! by the Green's spectrum (§6.4, B1: exactly the kx = 1..m half spectrum), transformed
-    ! back; only z <= m is kept.
+    ! z, one ky at a time (z_block): on one rank straight from the planes, cmesh(:, ky, z);
+    ! on several from the transposed slab, tmesh(:, z, ky).
     do jl = 1, int(local_ny)
       if (gsize > 1) then
-        zbuf(:, 1:m) = tmesh(:, :, jl)
+        call z_block(m, 0, tmesh(:, :, jl), zbuf, gred, kfold(int(y0) + jl))
       else
-        zbuf(:, 1:m) = cmesh(:, jl, 1:m)
-      end if
-      zbuf(:, m + 1:nn) = (0.0_dp, 0.0_dp)
-      call fftw_execute_dft(plan_lf, zbuf, zbuf)
-      fy = kfold(int(y0) + jl)
-      do kz = 1, nn
-        zbuf(:, kz) = zbuf(:, kz) * gred(:, fy, kfold(kz))
-      end do
-      call fftw_execute_dft(plan_lb, zbuf, zbuf)
-      if (gsize > 1) then
-        tmesh(:, :, jl) = zbuf(:, 1:m)
-      else
-        cmesh(:, jl, 1:m) = zbuf(:, 1:m)
+        call z_block(m * nn, m * (jl - 1), cmesh, zbuf, gred, kfold(jl))
       end if
     end do
 
@@ -682,6 +670,27 @@ contains
       call fftw_execute_dft_c2r(plan_xb, cmesh(:, :, kl), rmesh(:, :, kl))
     end do
   end subroutine convolve
+
+  !> The z stage of convolve for one ky: the columns src(off+1:off+m, z), z = 1..m (all kx),
+  !> zero padded to nn in zc, transformed along z, multiplied by the Green's spectrum
+  !> (§6.4, B1: exactly the kx = 1..m half spectrum; ky mirrored to fy, kz by kfold),
+  !> transformed back; z <= m goes back into src. Explicit-shape dummies (no aliasing) so
+  !> that the copies and the product compile to plain vector loops.
+  subroutine z_block(ld, off, src, zc, g, fy)
+    integer, intent(in) :: ld, off, fy
+    complex(C_DOUBLE_COMPLEX), intent(inout) :: src(ld, m)
+    complex(C_DOUBLE_COMPLEX), intent(inout) :: zc(m, nn)
+    real(C_DOUBLE), intent(in) :: g(m, m, m)
+    integer :: kz
+    zc(:, 1:m) = src(off + 1:off + m, :)
+    zc(:, m + 1:nn) = (0.0_dp, 0.0_dp)
+    call fftw_execute_dft(plan_lf, zc, zc)
+    do kz = 1, nn
+      zc(:, kz) = zc(:, kz) * g(:, fy, kfold(kz))
+    end do
+    call fftw_execute_dft(plan_lb, zc, zc)
+    src(off + 1:off + m, :) = zc(:, 1:m)
+  end subroutine z_block
 
   !> Mesh planes 1..NGRAV+1 (nodes 1..NGRAV+1 in x and y) of rmesh onto every rank
   !> (the potential Phi for QGRAV, R for QGRAVRAD).
