@@ -43,11 +43,12 @@
 !> plane (a plane, m x NNGRAV complex, stays in cache), the z stage one ky at a time through a
 !> scratch column block zbuf(m, NNGRAV) that is zero-padded in z, multiplied and transformed
 !> back in cache. Serial FFTW plans (advanced interface, FFTW_ESTIMATE: deterministic), made
-!> once in qgrav_setup. On P > 1 ranks an FFTW-MPI transpose (fftw_mpi_plan_many_transpose of
-!> the m x NNGRAV matrix of (z, y) with all kx as one element) moves the y-transformed planes
-!> into ky-slabs of ceil(NNGRAV/P) rows holding all z <= m, and back after the z stage; the
-!> zeros of z > m are never sent. On one rank no transpose is needed: the z stage gathers its
-!> columns straight from the planes. Every line transform is the same plan on the same data on
+!> once in qgrav_setup. On P > 1 ranks one MPI_Alltoallw moves the y-transformed planes
+!> (z-slabs) into ky-slabs slab(kx, ky, z) of ceil(NNGRAV/P) rows holding all z <= m, and one
+!> moves them back after the z stage; MPI datatypes (a strided vector per peer on the plane
+!> side, a contiguous block on the slab side) do the packing, and the zeros of z > m are never
+!> sent. The slab has the layout the planes have on one rank, where it is the mesh buffer
+!> itself and nothing moves. Every line transform is the same plan on the same data on
 !> any number of ranks, so the results do not depend on P (measured: bitwise identical).
 !>
 !> Green's spectrum (§6.3): G is even in every dimension (G(j) = G(NNGRAV-j)), so its DFT is
@@ -58,8 +59,8 @@
 !> is never built.
 !> Memory (NGRAV = 64, one rank): the mesh buffer m x NNGRAV x m complex 8.7 MB (real mesh and
 !> spectrum share it), the Green's octant 2.2 MB, phi 2.2 MB; on P ranks the mesh buffer and the
-!> transposed buffer are each ~8.7/P MB (before: a 17 MB 3-D FFTW-MPI buffer and 8.5 MB of
-!> Green's spectrum on one rank).
+!> slab are each ~8.7/P MB (before: a 17 MB 3-D FFTW-MPI buffer and 8.5 MB of Green's
+!> spectrum on one rank).
 !> Planning: FFTW_ESTIMATE by default (see qgrav_setup): deterministic plans, hence the same
 !> bits from run to run, and no planning pause; FFTW_MEASURE on request.
 !>
@@ -69,13 +70,15 @@ module gravity_fft
   use, intrinsic :: iso_c_binding
   use, intrinsic :: iso_fortran_env, only: output_unit
   use mpi, only: MPI_COMM_NULL, MPI_INTEGER, MPI_DOUBLE_PRECISION, MPI_IN_PLACE, &
-       MPI_DATATYPE_NULL, MPI_Initialized, MPI_Comm_dup, MPI_Comm_free, MPI_Comm_rank, &
-       MPI_Comm_size, MPI_Allgather, MPI_Allgatherv
+       MPI_DATATYPE_NULL, MPI_ADDRESS_KIND, MPI_Initialized, MPI_Comm_dup, MPI_Comm_free, &
+       MPI_Comm_rank, MPI_Comm_size, MPI_Allgather, MPI_Allgatherv, MPI_Alltoallw, &
+       MPI_Type_contiguous, MPI_Type_create_hvector, MPI_Type_create_hindexed, &
+       MPI_Type_commit, MPI_Type_free
   use kinds, only: dp, pi, fourpi
   use parallel, only: abort_run
   implicit none
   private
-  include 'fftw3-mpi.f03'
+  include 'fftw3.f03'
 
   public :: qgrav_setup, qgrav, qgrav_release, qgrav_is_setup, qgrav2, qgravrad
 
@@ -83,7 +86,6 @@ module gravity_fft
   real(dp), parameter :: tgr = 5.0_dp        !< NGR = 21 switch time (spec §6.1)
   real(dp), parameter :: rtiny = 1.0e-10_dp  !< added to r in the Green's function (spec §6.3)
 
-  logical :: fftw_mpi_ready = .false.  !< fftw_mpi_init done (once per process)
   logical :: ready = .false.           !< plans and buffers exist
   logical :: first_call = .true.       !< print 'INITIALIZING GT' at the first qgrav call
   logical :: green_ok = .false.        !< gred holds the spectrum for hcache
@@ -100,16 +102,18 @@ module gravity_fft
   !> (the y stage on a plane, the z stage on zbuf); the 3-D DCT-I of the Green's octant.
   type(C_PTR) :: plan_xf = C_NULL_PTR, plan_xb = C_NULL_PTR
   type(C_PTR) :: plan_lf = C_NULL_PTR, plan_lb = C_NULL_PTR, plan_dct = C_NULL_PTR
-  !> FFTW-MPI transposes (only when P > 1): planes (kx, y, z-slab) -> (kx, z, ky-slab), back.
-  type(C_PTR) :: plan_tf = C_NULL_PTR, plan_tb = C_NULL_PTR
   type(C_PTR) :: cbuf = C_NULL_PTR, tbuf = C_NULL_PTR, zbufp = C_NULL_PTR, gbuf = C_NULL_PTR
   !> The mesh: real rows rmesh(1:nn, y, z) (r2c in-place padding to 2m), the same memory as
   !> complex cmesh(kx, y, z); z-planes z0+1..z0+local_nz, all of them inside 1..m.
   real(C_DOUBLE), pointer, contiguous :: rmesh(:, :, :) => null()            !< (2m, nn, local_nz)
   complex(C_DOUBLE_COMPLEX), pointer, contiguous :: cmesh(:, :, :) => null() !< (m, nn, local_nz)
-  !> P > 1: the y-transformed mesh transposed, tmesh(kx, z, ky) for z <= m and owned ky.
-  complex(C_DOUBLE_COMPLEX), pointer, contiguous :: tmesh(:, :, :) => null() !< (m, m, local_ny)
-  real(C_DOUBLE), pointer, contiguous :: tflat(:) => null(), mflat(:) => null() !< flat views
+  !> The z stage's input: slab(kx, ky, z) for the owned ky and all z <= m. On one rank it is
+  !> cmesh itself; on P > 1 its own buffer, filled by the all-to-all exchange.
+  complex(C_DOUBLE_COMPLEX), pointer, contiguous :: slab(:, :, :) => null() !< (m, local_ny, m)
+  !> The exchange (P > 1), one MPI_Alltoallw each way: ptype(p) is the part of cmesh that
+  !> peer p owns in ky (all kx, its ky range, my planes: a strided vector), stype(p) the part
+  !> of slab that comes from p (all kx, my ky, p's planes: contiguous); count 0 or 1.
+  integer, allocatable :: ptype(:), stype(:), pcnt(:), scnt(:), zdsp(:)
   !> Scratch of the z stage: all kx and the nn kz of one ky (zero padded from z = m+1).
   complex(C_DOUBLE_COMPLEX), pointer, contiguous :: zbuf(:, :) => null()     !< (m, nn)
   !> Green's spectrum times 4 pi / NNGRAV^3 on the octant kx, ky, kz <= m (real and even,
@@ -147,9 +151,9 @@ contains
     integer, intent(in) :: fcomm
     integer, intent(in) :: ngrav
     logical, intent(in), optional :: measure
-    integer(C_INTPTR_T) :: alloc_local, m8, nn8, bz, by, ln0, s0, ln1, s1, nmesh, ntr
-    integer(C_INT) :: flags, fc
-    integer :: ierr, r, lo, hi, np1sq, k
+    integer(C_INTPTR_T) :: m8, nn8
+    integer(C_INT) :: flags
+    integer :: ierr, r, lo, hi, np1sq, k, bz, by
     integer, allocatable :: allz(:, :)
     logical :: mpi_up
     character(len=80) :: msg
@@ -165,10 +169,6 @@ contains
       call abort_run(trim(msg), 2)
     end if
     if (ready) call qgrav_release()
-    if (.not. fftw_mpi_ready) then
-      call fftw_mpi_init()
-      fftw_mpi_ready = .true.
-    end if
 
     user_comm = fcomm
     call MPI_Comm_dup(fcomm, gcomm, ierr)
@@ -179,37 +179,24 @@ contains
     m = ngrav + 1
     m8 = int(m, C_INTPTR_T)
     nn8 = int(nn, C_INTPTR_T)
-    fc = int(gcomm, C_INT32_T)
 
-    ! Our own slabs (header): the m stored z-planes in blocks of ceil(m/P), the nn spectral
-    ! ky-rows in blocks of ceil(nn/P). FFTW reports the local sizes of those blocks and what
-    ! the transpose needs (counted in doubles: one matrix element is the m complex kx).
-    bz = (m8 + gsize - 1) / gsize
-    by = (nn8 + gsize - 1) / gsize
-    if (gsize > 1) then
-      alloc_local = fftw_mpi_local_size_many_transposed(2_C_INT, [m8, nn8], 2 * m8, bz, by, &
-           fc, ln0, s0, ln1, s1)
-      local_nz = ln0
-      z0 = s0
-      local_ny = ln1
-      y0 = s1
-    else
-      alloc_local = 0
-      local_nz = m8
-      z0 = 0
-      local_ny = nn8
-      y0 = 0
-    end if
-    nmesh = max(m8 * nn8 * max(local_nz, 1_C_INTPTR_T), (alloc_local + 1) / 2)
-    cbuf = fftw_alloc_complex(nmesh)
+    ! Our slabs (header): the m stored z-planes in blocks of bz = ceil(m/P), the nn spectral
+    ! ky-rows in blocks of by = ceil(nn/P); the last ranks may hold fewer or none.
+    bz = (m + gsize - 1) / gsize
+    by = (nn + gsize - 1) / gsize
+    z0 = int(min(grank * bz, m), C_INTPTR_T)
+    local_nz = int(min(bz, m - int(z0)), C_INTPTR_T)
+    y0 = int(min(grank * by, nn), C_INTPTR_T)
+    local_ny = int(min(by, nn - int(y0)), C_INTPTR_T)
+    cbuf = fftw_alloc_complex(m8 * nn8 * max(local_nz, 1_C_INTPTR_T))
     call c_f_pointer(cbuf, rmesh, [2 * m8, nn8, max(local_nz, 1_C_INTPTR_T)])
     call c_f_pointer(cbuf, cmesh, [m8, nn8, max(local_nz, 1_C_INTPTR_T)])
-    call c_f_pointer(cbuf, mflat, [2 * nmesh])
     if (gsize > 1) then
-      ntr = max(m8 * m8 * max(local_ny, 1_C_INTPTR_T), (alloc_local + 1) / 2)
-      tbuf = fftw_alloc_complex(ntr)
-      call c_f_pointer(tbuf, tmesh, [m8, m8, max(local_ny, 1_C_INTPTR_T)])
-      call c_f_pointer(tbuf, tflat, [2 * ntr])
+      tbuf = fftw_alloc_complex(m8 * max(local_ny, 1_C_INTPTR_T) * m8)
+      call c_f_pointer(tbuf, slab, [m8, max(local_ny, 1_C_INTPTR_T), m8])
+      call exchange_types(bz, by)
+    else
+      slab => cmesh
     end if
     zbufp = fftw_alloc_complex(m8 * nn8)
     call c_f_pointer(zbufp, zbuf, [m8, nn8])
@@ -249,13 +236,6 @@ contains
     if (.not. (c_associated(plan_xf) .and. c_associated(plan_xb) .and. &
          c_associated(plan_lf) .and. c_associated(plan_lb) .and. c_associated(plan_dct))) &
          call abort_run('QGRAV: FFTW could not plan the gravity transforms', 2)
-    if (gsize > 1) then
-      ! (z, y) -> (y, z) of the m x nn matrix whose elements are the 2m doubles of all kx.
-      plan_tf = fftw_mpi_plan_many_transpose(m8, nn8, 2 * m8, bz, by, mflat, tflat, fc, flags)
-      plan_tb = fftw_mpi_plan_many_transpose(nn8, m8, 2 * m8, by, bz, tflat, mflat, fc, flags)
-      if (.not. (c_associated(plan_tf) .and. c_associated(plan_tb))) &
-           call abort_run('QGRAV: FFTW could not plan the gravity transposes', 2)
-    end if
 
     allocate(kfold(nn))
     kfold = [(merge(k, nn + 2 - k, k <= m), k = 1, nn)]
@@ -283,15 +263,13 @@ contains
 
   !> Free plans, buffers and the duplicated communicator. Collective.
   subroutine qgrav_release()
-    integer :: ierr
+    integer :: ierr, k
     if (.not. ready) return
     call fftw_destroy_plan(plan_xf)
     call fftw_destroy_plan(plan_xb)
     call fftw_destroy_plan(plan_lf)
     call fftw_destroy_plan(plan_lb)
     call fftw_destroy_plan(plan_dct)
-    if (c_associated(plan_tf)) call fftw_destroy_plan(plan_tf)
-    if (c_associated(plan_tb)) call fftw_destroy_plan(plan_tb)
     call fftw_free(cbuf)
     call fftw_free(zbufp)
     call fftw_free(gbuf)
@@ -301,20 +279,23 @@ contains
     plan_lf = C_NULL_PTR
     plan_lb = C_NULL_PTR
     plan_dct = C_NULL_PTR
-    plan_tf = C_NULL_PTR
-    plan_tb = C_NULL_PTR
     cbuf = C_NULL_PTR
     zbufp = C_NULL_PTR
     gbuf = C_NULL_PTR
     tbuf = C_NULL_PTR
     rmesh => null()
     cmesh => null()
-    mflat => null()
-    tmesh => null()
-    tflat => null()
+    slab => null()
     zbuf => null()
     gred => null()
     deallocate(kfold, phi, gcounts, gdispls)
+    if (allocated(ptype)) then
+      do k = 0, gsize - 1
+        if (pcnt(k) > 0) call MPI_Type_free(ptype(k), ierr)
+        if (scnt(k) > 0) call MPI_Type_free(stype(k), ierr)
+      end do
+      deallocate(ptype, stype, pcnt, scnt, zdsp)
+    end if
     if (allocated(rrad)) deallocate(rrad)
     if (allocated(rho1)) deallocate(rho1)
     call MPI_Comm_free(gcomm, ierr)
@@ -323,6 +304,50 @@ contains
     green_ok = .false.
     ready = .false.
   end subroutine qgrav_release
+
+  !> The MPI datatypes of the exchange between the z-slabs of cmesh and the ky-slabs of slab
+  !> (P > 1; blocks bz of planes, by of ky-rows as in qgrav_setup). For peer p, both with
+  !> their byte offset built in (MPI_ADDRESS_KIND: no 32-bit displacement overflow on big
+  !> meshes), so that MPI_Alltoallw gets counts 0/1 and displacements 0:
+  !>   ptype(p): in cmesh(m, nn, local_nz), rows y0_p+1..y0_p+ny_p of every owned plane;
+  !>   stype(p): in slab(m, local_ny, m), the planes z0_p+1..z0_p+nz_p (contiguous).
+  subroutine exchange_types(bz, by)
+    integer, intent(in) :: bz, by
+    integer :: p, ierr, yp0, nyp, zp0, nzp, tmp
+    integer(MPI_ADDRESS_KIND) :: cplx, disp(1)
+
+    allocate(ptype(0:gsize - 1), stype(0:gsize - 1), pcnt(0:gsize - 1), scnt(0:gsize - 1), &
+         zdsp(0:gsize - 1))
+    cplx = 16
+    zdsp = 0
+    do p = 0, gsize - 1
+      yp0 = min(p * by, nn)
+      nyp = min(by, nn - yp0)
+      zp0 = min(p * bz, m)
+      nzp = min(bz, m - zp0)
+      ptype(p) = MPI_DOUBLE_PRECISION
+      pcnt(p) = 0
+      if (nyp > 0 .and. local_nz > 0) then
+        call MPI_Type_create_hvector(int(local_nz), 2 * m * nyp, cplx * m * nn, &
+             MPI_DOUBLE_PRECISION, tmp, ierr)
+        disp(1) = cplx * m * yp0
+        call MPI_Type_create_hindexed(1, [1], disp, tmp, ptype(p), ierr)
+        call MPI_Type_free(tmp, ierr)
+        call MPI_Type_commit(ptype(p), ierr)
+        pcnt(p) = 1
+      end if
+      stype(p) = MPI_DOUBLE_PRECISION
+      scnt(p) = 0
+      if (nzp > 0 .and. local_ny > 0) then
+        call MPI_Type_contiguous(2 * m * int(local_ny) * nzp, MPI_DOUBLE_PRECISION, tmp, ierr)
+        disp(1) = cplx * m * local_ny * zp0
+        call MPI_Type_create_hindexed(1, [1], disp, tmp, stype(p), ierr)
+        call MPI_Type_free(tmp, ierr)
+        call MPI_Type_commit(stype(p), ierr)
+        scnt(p) = 1
+      end if
+    end do
+  end subroutine exchange_types
 
   !> QGRAV (spec §6): potential and acceleration of all n particles; identical on every rank.
   !> Collective over the communicator of qgrav_setup; every rank passes the same particles.
@@ -642,7 +667,7 @@ contains
   !> planes, zero in rmesh(m+1:nn, 1:m, :). Out: the result in rmesh(1:m, 1:m, :); the rest of
   !> the buffer is garbage. Collective when P > 1 (the two transposes).
   subroutine convolve()
-    integer :: kl, jl
+    integer :: kl, jl, ierr
 
     ! x then y, plane by plane (in cache); rows y > m are zero before the y transform.
     ! (Zeroing and copies go through the real views: plain contiguous double loops.)
@@ -651,19 +676,16 @@ contains
       rmesh(:, m + 1:nn, kl) = 0.0_dp
       call fftw_execute_dft(plan_lf, cmesh(:, :, kl), cmesh(:, :, kl))
     end do
-    if (gsize > 1) call fftw_mpi_execute_r2r(plan_tf, mflat, tflat)
+    if (gsize > 1) call MPI_Alltoallw(cmesh, pcnt, zdsp, ptype, slab, scnt, zdsp, stype, &
+         gcomm, ierr)
 
-    ! z, one ky at a time (z_block): on one rank straight from the planes, cmesh(:, ky, z);
-    ! on several from the transposed slab, tmesh(:, z, ky).
+    ! z, one ky at a time (z_block), from slab(:, ky, z): cmesh itself on one rank.
     do jl = 1, int(local_ny)
-      if (gsize > 1) then
-        call z_block(m, 0, tmesh(:, :, jl), zbuf, gred, kfold(int(y0) + jl))
-      else
-        call z_block(m * nn, m * (jl - 1), cmesh, zbuf, gred, kfold(jl))
-      end if
+      call z_block(m * int(local_ny), m * (jl - 1), slab, zbuf, gred, kfold(int(y0) + jl))
     end do
 
-    if (gsize > 1) call fftw_mpi_execute_r2r(plan_tb, tflat, mflat)
+    if (gsize > 1) call MPI_Alltoallw(slab, scnt, zdsp, stype, cmesh, pcnt, zdsp, ptype, &
+         gcomm, ierr)
     ! y then x back, plane by plane; x only for the rows y <= m that are read.
     do kl = 1, int(local_nz)
       call fftw_execute_dft(plan_lb, cmesh(:, :, kl), cmesh(:, :, kl))

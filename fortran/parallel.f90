@@ -56,7 +56,7 @@ contains
   end function is_root
 
   !> GRAVQUANT: owner range of this rank for n particles (spec §9.12).
-  !> The gravity slabs are owned by gravity_fft (FFTW's own decomposition).
+  !> The gravity slabs are owned by gravity_fft (its own z- and ky-slab decomposition).
   subroutine gravquant(n)
     integer, intent(in) :: n
     integer :: stride

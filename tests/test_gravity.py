@@ -368,7 +368,7 @@ def test_one_vs_two_ranks(tmp_path: Path) -> None:
         assert np.max(np.abs(a[key] - b[key])) <= 1e-12 * scale, key
     assert int(a["ngr1_npout"]) >= 2  # the two far particles, and a few of the cloud's tail
     assert int(a["ngr2_npout"]) == 0
-    # The pruned FFT on 2 ranks (z-slabs 11 + 10, FFTW-MPI transposes) against the full one.
+    # The pruned FFT on 2 ranks (z-slabs 11 + 10, MPI_Alltoallw exchanges) against the full one.
     from mpi_gravity_check import BOX_PRUNE, NGRAV_PRUNE, pruning_particles
 
     pos, am = pruning_particles(NGRAV_PRUNE, BOX_PRUNE, 1500, seed=4242)
