@@ -143,10 +143,11 @@ contains
 
   !> Plans and buffers for NGRAV mass nodes per dimension (FFT grid 2 NGRAV) on the
   !> communicator handle `fcomm`. Collective. Calling it again re-plans (for a new NGRAV).
-  !> measure = .true. plans with FFTW_MEASURE: 0.5 s (NGRAV = 64) to 3 s (128) of trial
-  !> transforms, for a plan that was at most ~20 % faster here (2-core machine, often not at
-  !> all), and that may differ from run to run, changing the round-off of otherwise identical
-  !> runs. Default FFTW_ESTIMATE: reproducible bits (measured: identical on 1-4 ranks).
+  !> measure = .true. plans with FFTW_MEASURE: plans that may differ from run to run and from
+  !> rank to rank (each rank measures its own line plans), changing the round-off of otherwise
+  !> identical runs; for the former 3-D FFTW-MPI plans it cost 0.5 s (NGRAV = 64) to 3 s (128)
+  !> for at most ~20 % (2-core machine, often nothing). Nobody asks for it. Default
+  !> FFTW_ESTIMATE: reproducible bits (measured: identical on 1, 2, 3, 4 and 6 ranks).
   subroutine qgrav_setup(fcomm, ngrav, measure)
     integer, intent(in) :: fcomm
     integer, intent(in) :: ngrav
