@@ -54,7 +54,8 @@
 !> Green's spectrum (§6.3): G is even in every dimension (G(j) = G(NNGRAV-j)), so its DFT is
 !> real and even and equals the 3-D DCT-I (FFTW_REDFT00, size m: the NNGRAV/2+1 = m distinct
 !> values per dimension, which are exactly the nodes 1..m) of G on the octant 1..m. It is
-!> computed that way, replicated on every rank (m^3 values, 2.2 MB at NGRAV = 64), and the
+!> computed that way (dct1_3d: r2c lines of the even extension), replicated on every rank
+!> (m^3 values, 2.2 MB at NGRAV = 64), and the
 !> product reads it through the mirror k -> NNGRAV+2-k in ky and kz. The full padded mesh of G
 !> is never built.
 !> Memory (NGRAV = 64, one rank): the mesh buffer m x NNGRAV x m complex 8.7 MB (real mesh and
@@ -99,9 +100,10 @@ module gravity_fft
   integer(C_INTPTR_T) :: local_ny = 0, y0 = 0   !< owned spectral ky-rows y0+1..y0+local_ny
   !> Serial line plans (pruned transform, see the header): r2c / c2r along x of the m rows of
   !> one plane; c2c along the second index of an (m, nn) complex block, forward and backward
-  !> (the y stage on a plane, the z stage on zbuf); the 3-D DCT-I of the Green's octant.
+  !> (the y stage on a plane, the z stage on zbuf). plan_xf also makes the DCT-I lines of the
+  !> Green's spectrum (green_spectrum).
   type(C_PTR) :: plan_xf = C_NULL_PTR, plan_xb = C_NULL_PTR
-  type(C_PTR) :: plan_lf = C_NULL_PTR, plan_lb = C_NULL_PTR, plan_dct = C_NULL_PTR
+  type(C_PTR) :: plan_lf = C_NULL_PTR, plan_lb = C_NULL_PTR
   type(C_PTR) :: cbuf = C_NULL_PTR, tbuf = C_NULL_PTR, zbufp = C_NULL_PTR, gbuf = C_NULL_PTR
   !> The mesh: real rows rmesh(1:nn, y, z) (r2c in-place padding to 2m), the same memory as
   !> complex cmesh(kx, y, z); z-planes z0+1..z0+local_nz, all of them inside 1..m.
@@ -116,6 +118,7 @@ module gravity_fft
   integer, allocatable :: ptype(:), stype(:), pcnt(:), scnt(:), zdsp(:)
   !> Scratch of the z stage: all kx and the nn kz of one ky (zero padded from z = m+1).
   complex(C_DOUBLE_COMPLEX), pointer, contiguous :: zbuf(:, :) => null()     !< (m, nn)
+  real(C_DOUBLE), pointer, contiguous :: zreal(:, :) => null()  !< zbuf as reals (2m, nn)
   !> Green's spectrum times 4 pi / NNGRAV^3 on the octant kx, ky, kz <= m (real and even,
   !> header): ghat(kx, ky, kz) = gred(kx, kfold(ky), kfold(kz)).
   real(C_DOUBLE), pointer, contiguous :: gred(:, :, :) => null()             !< (m, m, m)
@@ -201,6 +204,7 @@ contains
     end if
     zbufp = fftw_alloc_complex(m8 * nn8)
     call c_f_pointer(zbufp, zbuf, [m8, nn8])
+    call c_f_pointer(zbufp, zreal, [2 * m8, nn8])
     gbuf = fftw_alloc_real(m8 * m8 * m8)
     call c_f_pointer(gbuf, gred, [m8, m8, m8])
     if (.not. (c_associated(cbuf) .and. c_associated(zbufp) .and. c_associated(gbuf) .and. &
@@ -232,10 +236,8 @@ contains
     plan_lb = fftw_plan_many_dft(1_C_INT, [int(nn, C_INT)], int(m, C_INT), &
          zbuf, [int(nn, C_INT)], int(m, C_INT), 1_C_INT, &
          zbuf, [int(nn, C_INT)], int(m, C_INT), 1_C_INT, FFTW_BACKWARD, flags)
-    plan_dct = fftw_plan_r2r_3d(int(m, C_INT), int(m, C_INT), int(m, C_INT), gred, gred, &
-         FFTW_REDFT00, FFTW_REDFT00, FFTW_REDFT00, flags)
     if (.not. (c_associated(plan_xf) .and. c_associated(plan_xb) .and. &
-         c_associated(plan_lf) .and. c_associated(plan_lb) .and. c_associated(plan_dct))) &
+         c_associated(plan_lf) .and. c_associated(plan_lb))) &
          call abort_run('QGRAV: FFTW could not plan the gravity transforms', 2)
 
     allocate(kfold(nn))
@@ -270,7 +272,6 @@ contains
     call fftw_destroy_plan(plan_xb)
     call fftw_destroy_plan(plan_lf)
     call fftw_destroy_plan(plan_lb)
-    call fftw_destroy_plan(plan_dct)
     call fftw_free(cbuf)
     call fftw_free(zbufp)
     call fftw_free(gbuf)
@@ -279,7 +280,6 @@ contains
     plan_xb = C_NULL_PTR
     plan_lf = C_NULL_PTR
     plan_lb = C_NULL_PTR
-    plan_dct = C_NULL_PTR
     cbuf = C_NULL_PTR
     zbufp = C_NULL_PTR
     gbuf = C_NULL_PTR
@@ -288,6 +288,7 @@ contains
     cmesh => null()
     slab => null()
     zbuf => null()
+    zreal => null()
     gred => null()
     deallocate(kfold, phi, gcounts, gdispls)
     if (allocated(ptype)) then
@@ -616,7 +617,7 @@ contains
     end do
     gred(1, 1, 1) = -1.0_dp / (pi * rc)
 
-    call fftw_execute_r2r(plan_dct, gred, gred)
+    call dct1_3d(gred)
     gred = gred * (fourpi / real(nn, dp)**3)
 
     do dc = 0, 2
@@ -631,6 +632,55 @@ contains
     hcache = h
     green_ok = .true.
   end subroutine green_spectrum
+
+  !> In place, the 3-D DCT-I of g (FFTW's REDFT00 of size m in every dimension, unnormalised)
+  !> as the r2c transform of the even extension of every line: e = (v(1..m), v(m-1..2)),
+  !> length nn, whose transform is real, Re E(k) = DCT-I(v)(k), k = 1..m. Lines go m at a time
+  !> through e = zreal (the z-stage scratch, free here; FFTW-aligned like the mesh planes)
+  !> with plan_xf; one pass per dimension. (FFTW 3.3.10's own REDFT00 plans allocate a buffer
+  !> per line: 1.5 ms of malloc per spectrum at NGRAV = 64, and a moving box needs one at
+  !> every QGRAV call.)
+  subroutine dct1_3d(g)
+    real(C_DOUBLE), intent(inout) :: g(m, m, m)
+    integer :: b, c
+    ! x lines g(:, b, c)
+    do c = 1, m
+      do b = 1, m
+        zreal(1:m, b) = g(:, b, c)
+        zreal(m + 1:nn, b) = g(m - 1:2:-1, b, c)
+      end do
+      call fftw_execute_dft_r2c(plan_xf, zreal, zbuf)
+      do b = 1, m
+        g(:, b, c) = zreal(1:2 * m - 1:2, b)
+      end do
+    end do
+    ! y lines g(a, :, c)
+    do c = 1, m
+      do b = 1, m
+        zreal(b, 1:m) = g(:, b, c)
+      end do
+      do b = m + 1, nn
+        zreal(b, 1:m) = g(:, nn + 2 - b, c)
+      end do
+      call fftw_execute_dft_r2c(plan_xf, zreal, zbuf)
+      do b = 1, m
+        g(:, b, c) = zreal(2 * b - 1, 1:m)
+      end do
+    end do
+    ! z lines g(a, b, :)
+    do b = 1, m
+      do c = 1, m
+        zreal(c, 1:m) = g(:, b, c)
+      end do
+      do c = m + 1, nn
+        zreal(c, 1:m) = g(:, b, nn + 2 - c)
+      end do
+      call fftw_execute_dft_r2c(plan_xf, zreal, zbuf)
+      do c = 1, m
+        g(:, b, c) = zreal(2 * c - 1, 1:m)
+      end do
+    end do
+  end subroutine dct1_3d
 
   !> §6.4: cloud-in-cell masses (not densities) into the owned z-planes. Every rank visits
   !> all particles in order, so each node's sum is the same as on a single rank.
