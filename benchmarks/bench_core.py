@@ -532,14 +532,20 @@ def memory_slopes(results: list[Result]) -> list[Slope]:
 
 
 def grid_bytes(ngrav: int, ranks: int) -> dict[str, float]:
-    """Bytes of the gravity arrays of gravity_fft on one rank (the largest slab), by name."""
+    """Bytes of the gravity arrays of gravity_fft on one rank (rank 0, the largest slabs), by
+    name: the pruned FFT stores m = NGRAV+1 planes of m x NNGRAV complex (blocks of ceil(m/P)
+    planes), on P > 1 ranks also the ky-slab m x ceil(NNGRAV/P) x m, and the Green's octant
+    m^3 on every rank."""
     nn = 2 * ngrav
-    nz = -(-nn // ranks)                      # z-planes of the largest slab (FFTW's block)
-    return {
-        "FFT buffer": 16.0 * (nn // 2 + 1) * nn * nz,
-        "Green's spectrum": 8.0 * (nn // 2 + 1) * nn * nz,
-        "potential planes": 8.0 * (ngrav + 1) ** 3,
-    }
+    m = ngrav + 1
+    nz = -(-m // ranks)                       # z-planes of the largest slab
+    ny = -(-nn // ranks)                      # ky-rows of the largest slab
+    out = {"mesh buffer": 16.0 * m * nn * nz}
+    if ranks > 1:
+        out["ky-slab"] = 16.0 * m * ny * m
+    out["Green's octant"] = 8.0 * m ** 3
+    out["potential planes"] = 8.0 * m ** 3
+    return out
 
 
 def _verdict(ok: bool) -> str:
