@@ -30,11 +30,13 @@ module parallel
   public :: repr_real
 
   !> Lower bounds of the memory a run needs on each rank (measured with gfortran 12:
-  !> ~350 B per particle plus ~4 B per neighbour-list entry, and ~14 B per cell of the
-  !> (2 NGRAV)^3 FFT grid). Lower bounds, so that only runs that surely cannot fit are refused.
+  !> ~350 B per particle plus ~4 B per neighbour-list entry, and ~7 B per cell of the
+  !> (2 NGRAV)^3 FFT grid on one rank, ~6 B on two: the pruned FFT of gravity_fft stores only
+  !> NGRAV+1 planes, 4 B per cell over the ranks, plus ~2 B of replicated Green's octant and
+  !> potential). Lower bounds, so that only runs that surely cannot fit are refused.
   integer(int64), parameter :: bytes_per_particle = 300
   integer(int64), parameter :: bytes_per_neighbour = 4
-  integer(int64), parameter :: bytes_per_fft_cell = 8
+  integer(int64), parameter :: bytes_per_fft_cell = 4
 
   interface sum_reduce
     module procedure sum_reduce_1d, sum_reduce_scalar
