@@ -103,10 +103,13 @@ QUICK_SIZES: dict[str, list[int]] = {
 ORIGINAL_CPU = {4921: 0.109, 19477: 0.186, 97713: 0.590}
 ORIGINAL_RSS_MB_97K = 465.0
 
-#: Targets of issue 2.
-TARGET_SPEEDUP_97K = 3.0       # per iteration at 97.7k, 1 rank, against the original
-TARGET_RANK_SPEEDUP = 1.5      # 2 ranks against 1 rank (wall per iteration)
+#: Targets of issue 8 (they include those of issue 2: 3x and 1.5x).
+TARGET_SPEEDUP_97K = 5.0       # per iteration at 97.7k, 1 rank, against the original
+TARGET_RANK_SPEEDUP = 1.7      # 2 ranks against 1 rank (wall per iteration)
 TARGET_BYTES_PER_PARTICLE = 1024.0
+#: Phantom on this kind of machine (issue 8): particle updates per CPU second with
+#: self-gravity (tree, global timestep, 57 neighbours).
+PHANTOM_UPDATES_PER_CPU_S = 18000.0
 
 
 @dataclass
@@ -574,7 +577,7 @@ def summary(results: list[Result], grid: dict[int, tuple[Result, Result]],
         parts = " + ".join(f"{v / 1e6:.1f} {k}" for k, v in expect.items())
         lines.append(f"  {ranks} rank(s): measured {measured:5.1f} MB (VmHWM, NGR=1 minus NGR=0, "
                      f"N={with_grid.npart}); arrays {sum(expect.values()) / 1e6:.1f} MB = {parts}")
-    lines += ["", "Targets (issue 2):"]
+    lines += ["", "Targets (issue 8):"]
     def is97(r: Result) -> bool:
         return _original_cpu(r.npart) == ORIGINAL_CPU[97713]
 
@@ -589,6 +592,10 @@ def summary(results: list[Result], grid: dict[int, tuple[Result, Result]],
                      f"{cpus.min():.4f} s/it = {ORIGINAL_CPU[97713] / cpus.min():.2f}x)")
         lines.append(f"  peak resident at 97.7k: {_mb(big[0].vmhwm_kb):.0f} MB, Python and MPI "
                      f"included (original {ORIGINAL_RSS_MB_97K:.0f} MB)")
+        ups = big[0].npart / float(np.median(cpus))
+        lines.append(f"  particle updates per CPU-s at 97.7k: {ups:,.0f} (Phantom with "
+                     f"self-gravity on this kind of machine: {PHANTOM_UPDATES_PER_CPU_S:,.0f}, "
+                     f"{ups / PHANTOM_UPDATES_PER_CPU_S:.0f}x)")
     for setup in dict.fromkeys(r.setup for r in results):
         mine = [r for r in results if r.setup == setup]
         nmax = max(r.npart for r in mine)

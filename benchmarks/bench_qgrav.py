@@ -5,9 +5,9 @@ Usage: ``[mpirun -n R] python benchmarks/bench_qgrav.py [--ngrav 64] [--calls 20
 Every rank passes the same particles (a uniform sphere of radius 1, box +-1.5, NGR = 1 as
 the 1es benchmark; --ngr 2 takes the box from the particle extent, spec §6.1, and the
 particles alternate between two scales, so that the Green's spectrum is recomputed at every
-call, §6.2). One untimed call first (planning, the
-Green's spectrum), then --calls timed calls; prints the CPU seconds per call of the busiest rank (time.process_time) and
-the wall seconds per call. --repeat R keeps the fastest of R blocks of --calls.
+call, §6.2). One untimed call first (planning, the Green's spectrum), then --calls
+timed calls; prints the CPU seconds per call of the busiest rank (time.process_time)
+and the wall seconds per call. --repeat R keeps the fastest of R blocks of --calls.
 """
 
 from __future__ import annotations
