@@ -147,8 +147,13 @@ contains
       ! iterations of a setup): h changes too fast for a superset to be reused, so
       ! build the exact lists only, in place (memory: one copy of the lists)
       skin_now = 0
-      ! the old lists are not needed by the build: free them first (peak memory)
-      if (allocated(nbr_list)) deallocate(nbr_list)
+      ! the old lists are not needed by the build: their memory becomes the new supersets
+      ! (one copy of the lists at a time; build_lists keeps it if the size fits, and reusing
+      ! it saves the page faults of a fresh allocation)
+      if (allocated(nbr_list)) then
+        if (allocated(sup_list)) deallocate(sup_list)
+        call move_alloc(nbr_list, sup_list)
+      end if
       call build_lists(count_only=.false.)
       call sort_rows(nlocal)
       deallocate(nbr_list)
