@@ -654,33 +654,31 @@ contains
         g(:, b, c) = zreal(1:2 * m - 1:2, b)
       end do
     end do
-    ! y lines g(a, :, c)
+    ! y lines g(a, :, c), then z lines g(a, b, :)
     do c = 1, m
-      do b = 1, m
-        zreal(b, 1:m) = g(:, b, c)
-      end do
-      do b = m + 1, nn
-        zreal(b, 1:m) = g(:, nn + 2 - b, c)
-      end do
-      call fftw_execute_dft_r2c(plan_xf, zreal, zbuf)
-      do b = 1, m
-        g(:, b, c) = zreal(2 * b - 1, 1:m)
-      end do
+      call dct1_columns(g(:, :, c))
     end do
-    ! z lines g(a, b, :)
     do b = 1, m
-      do c = 1, m
-        zreal(c, 1:m) = g(:, b, c)
-      end do
-      do c = m + 1, nn
-        zreal(c, 1:m) = g(:, b, nn + 2 - c)
-      end do
-      call fftw_execute_dft_r2c(plan_xf, zreal, zbuf)
-      do c = 1, m
-        g(:, b, c) = zreal(2 * c - 1, 1:m)
-      end do
+      call dct1_columns(g(:, b, :))
     end do
   end subroutine dct1_3d
+
+  !> DCT-I along the second index of s(a, k), k = 1..m, for every a (a y or z pass of
+  !> dct1_3d): the even extensions go into the columns of zreal, one r2c of plan_xf.
+  subroutine dct1_columns(s)
+    real(C_DOUBLE), intent(inout) :: s(:, :)
+    integer :: k
+    do k = 1, m
+      zreal(k, 1:m) = s(:, k)
+    end do
+    do k = m + 1, nn
+      zreal(k, 1:m) = s(:, nn + 2 - k)
+    end do
+    call fftw_execute_dft_r2c(plan_xf, zreal, zbuf)
+    do k = 1, m
+      s(:, k) = zreal(2 * k - 1, 1:m)
+    end do
+  end subroutine dct1_columns
 
   !> §6.4: cloud-in-cell masses (not densities) into the owned z-planes. Every rank visits
   !> all particles in order, so each node's sum is the same as on a single rank.
