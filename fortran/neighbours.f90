@@ -64,6 +64,7 @@ module neighbours
   ! the candidate rows of the current cell (see nene): band indices l, m, cells k1..k2 of
   ! the row, and the cell index of (k1, l, m)
   integer, allocatable :: rowl(:), rowm(:), rowk1(:), rowk2(:), rowbase(:)
+  integer, allocatable :: count_scratch(:)        !< one owner's list in the OPTHP counts
   !> cell side (y and z) in units of the geometric mean of h: the candidates of a cell grow
   !> with it, the rows per owner (each cut to the owner's sphere) fall with it; since the
   !> rows are cut in one call per owner, 2.0 is the fastest of 1.0-2.8 (1es and 1em: NENE
@@ -118,7 +119,7 @@ contains
     real(dp) :: xmax, ymax, zmax, hbar, h2, xi, yi, zi
     real(dp) :: reach, gy, gz, rem, chord
     integer :: i, icell, ii, nlocal, pos, pos0, js, k, kc, lc, mc, l, m
-    integer :: dcell, dk, kk1, kk2, jrow, ncand, guard, ntrue, supcap, nrows, js1, js2
+    integer :: dcell, dk, kk1, kk2, jrow, ncand, guard, ntrue, supcap, nrows
     real(dp) :: r2sup
     integer(i8) :: nn_prev, want
     integer, allocatable :: nn_exact(:)
@@ -298,6 +299,7 @@ contains
       end if
       if (.not. allocated(sup_list)) allocate(sup_list(want))
       if (.not. allocated(rowl)) allocate(rowl(64), rowm(64), rowk1(64), rowk2(64), rowbase(64))
+      if (.not. allocated(count_scratch)) allocate(count_scratch(1024))
 
       pos = 0
       ! past the guard a list is only counted, not kept, so memory stays bounded
@@ -323,11 +325,14 @@ contains
               h2 = 4.0_dp * hp(i) * hp(i)
               r2sup = h2 * (1 + skin_now)**2
               if (count_only) then
+                ! the same search into a scratch row of one owner: only its length is kept
+                if (size(count_scratch) < ncand) then
+                  deallocate(count_scratch)
+                  allocate(count_scratch(ncand))
+                end if
                 ntrue = 0
-                do k = 1, nrows
-                  call owner_run(k, xi, yi, zi, h2, js1, js2)
-                  ntrue = ntrue + count_within(js1, js2, xi, yi, zi, h2)
-                end do
+                call owner_superset(nrows, xi, yi, zi, h2, rowl, rowm, rowk1, rowk2, rowbase, &
+                     cstart, sx, sy, sz, sidx, count_scratch, ntrue)
                 nn(i) = ntrue
                 cycle
               end if
@@ -424,41 +429,15 @@ contains
     end subroutine grow
   end subroutine nene
 
-  !> The slots js1..js2 of row k of the current cell that the owner at (xi, yi, zi) can
-  !> reach within sqrt(rr): none if the row's band is out of reach, else the cells of the
-  !> row within the chord (margins of 1e-9 cell: binning rounds).
-  subroutine owner_run(k, xi, yi, zi, rr, js1, js2)
-    integer, intent(in) :: k
-    real(dp), intent(in) :: xi, yi, zi, rr
-    integer, intent(out) :: js1, js2
-    real(dp) :: ey, ez, rm2, ch
-    integer :: q1, q2
-    ey = max(0.0_dp, ymin + (rowl(k) - 1) * hh - yi, yi - (ymin + rowl(k) * hh))
-    ez = max(0.0_dp, zmin + (rowm(k) - 1) * hh - zi, zi - (zmin + rowm(k) * hh))
-    ey = max(0.0_dp, ey - 1.0e-9_dp * hh)
-    ez = max(0.0_dp, ez - 1.0e-9_dp * hh)
-    rm2 = rr * (1 + 1.0e-9_dp) - ey * ey - ez * ez
-    js1 = 1
-    js2 = 0
-    if (rm2 <= 0) return
-    ch = sqrt(rm2) + 1.0e-9_dp * hh
-    ! times 1/hh instead of a division: the margin of 1e-9 cell in ch is far above the
-    ! rounding of the product (cell counts < 1e6), so no reachable cell is cut off
-    q1 = max(rowk1(k), int((xi - ch - xmin) * hx_inv) + 1)
-    q2 = min(rowk2(k), int((xi + ch - xmin) * hx_inv) + 1)
-    if (q2 < q1) return
-    js1 = cstart(rowbase(k) + (q1 - rowk1(k)))
-    js2 = cstart(rowbase(k) + (q2 - rowk1(k)) + 1) - 1
-  end subroutine owner_run
-
   !> Append to list(pos+1:) the particles of every candidate row of the current cell
   !> (rows 1..nrows: bands rl, rm, cells rk1..rk2, first cell rbase) closer than sqrt(rr)
-  !> to the owner at (xi, yi, zi): each row is cut to the owner's sphere as in owner_run,
-  !> then its slots are tested in a branch-free loop (every index is stored, pos advances
-  !> only for a hit; list must have room for all candidates of the cell). One call per
-  !> owner with the arrays as dummy arguments: the loops then run in registers (module
-  !> arrays are re-read through their descriptors after every store), which made builds
-  !> 15% faster than one call of owner_run and of the slot loop per row.
+  !> to the owner at (xi, yi, zi): each row is cut to the owner's sphere (the band gap
+  !> and the chord, with margins of 1e-9 cell: binning rounds; 1/hx as a product, whose
+  !> rounding is far below that margin for cell counts < 1e6), then its slots are tested in
+  !> a branch-free loop (every index is stored, pos advances only for a hit; list must have
+  !> room for all candidates of the cell). One call per owner with the arrays as dummy
+  !> arguments: the loops then run in registers (module arrays are re-read through their
+  !> descriptors after every store), which made builds 15% faster than a call per row.
   subroutine owner_superset(nrows, xi, yi, zi, rr, rl, rm, rk1, rk2, rbase, cst, px, py, pz, &
        idx, list, pos)
     integer, intent(in) :: nrows
@@ -490,19 +469,6 @@ contains
     end do
     pos = p
   end subroutine owner_superset
-
-  !> How many particles of sorted slots js1..js2 are closer than sqrt(rr) to (xi, yi, zi).
-  integer function count_within(js1, js2, xi, yi, zi, rr) result(cnt)
-    integer, intent(in) :: js1, js2
-    real(dp), intent(in) :: xi, yi, zi, rr
-    integer :: js
-    real(dp) :: dx, dy, dz
-    cnt = 0
-    do js = js1, js2
-      dx = xi - sx(js); dy = yi - sy(js); dz = zi - sz(js)
-      cnt = cnt + merge(1, 0, dx*dx + dy*dy + dz*dz < rr)
-    end do
-  end function count_within
 
   !> Enlarge buf to newcap entries, keeping the first nkeep.
   pure subroutine grow_int(buf, nkeep, newcap)
