@@ -10,23 +10,72 @@ module density
   use params, only: gam, rhotiny
   use state, only: npart, x, y, z, am, hp, a, rho, por2
   use parallel, only: n_lower, n_upper, sum_reduce
-  use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
+  use neighbours, only: nene, nbr_start, nbr_end, nbr_list, longest_list
+  use timing, only: timer_push, timer_pop, ph_nene, ph_rhos
   implicit none
   private
-  public :: rhos
+  public :: rhos, nene_rhos
 
   real(dp), allocatable :: wbuf(:)   !< kernel values of one owner's list
+  real(dp), allocatable :: sbuf(:)   !< squared separations of one owner's list (rhos)
 
 contains
 
+  !> RHOS on the current lists.
   subroutine rhos()
-    integer :: i, ii
-    call ensure_buffer()
     rho(1:npart) = 0
+    call owner_sums()
+    call finish_densities()
+  end subroutine rhos
+
+  !> NENE, then RHOS (the order of every iteration), timed as ph_nene and ph_rhos. Where NENE
+  !> filters the Verlet-skin supersets, the density sums of each block of owners run right
+  !> after its filter (block_densities), while its lists and positions are in cache, and
+  !> take the squared separations the filter computed: the same bits as NENE then RHOS.
+  subroutine nene_rhos(verbose)
+    logical, intent(in) :: verbose
+    logical :: fused
+    call timer_push(ph_nene)
+    rho(1:npart) = 0
+    call nene(verbose, on_block=block_densities, fused=fused)
+    call timer_pop()
+    call timer_push(ph_rhos)
+    if (.not. fused) call owner_sums()
+    call finish_densities()
+    call timer_pop()
+  end subroutine nene_rhos
+
+  !> The sums of every owner's list, separations computed here.
+  subroutine owner_sums()
+    integer :: i, ii, n1
+    call ensure_buffer(wbuf, longest_list())
+    call ensure_buffer(sbuf, longest_list())
     do i = n_lower, n_upper
       ii = i - n_lower + 1
-      call owner_density(i, nbr_start(ii), nbr_end(ii), nbr_list, x, y, z, am, hp, wbuf, rho)
+      n1 = nbr_end(ii) - nbr_start(ii) + 1
+      call owner_separations(i, nbr_start(ii), nbr_end(ii), nbr_list, x, y, z, sbuf)
+      call owner_density(i, n1, nbr_start(ii), nbr_list, sbuf, am, hp, wbuf, rho)
     end do
+  end subroutine owner_sums
+
+  !> neighbours%list_block_hook: the sums of owner slots ii0..ii1, whose lists NENE has
+  !> just filtered; r2(k - base) is the squared separation of list entry k.
+  subroutine block_densities(ii0, ii1, base, r2)
+    integer, intent(in) :: ii0, ii1, base
+    real(dp), intent(in) :: r2(:)
+    integer :: ii, n1
+    call timer_push(ph_rhos)
+    do ii = ii0, ii1
+      n1 = nbr_end(ii) - nbr_start(ii) + 1
+      call ensure_buffer(wbuf, n1)
+      call owner_density(ii + n_lower - 1, n1, nbr_start(ii), nbr_list, &
+           r2(nbr_start(ii) - base:), am, hp, wbuf, rho)
+    end do
+    call timer_pop()
+  end subroutine block_densities
+
+  !> The all-reduce of the partial sums, the floor RHOTINY and POR2 = A rho^(GAM-2).
+  subroutine finish_densities()
     call sum_reduce(rho(1:npart))
     rho(1:npart) = max(rho(1:npart), rhotiny)
     if (gam == 2.0_dp) then
@@ -35,30 +84,43 @@ contains
     else
       por2(1:npart) = a(1:npart) * rho(1:npart)**(gam - 2.0_dp)
     end if
-  end subroutine rhos
+  end subroutine finish_densities
 
-  !> The contributions of owner i's list (entries k1..k2 of list): m_j W_ij(h_i)/2 to
-  !> rho_i, m_i W_ij(h_i)/2 to rho_j. Two passes: the kernel values first (a loop without
-  !> stores to shared arrays, which the compiler vectorises), then the gather-scatter
-  !> sums. The arrays are dummy arguments, so that the loops run in registers (the
-  !> module's arrays are re-read through their descriptors after every store).
-  subroutine owner_density(i, k1, k2, list, px, py, pz, pm, ph, w, dens)
+  !> r2(k) = |r_i - r_j|^2 for the entries j of list(k1:k2).
+  subroutine owner_separations(i, k1, k2, list, px, py, pz, r2)
     integer, intent(in) :: i, k1, k2, list(*)
-    real(dp), intent(in) :: px(*), py(*), pz(*), pm(*), ph(*)
-    real(dp), intent(inout) :: w(*), dens(*)
+    real(dp), intent(in) :: px(*), py(*), pz(*)
+    real(dp), intent(out) :: r2(*)
     integer :: j, k
-    real(dp) :: hi2inv, hi3inv, dx, dy, dz, xi, yi, zi, rhoi, halfmi
-    hi2inv = 1.0_dp / (ph(i) * ph(i))
-    hi3inv = hi2inv / ph(i)
-    halfmi = 0.5_dp * pm(i)
+    real(dp) :: dx, dy, dz, xi, yi, zi
     xi = px(i); yi = py(i); zi = pz(i)
     do k = 1, k2 - k1 + 1
       j = list(k1 + k - 1)
       dx = xi - px(j); dy = yi - py(j); dz = zi - pz(j)
-      w(k) = wkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi3inv
+      r2(k) = dx*dx + dy*dy + dz*dz
+    end do
+  end subroutine owner_separations
+
+  !> The contributions of owner i's list (n1 entries from list(k1), squared separations
+  !> r2(1:n1)): m_j W_ij(h_i)/2 to rho_i, m_i W_ij(h_i)/2 to rho_j. Two passes: the kernel
+  !> values first (a loop without stores to shared arrays, which the compiler vectorises),
+  !> then the gather-scatter sums. The arrays are dummy arguments, so that the loops run
+  !> in registers (the module's arrays are re-read through their descriptors after every
+  !> store).
+  subroutine owner_density(i, n1, k1, list, r2, pm, ph, w, dens)
+    integer, intent(in) :: i, n1, k1, list(*)
+    real(dp), intent(in) :: r2(*), pm(*), ph(*)
+    real(dp), intent(inout) :: w(*), dens(*)
+    integer :: j, k
+    real(dp) :: hi2inv, hi3inv, rhoi, halfmi
+    hi2inv = 1.0_dp / (ph(i) * ph(i))
+    hi3inv = hi2inv / ph(i)
+    halfmi = 0.5_dp * pm(i)
+    do k = 1, n1
+      w(k) = wkern(r2(k) * hi2inv) * hi3inv
     end do
     rhoi = 0
-    do k = 1, k2 - k1 + 1
+    do k = 1, n1
       j = list(k1 + k - 1)
       rhoi = rhoi + 0.5_dp * pm(j) * w(k)
       dens(j) = dens(j) + halfmi * w(k)
@@ -66,15 +128,15 @@ contains
     dens(i) = dens(i) + rhoi
   end subroutine owner_density
 
-  !> wbuf large enough for the longest list of this rank.
-  subroutine ensure_buffer()
-    integer :: need
-    need = longest_list()
-    if (allocated(wbuf)) then
-      if (size(wbuf) >= need) return
-      deallocate(wbuf)
+  !> buf large enough for need entries (at least the longest list of this rank).
+  subroutine ensure_buffer(buf, need)
+    real(dp), allocatable, intent(inout) :: buf(:)
+    integer, intent(in) :: need
+    if (allocated(buf)) then
+      if (size(buf) >= need) return
+      deallocate(buf)
     end if
-    allocate(wbuf(need))
+    allocate(buf(max(need, longest_list())))
   end subroutine ensure_buffer
 
   include 'kernel_spline.inc'

@@ -10,8 +10,8 @@
 !> TSTEP: dt = CN min_i min(dt_vel, sqrt(h_i/|a_i|)) (spec §8.1, with the sane
 !> NAV wiring of §11 B5: NAV = 1 and 2 use UIJMAX, a speed for both (module forces),
 !> NAV = 3 the compression rate h max(0, -div v)), clipped so that T + DT does not pass TF.
-!> Timing (module timing): NENE, RHOS and ADOTS are timed here as ph_nene, ph_rhos and
-!> ph_hydro; VDOTS times its hydro and gravity parts itself (module forces).
+!> Timing (module timing): ADOTS is timed here as ph_hydro; NENE and RHOS (density%nene_rhos)
+!> and VDOTS (module forces) time their parts themselves.
 !> Run-time parameters: TF, NAV, NRELAX, CN = 0.6.
 module integrator
   use kinds, only: dp
@@ -19,13 +19,12 @@ module integrator
   use state, only: npart, t, dt, initgr, x, y, z, vx, vy, vz, ux, uy, uz, hp, a, rho, nn, &
        vxdot, vydot, vzdot, adot, uijmax, divv
   use parallel, only: gravquant, is_root
-  use neighbours, only: nene
-  use density, only: rhos
+  use density, only: nene_rhos
   use forces, only: vdots, adots
   use relaxation, only: cmadj
   use radiation_reaction, only: u_from_v
   use viscosity, only: sound_speed
-  use timing, only: timer_push, timer_pop, ph_nene, ph_rhos, ph_hydro
+  use timing, only: timer_push, timer_pop, ph_hydro
   implicit none
   private
   public :: tstep, advance, lfstart
@@ -76,8 +75,7 @@ contains
     call drift(dth)
     if (entropy) then
       ! dA/dt at the half step, with v^{n+1/2}: a time-centred entropy update
-      call timed_nene()
-      call timed_rhos()
+      call nene_rhos(.not. quiet)
       call timer_push(ph_hydro)
       call adots()
       call timer_pop()
@@ -85,8 +83,7 @@ contains
     end if
     call drift(dth)
     if (nrelax >= 1) call cmadj()
-    call timed_nene()
-    call timed_rhos()
+    call nene_rhos(.not. quiet)
     vxo(1:npart) = vx(1:npart); vyo(1:npart) = vy(1:npart); vzo(1:npart) = vz(1:npart)
     ! predicted v^{n+1}: what the velocity-dependent forces (drag, AV) see
     vx(1:npart) = vxo(1:npart) + dth * vxdot(1:npart)
@@ -100,20 +97,6 @@ contains
     call u_from_v()
     t = t + dt
   end subroutine advance
-
-  !> NENE (lists and NN of every particle) timed as ph_nene.
-  subroutine timed_nene()
-    call timer_push(ph_nene)
-    call nene(.not. quiet)
-    call timer_pop()
-  end subroutine timed_nene
-
-  !> RHOS (densities) timed as ph_rhos.
-  subroutine timed_rhos()
-    call timer_push(ph_rhos)
-    call rhos()
-    call timer_pop()
-  end subroutine timed_rhos
 
   !> Drift x by dth with the coordinate velocity: u when INITGR = 3 (radiation reaction,
   !> spec §7.4, §8.2 steps 3 and 5), else the leapfrog v.
@@ -146,8 +129,7 @@ contains
     t = 0
     adot(1:npart) = 0
     call gravquant(npart)
-    call timed_nene()
-    call timed_rhos()
+    call nene_rhos(.not. quiet)
     call vdots()
     call tstep()
     vx(1:npart) = vx(1:npart) + 0.5_dp * dt * vxdot(1:npart)

@@ -100,7 +100,22 @@ module neighbours
   !> .false.: every NENE builds afresh (tests: the results must not change by one bit)
   logical, public :: reuse_lists = .true.
 
+  !> filter_lists hands the lists of this many owners at a time to its on_block hook
+  integer, parameter :: filter_block = 256
+  real(dp), allocatable :: r2buf(:)               !< squared separations of one block's lists
+
+  abstract interface
+    !> Owner slots ii0..ii1 have their lists in nbr_list(nbr_start(ii):nbr_end(ii)); the
+    !> squared separation of entry k is r2(k - base).
+    subroutine list_block_hook(ii0, ii1, base, r2)
+      import :: dp
+      integer, intent(in) :: ii0, ii1, base
+      real(dp), intent(in) :: r2(:)
+    end subroutine list_block_hook
+  end interface
+
   public :: nene, adjust, neighbour_stats, reset_neighbour_warning, list_sizes, longest_list
+  public :: list_block_hook
 
 contains
 
@@ -114,8 +129,12 @@ contains
   !> NENE: build the neighbour lists of this rank's owner particles; NN on all ranks.
   !> h_passes = .true. for the OPTHP smoothing-length passes of a setup: the first guesses
   !> may give huge lists that ADJUST shrinks at once, so the memory guard only counts there.
-  subroutine nene(verbose, h_passes, rebuild)
+  subroutine nene(verbose, h_passes, rebuild, on_block, fused)
     logical, intent(in), optional :: verbose, h_passes, rebuild
+    !> called by the filter of the lists for each block of owners (see filter_lists);
+    !> fused = .true. when it was called for every owner (NENE filtered all lists)
+    procedure(list_block_hook), optional :: on_block
+    logical, intent(out), optional :: fused
     real(dp) :: xmax, ymax, zmax, hbar, h2, xi, yi, zi
     real(dp) :: reach, gy, gz, rem, chord
     integer :: i, icell, ii, nlocal, pos, pos0, js, k, kc, lc, mc, l, m
@@ -132,8 +151,10 @@ contains
     nn_prev = 0
     if (nlocal > 0) nn_prev = sum(int(nn(n_lower:n_upper), i8))
     nn(1:npart) = 0
+    if (present(fused)) fused = .false.
     if (reuse_lists .and. .not. present_true(rebuild) .and. all_reusable(nlocal)) then
-      call filter_lists(nlocal)
+      call filter_lists(nlocal, on_block)
+      if (present(fused)) fused = present(on_block)
       nreused = nreused + 1
     else if (present_true(h_passes)) then
       ! OPTHP passes only need NN (ADJUST follows): count, store nothing, and let the
@@ -175,7 +196,8 @@ contains
         call filter_lists(nlocal)
         nn(n_lower:n_upper) = nn_exact
       else
-        call filter_lists(nlocal)
+        call filter_lists(nlocal, on_block)
+        if (present(fused)) fused = present(on_block)
       end if
       nbuilt = nbuilt + 1
     end if
@@ -708,55 +730,96 @@ contains
   !> Branch-free: every j is stored and the position advances only for a neighbour.
   !> The order depends only on the neighbour set, not on when the superset was built, so
   !> reusing lists changes no sum: results are the same bits as with fresh lists.
-  subroutine filter_lists(nlocal)
+  !> on_block (RHOS, density%nene_rhos): called after every block of filter_block owners
+  !> with the squared separations of their lists, while the block's data are in cache.
+  subroutine filter_lists(nlocal, on_block)
     integer, intent(in) :: nlocal
-    integer :: i, ii, jj, j, pos
-    real(dp) :: xi, yi, zi, h2, dx, dy, dz, r2, dmax
+    procedure(list_block_hook), optional :: on_block
+    integer :: i, ii, ii0, jj, j, pos, base, need
+    real(dp) :: xi, yi, zi, h2, dx, dy, dz, dmax
     if (.not. allocated(nbr_list)) allocate(nbr_list(max(1, nlocal) * (nnopt + 8)))
+    if (.not. allocated(r2buf)) allocate(r2buf(filter_block * (nnopt + 8) * 2))
     pos = 0
     dmax = 0
     if (any(volatile(1:nlocal))) dmax = maxval(displ)
+    ii0 = 1
+    base = 0
     do i = n_lower, n_upper
       ii = i - n_lower + 1
+      ! without a hook the squared separations are scratch of one owner
+      if (.not. present(on_block)) base = pos
       if (volatile(ii)) then
         nvolatile = nvolatile + 1
         nbr_start(ii) = pos + 1
         call search_owner(i, dmax, pos)
         nbr_end(ii) = pos
         nn(i) = pos - nbr_start(ii) + 1
-        cycle
+        if (present(on_block)) then
+          if (pos - base > size(r2buf)) call grow_real(r2buf, nbr_start(ii) - 1 - base, &
+               pos - base + size(r2buf) / 4)
+          do jj = nbr_start(ii), pos
+            j = nbr_list(jj)
+            dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
+            r2buf(jj - base) = dx*dx + dy*dy + dz*dz
+          end do
+        end if
+      else
+        need = pos + sup_end(ii) - sup_start(ii) + 1
+        if (need > size(nbr_list)) &
+             call grow_int(nbr_list, pos, max(need, size(nbr_list) + size(nbr_list) / 8))
+        if (need - base > size(r2buf)) &
+             call grow_real(r2buf, pos - base, need - base + size(r2buf) / 4)
+        xi = x(i); yi = y(i); zi = z(i)
+        h2 = 4.0_dp * hp(i) * hp(i)
+        nbr_start(ii) = pos + 1
+        call filter_run(sup_list, sup_start(ii), sup_end(ii), x, y, z, xi, yi, zi, h2, &
+             nbr_list, r2buf(pos - base + 1:), pos)
+        nbr_end(ii) = pos
+        nn(i) = pos - nbr_start(ii) + 1
       end if
-      if (pos + sup_end(ii) - sup_start(ii) + 1 > size(nbr_list)) &
-           call grow_int(nbr_list, pos, max(pos + sup_end(ii) - sup_start(ii) + 1, &
-           size(nbr_list) + size(nbr_list) / 8))
-      xi = x(i); yi = y(i); zi = z(i)
-      h2 = 4.0_dp * hp(i) * hp(i)
-      nbr_start(ii) = pos + 1
-      call filter_run(sup_list, sup_start(ii), sup_end(ii), x, y, z, xi, yi, zi, h2, nbr_list, pos)
-      nbr_end(ii) = pos
-      nn(i) = pos - nbr_start(ii) + 1
+      if (present(on_block) .and. (ii - ii0 + 1 == filter_block .or. i == n_upper)) then
+        call on_block(ii0, ii, base, r2buf)
+        ii0 = ii + 1
+        base = pos
+      end if
     end do
   end subroutine filter_lists
 
   !> Append to list_out(pos+1:) the entries of list_in(k1:k2) closer than sqrt(h2) to
-  !> (xi, yi, zi), in their order; branch-free as owner_superset (list_out must have room
-  !> for k2 - k1 + 1 more). The arrays are dummy arguments so that the loop runs in
-  !> registers: a third faster than the same loop over the module's arrays.
-  subroutine filter_run(list_in, k1, k2, px, py, pz, xi, yi, zi, h2, list_out, pos)
+  !> (xi, yi, zi), in their order, and their squared distances to r2(1:); branch-free as
+  !> owner_superset (list_out and r2 must have room for k2 - k1 + 1 more). The arrays are
+  !> dummy arguments so that the loop runs in registers: a third faster than the same
+  !> loop over the module's arrays.
+  subroutine filter_run(list_in, k1, k2, px, py, pz, xi, yi, zi, h2, list_out, r2, pos)
     integer, intent(in) :: list_in(*), k1, k2
     real(dp), intent(in) :: px(*), py(*), pz(*), xi, yi, zi, h2
     integer, intent(inout) :: list_out(*), pos
-    integer :: jj, j, p
-    real(dp) :: dx, dy, dz
+    real(dp), intent(inout) :: r2(*)
+    integer :: jj, j, p, q
+    real(dp) :: dx, dy, dz, d2
     p = pos
+    q = 0
     do jj = k1, k2
       j = list_in(jj)
       dx = xi - px(j); dy = yi - py(j); dz = zi - pz(j)
+      d2 = dx*dx + dy*dy + dz*dz
       list_out(p + 1) = j
-      p = p + merge(1, 0, dx*dx + dy*dy + dz*dz < h2)
+      r2(q + 1) = d2
+      p = p + merge(1, 0, d2 < h2)
+      q = q + merge(1, 0, d2 < h2)
     end do
     pos = p
   end subroutine filter_run
+
+  !> Enlarge buf to newcap entries, keeping the first nkeep.
+  pure subroutine grow_real(buf, nkeep, newcap)
+    real(dp), allocatable, intent(inout) :: buf(:)
+    integer, intent(in) :: nkeep, newcap
+    real(dp), allocatable :: tmp(:)
+    allocate(tmp(newcap))
+    tmp(1:nkeep) = buf(1:nkeep)
+    call move_alloc(tmp, buf)
+  end subroutine grow_real
 
   !> Sort each superset row by index, in linear time: transpose the rows (owner slots
   !> in increasing order into per-j columns, a counting sort by j), then transpose back
