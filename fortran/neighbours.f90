@@ -169,13 +169,10 @@ contains
       ! iterations of a setup): h changes too fast for a superset to be reused, so
       ! build the exact lists only, in place (memory: one copy of the lists)
       skin_now = 0
-      ! the old lists are not needed by the build: their memory becomes the new supersets
-      ! (one copy of the lists at a time; build_lists keeps it if the size fits, and reusing
-      ! it saves the page faults of a fresh allocation)
-      if (allocated(nbr_list)) then
-        if (allocated(sup_list)) deallocate(sup_list)
-        call move_alloc(nbr_list, sup_list)
-      end if
+      ! the old lists are not needed by the build: free them first (peak memory; reusing
+      ! their memory for the supersets saved page faults but raised the peak by 9 MB at
+      ! 97.7k, since all of its pages are resident when a build must grow it)
+      if (allocated(nbr_list)) deallocate(nbr_list)
       call build_lists(count_only=.false.)
       call sort_rows(nlocal)
       deallocate(nbr_list)
