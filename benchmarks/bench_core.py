@@ -399,7 +399,9 @@ def _run_workers(configs: list[Config]) -> list[Result]:
 
 def paired_runs(setup: str, n: int, iters: int, count: int, idle_wait: float,
                 retries: int) -> list[tuple[Result, Result]]:
-    """`count` pairs of a 1-rank and a 2-rank run made back to back.
+    """`count` pairs of a 1-rank and a 2-rank run made back to back, `iters` iterations each
+    (as many as the table's runs: the mean of fewer would weigh the list searches of the
+    first iterations more, and those gain less from 2 ranks).
 
     A shared machine's speed drifts over minutes (other work, the host of the
     virtual machine); the ratio of two runs made seconds apart is much steadier
@@ -974,7 +976,7 @@ def main(argv: list[str] | None = None) -> int:
             rep.grid[r] = (run_one("1es", 10000, r, 2, ngr=1), run_one("1es", 10000, r, 2, ngr=0))
         if a.pairs > 0 and not a.quick and 1 in ranks and 2 in ranks:
             for setup in setups:
-                rep.pairs += paired_runs(setup, sizes[setup][-1], min(iters, 10), a.pairs,
+                rep.pairs += paired_runs(setup, sizes[setup][-1], iters, a.pairs,
                                          a.idle_wait, a.retries)
         if not a.no_ceiling and not a.quick and 2 in ranks:
             setup = setups[0]
