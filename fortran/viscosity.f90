@@ -23,8 +23,7 @@ contains
 
   !> CALCDIVV and GETCURLV in one pass over the lists: DIVV and |curl v| (CURLV).
   subroutine calcdivv()
-    integer :: i, ii, k, j, n, nlist
-    real(dp) :: hi2inv, hi5inv, dx, dy, dz, dvx, dvy, dvz, dij, tij, kx, ky, kz, halfmi, halfmj
+    integer :: i, ii, n, nlist
     n = npart
     if (allocated(work)) then
       if (size(work) /= 4 * n) deallocate(work)
@@ -38,42 +37,55 @@ contains
     work = 0
     do i = n_lower, n_upper
       ii = i - n_lower + 1
-      hi2inv = 1.0_dp / (hp(i) * hp(i))
-      hi5inv = hi2inv * hi2inv / hp(i)
-      halfmi = 0.5_dp * am(i)
-      nlist = nbr_end(ii) - nbr_start(ii) + 1
-      ! kernel gradients first (a loop the compiler vectorises), then the sums
-      do k = 1, nlist
-        j = nbr_list(nbr_start(ii) + k - 1)
-        dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
-        bdw(k) = dwkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi5inv
-      end do
-      do k = 1, nlist
-        j = nbr_list(nbr_start(ii) + k - 1)
-        if (j == i) cycle
-        dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
-        dvx = vx(i) - vx(j); dvy = vy(i) - vy(j); dvz = vz(i) - vz(j)
-        dij = bdw(k)
-        tij = dij * (dx*dvx + dy*dvy + dz*dvz)
-        ! v_ij x r_ij
-        kx = dz*dvy - dy*dvz
-        ky = dx*dvz - dz*dvx
-        kz = dy*dvx - dx*dvy
-        halfmj = 0.5_dp * am(j)
-        work(i) = work(i) - halfmj * tij
-        work(j) = work(j) - halfmi * tij
-        work(n + i) = work(n + i) + halfmj * dij * kx
-        work(n + j) = work(n + j) + halfmi * dij * kx
-        work(2*n + i) = work(2*n + i) + halfmj * dij * ky
-        work(2*n + j) = work(2*n + j) + halfmi * dij * ky
-        work(3*n + i) = work(3*n + i) + halfmj * dij * kz
-        work(3*n + j) = work(3*n + j) + halfmi * dij * kz
-      end do
+      call owner_divv(i, nbr_start(ii), nbr_end(ii), nbr_list, n, x, y, z, vx, vy, vz, am, hp, &
+           bdw, work)
     end do
     call sum_reduce(work)
     divv(1:n) = work(1:n) / rho(1:n)
     curlv(1:n) = sqrt(work(n+1:2*n)**2 + work(2*n+1:3*n)**2 + work(3*n+1:4*n)**2) / rho(1:n)
   end subroutine calcdivv
+
+  !> The div v and curl v sums of owner i's list (entries k1..k2 of list) into work
+  !> (-sum m v_ij . grad W at work(i), the curl components at work(n+i), work(2n+i),
+  !> work(3n+i), and the reactions at j). Kernel gradients first (a loop the compiler
+  !> vectorises), then the sums; the arrays are dummy arguments so that the loops run in
+  !> registers (module arrays are re-read through their descriptors after every store).
+  subroutine owner_divv(i, k1, k2, list, n, px, py, pz, pvx, pvy, pvz, pm, ph, bw, work)
+    integer, intent(in) :: i, k1, k2, list(*), n
+    real(dp), intent(in) :: px(*), py(*), pz(*), pvx(*), pvy(*), pvz(*), pm(*), ph(*)
+    real(dp), intent(inout) :: bw(*), work(*)
+    integer :: k, j
+    real(dp) :: hi2inv, hi5inv, dx, dy, dz, dvx, dvy, dvz, dij, tij, kx, ky, kz, halfmi, halfmj
+    hi2inv = 1.0_dp / (ph(i) * ph(i))
+    hi5inv = hi2inv * hi2inv / ph(i)
+    halfmi = 0.5_dp * pm(i)
+    do k = 1, k2 - k1 + 1
+      j = list(k1 + k - 1)
+      dx = px(i) - px(j); dy = py(i) - py(j); dz = pz(i) - pz(j)
+      bw(k) = dwkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi5inv
+    end do
+    do k = 1, k2 - k1 + 1
+      j = list(k1 + k - 1)
+      if (j == i) cycle
+      dx = px(i) - px(j); dy = py(i) - py(j); dz = pz(i) - pz(j)
+      dvx = pvx(i) - pvx(j); dvy = pvy(i) - pvy(j); dvz = pvz(i) - pvz(j)
+      dij = bw(k)
+      tij = dij * (dx*dvx + dy*dvy + dz*dvz)
+      ! v_ij x r_ij
+      kx = dz*dvy - dy*dvz
+      ky = dx*dvz - dz*dvx
+      kz = dy*dvx - dx*dvy
+      halfmj = 0.5_dp * pm(j)
+      work(i) = work(i) - halfmj * tij
+      work(j) = work(j) - halfmi * tij
+      work(n + i) = work(n + i) + halfmj * dij * kx
+      work(n + j) = work(n + j) + halfmi * dij * kx
+      work(2*n + i) = work(2*n + i) + halfmj * dij * ky
+      work(2*n + j) = work(2*n + j) + halfmi * dij * ky
+      work(3*n + i) = work(3*n + i) + halfmj * dij * kz
+      work(3*n + j) = work(3*n + j) + halfmi * dij * kz
+    end do
+  end subroutine owner_divv
 
   !> Adiabatic sound speed c = sqrt(GAM A rho^(GAM-1)).
   elemental real(dp) function sound_speed(ai, rhoi)
