@@ -47,14 +47,13 @@ contains
 
   !> The sums of every owner's list, separations computed here.
   subroutine owner_sums()
-    integer :: i, ii, n1
+    integer :: i, ii
     call ensure_buffer(wbuf, longest_list())
     call ensure_buffer(sbuf, longest_list())
     do i = n_lower, n_upper
       ii = i - n_lower + 1
-      n1 = nbr_end(ii) - nbr_start(ii) + 1
       call owner_separations(i, nbr_start(ii), nbr_end(ii), nbr_list, x, y, z, sbuf)
-      call owner_density(i, n1, nbr_start(ii), nbr_list, sbuf, am, hp, wbuf, rho)
+      call owner_density(i, nbr_start(ii), nbr_end(ii), nbr_list, sbuf, am, hp, wbuf, rho)
     end do
   end subroutine owner_sums
 
@@ -63,12 +62,11 @@ contains
   subroutine block_densities(ii0, ii1, base, r2)
     integer, intent(in) :: ii0, ii1, base
     real(dp), intent(in) :: r2(:)
-    integer :: ii, n1
+    integer :: ii
     call timer_push(ph_rhos)
     do ii = ii0, ii1
-      n1 = nbr_end(ii) - nbr_start(ii) + 1
-      call ensure_buffer(wbuf, n1)
-      call owner_density(ii + n_lower - 1, n1, nbr_start(ii), nbr_list, &
+      call ensure_buffer(wbuf, nbr_end(ii) - nbr_start(ii) + 1)
+      call owner_density(ii + n_lower - 1, nbr_start(ii), nbr_end(ii), nbr_list, &
            r2(nbr_start(ii) - base:), am, hp, wbuf, rho)
     end do
     call timer_pop()
@@ -101,14 +99,14 @@ contains
     end do
   end subroutine owner_separations
 
-  !> The contributions of owner i's list (n1 entries from list(k1), squared separations
-  !> r2(1:n1)): m_j W_ij(h_i)/2 to rho_i, m_i W_ij(h_i)/2 to rho_j. Two passes: the kernel
+  !> The contributions of owner i's list (entries k1..k2 of list, squared separations
+  !> r2(1:k2-k1+1)): m_j W_ij(h_i)/2 to rho_i, m_i W_ij(h_i)/2 to rho_j. Two passes: the kernel
   !> values first (a loop without stores to shared arrays, which the compiler vectorises),
   !> then the gather-scatter sums. The arrays are dummy arguments, so that the loops run
   !> in registers (the module's arrays are re-read through their descriptors after every
   !> store).
-  subroutine owner_density(i, n1, k1, list, r2, pm, ph, w, dens)
-    integer, intent(in) :: i, n1, k1, list(*)
+  subroutine owner_density(i, k1, k2, list, r2, pm, ph, w, dens)
+    integer, intent(in) :: i, k1, k2, list(*)
     real(dp), intent(in) :: r2(*), pm(*), ph(*)
     real(dp), intent(inout) :: w(*), dens(*)
     integer :: j, k
@@ -116,11 +114,11 @@ contains
     hi2inv = 1.0_dp / (ph(i) * ph(i))
     hi3inv = hi2inv / ph(i)
     halfmi = 0.5_dp * pm(i)
-    do k = 1, n1
+    do k = 1, k2 - k1 + 1
       w(k) = wkern(r2(k) * hi2inv) * hi3inv
     end do
     rhoi = 0
-    do k = 1, n1
+    do k = 1, k2 - k1 + 1
       j = list(k1 + k - 1)
       rhoi = rhoi + 0.5_dp * pm(j) * w(k)
       dens(j) = dens(j) + halfmi * w(k)

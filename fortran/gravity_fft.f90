@@ -62,8 +62,8 @@
 !> spectrum share it), the Green's octant 2.2 MB, phi 2.2 MB; on P ranks the mesh buffer and the
 !> slab are each ~8.7/P MB (before: a 17 MB 3-D FFTW-MPI buffer and 8.5 MB of Green's
 !> spectrum on one rank).
-!> Planning: FFTW_ESTIMATE by default (see qgrav_setup): deterministic plans, hence the same
-!> bits from run to run, and no planning pause; FFTW_MEASURE on request.
+!> Planning: FFTW_ESTIMATE (see qgrav_setup): deterministic plans, hence the same bits from
+!> run to run and rank to rank, and no planning pause.
 !>
 !> Run-time parameters: NGRAV (qgrav_setup), NGR, XGRMIN..ZGRLIM (the box), T, selfcorr
 !> (params%gravself), verbose.  Constants: NAMX = 2000, TGR = 5 (spec Appendix A).
@@ -146,15 +146,13 @@ contains
 
   !> Plans and buffers for NGRAV mass nodes per dimension (FFT grid 2 NGRAV) on the
   !> communicator handle `fcomm`. Collective. Calling it again re-plans (for a new NGRAV).
-  !> measure = .true. plans with FFTW_MEASURE: plans that may differ from run to run and from
-  !> rank to rank (each rank measures its own line plans), changing the round-off of otherwise
-  !> identical runs; for the former 3-D FFTW-MPI plans it cost 0.5 s (NGRAV = 64) to 3 s (128)
-  !> for at most ~20 % (2-core machine, often nothing). Nobody asks for it. Default
-  !> FFTW_ESTIMATE: reproducible bits (measured: identical on 1, 2, 3, 4 and 6 ranks).
-  subroutine qgrav_setup(fcomm, ngrav, measure)
+  !> Plans with FFTW_ESTIMATE: reproducible bits (measured: identical on 1, 2, 3, 4 and 6
+  !> ranks). FFTW_MEASURE plans may differ from run to run and from rank to rank, changing
+  !> the round-off of otherwise identical runs; for the former 3-D FFTW-MPI plans it cost
+  !> 0.5 s (NGRAV = 64) to 3 s (128) for at most ~20 % (benchmarks/README.md row 17).
+  subroutine qgrav_setup(fcomm, ngrav)
     integer, intent(in) :: fcomm
     integer, intent(in) :: ngrav
-    logical, intent(in), optional :: measure
     integer(C_INTPTR_T) :: m8, nn8
     integer(C_INT) :: flags
     integer :: ierr, r, lo, hi, np1sq, k, bz, by
@@ -219,9 +217,6 @@ contains
     end if
 
     flags = FFTW_ESTIMATE
-    if (present(measure)) then
-      if (measure) flags = FFTW_MEASURE
-    end if
     ! x: m rows of one plane, real length nn (in place, rows 2m reals = m complex apart).
     plan_xf = fftw_plan_many_dft_r2c(1_C_INT, [int(nn, C_INT)], int(m, C_INT), &
          rmesh(:, :, 1), [int(2 * m, C_INT)], 1_C_INT, int(2 * m, C_INT), &

@@ -439,7 +439,6 @@ contains
       end do
     end subroutine gather_candidates
 
-
     !> Enlarge sup_list to hold at least `need` entries, keeping the first pos.
     subroutine grow(need)
       integer, intent(in) :: need
@@ -520,8 +519,8 @@ contains
   !> * Fast particles (d_j > tau, few): each is looked up among the owners around it in
   !>   the build grid (fast_particle_check); an owner that has it as a neighbour but not
   !>   in its superset becomes volatile.
-  !> Too many fast particles (N/50) or volatile owners (1/20 of them), a shrinking h, or
-  !> a wide lookup: rebuild. A relative margin of 1e-10 covers round-off. Local to a rank.
+  !> Too many fast particles (N/10) or volatile owners (1/20 of them), an h grown through
+  !> its skin (no slack left), or a wide lookup: rebuild. A relative margin of 1e-10 covers round-off. Local to a rank.
   logical function lists_reusable(nlocal) result(ok)
     integer, intent(in) :: nlocal
     integer :: i, ii, nfast, nvol, c, js
@@ -792,18 +791,16 @@ contains
     real(dp), intent(in) :: px(*), py(*), pz(*), xi, yi, zi, h2
     integer, intent(inout) :: list_out(*), pos
     real(dp), intent(inout) :: r2(*)
-    integer :: jj, j, p, q
+    integer :: jj, j, p
     real(dp) :: dx, dy, dz, d2
     p = pos
-    q = 0
     do jj = k1, k2
       j = list_in(jj)
       dx = xi - px(j); dy = yi - py(j); dz = zi - pz(j)
       d2 = dx*dx + dy*dy + dz*dz
       list_out(p + 1) = j
-      r2(q + 1) = d2
+      r2(p - pos + 1) = d2
       p = p + merge(1, 0, d2 < h2)
-      q = q + merge(1, 0, d2 < h2)
     end do
     pos = p
   end subroutine filter_run
@@ -968,8 +965,9 @@ contains
     integer :: i, k, nlow, nhigh, kmax
     real(dp), parameter :: third = 1.0_dp / 3.0_dp
     real(dp), allocatable :: factor(:)
-    ! NN takes few distinct values: 1 + (NNOPT/NN)^(1/3) from a table of them, the same
-    ! bits as a pow per particle (which was 2% of an iteration)
+    ! NN takes few distinct values: 1 + (NNOPT/NN)^(1/3) from a table of them, one pow per
+    ! value instead of per particle (which was 2% of an iteration; round-off only: the
+    ! per-particle loop had been vectorised with the vector libm's pow)
     kmax = max(1, maxval(nn(1:npart)))
     allocate(factor(kmax))
     do k = 1, kmax
