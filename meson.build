@@ -22,17 +22,26 @@ cc = meson.get_compiler('c')
 # ---------------------------------------------------------------------------
 # Compiler flags.
 # -O3 comes from buildtype=release.  -funroll-loops helps the kernel/neighbour
-# loops.  The ISA baseline is x86-64-v2 (SSE4.2, POPCNT: every x86-64 CPU since
-# ~2009), not -march=native, so a built wheel stays valid on any machine it is
-# copied to.  No -ffast-math: the core must be reproducible to round-off
-# between rank counts and across restarts (spec §11).
+# loops.  The ISA is the option `cpu` (meson.options): by default x86-64-v2
+# (SSE4.2, POPCNT: every x86-64 CPU since ~2009), not -march=native, so a built
+# wheel stays valid on any machine it is copied to; `-Dcpu=native` builds for the
+# CPU at hand (AVX2 on most machines: 4-6% faster per iteration, benchmarks/README.md).
+# -ffp-contract=off: no fused multiply-add, so that every -march gives the same bits
+# (x86-64-v2 has no FMA; on v3 gcc would otherwise fuse a*b+c and change round-off).
+# No -ffast-math: the core must be reproducible to round-off between rank counts
+# and across restarts (spec §11).
 # -fno-semantic-interposition: calls inside the -fPIC core may be inlined (nobody
 # interposes them).  -fno-trapping-math: the compiler may compute both sides of a
 # select (the kernel's two pieces) and vectorise; values are unchanged (only the
 # assumption that floating-point operations never trap), unlike -ffast-math.
-opt_args = ['-funroll-loops', '-fno-semantic-interposition', '-fno-trapping-math']
+opt_args = ['-funroll-loops', '-fno-semantic-interposition', '-fno-trapping-math',
+            '-ffp-contract=off']
 if host_machine.cpu_family() == 'x86_64'
-  opt_args += ['-march=x86-64-v2']
+  march = '-march=' + get_option('cpu')
+  if not fc.has_argument(march)
+    error('option cpu: ' + fc.get_id() + ' does not accept ' + march)
+  endif
+  opt_args += [march]
 endif
 fortran_opt = fc.get_supported_arguments(opt_args)
 c_opt = cc.get_supported_arguments(opt_args)

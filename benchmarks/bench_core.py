@@ -440,14 +440,19 @@ def ceiling(setup: str, n: int, iters: int, idle_wait: float) -> tuple[Result, l
 
 
 def _core_identity() -> str:
-    """Path and build time of the compiled core that the workers import."""
+    """Path, build time, compiler and ISA (-march, meson option cpu) of the compiled core
+    that the workers import."""
     import importlib.util
 
     spec = importlib.util.find_spec("starcrash._core")
     if spec is None or spec.origin is None:
         return "starcrash._core not found"
     built = time.strftime("%Y-%m-%d %H:%M", time.localtime(os.path.getmtime(spec.origin)))
-    return f"{spec.origin} (built {built})"
+    from starcrash import _core
+
+    version, options = (v.decode(errors="replace").strip() for v in _core.sc_build_info())
+    flags = " ".join(f for f in options.split() if f.startswith(("-march", "-O", "-ffp-contract")))
+    return f"{spec.origin} (built {built}; {version} {flags})"
 
 
 def _loadavg() -> str:

@@ -7,6 +7,7 @@
 !> State access: sc_npart, sc_get_particles, sc_load_particles
 !> Pieces for tests: sc_kernel, sc_tables, sc_nene, sc_rhos, sc_hydro, sc_adjust
 !> Timing:       sc_timers, sc_timers_config, sc_timers_reset, sc_timers_report
+!> Build:        sc_build_info
 
 !> Set every run parameter (the &INPUT namelist plus the run-time sizes).
 subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
@@ -366,3 +367,15 @@ subroutine sc_nene_volatile(nsearched)
   !f2py intent(out) nsearched
   nsearched = nvolatile
 end subroutine sc_nene_volatile
+
+!> The compiler and the options the core was built with (Fortran 2008
+!> compiler_version/compiler_options of this file, which has the flags of every core
+!> file): benchmarks print them, since -march (meson option cpu) changes the speed.
+subroutine sc_build_info(version, options)
+  use, intrinsic :: iso_fortran_env, only: compiler_version, compiler_options
+  implicit none
+  character(len=512), intent(out) :: version, options
+  !f2py intent(out) version, options
+  version = compiler_version()
+  options = compiler_options()
+end subroutine sc_build_info

@@ -9,6 +9,8 @@
 # under `mpirun -n 2` both ranks would run ninja in the same build directory at
 # once.  Extra arguments go to pip (e.g. -v to see the compiler commands).
 # If build/dev gets confused (new Python, moved venv): rm -rf build/dev.
+# STARCRASH_CPU=native (or x86-64-v3): the meson option cpu of that build (keep one
+# build directory per value: STARCRASH_BUILD_DIR=build/native).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 VENV="${STARCRASH_VENV:-$PWD/.venv}"
@@ -17,6 +19,7 @@ VENV="${STARCRASH_VENV:-$PWD/.venv}"
 export PATH="$VENV/bin:$PATH"
 t0=$EPOCHREALTIME
 "$VENV/bin/python" -m pip install --disable-pip-version-check --progress-bar off -q \
-  --no-build-isolation --no-deps -Cbuild-dir="${STARCRASH_BUILD_DIR:-build/dev}" "$@" .
+  --no-build-isolation --no-deps -Cbuild-dir="${STARCRASH_BUILD_DIR:-build/dev}" \
+  ${STARCRASH_CPU:+-Csetup-args=-Dcpu=$STARCRASH_CPU} "$@" .
 awk -v a="$t0" -v b="$EPOCHREALTIME" -v v="$VENV" \
   'BEGIN { printf "==> starcrash rebuilt and installed into %s in %.1f s\n", v, b - a }'

@@ -11,6 +11,9 @@
 #   STARCRASH_VENV=path             the venv to use (default: <repo>/.venv)
 #   STARCRASH_MPI4PY_FROM_SOURCE=1  build mpi4py from source with mpicc instead
 #                                   of the PyPI wheel (about 3 minutes on 2 cores)
+#   STARCRASH_CPU=native            build the core for this CPU (meson option cpu,
+#                                   default x86-64-v2: runs on any x86-64; native is
+#                                   4-6% faster with AVX2 and gives the same bits)
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -106,7 +109,8 @@ fi
 
 say "pip install .[test] (meson: Fortran core, f2py module starcrash._core, starcrash.x)"
 t0=$SECONDS
-"${PIP[@]}" install --progress-bar off --no-build-isolation ".[test]"
+"${PIP[@]}" install --progress-bar off --no-build-isolation \
+  ${STARCRASH_CPU:+-Csetup-args=-Dcpu=$STARCRASH_CPU} ".[test]"
 say "package built and installed in $((SECONDS - t0)) s"
 
 # ---------------------------------------------------------------------------
