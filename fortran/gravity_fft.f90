@@ -24,10 +24,12 @@
 !> into z-slabs of ceil((NGRAV+1)/P) planes over the P ranks. Every rank loops over ALL
 !> particles in the same order and deposits only into the z-planes it owns, so each mesh value
 !> is the same floating-point sum as on one rank. After the convolution the potential planes
-!> (all that the interpolation reads) are gathered onto every rank with one MPI_Allgatherv, and
-!> every rank interpolates every particle: the outputs are identical on all ranks (no
-!> reduction of per-particle arrays, no owner ranges needed). The interpolation is O(N) and
-!> cheap next to the O(NNGRAV^3 log) transform.
+!> (all that the interpolation reads) are gathered onto every rank with one MPI_Allgatherv;
+!> each rank interpolates its share of the particles (interpolate_shared: ceil(N/P) in index
+!> order, independent of the hydro's owner ranges) and the shares of GX, GY, GZ, GRPOT are
+!> gathered (MPI_Allgatherv, no reduction): the outputs are identical on all ranks and the
+!> same bits for any P. (Each rank interpolating every particle cost a third of QGRAV on 2
+!> ranks at 10^5 particles.)
 !>
 !> FFT, pruned (spec §6.4 allows any transform pair equivalent to the 3-D r2c/c2r). With
 !> m = NGRAV+1: the CIC masses live on nodes 1..NGRAV (I <= NGRAV-1, plus I+1), the QGRAVRAD
@@ -74,7 +76,7 @@ module gravity_fft
        MPI_DATATYPE_NULL, MPI_ADDRESS_KIND, MPI_Initialized, MPI_Comm_dup, MPI_Comm_free, &
        MPI_Comm_rank, MPI_Comm_size, MPI_Allgather, MPI_Allgatherv, MPI_Alltoallw, &
        MPI_Type_contiguous, MPI_Type_create_hvector, MPI_Type_create_hindexed, &
-       MPI_Type_commit, MPI_Type_free
+       MPI_Type_commit, MPI_Type_free, MPI_Allreduce, MPI_SUM
   use kinds, only: dp, pi, fourpi
   use parallel, only: abort_run
   implicit none
@@ -404,7 +406,7 @@ contains
     call convolve()
     call gather_mesh(phi)
 
-    call interpolate(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout)
+    call interpolate_shared(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout)
     if (npout > 0) call off_grid(n, x, y, z, am, h, gmin, gx, gy, gz, grpot, npout, verbose)
 
     if (to_fixed) then
@@ -770,11 +772,43 @@ contains
          gdispls, MPI_DOUBLE_PRECISION, gcomm, ierr)
   end subroutine gather_mesh
 
+  !> interpolate on P ranks: each rank interpolates a contiguous share of the particles
+  !> (ranks in order, ceil(n/P) each), then the shares of gx, gy, gz, grpot are gathered
+  !> onto every rank and npout summed. Every particle's values come from the same
+  !> arithmetic on the same replicated phi whichever rank computes them, so the outputs are
+  !> the same bits on every rank and for every P (2 ranks: QGRAV 13.3 -> 11.6 ms per call at 97.7k).
+  !> Collective when P > 1.
+  subroutine interpolate_shared(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout)
+    integer,  intent(in)    :: n
+    real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3)
+    logical,  intent(in)    :: selfcorr
+    real(dp), intent(inout) :: gx(n), gy(n), gz(n), grpot(n)
+    integer,  intent(inout) :: npout
+    integer :: share, r, ierr, counts(0:gsize - 1), displs(0:gsize - 1)
+    share = (n - 1) / gsize + 1
+    do r = 0, gsize - 1
+      displs(r) = min(r * share, n)
+      counts(r) = min(share, n - displs(r))
+    end do
+    call interpolate(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout, &
+         displs(grank) + 1, displs(grank) + counts(grank))
+    if (gsize == 1) return
+    call MPI_Allgatherv(MPI_IN_PLACE, 0, MPI_DATATYPE_NULL, gx, counts, displs, &
+         MPI_DOUBLE_PRECISION, gcomm, ierr)
+    call MPI_Allgatherv(MPI_IN_PLACE, 0, MPI_DATATYPE_NULL, gy, counts, displs, &
+         MPI_DOUBLE_PRECISION, gcomm, ierr)
+    call MPI_Allgatherv(MPI_IN_PLACE, 0, MPI_DATATYPE_NULL, gz, counts, displs, &
+         MPI_DOUBLE_PRECISION, gcomm, ierr)
+    call MPI_Allgatherv(MPI_IN_PLACE, 0, MPI_DATATYPE_NULL, grpot, counts, displs, &
+         MPI_DOUBLE_PRECISION, gcomm, ierr)
+    call MPI_Allreduce(MPI_IN_PLACE, npout, 1, MPI_INTEGER, MPI_SUM, gcomm, ierr)
+  end subroutine interpolate_shared
+
   !> §6.5: CIC interpolation of Phi and of the central-difference mesh forces
   !> F_x(a) = (Phi(a-1) - Phi(a+1))/(2HX), zero on a = 1 (likewise y; z zero on plane 1, B2).
   !> selfcorr: subtract the particle's interaction with its own cloud (self_terms).
-  subroutine interpolate(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout)
-    integer,  intent(in)    :: n
+  subroutine interpolate(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout, i1, i2)
+    integer,  intent(in)    :: n, i1, i2   !< particles i1..i2 (the rest is not touched)
     real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3)
     logical,  intent(in)    :: selfcorr
     real(dp), intent(inout) :: gx(n), gy(n), gz(n), grpot(n)
@@ -784,7 +818,7 @@ contains
     logical :: inside
 
     inv2h = 0.5_dp / h
-    do ip = 1, n
+    do ip = i1, i2
       call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
       if (.not. inside) then
         npout = npout + 1
