@@ -817,14 +817,20 @@ contains
     real(dp), intent(in) :: px(*), py(*), pz(*), xi, yi, zi, h2
     integer, intent(inout) :: list_out(*), pos
     real(dp), intent(inout) :: r2(*)
-    integer :: jj, j, p
+    integer :: jj, j, p, k
     real(dp) :: dx, dy, dz, d2
-    p = pos
+    ! the squared distances first (vectorised arithmetic), then the branch-free
+    ! compaction in place (slot p - pos + 1 <= k: nothing is overwritten before it is read)
     do jj = k1, k2
       j = list_in(jj)
       dx = xi - px(j); dy = yi - py(j); dz = zi - pz(j)
-      d2 = dx*dx + dy*dy + dz*dz
-      list_out(p + 1) = j
+      r2(jj - k1 + 1) = dx*dx + dy*dy + dz*dz
+    end do
+    p = pos
+    do jj = k1, k2
+      k = jj - k1 + 1
+      d2 = r2(k)
+      list_out(p + 1) = list_in(jj)
       r2(p - pos + 1) = d2
       p = p + merge(1, 0, d2 < h2)
     end do
