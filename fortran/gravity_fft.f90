@@ -690,7 +690,14 @@ contains
     ! convolve zeroes the rows y > m itself.
     rmesh(:, 1:m, :) = 0.0_dp
     do ip = 1, n
-      call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
+      ! z first: a particle whose two planes are both another rank's is skipped before
+      ! its x and y cells are computed (the same values as locate3)
+      call locate(z(ip), gmin(3), h(3), ijk(3), f(3), inside)
+      if (.not. inside) cycle
+      if (ijk(3) + 1 <= z0 .or. ijk(3) > z0 + local_nz) cycle
+      call locate(x(ip), gmin(1), h(1), ijk(1), f(1), inside)
+      if (.not. inside) cycle
+      call locate(y(ip), gmin(2), h(2), ijk(2), f(2), inside)
       if (.not. inside) cycle
       wx = [1.0_dp - f(1), f(1)]
       wy = [1.0_dp - f(2), f(2)]
