@@ -374,7 +374,8 @@ end subroutine sc_nene_volatile
 subroutine sc_build_info(version, options)
   use, intrinsic :: iso_fortran_env, only: compiler_version, compiler_options
   implicit none
-  character(len=512), intent(out) :: version, options
+  character(len=512), intent(out) :: version
+  character(len=8192), intent(out) :: options   ! -march=native expands to every -m flag
   !f2py intent(out) version, options
   version = compiler_version()
   options = compiler_options()
