@@ -125,6 +125,10 @@ module gravity_fft
   !> header): ghat(kx, ky, kz) = gred(kx, kfold(ky), kfold(kz)).
   real(C_DOUBLE), pointer, contiguous :: gred(:, :, :) => null()             !< (m, m, m)
   integer, allocatable :: kfold(:)     !< k -> k for k <= m, NNGRAV+2-k above (the mirror)
+  !> The owned ky rows in the order the z stage visits them: by increasing mirrored row
+  !> kfold(ky), so that consecutive rows read neighbouring (or, for ky and its mirror, the
+  !> same) rows of the Green's octant from cache. Any order gives the same bits.
+  integer, allocatable :: zorder(:)
   !> Potential on nodes 1..NGRAV+1 in every dimension, the same on every rank.
   real(dp), allocatable :: phi(:, :, :)
   integer, allocatable :: gcounts(:), gdispls(:)   !< Allgatherv layout of phi (per rank)
@@ -157,7 +161,7 @@ contains
     integer, intent(in) :: ngrav
     integer(C_INTPTR_T) :: m8, nn8
     integer(C_INT) :: flags
-    integer :: ierr, r, lo, hi, np1sq, k, bz, by
+    integer :: ierr, r, lo, hi, np1sq, k, bz, by, nord, fyrow
     integer, allocatable :: allz(:, :)
     logical :: mpi_up
     character(len=80) :: msg
@@ -239,6 +243,15 @@ contains
 
     allocate(kfold(nn))
     kfold = [(merge(k, nn + 2 - k, k <= m), k = 1, nn)]
+    allocate(zorder(max(int(local_ny), 1)))
+    nord = 0
+    do fyrow = 1, m
+      do k = 1, int(local_ny)
+        if (kfold(int(y0) + k) /= fyrow) cycle
+        nord = nord + 1
+        zorder(nord) = k
+      end do
+    end do
     allocate(phi(ng + 1, ng + 1, ng + 1))
 
     ! Who owns which of the planes 1..NGRAV+1 that the interpolation needs.
@@ -287,7 +300,7 @@ contains
     zbuf => null()
     zreal => null()
     gred => null()
-    deallocate(kfold, phi, gcounts, gdispls)
+    deallocate(kfold, zorder, phi, gcounts, gdispls)
     if (allocated(ptype)) then
       do k = 0, gsize - 1
         if (pcnt(k) > 0) call MPI_Type_free(ptype(k), ierr)
@@ -720,7 +733,7 @@ contains
   !> planes, zero in rmesh(m+1:nn, 1:m, :). Out: the result in rmesh(1:m, 1:m, :); the rest of
   !> the buffer is garbage. Collective when P > 1 (the two transposes).
   subroutine convolve()
-    integer :: kl, jl, ierr
+    integer :: kl, jl, ierr, k
 
     ! x then y, plane by plane (in cache); rows y > m are zero before the y transform.
     ! (Zeroing and copies go through the real views: plain contiguous double loops.)
@@ -732,8 +745,10 @@ contains
     if (gsize > 1) call MPI_Alltoallw(cmesh, pcnt, zdsp, ptype, slab, scnt, zdsp, stype, &
          gcomm, ierr)
 
-    ! z, one ky at a time (z_block), from slab(:, ky, z): cmesh itself on one rank.
-    do jl = 1, int(local_ny)
+    ! z, one ky at a time (z_block), from slab(:, ky, z): cmesh itself on one rank; in the
+    ! order zorder (cache reuse of the Green's octant)
+    do k = 1, int(local_ny)
+      jl = zorder(k)
       call z_block(m * int(local_ny), m * (jl - 1), slab, zbuf, gred, kfold(int(y0) + jl))
     end do
 
