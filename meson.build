@@ -55,17 +55,17 @@ add_project_arguments(c_opt, language: 'c')
 # External libraries.
 mpi_dep = dependency('mpi', language: 'fortran')
 fftw_dep = dependency('fftw3')                    # pkg-config fftw3.pc
-# Debian ships no .pc for the MPI part of FFTW: find the library directly.
-fftw_mpi_lib = fc.find_library('fftw3_mpi', required: true)
+# Serial FFTW only: the gravity FFT (fortran/gravity_fft.f90) makes its own slab
+# decomposition and MPI_Alltoallw exchanges, so FFTW's MPI library is not needed.
 # gfortran does not search /usr/include for INCLUDE lines, so the directory of
-# fftw3-mpi.f03 (FFTW's includedir) is passed explicitly to the Fortran compiles.
+# fftw3.f03 (FFTW's includedir) is passed explicitly to the Fortran compiles.
 fs = import('fs')
 fftw_incdir = fftw_dep.get_variable(pkgconfig: 'includedir', default_value: '/usr/include')
-if not fs.exists(fftw_incdir / 'fftw3-mpi.f03')
-  error('fftw3-mpi.f03 not found in ' + fftw_incdir + ' (install libfftw3-mpi-dev)')
+if not fs.exists(fftw_incdir / 'fftw3.f03')
+  error('fftw3.f03 not found in ' + fftw_incdir + ' (install libfftw3-dev)')
 endif
 fftw_fortran_inc = declare_dependency(include_directories: include_directories(fftw_incdir))
-core_deps = [mpi_dep, fftw_mpi_lib, fftw_dep, fftw_fortran_inc]
+core_deps = [mpi_dep, fftw_dep, fftw_fortran_inc]
 
 py = import('python').find_installation(pure: false)
 py_dep = py.dependency()

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Install starcrash on Debian 12 (or a Debian-like system): the system packages
-# it needs (compilers, Open MPI, FFTW3 + FFTW3-MPI), a virtual environment
+# it needs (compilers, Open MPI, FFTW3), a virtual environment
 # .venv in the repository root, and the package itself (`pip install .[test]`),
 # which builds the f2py module starcrash._core and the MPI executable
 # starcrash.x (.venv/bin/starcrash.x).
@@ -27,7 +27,7 @@ die() { printf 'install.sh: error: %s\n' "$*" >&2; exit 1; }
 # ---------------------------------------------------------------------------
 # 1. System packages.
 # gcc compiles the f2py C wrapper (gfortran pulls it in anyway).
-pkgs=(gfortran gcc libopenmpi-dev openmpi-bin libfftw3-dev libfftw3-mpi-dev pkg-config)
+pkgs=(gfortran gcc libopenmpi-dev openmpi-bin libfftw3-dev pkg-config)
 
 python_ok() {
   # A python3 that can build extensions (Python.h) and make venvs (ensurepip).
