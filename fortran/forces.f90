@@ -44,7 +44,8 @@ module forces
 
   integer, public :: npout_grav = 0   !< particles off the gravity grid at the last QGRAV
   real(dp), allocatable :: acc(:), cs(:), fac(:), rgm1(:)
-  !> separations and kernel gradients of one owner's list (pair_sums)
+  !> one owner's list (pair_sums): separations bdx..bdz, kernel gradients bdw (owner_pairs)
+  !> or the pair factors (m_j/2) c_ij in bdw and (m_i/2) c_ij in bdh (owner_pressure_pairs)
   real(dp), allocatable :: bdx(:), bdy(:), bdz(:), bdw(:), bdh(:)
 
   public :: vdots, adots, hydro_accelerations, gravity

@@ -138,7 +138,7 @@ contains
     logical, intent(out), optional :: fused
     real(dp) :: xmax, ymax, zmax, hbar, h2, xi, yi, zi
     real(dp) :: reach, gy, gz, rem, chord
-    integer :: i, icell, ii, nlocal, pos, pos0, js, k, kc, lc, mc, l, m
+    integer :: i, icell, ii, nlocal, pos, pos0, js, kc, lc, mc, l, m
     integer :: dcell, dk, kk1, kk2, jrow, ncand, guard, ntrue, supcap, nrows
     real(dp) :: r2sup
     integer(i8) :: nn_prev, want
@@ -342,10 +342,15 @@ contains
               i = sidx(js)
               if (i < n_lower .or. i > n_upper) cycle
               if (ncand < 0) then
+                ! the cell's candidate rows; the scratch of one owner's search holds them all
                 call gather_candidates()
                 if (size(d2scratch) < ncand) then
                   deallocate(d2scratch)
                   allocate(d2scratch(ncand))
+                end if
+                if (count_only .and. size(count_scratch) < ncand) then
+                  deallocate(count_scratch)
+                  allocate(count_scratch(ncand))
                 end if
               end if
               ii = i - n_lower + 1
@@ -354,10 +359,6 @@ contains
               r2sup = h2 * (1 + skin_now)**2
               if (count_only) then
                 ! the same search into a scratch row of one owner: only its length is kept
-                if (size(count_scratch) < ncand) then
-                  deallocate(count_scratch)
-                  allocate(count_scratch(ncand))
-                end if
                 ntrue = 0
                 call owner_superset(nrows, xi, yi, zi, h2, rowl, rowm, rowk1, rowk2, rowbase, &
                      cstart, sx, sy, sz, sidx, count_scratch, ntrue, d2scratch, rowq1, rowq2)
