@@ -119,10 +119,26 @@ core_sources = files(
   'fortran/driver.f90',
 )
 
+# Fortran INCLUDE files.  Meson's Fortran scanner follows `use` but not `include`,
+# and it does not ask gfortran for dependency files (gfortran -MD needs -cpp), so
+# ninja would not know that an object includes one of these: an edit would leave
+# the installed core with the old code.  Each include's hash goes into the core's
+# compile flags as an inert -D (gfortran ignores it without -cpp): fs.read makes
+# meson reconfigure when the file changes, the flags change, and ninja recompiles
+# every object of the core.
+fortran_includes = ['fortran/kernel_spline.inc']
+include_stamps = []
+foreach inc : fortran_includes
+  # fs.read registers the file as a reconfigure dependency; the hash keys the flags
+  fs.read(inc)
+  include_stamps += '-DSTARCRASH_INCLUDE_' + fs.stem(inc).to_upper() + '=' + fs.hash(inc, 'md5')
+endforeach
+
 core_lib = static_library(
   'starcrash_core',
   core_sources,
-  fortran_args: fortran_strict,
+  extra_files: fortran_includes,
+  fortran_args: fortran_strict + include_stamps,
   dependencies: core_deps,
   pic: true,
   install: false,

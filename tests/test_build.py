@@ -16,3 +16,27 @@ def test_core_flags_keep_results_independent_of_the_isa() -> None:
     assert not any(f in flags for f in ("-ffast-math", "-Ofast", "-funsafe-math-optimizations"))
     assert any(f.startswith("-O") for f in flags)
     assert sum(f.startswith("-march=") for f in flags) <= 1
+
+
+def test_every_fortran_include_is_a_build_dependency_of_the_core() -> None:
+    """Issue 17 (6): an edit to an INCLUDEd file must rebuild the core.
+
+    Meson does not follow Fortran INCLUDE lines, so meson.build lists them in
+    ``fortran_includes`` (their hashes key the core's compile flags). This fails when a
+    source includes a local file that the list lacks, or the list names a missing file.
+    """
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    included = set()
+    for src in (root / "fortran").glob("*.f90"):
+        for name in re.findall(r"^\s*include\s+'([^']+)'", src.read_text(), flags=re.M | re.I):
+            if (root / "fortran" / name).exists():  # fftw3.f03 is a system header
+                included.add(f"fortran/{name}")
+    listed = re.search(r"fortran_includes\s*=\s*\[([^\]]*)\]", (root / "meson.build").read_text())
+    assert listed, "meson.build has no fortran_includes list"
+    names = set(re.findall(r"'([^']+)'", listed.group(1)))
+    assert included, "no local Fortran include found (the scan is broken)"
+    assert included <= names, f"includes missing from meson.build: {sorted(included - names)}"
+    assert all((root / n).exists() for n in names), names
