@@ -5,7 +5,8 @@
 !> Run control:  sc_set_input, sc_check_input, sc_start, sc_step, sc_finish, sc_energies,
 !>               sc_write_start_dump, sc_write_dump
 !> State access: sc_npart, sc_get_particles, sc_load_particles
-!> Pieces for tests: sc_kernel, sc_tables, sc_nene, sc_rhos, sc_hydro, sc_adjust
+!> Pieces for tests: sc_kernel, sc_tables, sc_nene, sc_rhos, sc_hydro, sc_adots,
+!>               sc_viscosity_fields, sc_adjust
 !> Timing:       sc_timers, sc_timers_config, sc_timers_reset, sc_timers_report
 !> Build:        sc_build_info
 
@@ -265,6 +266,24 @@ subroutine sc_adots(n, da)
   call adots()
   da = adot(1:n)
 end subroutine sc_adots
+
+!> The AV ingredients on the current lists, densities and velocities (spec §5.1-5.5):
+!> div v and abs(curl v) from CALCDIVV, the sound speed c, Balsara's switch f and
+!> Hernquist-Katz's q, each from the function the pair loops use (module viscosity).
+subroutine sc_viscosity_fields(n, dv, cv, cs, fbal, qhk)
+  use kinds, only: dp
+  use state, only: divv, curlv, a, rho, hp
+  use viscosity, only: calcdivv, sound_speed, balsara_factor, hk_pressure
+  implicit none
+  integer, intent(in) :: n
+  real(dp), intent(out) :: dv(n), cv(n), cs(n), fbal(n), qhk(n)
+  !f2py intent(out) dv, cv, cs, fbal, qhk
+  call calcdivv()
+  dv = divv(1:n); cv = curlv(1:n)
+  cs = sound_speed(a(1:n), rho(1:n))
+  fbal = balsara_factor(dv, cv, cs, hp(1:n))
+  qhk = hk_pressure(dv, cs, hp(1:n), rho(1:n))
+end subroutine sc_viscosity_fields
 
 !> Particles off the gravity grid at the last QGRAV (NPOUT, spec §6.6), for progress lines.
 subroutine sc_npout(npout)
