@@ -2,18 +2,24 @@
 
 * ``reference_dir``: the folder of reference runs of StarCrash 1.0 (read-only). It is
   ``$STARCRASH_SHARED/reference`` when the environment variable STARCRASH_SHARED is set, otherwise
-  ``<repo>/../shared/reference``. Tests that need it are skipped when it does not exist.
+  ``<repo>/../shared/reference``.
 * ``tmp_copy``: copy reference files into a fresh temporary folder and return the new paths.
+* ``reference_file(*parts)``, ``require_module(name)``, ``require_program(name)``: the
+  preconditions of a test. Every missing precondition goes through ``missing_precondition``: in
+  CI (environment variable ``CI=true``, as `.ci/run` is run) it FAILS the test with the reason,
+  so that a validation can never turn into a silent skip; elsewhere it skips, saying why.
 """
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 import os
 import shutil
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -37,13 +43,48 @@ def reference_path() -> Path:
     return shared_dir() / "reference"
 
 
+def in_ci() -> bool:
+    """True where CI runs the suite (`.ci/run` is started with CI=true)."""
+    return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
+
+
+def missing_precondition(reason: str) -> None:
+    """A test cannot run: fail in CI (a validation must not vanish), skip elsewhere."""
+    if in_ci():
+        pytest.fail(f"precondition missing in CI: {reason}", pytrace=False)
+    pytest.skip(reason)
+
+
+def reference_file(*parts: str) -> Path:
+    """A file or folder of the reference runs (e.g. ``reference_file('1es', 'out010.sph')``)."""
+    path = reference_path().joinpath(*parts)
+    if not path.exists():
+        missing_precondition(f"reference file {path} not found (set STARCRASH_SHARED)")
+    return path
+
+
+def require_module(name: str) -> ModuleType:
+    """Import a test dependency (e.g. yt, pynbody); a missing or broken one is a precondition."""
+    try:
+        return importlib.import_module(name)
+    except Exception as exc:  # ImportError, or a broken install that fails while importing
+        missing_precondition(f"{name} cannot be imported ({type(exc).__name__}: {exc}); "
+                             f"`pip install {name}` (scripts/install.sh installs it)")
+        raise  # not reached: missing_precondition raises
+
+
+def require_program(name: str) -> str:
+    """The path of a program on PATH (mpirun, gfortran)."""
+    path = shutil.which(name)
+    if path is None:
+        missing_precondition(f"{name} is not on PATH")
+    return str(path)
+
+
 @pytest.fixture(scope="session")
 def reference_dir() -> Path:
-    """Path of the reference runs; skips the test when they are not available."""
-    ref = reference_path()
-    if not ref.is_dir():
-        pytest.skip(f"reference runs not found at {ref} (set STARCRASH_SHARED)")
-    return ref
+    """Path of the reference runs (a missing folder fails in CI, skips elsewhere)."""
+    return reference_file()
 
 
 @pytest.fixture

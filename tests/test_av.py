@@ -17,20 +17,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import reference_file
 from corehelp import core, load_particles, run_cli, run_exe, set_input, write_init, write_input
 from starcrash import initial, inputs
 from starcrash import io as scio
 
-REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
 GAM = 5.0 / 3.0
 AV = dict(alpha=1.0, beta=2.0, eta2=0.01)
 
-
-def _ref(*parts: str) -> Path:
-    p = REF.joinpath(*parts)
-    if not p.exists():
-        pytest.skip(f"reference file {p} not available")
-    return p
 
 
 def _check(proc) -> None:
@@ -177,7 +171,8 @@ def _bad_nav_folder(tmp_path: Path, nav: int, restart: bool) -> Path:
     d.mkdir()
     write_input(d / "sph.input", n=1000, tf=0.5, nav=nav, nrelax=0, **AV)
     if restart:
-        shutil.copy(_ref("dyn1es", "restart_input_from_1es_out010.sph"), d / "restart.sph")
+        shutil.copy(reference_file("dyn1es", "restart_input_from_1es_out010.sph"),
+                    d / "restart.sph")
         (d / "restart.sph").chmod(0o644)
     else:
         write_init(d / "sph.init", "1es")
@@ -221,8 +216,8 @@ def test_illegal_nav_refused_by_python_api(tmp_path: Path) -> None:
 @pytest.fixture(scope="module")
 def dyn_av2(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("dyn_av2")
-    shutil.copy(_ref("dyn1es_av2", "sph.input"), d / "sph.input")
-    shutil.copy(_ref("dyn1es", "restart_input_from_1es_out010.sph"), d / "restart.sph")
+    shutil.copy(reference_file("dyn1es_av2", "sph.input"), d / "sph.input")
+    shutil.copy(reference_file("dyn1es", "restart_input_from_1es_out010.sph"), d / "restart.sph")
     (d / "restart.sph").chmod(0o644)
     _check(run_exe(d, nranks=2))
     return d
@@ -238,9 +233,9 @@ def test_dyn1es_av2_energy_drift(dyn_av2: Path) -> None:
 
 def test_dyn1es_av2_final_state_close_to_original(dyn_av2: Path) -> None:
     ours = scio.read_dump(dyn_av2 / "out015.sph")
-    ref = scio.read_dump(_ref("dyn1es_av2", "out015.sph"))
-    start = scio.read_dump(_ref("dyn1es", "restart_input_from_1es_out010.sph"))
-    no_av = scio.read_dump(_ref("dyn1es", "out015.sph"))
+    ref = scio.read_dump(reference_file("dyn1es_av2", "out015.sph"))
+    start = scio.read_dump(reference_file("dyn1es", "restart_input_from_1es_out010.sph"))
+    no_av = scio.read_dump(reference_file("dyn1es", "out015.sph"))
     assert ours.n == ref.n == 7803 and ours.t == pytest.approx(ref.t)
 
     def rms(d1, d2, key: str) -> float:
@@ -263,7 +258,7 @@ def test_dyn1es_av2_final_state_close_to_original(dyn_av2: Path) -> None:
 
 def test_dyn1es_av2_energies_close_to_original(dyn_av2: Path) -> None:
     ours = scio.read_energy(dyn_av2 / "energy.sph")
-    ref = scio.read_energy(_ref("dyn1es_av2", "energy.sph"))
+    ref = scio.read_energy(reference_file("dyn1es_av2", "energy.sph"))
     # U at the end: measured 1.5e-5 relative
     assert abs(ours["eint"][-1] - ref["eint"][-1]) < 1e-4 * ref["eint"][-1]
     # W differs by a constant 0.5% offset (GRAVSELF = 1 removes the mesh self-energy, README);

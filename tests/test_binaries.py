@@ -24,13 +24,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import reference_path
+from conftest import reference_file
 from corehelp import comm_handle, core, run_exe, set_input, write_init, write_input
 from starcrash import io as scio
 
 REPO = Path(__file__).resolve().parents[1]
 INPUTS = REPO / "inputs"
-REF = reference_path()
 SQ3 = np.sqrt(3.0)
 
 #: Gravity box of the reference binaries (±2.7 × ±2.7 × ±1.3) and a wider one for q < 1.
@@ -38,12 +37,6 @@ BOX = dict(xgrmin=-2.7, xgrmax=2.7, ygrmin=-2.7, ygrmax=2.7, zgrmin=-1.3, zgrmax
            xgrlim=2.7, ygrlim=2.7, zgrlim=1.3)
 QBOX = dict(BOX, xgrmin=-3.2, xgrmax=3.2, ygrmin=-3.2, ygrmax=3.2, xgrlim=3.2, ygrlim=3.2)
 
-
-def _ref(*parts: str) -> Path:
-    p = REF.joinpath(*parts)
-    if not p.exists():
-        pytest.skip(f"reference file {p} not available")
-    return p
 
 
 def _check(proc) -> None:
@@ -407,8 +400,8 @@ def test_setup_errors_name_the_file_and_field(tmp_path: Path) -> None:
 def test_pos_reader_free_format_and_trailing_n(tmp_path: Path) -> None:
     """pos.sph written with spaces (not the fixed columns) and with the manual's trailing N line
     reads the same; B24: the sixth header field (YGRLIM from the original b2pos) is not TRELAX."""
-    pos = scio.read_pos(_ref("2cr", "pos.sph"))
-    shutil.copyfile(_ref("2cr", "pos.sph"), tmp_path / "pos.sph")
+    pos = scio.read_pos(reference_file("2cr", "pos.sph"))
+    shutil.copyfile(reference_file("2cr", "pos.sph"), tmp_path / "pos.sph")
     fixed = build(tmp_path, "2cr", n=1, **COROT)
     rows = [f"{pos.n} {pos.nnopt} {pos.hmin!r} {pos.hmax!r} {pos.gam!r} 1.5"]
     rows += [" ".join(repr(float(v)) for v in r)
@@ -430,7 +423,7 @@ def test_pos_reader_free_format_and_trailing_n(tmp_path: Path) -> None:
 def _reference_run(tmp_path_factory, name: str, *files: str) -> tuple[Path, str]:
     d = tmp_path_factory.mktemp(name)
     for f in ("sph.input", "sph.init", *files):
-        shutil.copy(_ref(name, f), d / f)
+        shutil.copy(reference_file(name, f), d / f)
     proc = run_exe(d, nranks=2)
     _check(proc)
     (d / "log.txt").write_text(proc.stdout)
@@ -459,11 +452,12 @@ def _initial_positions(path: Path) -> np.ndarray:
 
 def test_2cs_placement_matches_original(tmp_path: Path) -> None:
     """The 2cs particles are the original's (lattice, masses, copy, shift), particle by particle."""
-    ref = scio.read_dump(_ref("2cs", "out000.sph"))
+    ref = scio.read_dump(reference_file("2cs", "out000.sph"))
     b = build(tmp_path, "2cs", n=8000, **COROT)
     assert (b.n, b.nleft) == (ref.n, ref.nleft) == (7860, 3930)
     # the bound covers the CMADJ shift of the first step (<= 2.7e-6, log.txt) and float32
-    np.testing.assert_allclose(b.pos, _initial_positions(_ref("2cs", "out000.sph")), atol=1e-5)
+    np.testing.assert_allclose(b.pos, _initial_positions(reference_file("2cs", "out000.sph")),
+                               atol=1e-5)
     # masses: the original's float32 sum renormalises 3e-6 differently; a particle whose r/R
     # sits within float32 rounding of a density-table point may take the neighbouring entry
     rel = np.abs(b.m / np.asarray(ref.am, float) - 1.0)
@@ -600,7 +594,7 @@ def run_hy1(tmp_path_factory) -> Path:
     t = 1.2, before contact."""
     d = tmp_path_factory.mktemp("hy1")
     for f in ("sph.input", "sph.init", "pos.sph"):
-        shutil.copy(_ref("hy1_ngr2", f), d / f)
+        shutil.copy(reference_file("hy1_ngr2", f), d / f)
     text = (d / "sph.input").read_text()
     (d / "sph.input").write_text(re.sub(r"TF= [0-9.]+", "TF= 1.2", text))
     _check(run_exe(d, nranks=2))
@@ -650,7 +644,7 @@ def test_hyperbolic_orbit_before_contact(request, name: str) -> None:
     cost = [np.sum((kepler_separation(t[apart], mt, g, 0.3, 3.5) - r[apart]) ** 2) for g in grid]
     assert grid[int(np.argmin(cost))] == pytest.approx(0.5, abs=2e-3)
     if name == "hy1":
-        ref = scio.read_com(_ref("hy1_ngr2", "com.sph"))
+        ref = scio.read_com(reference_file("hy1_ngr2", "com.sph"))
         rc = np.column_stack([ref[k] for k in ref.dtype.names])
         rr = np.linalg.norm(rc[:, 1:4] - rc[:, 7:10], axis=1)
         early = rc[:, 0] < 1.2
@@ -680,7 +674,7 @@ def test_biout_against_dump(run_hy1) -> None:
                                          rmax[0], rmax[1], bu[0], -bu[1]], rtol=2e-5, atol=2e-5)
     assert row[2] == pytest.approx(np.pi / 4, abs=1e-4)
     # the original's first line for the same run (t = 0.0336)
-    ref = scio.read_biout(_ref("hy1_ngr2", "biout.sph"))
+    ref = scio.read_biout(reference_file("hy1_ngr2", "biout.sph"))
     np.testing.assert_allclose(row[1:5], [ref[k][0] for k in ref.dtype.names[1:5]], rtol=1e-4)
 
 

@@ -15,18 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import reference_file
 from corehelp import mpi_env, run_cli, write_init, write_input
 from starcrash import analysis, inputs
 from starcrash import io as scio
-
-REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
-
-
-def _ref(*parts: str) -> Path:
-    p = REF.joinpath(*parts)
-    if not p.exists():
-        pytest.skip(f"reference file {p} not available")
-    return p
 
 
 def _ok(proc: subprocess.CompletedProcess[str]) -> subprocess.CompletedProcess[str]:
@@ -122,7 +114,7 @@ def test_init_binaries_cover_the_stars(tmp_path: Path) -> None:
 
 
 def test_init_irrotational_writes_axes_and_copies_pos(tmp_path: Path) -> None:
-    pos = _ref("1es", "pos.sph")
+    pos = reference_file("1es", "pos.sph")
     d = tmp_path / "irr"
     proc = _ok(run_cli(["init", str(d), "--setup", "2i1", "--pos", str(pos),
                         "--axes1", "1.1", "1.0", "0.9"]))
@@ -361,7 +353,7 @@ def test_signal_to_one_rank_stops_all_ranks(tmp_path: Path) -> None:
 
 
 def test_info_reference_dump() -> None:
-    ref = _ref("1es", "out010.sph")
+    ref = reference_file("1es", "out010.sph")
     proc = _ok(run_cli(["info", str(ref)]))
     out = proc.stdout
     for word in ("4-byte reals", "t = 10", "N = 7803", "NLEFT = 7803", "single star",
@@ -371,7 +363,8 @@ def test_info_reference_dump() -> None:
 
 
 def test_info_pos_and_several_files(tmp_path: Path) -> None:
-    proc = _ok(run_cli(["info", str(_ref("1es", "pos.sph")), str(_ref("1es", "out000.sph"))]))
+    files = [reference_file("1es", "pos.sph"), reference_file("1es", "out000.sph")]
+    proc = _ok(run_cli(["info", *map(str, files)]))
     assert "pos.sph format" in proc.stdout and "N = 7803" in proc.stdout
     assert proc.stdout.count("StarCrash dump") == 1
 
@@ -379,12 +372,12 @@ def test_info_pos_and_several_files(tmp_path: Path) -> None:
 def test_info_failures(tmp_path: Path) -> None:
     _refused(run_cli(["info", str(tmp_path / "nope.sph")]), "no such file")
     bad = tmp_path / "trunc.sph"
-    bad.write_bytes(_ref("1es", "out010.sph").read_bytes()[:4000])
+    bad.write_bytes(reference_file("1es", "out010.sph").read_bytes()[:4000])
     _refused(run_cli(["info", str(bad)]), "trunc.sph", "truncated")
 
 
 def test_b2pos(tmp_path: Path) -> None:
-    src = _ref("1es", "out010.sph")
+    src = reference_file("1es", "out010.sph")
     out = tmp_path / "pos.sph"
     proc = _ok(run_cli(["b2pos", str(src), "-o", str(out)]))
     assert "N = 7803" in proc.stdout
@@ -401,7 +394,7 @@ def test_b2pos(tmp_path: Path) -> None:
 
 def test_convert_round_trip_and_failures(tmp_path: Path) -> None:
     src = tmp_path / "out010.sph"
-    src.write_bytes(_ref("1es", "out010.sph").read_bytes())
+    src.write_bytes(reference_file("1es", "out010.sph").read_bytes())
     _ok(run_cli(["convert", str(src), "--to", "hdf5"]))
     snap = tmp_path / "snapshot_010.hdf5"
     assert snap.exists()

@@ -8,9 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import reference_file
 from corehelp import run_cli, run_exe, write_init, write_input
-
-REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
 
 
 def _snapshot(d: Path) -> dict[str, str]:
@@ -33,9 +32,7 @@ def _folder(tmp_path: Path, case: str) -> Path:
     elif case == "n_zero":
         write_input(d / "sph.input", n=0, tf=1.0)
     elif case == "truncated_dump":
-        src = REF / "1es" / "restart.sph"
-        if not src.exists():
-            pytest.skip("reference dump not available")
+        src = reference_file("1es", "restart.sph")
         (d / "restart.sph").write_bytes(src.read_bytes()[:5000])
     elif case == "nnopt_too_large":
         write_input(d / "sph.input", n=2000, tf=1.0, nnopt=250)

@@ -8,7 +8,6 @@ XMIN + (a-1) HX with XMIN = XGRMIN - 1.1 HX.
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -16,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import require_program
 from starcrash import _core
 
 HERE = Path(__file__).resolve().parent
@@ -346,10 +346,10 @@ def _mpirun_check(nranks: int, outfile: Path) -> None:
     assert proc.returncode == 0, f"{' '.join(cmd)} failed:\n{proc.stdout}\n{proc.stderr}"
 
 
-@pytest.mark.skipif(shutil.which("mpirun") is None, reason="mpirun not installed")
 def test_one_vs_two_ranks(tmp_path: Path) -> None:
     """1 and 2 ranks agree to round-off, both ranks of the 2-rank run hold the same data, and
     the 2-rank pruned FFT matches the full transform."""
+    require_program("mpirun")
     one = tmp_path / "one.npz"
     two = tmp_path / "two.npz"
     _mpirun_check(1, one)

@@ -3,7 +3,6 @@ and pynbody open them with the dump's total mass, centre of mass and density ran
 
 from __future__ import annotations
 
-import importlib
 import warnings
 from pathlib import Path
 
@@ -11,18 +10,10 @@ import h5py
 import numpy as np
 import pytest
 
+from conftest import reference_file, require_module
 from corehelp import run_cli
 from starcrash import hdf5
 from starcrash import io as scio
-
-REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
-
-
-def _ref(*parts: str) -> Path:
-    p = REF.joinpath(*parts)
-    if not p.exists():
-        pytest.skip(f"reference file {p} not available")
-    return p
 
 
 def _random_dump(realsize: int, byteorder: str, n: int = 257, nleft: int = 100) -> scio.Dump:
@@ -62,7 +53,7 @@ def test_round_trip_is_bit_identical(tmp_path: Path, realsize: int, byteorder: s
 
 
 def test_round_trip_of_the_reference_dump(tmp_path: Path) -> None:
-    src = _ref("1es", "out010.sph")
+    src = reference_file("1es", "out010.sph")
     snap = tmp_path / "s.hdf5"
     hdf5.dump_to_hdf5(scio.read_dump(src), snap)
     back = tmp_path / "back.sph"
@@ -71,7 +62,7 @@ def test_round_trip_of_the_reference_dump(tmp_path: Path) -> None:
 
 
 def test_gadget_layout(tmp_path: Path) -> None:
-    d = scio.read_dump(_ref("1es", "out010.sph"))
+    d = scio.read_dump(reference_file("1es", "out010.sph"))
     snap = tmp_path / "snapshot_010.hdf5"
     hdf5.dump_to_hdf5(d, snap)
     with h5py.File(snap, "r") as f:
@@ -119,16 +110,13 @@ def test_not_a_starcrash_snapshot(tmp_path: Path) -> None:
 
 
 def _need(module: str):
-    try:
-        return importlib.import_module(module)
-    except Exception as exc:  # ImportError, or a broken install
-        pytest.skip(f"{module} is not installed in the test environment ({exc}); "
-                    f"`pip install {module}` to run this check")
+    """yt or pynbody: a missing or broken install fails in CI (conftest.require_module)."""
+    return require_module(module)
 
 
 @pytest.fixture(scope="module")
 def snapshot(tmp_path_factory) -> tuple[Path, scio.Dump]:
-    d = scio.read_dump(_ref("1es", "out010.sph"))
+    d = scio.read_dump(reference_file("1es", "out010.sph"))
     snap = tmp_path_factory.mktemp("snap") / "snapshot_010.hdf5"
     hdf5.dump_to_hdf5(d, snap)
     return snap, d

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import require_program
 from starcrash import io as scio
 from starcrash.inputs import read_input
 
@@ -396,9 +396,7 @@ def test_format_e_cases(value, width, digits, text):
 
 def test_format_e_matches_gfortran(tmp_path):
     """Compare format_e with real gfortran output for float32 and float64 values."""
-    gfortran = shutil.which("gfortran")
-    if gfortran is None:
-        pytest.skip("gfortran not installed")
+    gfortran = require_program("gfortran")
     rng = np.random.default_rng(3)
     v32 = (rng.standard_normal(3000) * 10.0 ** rng.integers(-44, 38, 3000)).astype(np.float32)
     v64 = rng.standard_normal(3000) * 10.0 ** rng.integers(-300, 300, 3000)

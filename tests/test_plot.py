@@ -11,18 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import reference_file, require_module
 from corehelp import run_cli
 from starcrash import analysis, plot
 from starcrash import io as scio
-
-REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
-
-
-def _ref(*parts: str) -> Path:
-    p = REF.joinpath(*parts)
-    if not p.exists():
-        pytest.skip(f"reference file {p} not available")
-    return p
 
 
 def _png_size(path: Path) -> tuple[int, int]:
@@ -52,7 +44,7 @@ def run_folder(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("run")
     for name in ("sph.input", "sph.init", "energy.sph", "out000.sph", "out005.sph",
                  "out010.sph"):
-        shutil.copyfile(_ref("1es", name), d / name)
+        shutil.copyfile(reference_file("1es", name), d / name)
     t = np.linspace(0.0, 4.0, 41)
     scio.write_biout(d / "biout.sph", np.column_stack(
         [t, 3.0 - 0.1 * t, 0.8 * t, np.ones_like(t), np.ones_like(t), 0 * t, 0 * t]))
@@ -92,7 +84,7 @@ def test_plot_failures(tmp_path: Path) -> None:
     (empty / "energy.sph").write_text("")
     proc = run_cli(["plot", str(empty)])
     assert proc.returncode == 2 and "nothing to plot" in proc.stderr
-    binary = scio.read_dump(_ref("1es", "out010.sph"))
+    binary = scio.read_dump(reference_file("1es", "out010.sph"))
     binary.nleft = binary.n // 2
     with pytest.raises(plot.PlotError, match="binary"):
         plot.plot_profile(binary, tmp_path / "p.png")
@@ -108,7 +100,7 @@ SYMMETRY_TOL = 0.02
 
 
 def test_relaxed_star_map_is_circularly_symmetric() -> None:
-    d = scio.read_dump(_ref("1es", "out010.sph"))
+    d = scio.read_dump(reference_file("1es", "out010.sph"))
     for kind in ("column", "slice"):
         m = analysis.sph_map(d.pos, d.am, d.hp, kind=kind, npix=128, half_width=1.2)
         _, scatter = analysis.ring_asymmetry(m, rmax=0.9, nrings=9, nsectors=12)
@@ -122,7 +114,7 @@ def test_relaxed_star_map_is_circularly_symmetric() -> None:
 
 
 def test_column_map_conserves_mass() -> None:
-    d = scio.read_dump(_ref("1es", "out010.sph"))
+    d = scio.read_dump(reference_file("1es", "out010.sph"))
     m = analysis.sph_map(d.pos, d.am, d.hp, kind="column", npix=128, half_width=1.3)
     dx = (m.extent[1] - m.extent[0]) / 128
     assert m.values.sum() * dx * dx == pytest.approx(d.total_mass, rel=2e-3)
@@ -147,10 +139,7 @@ def test_lane_emden() -> None:
 
 
 def test_lane_emden_against_core_poly() -> None:
-    try:
-        from starcrash import _core
-    except ImportError:
-        pytest.skip("starcrash._core not built")
+    _core = require_module("starcrash._core")
     for n in (1.0, 1.5, 3.0):
         rho, k, ierr, _ = _core.sc_poly(n, 1.0, 1.0, 10000)
         assert ierr == 0
@@ -161,7 +150,7 @@ def test_lane_emden_against_core_poly() -> None:
 
 
 def test_relaxed_profile_follows_lane_emden() -> None:
-    d = scio.read_dump(_ref("1es", "out010.sph"))
+    d = scio.read_dump(reference_file("1es", "out010.sph"))
     prof = analysis.radial_profile(d.pos, d.am, d.rho, nbins=16, rmax=0.8)
     le = analysis.polytrope_density(prof.r, d.gam, d.total_mass, 1.0)
     rel = np.abs(prof.rho_mean - le) / le

@@ -13,17 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import reference_file
 from corehelp import run_exe, write_init, write_input
 from starcrash import io as scio
-
-REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
-
-
-def _ref(*parts: str) -> Path:
-    p = REF.joinpath(*parts)
-    if not p.exists():
-        pytest.skip(f"reference file {p} not available")
-    return p
 
 
 def _check(proc) -> None:
@@ -34,8 +26,8 @@ def _check(proc) -> None:
 def relaxed_1es(tmp_path_factory) -> Path:
     """The reference 1es inputs (N=16000 requested, relaxation to t=10), run on 2 ranks."""
     d = tmp_path_factory.mktemp("relax1es")
-    shutil.copy(_ref("1es", "sph.input"), d / "sph.input")
-    shutil.copy(_ref("1es", "sph.init"), d / "sph.init")
+    shutil.copy(reference_file("1es", "sph.input"), d / "sph.input")
+    shutil.copy(reference_file("1es", "sph.init"), d / "sph.init")
     _check(run_exe(d, nranks=2))
     return d
 
@@ -67,7 +59,7 @@ def test_relaxed_1es_energies(relaxed_1es: Path) -> None:
 
 def test_relaxed_1es_profile(relaxed_1es: Path) -> None:
     ours = scio.read_dump(relaxed_1es / "out010.sph")
-    ref = scio.read_dump(_ref("1es", "out010.sph"))
+    ref = scio.read_dump(reference_file("1es", "out010.sph"))
     assert ours.n == ref.n == 7803
     edges = np.linspace(0.0, 0.9, 10)
     p_ours, p_ref = _profile(ours, edges), _profile(ref, edges)
@@ -84,8 +76,9 @@ def test_relaxed_1es_profile(relaxed_1es: Path) -> None:
 
 def test_dynamical_run_conserves_energy(tmp_path: Path) -> None:
     """Restart from the original's relaxed star (dyn1es): energy drift over 5 time units."""
-    shutil.copy(_ref("dyn1es", "sph.input"), tmp_path / "sph.input")
-    shutil.copy(_ref("dyn1es", "restart_input_from_1es_out010.sph"), tmp_path / "restart.sph")
+    shutil.copy(reference_file("dyn1es", "sph.input"), tmp_path / "sph.input")
+    shutil.copy(reference_file("dyn1es", "restart_input_from_1es_out010.sph"),
+                tmp_path / "restart.sph")
     _check(run_exe(tmp_path, nranks=2))
     e = scio.read_energy(tmp_path / "energy.sph")
     assert e["t"][-1] == pytest.approx(15.0)
