@@ -91,13 +91,20 @@ def test_hydro_forces_conserve_momentum():
     assert np.all(np.abs(tq) < 1e-13 * scale)
 
 
+def _build_with_skin(n: int) -> None:
+    """NENE twice: the first lists of a run are built without a skin (module neighbours), the
+    second build has one, whatever ran before in this process (the test order does not matter)."""
+    core().sc_nene(n, 400)
+    core().sc_nene(n, 400)
+
+
 def test_reused_lists_equal_brute_force_after_small_and_large_moves():
     """Verlet-skin lists (module neighbours): after moves within the skin NENE reuses its
     superset and the lists are still exact; a large move makes it build afresh."""
     set_input(nnopt=48, nnmax=400)
     x, y, z, m, h, a = _cloud()
     load_particles(x, y, z, m, h, a)
-    core().sc_nene(len(x), 400)
+    _build_with_skin(len(x))
     rng = np.random.default_rng(5)
     for step, scale in enumerate([0.001, 0.001, 0.05]):
         x, y, z = (c + rng.normal(size=len(c)) * scale for c in (x, y, z))
@@ -111,7 +118,7 @@ def test_reused_lists_equal_brute_force_after_small_and_large_moves():
         else:
             assert (built1, reused1) == (built0 + 1, reused0), "a large move rebuilds them"
         pos = np.stack([x, y, z], axis=1)
-        for i in range(0, len(x), 7):
+        for i in range(len(x)):   # every particle: the README says "identical"
             r2 = np.sum((pos - pos[i]) ** 2, axis=1)
             expect = np.nonzero(r2 < 4 * h[i] ** 2)[0] + 1
             # exact sets, in increasing index (the order the pair loops sum in)
@@ -125,7 +132,7 @@ def test_fast_particles_make_their_neighbours_search_afresh():
     set_input(nnopt=48, nnmax=400)
     x, y, z, m, h, a = _cloud()
     load_particles(x, y, z, m, h, a)
-    core().sc_nene(len(x), 400)
+    _build_with_skin(len(x))
     rng = np.random.default_rng(11)
     fast = rng.choice(len(x), size=20, replace=False)
     x, y, z = x.copy(), y.copy(), z.copy()
