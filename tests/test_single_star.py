@@ -74,6 +74,19 @@ def test_relaxed_1es_profile(relaxed_1es: Path) -> None:
     np.testing.assert_allclose(_profile(ours, inner), (np.pi / 4) * np.sinc(rc), rtol=0.025)
 
 
+def test_relaxed_1es_column_map_is_circularly_symmetric(relaxed_1es: Path) -> None:
+    """Our relaxed star's column-density map (as test_plot checks the original's): the means of
+    12 sectors of every ring out to 0.9 R agree to test_plot.SYMMETRY_TOL."""
+    from starcrash import analysis
+    from test_plot import SYMMETRY_TOL
+
+    d = scio.read_dump(relaxed_1es / "out010.sph")
+    m = analysis.sph_map(d.pos, d.am, d.hp, kind="column", npix=128, half_width=1.2)
+    _, scatter = analysis.ring_asymmetry(m, rmax=0.9, nrings=9, nsectors=12)
+    assert np.all(np.isfinite(scatter))
+    assert scatter.max() < SYMMETRY_TOL, scatter
+
+
 def test_dynamical_run_conserves_energy(tmp_path: Path) -> None:
     """Restart from the original's relaxed star (dyn1es): energy drift over 5 time units."""
     shutil.copy(reference_file("dyn1es", "sph.input"), tmp_path / "sph.input")

@@ -53,6 +53,18 @@ def _assert_round_off(got: np.ndarray, want: np.ndarray, scale: np.ndarray, what
     assert err < ROUND_OFF, f"{what}: max error {err:.2e} of the term magnitudes"
 
 
+def _velocity_gradient_magnitude(p: Particles, ref: SPHSums) -> np.ndarray:
+    """The scale of the round-off of div v and curl v: sum_j m_j |Dbar_ij| r_ij |v_ij| / rho_i."""
+    return np.sum(p.m[None, :] * np.abs(ref.dbar) * np.sqrt(ref.r2)
+                  * np.linalg.norm(ref.vij, axis=2), axis=1) / ref.rho
+
+
+def _hk_q_magnitude(p: Particles, ref: SPHSums) -> np.ndarray:
+    """q_i with div v replaced by the magnitude of its terms (the scale of q's round-off)."""
+    mag = _velocity_gradient_magnitude(p, ref)
+    return ALPHA * p.h * ref.rho * ref.cs * mag + BETA * p.h**2 * ref.rho * mag**2
+
+
 def test_kernel_is_the_cubic_spline_polynomial():
     """W and W'/u of the core against the spec §2 polynomials (a normalisation off by 1e-3,
     or any changed coefficient, fails)."""
@@ -95,6 +107,11 @@ def test_entropy_rates_against_numpy(nav: int):
     ref = SPHSums(p, GAM)
     pi = ref.pi_ij(nav, ALPHA, BETA, ETA2)
     want = ref.entropy_rates(pi)
+    if nav == 3:
+        # Pi_ij = q_i/rho_i^2 + q_j/rho_j^2 carries the round-off of div v, which is relative
+        # to the magnitude of its terms, not to div v itself: bound Pi by those magnitudes
+        qmag = _hk_q_magnitude(p, ref) / ref.rho**2
+        pi = np.where(pi != 0, qmag[:, None] + qmag[None, :], 0.0)
     terms = np.abs(p.m[None, :] * pi * ref.w * ref.dbar)
     scale = 0.5 * (GAM - 1.0) * np.sum(terms, axis=1) / ref.rho ** (GAM - 1.0)
     _assert_round_off(da, want, scale, f"NAV = {nav} dA/dt")
@@ -107,9 +124,7 @@ def test_viscosity_ingredients_against_numpy():
     _load(p, nav=1)
     dv, cv, cs, fbal, qhk = core().sc_viscosity_fields(len(p.m))
     ref = SPHSums(p, GAM)
-    # the scale of div v and curl v: sum_j m_j |Dbar_ij| |r_ij| |v_ij| / rho_i
-    mag = np.sum(p.m[None, :] * np.abs(ref.dbar) * np.sqrt(ref.r2)
-                 * np.linalg.norm(ref.vij, axis=2), axis=1) / ref.rho
+    mag = _velocity_gradient_magnitude(p, ref)
     _assert_round_off(dv, ref.divv(), mag, "div v")
     _assert_round_off(cv, ref.curlv(), mag, "abs(curl v)")
     np.testing.assert_allclose(cs, ref.cs, rtol=ROUND_OFF)
@@ -118,8 +133,7 @@ def test_viscosity_ingredients_against_numpy():
     _assert_round_off(fbal, ref.balsara(), mag / den, "Balsara factor")
     q = ref.hk_q(ALPHA, BETA)
     assert 0.2 < np.mean(q > 0) < 0.8, "both signs of div v must occur"
-    qscale = ALPHA * p.h * ref.rho * ref.cs * mag + BETA * p.h**2 * ref.rho * mag**2
-    _assert_round_off(qhk, q, qscale, "Hernquist-Katz q")
+    _assert_round_off(qhk, q, _hk_q_magnitude(p, ref), "Hernquist-Katz q")
 
 
 def _lattice(velocity) -> tuple[Particles, np.ndarray]:
