@@ -54,6 +54,7 @@ def _forces(nav: int, x, y, z, m, h, a, v):
     return acc, np.asarray(da), rho
 
 
+# Validation V20 (README)
 @pytest.mark.parametrize("nav", [1, 2, 3])
 def test_av_forces_conserve_momentum_and_angular_momentum(nav: int) -> None:
     x, y, z, m, h, a, v = _cloud()
@@ -71,6 +72,7 @@ def test_av_forces_conserve_momentum_and_angular_momentum(nav: int) -> None:
     assert np.all(np.abs(tq) < 1e-13 * scale), tq / scale
 
 
+# Validation V21 (README)
 @pytest.mark.parametrize("nav", [1, 2, 3])
 def test_av_heating_equals_viscous_power(nav: int) -> None:
     """Kinetic energy removed by the AV force = thermal energy added through dA/dt (spec §5.0)."""
@@ -83,6 +85,7 @@ def test_av_heating_equals_viscous_power(nav: int) -> None:
     assert abs(power + heating) < 1e-12 * heating
 
 
+# Validation V22 (README)
 @pytest.mark.parametrize("nav", [1, 2, 3])
 def test_entropy_grows_in_converging_flow(nav: int) -> None:
     x, y, z, m, h, a, _ = _cloud(seed=5)
@@ -100,6 +103,7 @@ def test_entropy_grows_in_converging_flow(nav: int) -> None:
     assert np.all(da_exp == 0)
 
 
+# Validation V22 (README)
 def test_isothermal_gamma_one_has_no_entropy_rate() -> None:
     """B28: for GAM = 1 the original left ADOT at its old value; here dA/dt = 0."""
     x, y, z, m, h, a, v = _cloud(seed=3)
@@ -124,6 +128,7 @@ def _small_sphere(tmp: Path, nav: int, tf: float, n: int = 1200, dtout: float = 
     return tmp
 
 
+# Validation V22 (README)
 def test_entropy_constant_without_av_and_growing_with_av(tmp_path: Path) -> None:
     for nav in (0, 2):
         d = _small_sphere(tmp_path / f"nav{nav}", nav, tf=0.2)
@@ -145,6 +150,7 @@ def test_entropy_constant_without_av_and_growing_with_av(tmp_path: Path) -> None
             assert np.max(prev / a0) > 10  # the shock heats the cold gas strongly
 
 
+# Validation V23 (README)
 @pytest.mark.parametrize("nav", [1, 2, 3])
 def test_one_and_two_ranks_agree_with_av(tmp_path: Path, nav: int) -> None:
     """B4: the rank-local list slot in the AV loops; results independent of the rank count."""
@@ -223,6 +229,7 @@ def dyn_av2(tmp_path_factory) -> Path:
     return d
 
 
+# Validation V24 (README)
 def test_dyn1es_av2_energy_drift(dyn_av2: Path) -> None:
     e = scio.read_energy(dyn_av2 / "energy.sph")
     assert e["t"][-1] == pytest.approx(15.0)
@@ -231,6 +238,7 @@ def test_dyn1es_av2_energy_drift(dyn_av2: Path) -> None:
     assert drift < 1e-4
 
 
+# Validation V25, V26 (README)
 def test_dyn1es_av2_final_state_close_to_original(dyn_av2: Path) -> None:
     ours = scio.read_dump(dyn_av2 / "out015.sph")
     ref = scio.read_dump(reference_file("dyn1es_av2", "out015.sph"))
@@ -256,6 +264,7 @@ def test_dyn1es_av2_final_state_close_to_original(dyn_av2: Path) -> None:
     assert heat_ref > 0 and abs(heat_ours - heat_ref) < 0.05 * heat_ref  # measured 0.3%
 
 
+# Validation V26 (README)
 def test_dyn1es_av2_energies_close_to_original(dyn_av2: Path) -> None:
     ours = scio.read_energy(dyn_av2 / "energy.sph")
     ref = scio.read_energy(reference_file("dyn1es_av2", "energy.sph"))

@@ -242,6 +242,7 @@ def _common_checks(b: Built, n1: int, n2: int, m1: float, m2: float, sep: np.nda
 COROT = dict(nrelax=2, trelax=1.0, sep0=3.0, ngr=0, tf=1.0)
 
 
+# Validation V40 (README)
 def test_build_2cs(tmp_path: Path) -> None:
     b = build(tmp_path, "2cs", n=2000, **COROT)
     n1 = core().sc_setup1es_count(2000, 2.0, 1.0, 1.0)
@@ -252,6 +253,7 @@ def test_build_2cs(tmp_path: Path) -> None:
     np.testing.assert_allclose(b.a, kpoly(2.0), rtol=1e-14)
 
 
+# Validation V40 (README)
 def test_build_2cm(tmp_path: Path) -> None:
     b = build(tmp_path, "2cm", n=500, **COROT)
     _common_checks(b, 500, 500, 1.0, 1.0, np.array([3.0, 0, 0]))
@@ -261,6 +263,7 @@ def test_build_2cm(tmp_path: Path) -> None:
     assert 0.8 * 48 < np.mean(b.nn) < 1.25 * 48
 
 
+# Validation V40 (README)
 def test_build_2cr_from_pos(tmp_path: Path) -> None:
     copy_inputs("2cr", tmp_path, "pos.sph")
     pos = scio.read_pos(tmp_path / "pos.sph")
@@ -274,6 +277,7 @@ def test_build_2cr_from_pos(tmp_path: Path) -> None:
     np.testing.assert_array_equal(b.a[pos.n:], pos.a)
 
 
+# Validation V40, V62 (README)
 @pytest.mark.parametrize("gam", [5.0 / 3.0, 2.0])
 def test_build_2qs(tmp_path: Path, gam: float) -> None:
     q, sep = 0.5, 3.0
@@ -294,6 +298,7 @@ def test_build_2qs(tmp_path: Path, gam: float) -> None:
     np.testing.assert_allclose(b.h, (48 / (4 * n1)) ** 0.3333, rtol=1e-14)
 
 
+# Validation V40, V62 (README)
 def test_build_2qm(tmp_path: Path) -> None:
     q, sep, gam, n = 0.5, 3.0, 5.0 / 3.0, 600
     b = build(tmp_path, "2qm", n=n, gam=gam, qdar=q, **COROT)
@@ -311,6 +316,7 @@ def test_build_2qm(tmp_path: Path) -> None:
     assert np.median(b.h[n:]) > np.median(b.h[:n])
 
 
+# Validation V40 (README)
 def test_build_2qr_uses_file_counts(tmp_path: Path) -> None:
     copy_inputs("2qr", tmp_path, "pos.sph", "pos2.sph")
     p1, p2 = scio.read_pos(tmp_path / "pos.sph"), scio.read_pos(tmp_path / "pos2.sph")
@@ -322,6 +328,7 @@ def test_build_2qr_uses_file_counts(tmp_path: Path) -> None:
     np.testing.assert_allclose(b.com(2), [3.0 / (1 + q), 0, 0], atol=1e-12)
 
 
+# Validation V40 (README)
 def test_build_2i1(tmp_path: Path) -> None:
     copy_inputs("2i1", tmp_path, "pos.sph", "axes1.sph")
     pos = scio.read_pos(tmp_path / "pos.sph")
@@ -334,6 +341,7 @@ def test_build_2i1(tmp_path: Path) -> None:
     np.testing.assert_allclose(b.pos[pos.n:] - b.com(2), p * ax, atol=1e-12)
 
 
+# Validation V40 (README)
 def test_build_2iq(tmp_path: Path) -> None:
     copy_inputs("2iq", tmp_path, "pos.sph", "pos2.sph", "axes1.sph", "axes2.sph")
     p1, p2 = scio.read_pos(tmp_path / "pos.sph"), scio.read_pos(tmp_path / "pos2.sph")
@@ -349,6 +357,7 @@ def test_build_2iq(tmp_path: Path) -> None:
 HYP = dict(ngr=0, nrelax=0, trelax=0.0, sep0=3.5, rp=0.5, vpeak=0.3, tf=1.0)
 
 
+# Validation V40 (README)
 @pytest.mark.parametrize("iname", ["hy1", "hyq"])
 def test_build_hyperbolic(tmp_path: Path, iname: str) -> None:
     """§9.10: separation SEP0 on the diagonal, total momentum 0, orbital energy mu v_inf^2/2 and
@@ -450,6 +459,7 @@ def _initial_positions(path: Path) -> np.ndarray:
     return pos - t * (vel - t * acc)
 
 
+# Validation V63 (README)
 def test_2cs_placement_matches_original(tmp_path: Path) -> None:
     """The 2cs particles are the original's (lattice, masses, copy, shift), particle by particle."""
     ref = scio.read_dump(reference_file("2cs", "out000.sph"))
@@ -464,6 +474,7 @@ def test_2cs_placement_matches_original(tmp_path: Path) -> None:
     assert np.count_nonzero(rel > 1e-5) <= 4 and rel.max() < 1e-3
 
 
+# Validation V32, V33, V34 (README)
 @pytest.mark.parametrize("name,omega2_orig,drift_orig,drift_max_orig",
                          [("2cs", 0.0758169, 4.8e-5, 8.5e-5), ("2cr", 0.0758956, 2.8e-5, 3.9e-5)])
 def test_corotating_relaxation_and_dynamics(request, name: str, omega2_orig: float,
@@ -491,6 +502,7 @@ def test_corotating_relaxation_and_dynamics(request, name: str, omega2_orig: flo
     assert np.all(np.abs(np.asarray(b["r12"]) / 3.0 - 1.0) < 0.015)
 
 
+# Validation V35 (README)
 def test_2cr_corotating_then_rigid_rotation(run_2cr) -> None:
     """§8.7: after TRELOFF the stars move with v = Omega x r (vorticity 2 Omega), and the whole
     binary orbits at Omega (the orbital phase in biout.sph grows as Omega t)."""
@@ -542,6 +554,7 @@ def test_enout_com_and_spin_for_two_stars(run_2cs) -> None:
 # ------------------------------------------------------------------------------------------
 
 
+# Validation V36 (README)
 @pytest.mark.parametrize("iname", ["2i1", "2iq"])
 def test_irrotational_binary(tmp_path: Path, iname: str) -> None:
     """§9.9: each star moves with the orbital velocity Omega z x C plus the Riemann-S flow
@@ -612,6 +625,7 @@ def run_hyq(tmp_path_factory) -> Path:
     return d
 
 
+# Validation V37, V38, V39 (README)
 @pytest.mark.parametrize("name", ["hy1", "hyq"])
 def test_hyperbolic_orbit_before_contact(request, name: str) -> None:
     """The centre-of-mass separation follows the Kepler hyperbola of RP = 0.5, v_inf = 0.3 while

@@ -255,6 +255,7 @@ def test_run_hdf5_snapshots_beside_dumps(tmp_path: Path) -> None:
     assert "snapshot_000.hdf5" in proc.stdout
 
 
+# Validation V50 (README)
 def test_run_densplot_grid(tmp_path: Path) -> None:
     """NDENSPLOT = 5 writes dens0005.dat; it equals the numpy DENSPLOT of the 8-byte dump written
     in the same iteration (DTOUT = -5: a dump every 5 iterations)."""

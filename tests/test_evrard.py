@@ -116,6 +116,7 @@ def test_evrard_start_state(evrard_run: Path) -> None:
     assert t < 1e-3  # only the first half kick (measured 3.6e-4)
 
 
+# Validation V27 (README)
 def test_evrard_energy_conserved_through_bounce(evrard_run: Path) -> None:
     e = scio.read_energy(evrard_run / "energy.sph")
     assert e["t"][-1] == pytest.approx(1.6)
@@ -127,6 +128,7 @@ def test_evrard_energy_conserved_through_bounce(evrard_run: Path) -> None:
     assert dev < 0.05
 
 
+# Validation V28 (README)
 def test_evrard_peak_times(evrard_run: Path) -> None:
     e = scio.read_energy(evrard_run / "energy.sph")
     t = e["t"]
@@ -160,6 +162,7 @@ def test_make_evrard_script_and_cli_run(tmp_path: Path) -> None:
     assert e["t"][-1] == pytest.approx(0.4) and len(e["t"]) > 2
 
 
+# Validation V31 (README)
 def test_run_arrays_equals_write_run_plus_starcrash_x(tmp_path: Path) -> None:
     """run_arrays (in-process) and write_run + starcrash.x give the same bytes (1 rank)."""
     run = dataclasses.replace(inputs.read_input(EVRARD / "sph.input"), tf=0.3, dtout=0.1,

@@ -57,6 +57,7 @@ def uniform_cube(n: int, seed: int, half: float = 1.0) -> tuple[np.ndarray, np.n
 
 
 # --- (1) spec Appendix B item 5: unit point mass at a node ------------------------------------
+# Validation V8 (README)
 def test_point_mass_at_node(fcomm: int) -> None:
     """Phi = -1/r at every other node, -4/r_c at its own node; mesh force = its stencil."""
     ngrav = 32
@@ -95,6 +96,7 @@ def test_point_mass_at_node(fcomm: int) -> None:
 
 
 # --- (2) random cloud against direct summation ------------------------------------------------
+# Validation V9 (README)
 def test_random_cloud_vs_direct(fcomm: int) -> None:
     """rms relative force error against Plummer direct summation with eps = one cell."""
     ngrav = 32

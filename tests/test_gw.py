@@ -144,6 +144,7 @@ def test_observer_triads_are_right_handed():
 # ---------------------------------------------------------------------------------------------
 
 
+# Validation V41 (README)
 def test_gwdata_matches_point_mass_waveform(inspiral):
     """NGRAVRAD = 0 twin: r h+, r hx from GWOUT = -(4 m1 m2/a)(cos, sin) 2 alpha (biout)."""
     folder = inspiral["twin"]
@@ -158,6 +159,7 @@ def test_gwdata_matches_point_mass_waveform(inspiral):
     assert np.mean(np.hypot(hp, hx) / amp) == pytest.approx(1.0, abs=0.02)   # measured 1.009
 
 
+# Validation V45 (README)
 def test_radiation_reaction_starts_after_relaxation_and_initgr_delay(inspiral):
     rr, twin = inspiral["rr"], inspiral["twin"]
     out = (rr / "stdout.txt").read_text()
@@ -185,6 +187,7 @@ def _twin_on(t: np.ndarray, t_twin: np.ndarray, v_twin: np.ndarray) -> np.ndarra
     return np.interp(t, t_twin, v_twin)
 
 
+# Validation V43, V44 (README)
 def test_luminosity_and_energy_loss(inspiral):
     rr, twin = inspiral["rr"], inspiral["twin"]
     sol = _sol()
@@ -214,6 +217,7 @@ def test_luminosity_and_energy_loss(inspiral):
     assert abs(ratio - 1) < 0.12, ratio
 
 
+# Validation V42 (README)
 def test_inspiral_at_the_peters_rate(inspiral):
     rr, twin = inspiral["rr"], inspiral["twin"]
     sol = _sol()
@@ -254,6 +258,7 @@ def test_gw_command_writes_png(inspiral):
     assert res.returncode == 2 and "gwdata.sph: not found" in res.stderr
 
 
+# Validation V46 (README)
 def test_same_answer_on_any_number_of_ranks(tmp_path):
     """A short run with radiation reaction on 1, 2 and 3 ranks."""
     hist = {}

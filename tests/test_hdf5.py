@@ -41,6 +41,7 @@ def _random_dump(realsize: int, byteorder: str, n: int = 257, nleft: int = 100) 
     return scio.Dump(**kw, realsize=realsize, byteorder=byteorder)
 
 
+# Validation V47 (README)
 @pytest.mark.parametrize("realsize,byteorder", [(8, "<"), (8, ">"), (4, "<"), (4, ">")])
 def test_round_trip_is_bit_identical(tmp_path: Path, realsize: int, byteorder: str) -> None:
     src = tmp_path / "out007.sph"
@@ -52,6 +53,7 @@ def test_round_trip_is_bit_identical(tmp_path: Path, realsize: int, byteorder: s
     assert back.read_bytes() == src.read_bytes()
 
 
+# Validation V47 (README)
 def test_round_trip_of_the_reference_dump(tmp_path: Path) -> None:
     src = reference_file("1es", "out010.sph")
     snap = tmp_path / "s.hdf5"
@@ -128,6 +130,7 @@ def _expected(d: scio.Dump) -> tuple[float, np.ndarray, float, float]:
         float(d.rho.max())
 
 
+# Validation V48 (README)
 def test_yt_opens_the_snapshot(snapshot: tuple[Path, scio.Dump]) -> None:
     yt = _need("yt")
     snap, d = snapshot
@@ -147,6 +150,7 @@ def test_yt_opens_the_snapshot(snapshot: tuple[Path, scio.Dump]) -> None:
     assert len(m) == d.n
 
 
+# Validation V48 (README)
 def test_pynbody_opens_the_snapshot(snapshot: tuple[Path, scio.Dump]) -> None:
     pynbody = _need("pynbody")
     snap, d = snapshot

@@ -56,6 +56,7 @@ def _input_for(folder: str, name: str) -> str:
 # ------------------------------------------------------------------------------ dumps: reading
 
 
+# Validation V51 (README)
 @pytest.mark.parametrize("folder,name,n,nleft", DUMPS, ids=DUMP_IDS)
 def test_reference_dump_reads(reference_dir, folder, name, n, nleft):
     path = reference_dir / folder / name
@@ -123,6 +124,7 @@ def test_dump_fields_agree_with_energy_history(reference_dir):
 # ------------------------------------------------------------------------------ dumps: writing
 
 
+# Validation V51 (README)
 @pytest.mark.parametrize("folder,name,n,nleft", DUMPS, ids=DUMP_IDS)
 def test_reference_dump_roundtrip_bit_identical(reference_dir, tmp_path, folder, name, n, nleft):
     src = reference_dir / folder / name
@@ -133,6 +135,7 @@ def test_reference_dump_roundtrip_bit_identical(reference_dir, tmp_path, folder,
     assert os.listdir(tmp_path) == [name]  # no temporary file left behind
 
 
+# Validation V51 (README)
 @pytest.mark.parametrize("realsize,byteorder", [(8, ">"), (8, "<"), (4, ">")])
 def test_dump_layout_roundtrips(reference_dir, tmp_path, realsize, byteorder):
     src = reference_dir / "2cs" / "out008.sph"

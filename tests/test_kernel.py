@@ -12,6 +12,7 @@ def _gauss(f, a, b, n=20):
     return 0.5 * (b - a) * np.sum(wg * f(xm))
 
 
+# Validation V1 (README)
 def test_kernel_normalised_to_one():
     k = core()
 
@@ -29,6 +30,7 @@ def test_kernel_vanishes_outside_support():
     assert np.all(w == 0) and np.all(dw == 0)
 
 
+# Validation V2 (README)
 def test_dw_is_derivative_over_u():
     k = core()
     u = np.linspace(0.05, 1.95, 191)

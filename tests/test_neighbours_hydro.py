@@ -14,6 +14,7 @@ def _cloud(n=3000, seed=1):
     return x, y, z, m, h, a
 
 
+# Validation V5 (README)
 def test_neighbour_lists_equal_brute_force():
     set_input(nnopt=48, nnmax=400)
     x, y, z, m, h, a = _cloud()
@@ -72,6 +73,7 @@ def test_density_matches_direct_sum():
     np.testing.assert_allclose(por2, a * rho ** (2.0 - 2.0), rtol=1e-12)
 
 
+# Validation V10 (README)
 def test_hydro_forces_conserve_momentum():
     set_input(nnopt=48, nnmax=400, gam=5.0 / 3.0)
     x, y, z, m, h, a = _cloud()
@@ -98,6 +100,7 @@ def _build_with_skin(n: int) -> None:
     core().sc_nene(n, 400)
 
 
+# Validation V6 (README)
 def test_reused_lists_equal_brute_force_after_small_and_large_moves():
     """Verlet-skin lists (module neighbours): after moves within the skin NENE reuses its
     superset and the lists are still exact; a large move makes it build afresh."""
@@ -126,6 +129,7 @@ def test_reused_lists_equal_brute_force_after_small_and_large_moves():
                                           err_msg=f"step {step}, particle {i + 1}")
 
 
+# Validation V6 (README)
 def test_fast_particles_make_their_neighbours_search_afresh():
     """A few particles moved far (the rest barely): NENE keeps the supersets, looks the fast
     ones up, searches the owners they reach afresh, and the lists stay exact."""
@@ -152,6 +156,7 @@ def test_fast_particles_make_their_neighbours_search_afresh():
         np.testing.assert_array_equal(lists[: nn[i], i], expect, err_msg=f"particle {i + 1}")
 
 
+# Validation V7 (README)
 def test_reusing_lists_changes_no_bit(tmp_path, monkeypatch):
     """30 iterations of a relaxing 1es star with Verlet-skin reuse (some owners searched
     afresh around fast particles) and with lists built afresh at every NENE give

@@ -99,6 +99,7 @@ def test_plot_failures(tmp_path: Path) -> None:
 SYMMETRY_TOL = 0.02
 
 
+# Validation V49 (README)
 def test_relaxed_star_map_is_circularly_symmetric() -> None:
     d = scio.read_dump(reference_file("1es", "out010.sph"))
     for kind in ("column", "slice"):

@@ -17,6 +17,7 @@ def _folder(d: Path) -> Path:
     return d
 
 
+# Validation V19 (README)
 @pytest.mark.parametrize("nranks", [1, 2])
 def test_cli_run_equals_executable(tmp_path: Path, nranks: int) -> None:
     exe_dir = _folder(tmp_path / "exe")

@@ -134,6 +134,7 @@ def _dump_at(d: Path, t: float) -> scio.Dump:
     return best
 
 
+# Validation V29, V30 (README)
 def test_sedov_shock_radius(sedov_run: Path) -> None:
     radii = {}
     for t in (0.15, 0.35):

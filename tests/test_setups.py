@@ -62,6 +62,7 @@ POSITION_TOL = 1.0e-6
 # --------------------------------------------------------------------------- RAN1
 
 
+# Validation V3 (README)
 def test_ran1_first_ten_values() -> None:
     """Appendix B 1: IDUM = -2391 gives the spec's ten values, bit for bit in float32."""
     expected = np.array(
@@ -91,6 +92,7 @@ def test_ran1_reseed_restarts_sequence() -> None:
 # --------------------------------------------------------------------------- POLY
 
 
+# Validation V3 (README)
 @pytest.mark.parametrize(
     ("npoly", "kref", "rho1ref"),
     [
@@ -159,6 +161,7 @@ def test_poly_bad_arguments(npoly: float, amass: float, radius: float, nr: int) 
 # --------------------------------------------------------------------------- SETUP1ES
 
 
+# Validation V3 (README)
 @pytest.mark.parametrize(("nreq", "count"), [(1000, 531), (10000, 4921), (100000, 48845)])
 def test_1es_lattice_counts(nreq: int, count: int) -> None:
     """Appendix B 3 / §9.6 / B16: the lattice keeps ~0.49 of the requested N."""
@@ -180,6 +183,7 @@ def setup_1es(nreq: int = 16000, nnopt: int = 48, gam: float = 2.0, amns: float 
             "hp": hp[:npart], "a": a[:npart]}
 
 
+# Validation V4 (README)
 def test_1es_reference_run_summary() -> None:
     """The 1es reference run (N = 16000, NNOPT = 48): log.txt numbers.
 
@@ -254,6 +258,7 @@ def test_1es_matches_reference_dump(reference_dir: Path) -> None:
 # --------------------------------------------------------------------------- SETUP1EM
 
 
+# Validation V3 (README)
 def test_1em_test_vector() -> None:
     """§9.5 / Appendix B 1: first accepted tries 5, 17, 34 and 164 in 1000 tries.
 

@@ -44,6 +44,7 @@ def _profile(dump: scio.Dump, edges: np.ndarray) -> np.ndarray:
     return out
 
 
+# Validation V11, V12, V13 (README)
 def test_relaxed_1es_energies(relaxed_1es: Path) -> None:
     e = scio.read_energy(relaxed_1es / "energy.sph")
     w, u, t = e["epot"][-1], e["eint"][-1], e["ekin"][-1]
@@ -57,6 +58,7 @@ def test_relaxed_1es_energies(relaxed_1es: Path) -> None:
     assert t < 1e-4
 
 
+# Validation V14, V15 (README)
 def test_relaxed_1es_profile(relaxed_1es: Path) -> None:
     ours = scio.read_dump(relaxed_1es / "out010.sph")
     ref = scio.read_dump(reference_file("1es", "out010.sph"))
@@ -74,6 +76,7 @@ def test_relaxed_1es_profile(relaxed_1es: Path) -> None:
     np.testing.assert_allclose(_profile(ours, inner), (np.pi / 4) * np.sinc(rc), rtol=0.025)
 
 
+# Validation V49 (README)
 def test_relaxed_1es_column_map_is_circularly_symmetric(relaxed_1es: Path) -> None:
     """Our relaxed star's column-density map (as test_plot checks the original's): the means of
     12 sectors of every ring out to 0.9 R agree to test_plot.SYMMETRY_TOL."""
@@ -87,6 +90,7 @@ def test_relaxed_1es_column_map_is_circularly_symmetric(relaxed_1es: Path) -> No
     assert scatter.max() < SYMMETRY_TOL, scatter
 
 
+# Validation V16 (README)
 def test_dynamical_run_conserves_energy(tmp_path: Path) -> None:
     """Restart from the original's relaxed star (dyn1es): energy drift over 5 time units."""
     shutil.copy(reference_file("dyn1es", "sph.input"), tmp_path / "sph.input")
@@ -116,6 +120,7 @@ def _arrays(dump: scio.Dump) -> np.ndarray:
     return np.stack([np.asarray(getattr(dump, k)) for k in names])
 
 
+# Validation V17 (README)
 def test_one_and_two_ranks_agree(tmp_path: Path) -> None:
     _small_run(tmp_path / "r1", 1)
     _small_run(tmp_path / "r2", 2)
@@ -129,6 +134,7 @@ def test_one_and_two_ranks_agree(tmp_path: Path) -> None:
     assert d1.t == pytest.approx(d2.t, rel=1e-12)
 
 
+# Validation V18 (README)
 @pytest.mark.parametrize("nranks", [1, 2])
 def test_restart_is_bit_exact(tmp_path: Path, nranks: int) -> None:
     straight = tmp_path / "straight"

@@ -65,6 +65,7 @@ def _hk_q_magnitude(p: Particles, ref: SPHSums) -> np.ndarray:
     return ALPHA * p.h * ref.rho * ref.cs * mag + BETA * p.h**2 * ref.rho * mag**2
 
 
+# Validation V57 (README)
 def test_kernel_is_the_cubic_spline_polynomial():
     """W and W'/u of the core against the spec §2 polynomials (a normalisation off by 1e-3,
     or any changed coefficient, fails)."""
@@ -74,6 +75,7 @@ def test_kernel_is_the_cubic_spline_polynomial():
     np.testing.assert_allclose(dw, kernel_dw(u), rtol=1e-14, atol=1e-16)
 
 
+# Validation V58 (README)
 def test_density_and_pressure_term_against_numpy():
     p = _cloud()
     _load(p)
@@ -83,6 +85,7 @@ def test_density_and_pressure_term_against_numpy():
     np.testing.assert_allclose(por2, ref.por2, rtol=ROUND_OFF)
 
 
+# Validation V58 (README)
 @pytest.mark.parametrize("nav", [0, 1, 2, 3])
 def test_hydro_accelerations_against_numpy(nav: int):
     """VDOTS without gravity (BALVDOTS, CLAVDOTS, NEWVDOTS): pressure + AV accelerations of
@@ -98,6 +101,7 @@ def test_hydro_accelerations_against_numpy(nav: int):
     _assert_round_off(acc, want, scale[:, None], f"NAV = {nav} accelerations")
 
 
+# Validation V59 (README)
 @pytest.mark.parametrize("nav", [1, 2, 3])
 def test_entropy_rates_against_numpy(nav: int):
     """ADOTS (BALADOTS, CLAADOTS, NEWADOTS): dA/dt of every particle."""
@@ -118,6 +122,7 @@ def test_entropy_rates_against_numpy(nav: int):
     assert np.all(da >= -ROUND_OFF * scale), "AV must not lower the entropy"
 
 
+# Validation V60 (README)
 def test_viscosity_ingredients_against_numpy():
     """CALCDIVV/GETCURLV, the Balsara switch and the Hernquist-Katz q of every particle."""
     p = _cloud()
@@ -154,6 +159,7 @@ def _lattice(velocity) -> tuple[Particles, np.ndarray]:
 LATTICE = 5e-3
 
 
+# Validation V61 (README)
 @pytest.mark.parametrize(
     "field, div, curl, balsara",
     [
