@@ -63,6 +63,7 @@ def _check(proc: subprocess.CompletedProcess[str], expect: list[str]) -> None:
         assert sub in line, f"{sub!r} not in {line!r}"
 
 
+# Validation V52 (README)
 def test_corpus_is_large_and_current(tmp_path: Path) -> None:
     """At least 30 cases, and the folders are what make_corpus.py writes."""
     assert len(CASES) >= 30
@@ -76,6 +77,7 @@ def test_corpus_is_large_and_current(tmp_path: Path) -> None:
         assert _snapshot(tmp_path / case) == _snapshot(CORPUS / case), case
 
 
+# Validation V52 (README)
 @pytest.mark.parametrize("case", CASES)
 def test_starcrash_x_refuses(tmp_path: Path, case: str) -> None:
     d, expect = _folder(tmp_path, case)
@@ -87,6 +89,7 @@ def test_starcrash_x_refuses(tmp_path: Path, case: str) -> None:
     assert _snapshot(d) == before
 
 
+# Validation V52 (README)
 @pytest.mark.parametrize("case", CASES)
 def test_starcrash_run_refuses(tmp_path: Path, case: str) -> None:
     d, expect = _folder(tmp_path, case)

@@ -101,6 +101,7 @@ def _temporaries(d: Path) -> list[str]:
     return [e.name for e in os.scandir(d) if _DUMP_TMP.fullmatch(e.name)]
 
 
+# Validation V53 (README)
 def test_kill9_at_random_moments_then_finish(straight: dict[int, Path], tmp_path: Path) -> None:
     d = _setup(tmp_path / "killed")
     (d / "energy.sph").write_text("garbage of an older run\n")  # a new run truncates it
@@ -151,6 +152,7 @@ def _wait_for_checkpoint(d: Path, p: subprocess.Popen, nit_min: int) -> None:
         time.sleep(0.01)
 
 
+# Validation V54 (README)
 def test_sigint_and_sigterm_singleton(straight: dict[int, Path], tmp_path: Path) -> None:
     d = _setup(tmp_path / "signals")
     for sig, code, name, nit_min in ((signal.SIGINT, 130, "SIGINT", 5),
@@ -169,6 +171,7 @@ def test_sigint_and_sigterm_singleton(straight: dict[int, Path], tmp_path: Path)
     _same_results(straight[1], d)
 
 
+# Validation V54 (README)
 def test_sigterm_under_mpirun_two_ranks(straight: dict[int, Path], tmp_path: Path) -> None:
     d = _setup(tmp_path / "mpisig")
     env = mpi_env()
@@ -220,6 +223,7 @@ def test_restart_from_last_checkpoint_rewrites_the_same_files(straight: dict[int
             assert rb[name] == ra[name], name
 
 
+# Validation V55 (README)
 def test_restart_exact_with_artificial_viscosity(tmp_path: Path) -> None:
     """NAV=2 (Monaghan): the first TSTEP needs the AV signal speeds of the last iteration,
     which the legacy layout cannot hold; restart.aux carries them (2 ranks)."""
@@ -380,6 +384,7 @@ def _mutate(data: bytes, rng: random.Random) -> bytes:
     return bytes(b[:k] + chunk + b[k:])
 
 
+# Validation V56 (README)
 def test_fuzz_python_dump_reader(tmp_path: Path) -> None:
     rng = random.Random(1234)
     bases = _base_dumps(tmp_path)
@@ -419,6 +424,7 @@ _FORTRAN_FUZZ = textwrap.dedent("""
 """)
 
 
+# Validation V56 (README)
 def test_fuzz_fortran_dump_reader(tmp_path: Path) -> None:
     """A few hundred mutated dumps through the core's reader (in a subprocess: a crash or a
     hang there fails this test); it refuses everything the Python reader refuses."""
