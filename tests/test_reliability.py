@@ -1,6 +1,7 @@
 """Reliability of starcrash.x: nothing lost on a crash, exact restarts, clean stops.
 
-* kill -9 at 10 random moments (half of them while a dump is being written): every time the
+* kill -9 at 10 moments (half of them aimed at a dump being written, at least one landing
+  while its temporary file exists): every time the
   folder holds a readable restart.sph, and the run restarted from it finishes with files
   identical, bit for bit, to those of an uninterrupted run (8-byte dumps; the history files
   are continued, spec §11 B22);
