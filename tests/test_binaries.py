@@ -644,7 +644,7 @@ def test_hyperbolic_orbit_before_contact(request, name: str) -> None:
     apart = r > 2.2
     assert apart.sum() > 20 and t[apart][-1] > 1.0
     rk = kepler_separation(t, mt, 0.5, 0.3, 3.5)
-    assert np.max(np.abs(r - rk)[apart]) < 2e-3         # measured: 3.3e-4 (hy1), 8e-5 (hyq)
+    assert np.max(np.abs(r - rk)[apart]) < 2e-3         # measured: 3.3e-4 (hy1), 1.9e-4 (hyq)
     en, ell, rperi = orbit_elements(dr, dv, m1, m2)
     # the point-mass orbital energy holds while the tides are weak (r > 2.9: measured 1e-3);
     # closer in the tidal coupling makes the stars more bound than point masses (+5 % at 2.2)
