@@ -111,11 +111,6 @@ def test_not_a_starcrash_snapshot(tmp_path: Path) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-def _need(module: str):
-    """yt or pynbody: a missing or broken install fails in CI (conftest.require_module)."""
-    return require_module(module)
-
-
 @pytest.fixture(scope="module")
 def snapshot(tmp_path_factory) -> tuple[Path, scio.Dump]:
     d = scio.read_dump(reference_file("1es", "out010.sph"))
@@ -132,7 +127,7 @@ def _expected(d: scio.Dump) -> tuple[float, np.ndarray, float, float]:
 
 # Validation V48 (README)
 def test_yt_opens_the_snapshot(snapshot: tuple[Path, scio.Dump]) -> None:
-    yt = _need("yt")
+    yt = require_module("yt")
     snap, d = snapshot
     yt.set_log_level(40)
     ds = yt.load(str(snap))
@@ -152,7 +147,7 @@ def test_yt_opens_the_snapshot(snapshot: tuple[Path, scio.Dump]) -> None:
 
 # Validation V48 (README)
 def test_pynbody_opens_the_snapshot(snapshot: tuple[Path, scio.Dump]) -> None:
-    pynbody = _need("pynbody")
+    pynbody = require_module("pynbody")
     snap, d = snapshot
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")   # "no unit information": code units, see hdf5.py
