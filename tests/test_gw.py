@@ -8,14 +8,17 @@ drift, so the differences between the two runs isolate the effect of radiation r
 Comparisons are means over whole GW periods (the orbit is slightly eccentric and the
 Newtonian energy of the BDS variables oscillates at twice the orbital frequency).
 
-Tolerances (measured values in the comments):
-* h+, hx from gwdata.sph vs the point-mass formula -(4 m1 m2/a)(cos, sin) 2 alpha:
-  3 % of the amplitude (measured ~1-2 %; the stars are tidally deformed, not points);
+Tolerances (measured in session 5 on the current tree; README Validation V41-V44):
+* h+, hx from gwdata.sph vs the point-mass formula -(4 m1 m2/a)(cos, sin) 2 alpha: deviation
+  at most 5 % and on average 3 % of the amplitude (measured 3.4 %, 1.9 %), mean amplitude
+  ratio within 2 % (measured 1.009; the stars are tidally deformed, not points);
 * L from the run's own quadrupole vs (32/5) mu^2 a^4 Omega^6/c^5 at the run's a(t): 12 %
-  (measured ~+5 %; tidal quadrupole and eccentricity);
-* energy lost (run minus twin) vs the time integral of that L: 12 % (measured ~ -6 %);
-* separation shrinkage (run minus twin) vs Peters: 10 % (measured +0.1 % for the mean over
-  the run, +1.6 % for a fitted amplitude, with the epicyclic wobble fitted out).
+  (measured +2.4 % over the first GW period, +5.1 % over the last; tidal quadrupole and
+  eccentricity);
+* energy lost (run minus twin) vs the time integral of that L: 12 % (measured -2.3 %);
+* separation shrinkage (run minus twin) vs Peters: 10 % (measured +0.15 % for the mean over
+  the run, +1.6 % for a fitted amplitude, with the epicyclic wobble fitted out; fitted rate
+  -0.00689 against -0.00679).
 """
 
 from __future__ import annotations
