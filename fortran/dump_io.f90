@@ -43,7 +43,6 @@
 !> Run-time parameters: DUMPBYTES (params; the REALSIZE of CHECKPT/DUOUT), NITCH.
 module dump_io
   use, intrinsic :: iso_fortran_env, only: int8, int64, output_unit
-  use, intrinsic :: iso_c_binding, only: c_int, c_char, c_null_char
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
   use mpi, only: MPI_Bcast, MPI_INTEGER, MPI_DOUBLE_PRECISION, MPI_CHARACTER, MPI_LOGICAL
   use kinds, only: dp, sp, i4
@@ -56,6 +55,9 @@ module dump_io
   use parallel, only: comm, nprocs, is_root, abort_run, stop_run, mem_available_bytes, &
        run_memory_bytes, format_gbytes, repr_real
   use timing, only: timer_push, timer_pop, ph_io
+  use checksum, only: sha256_state, sha256_of, sha256_init, sha256_update, sha256_hex, checksum_prepare, &
+       checksum_complete, checksum_verify, fsync_path, rename_path, delete_file, verified, &
+       no_checksum
   implicit none
   private
 
@@ -83,31 +85,6 @@ module dump_io
   integer, parameter :: hdr_is_real(nhdr) = [0, 0, 1, 1, 1, 1, 1, 1, 0, 0, 0, 1, 0, 1, 1, 1, 0, &
        1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 1, 0, 0, 1, 1, 1, 1, 1, 1, 1]
 
-  interface
-    function c_rename(oldpath, newpath) bind(c, name='rename') result(r)
-      import :: c_int, c_char
-      character(kind=c_char), intent(in) :: oldpath(*), newpath(*)
-      integer(c_int) :: r
-    end function c_rename
-    ! open(2) is variadic; the mode argument is read only with O_CREAT, which is
-    ! never passed here, so the two-argument interface is safe.
-    function c_open(path, flags) bind(c, name='open') result(fd)
-      import :: c_int, c_char
-      character(kind=c_char), intent(in) :: path(*)
-      integer(c_int), value :: flags
-      integer(c_int) :: fd
-    end function c_open
-    function c_fsync(fd) bind(c, name='fsync') result(r)
-      import :: c_int
-      integer(c_int), value :: fd
-      integer(c_int) :: r
-    end function c_fsync
-    function c_close(fd) bind(c, name='close') result(r)
-      import :: c_int
-      integer(c_int), value :: fd
-      integer(c_int) :: r
-    end function c_close
-  end interface
 
 contains
 
@@ -182,14 +159,23 @@ contains
   subroutine write_restart_aux(filename)
     character(len=*), intent(in) :: filename
     character(len=:), allocatable :: tmpname
+    integer(int8), allocatable :: buf(:)
     integer :: unit, ios, ios2
+    integer(int8) :: mold(1)
     character(len=256) :: iom
+    character(len=512) :: cmsg
+    character(len=64) :: digest
+    logical :: wrote_final
     tmpname = '.'//filename//'.tmp'
+    iom = ''
+    buf = [transfer('SCAUX001', mold), transfer(int(npart, int64), mold), &
+         transfer(int(nit, int64), mold), transfer(t, mold), transfer(uijmax(1:npart), mold), &
+         transfer(divv(1:npart), mold)]
+    digest = sha256_of(buf)
     open(newunit=unit, file=tmpname, access='stream', form='unformatted', status='replace', &
          action='write', iostat=ios, iomsg=iom)
     if (ios == 0) then
-      write(unit, iostat=ios, iomsg=iom) 'SCAUX001', int(npart, int64), int(nit, int64), t, &
-           uijmax(1:npart), divv(1:npart)
+      write(unit, iostat=ios, iomsg=iom) buf
       close(unit, iostat=ios2)
       if (ios == 0) ios = ios2
     end if
@@ -197,12 +183,18 @@ contains
       if (.not. fsync_path(tmpname)) ios = 1
     end if
     if (ios == 0) then
-      if (c_rename(tmpname//c_null_char, filename//c_null_char) /= 0) ios = 1
+      call checksum_prepare(filename, digest, wrote_final, ios, cmsg)
+      if (ios /= 0) iom = cmsg(1:len(iom))
+    end if
+    if (ios == 0) then
+      if (.not. rename_path(tmpname, filename)) ios = 1
     end if
     if (ios /= 0) then
       call delete_file(tmpname)
       write(output_unit, '(a)') ' CHECKPT: warning: '//filename//' not written: '//trim(iom)
+      return
     end if
+    call checksum_complete(filename, digest, wrote_final)
   end subroutine write_restart_aux
 
   !> After read_restart: load UIJMAX and DIVV from `filename` if it belongs to the dump
@@ -212,9 +204,11 @@ contains
     character(len=*), intent(in) :: filename
     logical, intent(out) :: found
     character(len=8) :: magic
+    character(len=512) :: cmsg
     integer(int64) :: n8, nit8, fsize
+    integer(int8), allocatable :: buf(:)
     real(dp) :: t8
-    integer :: unit, ios, mpierr
+    integer :: unit, ios, mpierr, status
     logical :: exists
     found = .false.
     if (is_root()) then
@@ -224,11 +218,26 @@ contains
              action='read', iostat=ios)
         if (ios == 0) then
           inquire(unit=unit, size=fsize)
-          read(unit, iostat=ios) magic, n8, nit8, t8
-          if (ios == 0 .and. magic == 'SCAUX001' .and. n8 == npart .and. nit8 == nit .and. &
-               t8 == t .and. fsize == 32 + 16 * int(npart, int64)) then
-            read(unit, iostat=ios) uijmax(1:npart), divv(1:npart)
-            found = (ios == 0)
+          if (fsize == 32 + 16 * int(npart, int64)) then
+            allocate(buf(fsize))
+            read(unit, iostat=ios) buf
+            if (ios == 0) then
+              ! a damaged restart.aux is not used (restart.sph alone is a valid restart)
+              call checksum_verify(filename, sha256_of(buf), status, cmsg)
+              if (status == verified .or. status == no_checksum) then
+                magic = transfer(buf(1:8), magic)
+                n8 = transfer(buf(9:16), n8)
+                nit8 = transfer(buf(17:24), nit8)
+                t8 = transfer(buf(25:32), t8)
+                if (magic == 'SCAUX001' .and. n8 == npart .and. nit8 == nit .and. t8 == t) then
+                  uijmax(1:npart) = transfer(buf(33:32+8*npart), 0.0_dp, npart)
+                  divv(1:npart) = transfer(buf(33+8*npart:fsize), 0.0_dp, npart)
+                  found = .true.
+                end if
+              else if (.not. quiet) then
+                write(output_unit, '(a)') ' INIT: '//trim(cmsg)//': not used'
+              end if
+            end if
           end if
           close(unit)
         end if
@@ -283,21 +292,6 @@ contains
     call timer_pop()
   end subroutine duout
 
-  !> fsync(2) the file or folder `path` through a read-only descriptor (Linux and the
-  !> BSDs flush a file's data through any descriptor). ok = .false. when it cannot be
-  !> opened or the fsync fails.
-  logical function fsync_path(path) result(ok)
-    character(len=*), intent(in) :: path
-    integer(c_int), parameter :: o_rdonly = 0
-    integer(c_int) :: fd, r
-    fd = c_open(path//c_null_char, o_rdonly)
-    ok = (fd >= 0)
-    if (.not. ok) return
-    r = c_fsync(fd)
-    ok = (r == 0)
-    r = c_close(fd)
-  end function fsync_path
-
   !> Write the file through a temporary, fsync it and rename it over `filename`
   !> (realsize 4 or 8); then fsync the folder so the rename is durable.
   subroutine write_dump_file(filename, realsize, ios, msg)
@@ -306,10 +300,13 @@ contains
     integer, intent(out) :: ios
     character(len=*), intent(out) :: msg
     character(len=:), allocatable :: tmpname
-    integer(int8), allocatable :: hbuf(:), pbuf(:)
+    integer(int8), allocatable :: hbuf(:), pbuf(:), tbuf(:)
     integer :: unit, ios2, islash
+    integer(int8) :: mold(1)
     character(len=256) :: iom
-    logical :: synced
+    character(len=64) :: digest
+    type(sha256_state) :: sha
+    logical :: synced, wrote_final
 
     ios = 0
     msg = ''
@@ -321,6 +318,13 @@ contains
 
     call build_header(realsize, hbuf)
     call build_particles(realsize, pbuf)
+    tbuf = transfer([int(8, i4), int(npart, i4), int(nleft, i4), int(8, i4)], mold)
+    ! the checksum of the bytes written (module checksum), beside the file
+    call sha256_init(sha)
+    call sha256_update(sha, hbuf)
+    call sha256_update(sha, pbuf)
+    call sha256_update(sha, tbuf)
+    digest = sha256_hex(sha)
 
     ! Temporary name '.<name>.tmp' in the target's folder, so rename(2) is atomic.
     islash = index(filename, '/', back=.true.)
@@ -332,8 +336,7 @@ contains
       msg = trim(filename)//': cannot create temporary file '//tmpname//': '//trim(iom)
       return
     end if
-    write(unit, iostat=ios, iomsg=iom) hbuf, pbuf, int(8, i4), int(npart, i4), int(nleft, i4), &
-         int(8, i4)
+    write(unit, iostat=ios, iomsg=iom) hbuf, pbuf, tbuf
     if (ios == 0) flush(unit, iostat=ios, iomsg=iom)
     if (ios /= 0) then
       msg = trim(filename)//': write failed (target left unchanged): '//trim(iom)
@@ -356,7 +359,15 @@ contains
       call delete_file(tmpname)
       return
     end if
-    if (c_rename(tmpname//c_null_char, filename//c_null_char) /= 0) then
+    ! <name>.sha256 lists the digest of whichever version is in place at every moment
+    call checksum_prepare(filename, digest, wrote_final, ios, msg)
+    if (ios /= 0) then
+      ios = 2
+      msg = trim(msg)//' (target left unchanged)'
+      call delete_file(tmpname)
+      return
+    end if
+    if (.not. rename_path(tmpname, filename)) then
       ios = 2
       msg = trim(filename)//': cannot rename '//tmpname//' over it (target left unchanged)'
       call delete_file(tmpname)
@@ -369,14 +380,8 @@ contains
     else
       synced = fsync_path('.')
     end if
+    call checksum_complete(filename, digest, wrote_final)
   end subroutine write_dump_file
-
-  subroutine delete_file(name)
-    character(len=*), intent(in) :: name
-    integer :: unit, ios
-    open(newunit=unit, file=name, status='old', iostat=ios)
-    if (ios == 0) close(unit, status='delete', iostat=ios)
-  end subroutine delete_file
 
   !> Header record, markers included, as bytes in native order.
   subroutine build_header(realsize, buf)
@@ -466,9 +471,9 @@ contains
     character(len=*), intent(in) :: filename
     integer, intent(out) :: ierr
     character(len=*), intent(out) :: errmsg
-    character(len=256) :: msg
+    character(len=512) :: msg
     real(dp), allocatable :: pdata(:,:)
-    integer :: hi(10), rs, mpierr
+    integer :: hi(10), rs, mpierr, checked
     real(dp) :: hr(27)
 
     ierr = 0
@@ -476,7 +481,12 @@ contains
     hi = 0
     hr = 0
     rs = 0
-    if (is_root()) call read_dump_file(filename, hi, hr, rs, pdata, ierr, msg)
+    if (is_root()) then
+      call read_dump_file(filename, hi, hr, rs, pdata, ierr, msg, checked)
+      if (ierr == 0 .and. checked == no_checksum .and. .not. quiet) write(output_unit, '(a)') &
+           ' INIT: '//filename//': no checksum file '//filename//'.sha256 (a legacy dump): '// &
+           'not verified'
+    end if
     if (nprocs > 1) then
       call MPI_Bcast(ierr, 1, MPI_INTEGER, 0, comm, mpierr)
       call MPI_Bcast(msg, len(msg), MPI_CHARACTER, 0, comm, mpierr)
@@ -519,25 +529,29 @@ contains
   end subroutine read_restart
 
   !> Read and validate a dump; pdata(N, 21) in the order of §10.4.
-  subroutine read_dump_file(filename, hi, hr, rs, pdata, ierr, msg)
+  subroutine read_dump_file(filename, hi, hr, rs, pdata, ierr, msg, checked)
     character(len=*), intent(in) :: filename
     integer, intent(out) :: hi(10), rs
     real(dp), intent(out) :: hr(27)
     real(dp), allocatable, intent(out) :: pdata(:,:)
     integer, intent(out) :: ierr
     character(len=*), intent(out) :: msg
+    integer, intent(out) :: checked   !< checksum_verify's status (verified, no_checksum)
     integer(int64) :: fsize, expected, o, body, avail, need
     integer(int8), allocatable :: hbuf(:), buf(:)
     integer(int8) :: b4(4)
     integer :: unit, ios, m, plen, rlen, n, i, k, ki, kr, hoff
     logical :: swap
     character(len=256) :: iom
+    character(len=512) :: cmsg
+    type(sha256_state) :: sha
 
     ierr = 0
     msg = ''
     hi = 0
     hr = 0
     rs = 0
+    checked = no_checksum
     open(newunit=unit, file=filename, access='stream', form='unformatted', status='old', &
          action='read', iostat=ios, iomsg=iom)
     if (ios /= 0) then
@@ -660,6 +674,16 @@ contains
     close(unit)
     if (ios /= 0) then
       call fail(3, trim(filename)//': read error in the particle records: '//trim(iom))
+      return
+    end if
+    ! the checksum file beside it (module checksum), before the records are interpreted
+    call sha256_init(sha)
+    call sha256_update(sha, b4)
+    call sha256_update(sha, hbuf)
+    call sha256_update(sha, buf)
+    call checksum_verify(filename, sha256_hex(sha), checked, cmsg)
+    if (checked /= verified .and. checked /= no_checksum) then
+      call fail(11, trim(cmsg))
       return
     end if
 

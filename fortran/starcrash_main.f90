@@ -1074,12 +1074,16 @@ program starcrash_main
   use params, only: read_input_namelist, check_input, iname
   use state, only: nit, t
   use driver, only: driver_start, driver_step, driver_finish, driver_checkpoint
-  use signals, only: install_stop_handlers, signal_received, sigint, sigterm
+  use signals, only: install_stop_handlers, signal_received, sigint, sigterm, set_stop_grace
+  use run_lock, only: take_run_lock, release_run_lock
   use input_lint, only: lint_input, lint_init, check_setup_files
   use timing, only: timer_push, timer_pop, ph_comm, ph_other
+  use kinds, only: dp
   implicit none
   integer :: ierr, ios, sig(1), rank, nranks
   character(len=512) :: errmsg
+  character(len=1280) :: note
+  real(dp) :: wt0, longest
   character(len=3) :: code
   character(len=8) :: signame
   logical :: restart, done
@@ -1106,16 +1110,32 @@ program starcrash_main
   call check_input('sph.input', .not. restart, ios, errmsg)
   if (ios /= 0) call fail(errmsg)
 
+  ! one run per folder: the lock before anything is written (module run_lock)
+  call take_run_lock(MPI_COMM_WORLD, rank, 'starcrash.x', ios, errmsg, note)
+  if (ios /= 0) call fail(errmsg)
+  if (rank == 0 .and. len_trim(note) > 0) write(output_unit, '(a)') ' INIT: '//trim(note)
+
   call install_stop_handlers()
+  wt0 = MPI_Wtime()
   if (restart) then
     call driver_start(MPI_COMM_WORLD, '   ', 'restart.sph', ios, errmsg)
   else
     call driver_start(MPI_COMM_WORLD, iname, '', ios, errmsg)
   end if
   if (ios /= 0) call fail(errmsg)
+  ! the watchdog of a clean stop (module signals): 5 s plus three times the longest
+  ! iteration (the setup before the first)
+  longest = MPI_Wtime() - wt0
+  call set_stop_grace(5 + ceiling(3 * longest))
+  longest = 0
   done = .false.
   do while (.not. done)
+    wt0 = MPI_Wtime()
     call driver_step(done)
+    if (MPI_Wtime() - wt0 > longest) then
+      longest = MPI_Wtime() - wt0
+      call set_stop_grace(5 + ceiling(3 * longest))
+    end if
     ! the ranks agree on a signal any of them received (timed as communication, so that
     ! the timing table covers the whole loop)
     sig(1) = signal_received()
@@ -1135,11 +1155,13 @@ program starcrash_main
              ': restart.sph written; run starcrash.x again in this folder to continue'
         flush(error_unit)
       end if
+      call release_run_lock()
       call MPI_Finalize(ierr)
       stop 128 + sig(1), quiet=.true.
     end if
   end do
   call driver_finish()
+  call release_run_lock()
   call MPI_Finalize(ierr)
 
 contains
