@@ -1063,10 +1063,10 @@ end module input_lint
 !> Bad input stops every rank with a one-line message naming the file, the field and
 !> the allowed values, and exit code 2, before any file is written (input_lint, then
 !> params.check_input, then the dump and setup reads of driver_start).
-!> SIGTERM/SIGINT (module signals): at the end of the current iteration restart.sph is
-!> written and the run stops with exit code 128 + signal (143, 130). Under mpirun,
-!> which forwards the signal and sends SIGKILL after odls_base_sigkill_timeout (1 s by
-!> default), give it time: mpirun --mca odls_base_sigkill_timeout 60 (README).
+!> SIGTERM/SIGINT/SIGUSR1 (module signals): at the end of the current iteration restart.sph
+!> is written and the run stops with exit code 128 + signal (143, 130, 138). Under mpirun,
+!> which turns SIGTERM/SIGINT into SIGTERM then SIGKILL after odls_base_sigkill_timeout
+!> (1 s by default) but forwards SIGUSR1 unchanged: kill -USR1 <mpirun pid> (README).
 !> Run-time failures (a NaN, the NNMAX memory guard, a failed dump) end with code 3.
 program starcrash_main
   use mpi
@@ -1074,16 +1074,14 @@ program starcrash_main
   use params, only: read_input_namelist, check_input, iname
   use state, only: nit, t
   use driver, only: driver_start, driver_step, driver_finish, driver_checkpoint
-  use signals, only: install_stop_handlers, signal_received, sigint, sigterm, set_stop_grace
+  use signals, only: install_stop_handlers, signal_received, sigint, sigterm, sigusr1
   use run_lock, only: take_run_lock, release_run_lock
   use input_lint, only: lint_input, lint_init, check_setup_files
   use timing, only: timer_push, timer_pop, ph_comm, ph_other
-  use kinds, only: dp
   implicit none
   integer :: ierr, ios, sig(1), rank, nranks
   character(len=512) :: errmsg
   character(len=1280) :: note
-  real(dp) :: wt0, longest
   character(len=3) :: code
   character(len=8) :: signame
   logical :: restart, done
@@ -1116,26 +1114,15 @@ program starcrash_main
   if (rank == 0 .and. len_trim(note) > 0) write(output_unit, '(a)') ' INIT: '//trim(note)
 
   call install_stop_handlers()
-  wt0 = MPI_Wtime()
   if (restart) then
     call driver_start(MPI_COMM_WORLD, '   ', 'restart.sph', ios, errmsg)
   else
     call driver_start(MPI_COMM_WORLD, iname, '', ios, errmsg)
   end if
   if (ios /= 0) call fail(errmsg)
-  ! the watchdog of a clean stop (module signals): 5 s plus three times the longest
-  ! iteration (the setup before the first)
-  longest = MPI_Wtime() - wt0
-  call set_stop_grace(5 + ceiling(3 * longest))
-  longest = 0
   done = .false.
   do while (.not. done)
-    wt0 = MPI_Wtime()
     call driver_step(done)
-    if (MPI_Wtime() - wt0 > longest) then
-      longest = MPI_Wtime() - wt0
-      call set_stop_grace(5 + ceiling(3 * longest))
-    end if
     ! the ranks agree on a signal any of them received (timed as communication, so that
     ! the timing table covers the whole loop)
     sig(1) = signal_received()
@@ -1146,6 +1133,7 @@ program starcrash_main
       signame = 'signal'
       if (sig(1) == sigterm) signame = 'SIGTERM'
       if (sig(1) == sigint) signame = 'SIGINT'
+      if (sig(1) == sigusr1) signame = 'SIGUSR1'
       call driver_checkpoint(trim(signame))
       call driver_finish()
       if (rank == 0) then

@@ -450,3 +450,297 @@ def test_fuzz_fortran_dump_reader(tmp_path: Path) -> None:
             pytest.fail(f"{path}: the Fortran reader accepted what the Python reader refused")
     assert sum(1 for ierr, _ in results if ierr != 0) > 100
     assert sum(1 for ierr, _ in results if ierr == 0) > 10
+
+
+# ---------------------------------------------------------------------------------------------
+# One run per folder (starcrash.lock), checksums beside the dumps, a rank that dies
+# ---------------------------------------------------------------------------------------------
+
+
+def _lock_holder(d: Path, p: subprocess.Popen, timeout: float = 60) -> str:
+    """The holder line of starcrash.lock once the run `p` has written it."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert p.poll() is None, "the run ended before its lock was seen"
+        try:
+            line = (d / "starcrash.lock").read_text()
+        except FileNotFoundError:
+            line = ""
+        if line.endswith("\n"):
+            return line.strip()
+        time.sleep(0.01)
+    pytest.fail("no holder line in starcrash.lock")
+
+
+def _files(d: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(d.iterdir()) if p.is_file()}
+
+
+def test_second_run_in_a_folder_is_refused(straight: dict[int, Path], tmp_path: Path) -> None:
+    """Validation row 'Two runs in one folder': the second run, by either entry point, stops
+    with exit 2 and one line naming the running one, and the first run finishes with the
+    files of a lone run."""
+    from corehelp import run_cli
+
+    d = _setup(tmp_path / "twice")
+    p = subprocess.Popen([starcrash_exe()], cwd=d, env=mpi_env(), stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True)
+    holder = _lock_holder(d, p)
+    assert re.fullmatch(rf"host=\S+ pid={p.pid} started=\d{{4}}-\d\d-\d\dT[\d:]+Z "
+                        r"entry=starcrash\.x", holder), holder
+    p.send_signal(signal.SIGSTOP)  # the first run holds the lock, paused, while others try
+    try:
+        before = _files(d)
+        want = (f"starcrash.lock: this folder is in use by another run ({holder}); wait for it "
+                f"to end, or run in another folder")
+        second = [_exe(d), _exe(d, 2), run_cli(["run", str(d)]), run_cli(["run", str(d)], nranks=2)]
+        for proc, prefix in zip(second, ("starcrash.x", "starcrash.x", "starcrash", "starcrash"),
+                                strict=True):
+            assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr
+            errs = [ln for ln in proc.stderr.splitlines() if "error" in ln]
+            assert errs == [f"{prefix}: error: {want}"], proc.stderr
+        assert _files(d) == before  # the refused runs touched nothing
+    finally:
+        p.send_signal(signal.SIGCONT)
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err
+    _same_results(straight[1], d)
+    assert not (d / "starcrash.lock").exists()  # removed at the end of the run
+
+
+def test_python_run_excludes_starcrash_x(tmp_path: Path) -> None:
+    """The other direction: `starcrash run` holds the lock, starcrash.x is refused."""
+    d = _setup(tmp_path / "py_first")
+    p = subprocess.Popen([sys.executable, "-m", "starcrash.cli", "run", str(d)], env=mpi_env(),
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    holder = _lock_holder(d, p)
+    assert f"pid={p.pid} " in holder and holder.endswith("entry=starcrash run"), holder
+    p.send_signal(signal.SIGSTOP)
+    try:
+        before = _files(d)
+        proc = _exe(d)
+        assert proc.returncode == 2, proc.stderr
+        assert proc.stderr.strip() == (f"starcrash.x: error: starcrash.lock: this folder is in "
+                                       f"use by another run ({holder}); wait for it to end, or "
+                                       f"run in another folder")
+        assert _files(d) == before
+    finally:
+        p.send_signal(signal.SIGCONT)
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err
+    assert not (d / "starcrash.lock").exists()
+
+
+@pytest.mark.parametrize("first", ["starcrash.x", "starcrash run"])
+def test_kill9_leaves_no_stale_lock(straight: dict[int, Path], tmp_path: Path,
+                                    first: str) -> None:
+    """Validation row 'kill -9 of a run, then a new run': the OS dropped the lock; the next
+    run (the other entry point) takes over, notes the earlier holder, and finishes exactly."""
+    from corehelp import run_cli
+
+    d = _setup(tmp_path / "stale")
+    cmd = [starcrash_exe()] if first == "starcrash.x" else \
+        [sys.executable, "-m", "starcrash.cli", "run", str(d)]
+    p = subprocess.Popen(cmd, cwd=d, env=mpi_env(), stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    _wait_for_checkpoint(d, p, 5)
+    holder = _lock_holder(d, p)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    assert (d / "starcrash.lock").read_text().strip() == holder  # the file stays, the lock not
+    note = (f"starcrash.lock: taking over from an earlier run that did not remove its lock file "
+            f"({holder}; killed?)")
+    if first == "starcrash.x":
+        proc = run_cli(["run", str(d)])
+        assert proc.returncode == 0, proc.stderr
+        assert f"starcrash: warning: {note}" in proc.stderr.splitlines(), proc.stderr
+        _same_results(straight[1], d)
+    else:
+        proc = _exe(d)
+        _ok(proc)
+        assert f" INIT: {note}" in proc.stdout.splitlines(), proc.stdout[:3000]
+        _same_results(straight[1], d)
+    assert not (d / "starcrash.lock").exists()
+
+
+def test_lock_host_pid_check(tmp_path: Path) -> None:
+    """Where OS locks are node-local (STARCRASH_LOCK=hostpid), a holder line of another host
+    refuses the run; without the setting the flock decides and the stale line is noted."""
+    d = _setup(tmp_path / "hostpid", tf=0.2)
+    line = "host=elsewhere.example pid=4242 started=2026-01-01T00:00:00Z entry=starcrash.x"
+    (d / "starcrash.lock").write_text(line + "\n")
+    env = mpi_env()
+    env["STARCRASH_LOCK"] = "hostpid"
+    proc = subprocess.run([starcrash_exe()], cwd=d, env=env, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip() == (
+        f"starcrash.x: error: starcrash.lock: this folder is in use by a run on another host "
+        f"according to the lock file ({line}), which cannot be checked from here; delete "
+        f"starcrash.lock if that run has ended")
+    assert not any(p.name.startswith("out") for p in d.iterdir())
+    proc = _exe(d)  # the flock alone: nobody holds it, so the run goes ahead
+    _ok(proc)
+    assert any("taking over from an earlier run" in ln for ln in proc.stdout.splitlines())
+
+
+def _flip(path: Path, offset: int) -> None:
+    b = bytearray(path.read_bytes())
+    b[offset] ^= 0x10
+    path.write_bytes(bytes(b))
+
+
+def test_restart_verifies_the_checksum(straight: dict[int, Path], tmp_path: Path,
+                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """Validation row 'restart from a dump with one flipped byte': refused by both entry points
+    and the Python reader with the same one line (exit 2, nothing changed); the same dump
+    without its restart.sph.sha256 (a legacy dump) restarts, with a note, to the same files."""
+    from corehelp import run_cli
+
+    src = straight[1]
+    d = tmp_path / "flipped"
+    shutil.copytree(src, d)
+    for name in _results(d):
+        if name.startswith("out"):
+            (d / name).unlink()
+    side = (d / "restart.sph.sha256").read_text()
+    assert re.fullmatch(r"[0-9a-f]{64}  restart\.sph\n", side), side
+    dump = scio.read_dump(d / "restart.sph")
+    assert dump.realsize == 8
+    # one byte inside the 7th particle record (its VX): the file still parses
+    _flip(d / "restart.sph", 256 + 8 + 6 * (21 * 8 + 8) + 4 + 6 * 8 + 3)
+    scio.read_dump(d / "restart.sph", verify=False)
+
+    def refusal(p: str) -> str:
+        return (f"{p}: does not match its checksum in {p}.sha256 (changed after it was written: "
+                f"damaged storage, or replaced by another file; delete {p}.sha256 to use it "
+                f"anyway)")
+
+    want = refusal("restart.sph")
+    monkeypatch.chdir(d)
+    with pytest.raises(scio.DumpError) as exc:
+        scio.read_dump("restart.sph")
+    assert str(exc.value) == want
+    before = _files(d)
+    proc = _exe(d, 2)
+    assert proc.returncode == 2, proc.stderr
+    assert [ln for ln in proc.stderr.splitlines() if "error" in ln] == \
+        [f"starcrash.x: error: {want}"], proc.stderr
+    proc = run_cli(["run", "."], cwd=d)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip() == f"starcrash: error: {refusal(str(d.resolve() / 'restart.sph'))}"
+    assert _files(d) == before
+
+    # the undamaged dump without a checksum file: accepted as a legacy dump, with a note
+    shutil.copy(src / "restart.sph", d / "restart.sph")
+    (d / "restart.sph.sha256").unlink()
+    proc = _exe(d)
+    _ok(proc)
+    assert (" INIT: restart.sph: no checksum file restart.sph.sha256 (a legacy dump): not "
+            "verified") in proc.stdout.splitlines()
+    ra, rb = _results(src), _results(d)
+    assert set(HISTORY) & set(ra) <= set(rb) and any(n.startswith("out") for n in rb)
+    assert [n for n in rb if rb[n] != ra[n]] == []  # histories and the dumps after the restart
+    # every dump the run wrote has its checksum, as `sha256sum -c` checks it
+    for name in _results(d):
+        if name.endswith(".sph") and name not in HISTORY:
+            check = subprocess.run(["sha256sum", "-c", f"{name}.sha256"], cwd=d,
+                                   capture_output=True, text=True)
+            assert check.returncode == 0 and check.stdout.strip() == f"{name}: OK", check.stdout
+
+
+def test_original_dump_restarts_without_checksum(tmp_path: Path) -> None:
+    """A dump of the original StarCrash (no checksum file) restarts as before, with the note,
+    through both entry points."""
+    from corehelp import run_cli
+
+    ref = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "1es"
+    if not (ref / "restart.sph").exists():
+        pytest.skip("reference dump not available")
+    d = tmp_path / "legacy"
+    d.mkdir()
+    r = scio.read_dump(ref / "restart.sph")
+    shutil.copy(ref / "restart.sph", d / "restart.sph")
+    write_input(d / "sph.input", n=r.n, tf=r.t + 0.05, dtout=1.0, nitch=1000)
+    proc = _exe(d)
+    _ok(proc)
+    assert (" INIT: restart.sph: no checksum file restart.sph.sha256 (a legacy dump): not "
+            "verified") in proc.stdout.splitlines()
+    assert not (d / "restart.sph.sha256").exists()  # no checkpoint was written: nothing new
+    proc = run_cli(["run", str(d)])
+    assert proc.returncode == 0, proc.stderr
+    assert ("starcrash: warning: restart.sph: no checksum file restart.sph.sha256 (a legacy "
+            "dump): not verified") in proc.stderr.splitlines()
+
+
+def test_checksum_file_valid_at_every_moment_of_a_rewrite(tmp_path: Path) -> None:
+    """The write protocol of the checksum files: before the rename the .sha256 lists the old
+    and the new digest, after it the new one alone; a file without one gets it afterwards."""
+    import hashlib
+
+    bases = _base_dumps(tmp_path)
+    p = tmp_path / "restart.sph"
+    side = scio.checksum_path(p)
+    scio.commit_with_checksum(p, bases[0])
+    dig = [hashlib.sha256(b).hexdigest() for b in bases[:2]]
+    assert side.read_text() == f"{dig[0]}  restart.sph\n"
+    # the moment between the two renames of a rewrite: the old file in place, both digests
+    side.write_text(f"{dig[1]}  restart.sph\n{dig[0]}  restart.sph\n")
+    assert scio.verify_checksum(p)
+    scio.commit_with_checksum(p, bases[1])
+    assert side.read_text() == f"{dig[1]}  restart.sph\n"
+    assert scio.verify_checksum(p)
+    side.write_text("not a checksum\n")
+    with pytest.raises(scio.DumpError, match=r"restart\.sph\.sha256: not a checksum file"):
+        scio.read_dump(p)
+    side.unlink()
+    assert not scio.verify_checksum(p)  # a legacy file
+    scio.write_dump(p, scio.read_dump(p))
+    assert scio.verify_checksum(p)
+    scio.write_dump(p, scio.read_dump(p), checksum=False)  # the old one would no longer match
+    assert not side.exists()
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def _dead(pid: int) -> bool:
+    """The process is gone or a zombie (ended, not yet reaped by its new parent)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return True
+    return stat.rsplit(")", 1)[1].split()[0] in ("Z", "X")
+
+
+def test_kill9_one_of_two_ranks(straight: dict[int, Path], tmp_path: Path) -> None:
+    """Validation row 'kill -9 of one of two ranks': mpirun ends the other rank within
+    seconds, and the folder restarts to the files of the uninterrupted 2-rank run."""
+    d = _setup(tmp_path / "rankdies")
+    p = subprocess.Popen(["mpirun", "-n", "2", starcrash_exe()], cwd=d, env=mpi_env(),
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    _wait_for_checkpoint(d, p, 10)
+    ranks = []
+    while len(ranks) < 2:
+        ranks = [c for c in _children(p.pid)
+                 if Path(f"/proc/{c}/exe").resolve().name == "starcrash.x"]
+    holder = _lock_holder(d, p)
+    rank0 = int(re.search(r"pid=(\d+)", holder).group(1))
+    victim = next(c for c in ranks if c != rank0)  # rank 1: rank 0 is the lock's holder
+    os.kill(victim, signal.SIGKILL)
+    t0 = time.monotonic()
+    _, err = p.communicate(timeout=60)
+    stopped = time.monotonic() - t0
+    assert p.returncode != 0
+    assert "exited on signal 9" in err, err
+    assert stopped < 10, stopped
+    assert _dead(rank0)
+    scio.read_dump(d / "restart.sph")  # complete and verified
+    proc = _exe(d, 2)
+    _ok(proc)
+    assert any("taking over from an earlier run" in ln for ln in proc.stdout.splitlines())
+    _same_results(straight[2], d)

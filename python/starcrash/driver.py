@@ -13,6 +13,9 @@ returns a summary of the run. The MPI communicator comes from mpi4py.
 * Progress (:class:`Progress`, every ``progress_every`` iterations on rank 0):
   iteration, t / TF, dt, the energy drift since the dynamical phase began, the
   particles off the gravity grid (NPOUT), wall time and an estimate of the time left.
+* One run per folder (:mod:`starcrash.runlock`): after validation and before anything is
+  written, rank 0 takes ``starcrash.lock`` with the protocol of ``starcrash.x``; a folder in
+  use by another run (either entry point) is refused with :class:`RunError`, one line.
 * Stopping (Ctrl-C, SIGTERM, SIGUSR1): the signal only sets a flag; after the
   current iteration the ranks agree on it (an all-reduce every iteration), the state
   is written to restart.sph (atomically, rank 0), the core is closed and
@@ -42,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import inputs
+from . import inputs, runlock
 from . import io as scio
 
 #: Setups the compiled core can build (the others stop with a clear message).
@@ -352,6 +355,9 @@ def prepare(directory: str | os.PathLike[str],
     restart = restart_path.exists()
     if restart:
         dump = scio.read_dump(restart_path)  # validates the whole file before the core reads it
+        if not scio.checksum_path(restart_path).exists() and warn is not None:
+            warn(f"restart.sph: no checksum file restart.sph{scio.CHECKSUM_SUFFIX} (a legacy "
+                 f"dump): not verified")
         iname = ""
         if run.nnopt >= dump.n:
             raise inputs.InputError(f"sph.input: NNOPT={run.nnopt} must be below the N={dump.n} "
@@ -486,13 +492,42 @@ def run(
     """
     from mpi4py import MPI
 
-    from . import _core
-
     mpicomm = comm if comm is not None else MPI.COMM_WORLD
     root = mpicomm.Get_rank() == 0
     progress = _adapt_progress(progress)
     d = Path(directory).resolve()
     run_input, iname, restart = prepare(d, warn=warn if root else None)
+    # one run per folder (module runlock; the protocol of starcrash.x): rank 0 holds the lock
+    lock = runlock.RunLock(d)
+    refusal = ""
+    if root:
+        try:
+            lock.acquire()
+        except runlock.FolderInUse as exc:
+            refusal = str(exc)
+    if mpicomm.Get_size() > 1:
+        refusal = mpicomm.bcast(refusal, root=0)
+    if refusal:
+        raise RunError(refusal)
+    if lock.note and warn is not None:
+        warn(lock.note)
+    try:
+        return _run_locked(d, mpicomm, run_input, iname, restart, quiet=quiet, progress=progress,
+                           progress_every=progress_every, hdf5=hdf5,
+                           handle_signals=handle_signals, timing=timing)
+    finally:
+        lock.release()
+
+
+def _run_locked(d: Path, mpicomm: object, run_input: inputs.RunInput, iname: str, restart: bool,
+                *, quiet: bool, progress: Callable[[Progress], None] | None, progress_every: int,
+                hdf5: bool, handle_signals: bool, timing: bool | None) -> RunSummary:
+    """The run of :func:`run` once the folder is locked."""
+    from mpi4py import MPI
+
+    from . import _core
+
+    root = mpicomm.Get_rank() == 0
     start = time.perf_counter()
     stop = _StopFlag(announce=root)
     if handle_signals:

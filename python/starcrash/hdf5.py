@@ -16,6 +16,9 @@ their GADGET-HDF5 readers, no custom code needed:
   StarCrash quantities EntropicFunction (A, P = A rho^GAM), EntropicFunctionRate (dA/dt),
   GravitationalPotential, Accelerations (total dv/dt), GravitationalAccelerations (g) and
   CoordinateVelocities (u = dx/dt, equal to v without radiation reaction).
+* Every dataset carries HDF5's Fletcher-32 checksum filter (chunked storage), so a chunk damaged
+  after it was written fails to read (:func:`hdf5_to_dump` raises :class:`HDF5Error`) instead
+  of giving wrong numbers; every HDF5 reader (h5py, yt, pynbody, h5dump) verifies it.
 * ``/StarCrash`` group: every header field of the legacy dump as an attribute (N, NNOPT, ...,
   Q2), plus RealSize and ByteOrder, so that :func:`hdf5_to_dump` rebuilds the dump exactly:
   an 8-byte (or 4-byte) dump -> HDF5 -> dump round trip is bit-identical.
@@ -127,9 +130,11 @@ def dump_to_hdf5(dump: scio.Dump, path: PathLike) -> None:
             for name, cols in _DATASETS:
                 arr = np.column_stack([np.asarray(getattr(dump, c)) for c in cols]) \
                     if len(cols) > 1 else np.asarray(getattr(dump, cols[0]))
-                gas.create_dataset(name, data=arr.astype(real))
-            gas.create_dataset("InternalEnergy", data=_internal_energy(dump).astype(real))
-            gas.create_dataset("ParticleIDs", data=np.arange(1, n + 1, dtype=np.uint64))
+                gas.create_dataset(name, data=arr.astype(real), fletcher32=True)
+            gas.create_dataset("InternalEnergy", data=_internal_energy(dump).astype(real),
+                               fletcher32=True)
+            gas.create_dataset("ParticleIDs", data=np.arange(1, n + 1, dtype=np.uint64),
+                               fletcher32=True)
 
             sc = f.create_group("StarCrash")
             for name, kind in scio.HEADER_FIELDS:
@@ -198,7 +203,11 @@ def hdf5_to_dump(path: PathLike) -> scio.Dump:
         for name, cols in _DATASETS:
             if name not in gas:
                 raise HDF5Error(f"{p}: /PartType0/{name} missing")
-            arr = np.asarray(gas[name][...], dtype=np.float64)
+            try:
+                arr = np.asarray(gas[name][...], dtype=np.float64)
+            except OSError as exc:  # a Fletcher-32 mismatch: the chunk was damaged
+                raise HDF5Error(f"{p}: /PartType0/{name} cannot be read (damaged file?): "
+                                f"{exc}") from None
             want = (n, len(cols)) if len(cols) > 1 else (n,)
             if arr.shape != want:
                 raise HDF5Error(f"{p}: /PartType0/{name} has shape {arr.shape}, expected {want}")

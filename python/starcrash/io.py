@@ -9,6 +9,12 @@
 * History files (spec §10.2, §10.3, §10.7): ``energy.sph``, ``com.sph``, ``spin.sph``,
   ``gwdata.sph`` (``E15.7`` columns) and ``biout.sph`` (``E14.6`` columns).
 
+Checksums: every dump written by this package or by the core gets ``<name>.sha256`` beside it
+(the text of ``sha256sum``: one ``<64 hex digits>  <name>`` line per version of the file);
+:func:`read_dump` verifies it when present (:func:`verify_checksum`) and refuses a damaged file,
+and :func:`write_dump` keeps it valid at every moment of a rewrite (:func:`commit_with_checksum`,
+the protocol of ``fortran/checksum.f90``). A dump without one (a legacy dump) is read as is.
+
 All quantities are in code units with G = 1 (lengths, masses and times in the units of the run;
 AMNS = RNS = 1 in the reference runs). Every format error raises a subclass of ``ValueError``
 with a one-line message that starts with the file name.
@@ -16,6 +22,7 @@ with a one-line message that starts with the file name.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import re
@@ -33,6 +40,7 @@ __all__ = [
     "COM_COLUMNS",
     "ENERGY_COLUMNS",
     "GWDATA_COLUMNS",
+    "CHECKSUM_SUFFIX",
     "HEADER_FIELDS",
     "PARTICLE_FIELDS",
     "SPIN_COLUMNS",
@@ -42,6 +50,8 @@ __all__ = [
     "Pos",
     "PosError",
     "atomic_write_bytes",
+    "checksum_path",
+    "commit_with_checksum",
     "dump_nbytes",
     "dump_to_pos",
     "format_e",
@@ -55,6 +65,7 @@ __all__ = [
     "read_history",
     "read_pos",
     "read_spin",
+    "verify_checksum",
     "write_biout",
     "write_com",
     "write_dump",
@@ -128,6 +139,92 @@ def atomic_write_bytes(path: PathLike, data: bytes | bytearray | memoryview) -> 
         pass
     finally:
         os.close(dfd)
+
+
+# ---------------------------------------------------------------------------------------------
+# Checksum files (<name>.sha256)
+# ---------------------------------------------------------------------------------------------
+
+#: The suffix of the checksum file beside a dump: restart.sph -> restart.sph.sha256.
+CHECKSUM_SUFFIX = ".sha256"
+_DIGEST_RE = re.compile(r"^([0-9a-f]{64}) [ *]\S")
+_MAX_DIGESTS = 8
+
+
+def checksum_path(path: PathLike) -> Path:
+    """The checksum file of ``path``: ``<path>.sha256`` in the same folder."""
+    return Path(os.fspath(path) + CHECKSUM_SUFFIX)
+
+
+def _read_digests(side: Path) -> list[str]:
+    """The digests of a checksum file (lines ``<64 hex>  name``; others are skipped)."""
+    out = []
+    with open(side, "rb") as fh:
+        for raw in fh.read().decode(errors="replace").splitlines():
+            m = _DIGEST_RE.match(raw)
+            if m:
+                out.append(m.group(1))
+                if len(out) == _MAX_DIGESTS:
+                    break
+    return out
+
+
+def verify_checksum(path: PathLike, data: bytes | None = None) -> bool:
+    """Check ``path`` (or its bytes ``data``) against ``<path>.sha256``.
+
+    Returns True when a line of the checksum file gives its SHA-256 (the name on the line is
+    not compared), False when there is no checksum file (a legacy dump). Raises
+    :class:`DumpError` (one line naming the file) when no line matches or the checksum file has
+    no valid line; the messages are those of starcrash.x.
+    """
+    p = os.fspath(path)
+    side = checksum_path(p)
+    try:
+        digests = _read_digests(side)
+    except FileNotFoundError:
+        return False
+    except OSError as exc:
+        raise DumpError(f"{side}: cannot read: {exc.strerror or exc}") from None
+    if not digests:
+        raise DumpError(f"{side}: not a checksum file (expected lines '<64 hex digits>  NAME', "
+                        f"as sha256sum writes)")
+    if data is None:
+        with open(p, "rb") as fh:
+            data = fh.read()
+    if hashlib.sha256(data).hexdigest() not in digests:
+        raise DumpError(f"{p}: does not match its checksum in {side} (changed after it was "
+                        f"written: damaged storage, or replaced by another file; delete {side} "
+                        f"to use it anyway)")
+    return True
+
+
+def commit_with_checksum(path: PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically with ``<path>.sha256`` valid at every moment.
+
+    The protocol of ``fortran/checksum.f90``: before the file is replaced, the checksum file
+    lists the new digest (and, when a file with a checksum is in place, its old digests too);
+    after it, the new digest alone. A file in place without a checksum file (a legacy dump)
+    gets its checksum file after the rename only.
+    """
+    target = Path(os.fspath(path))
+    side = checksum_path(target)
+    digest = hashlib.sha256(data).hexdigest()
+    line = f"{digest}  {target.name}\n"
+    have_file, have_side = target.exists(), side.exists()
+    final_written = False
+    if not (have_file and not have_side):
+        old: list[str] = []
+        if have_file:
+            try:
+                old = _read_digests(side)[: _MAX_DIGESTS - 1]
+            except OSError:
+                old = []
+        text = line + "".join(f"{d}  {target.name}\n" for d in old)
+        atomic_write_bytes(side, text.encode())
+        final_written = not old
+    atomic_write_bytes(target, data)
+    if not final_written:
+        atomic_write_bytes(side, line.encode())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -334,13 +431,14 @@ def _fail(path: PathLike, msg: str) -> DumpError:
     return DumpError(f"{os.fspath(path)}: {msg}")
 
 
-def read_dump(path: PathLike) -> Dump:
+def read_dump(path: PathLike, verify: bool = True) -> Dump:
     """Read a StarCrash dump (spec §10.4), legacy 4-byte or 8-byte reals, either byte order.
 
     The byte order comes from the first record marker and the REAL size from its value (148 or
     256). Every record marker, the record sizes, N >= 1, 0 <= NLEFT <= N, the exact file length
-    implied by N and the trailing (N, NLEFT) record are checked. Any problem raises
-    :class:`DumpError` with a one-line message naming the file.
+    implied by N and the trailing (N, NLEFT) record are checked, and (``verify``) the SHA-256 of
+    ``<path>.sha256`` when that file exists (:func:`verify_checksum`; a dump without one is read
+    as is). Any problem raises :class:`DumpError` with a one-line message naming the file.
     """
     p = os.fspath(path)
     try:
@@ -379,6 +477,8 @@ def read_dump(path: PathLike) -> Dump:
         raise _fail(p, f"truncated: expected {expected} bytes for N={n}, found {size}")
     if size > expected:
         raise _fail(p, f"trailing data: expected {expected} bytes for N={n}, found {size}")
+    if verify:
+        verify_checksum(p, data)  # where starcrash.x checks it: before the records are read
 
     pdt = _particle_dtype(bo, realsize)
     recs = np.frombuffer(data, dtype=pdt, count=n, offset=hdt.itemsize)
@@ -460,17 +560,28 @@ def _dump_bytes(path: PathLike, dump: Dump, realsize: int, byteorder: str) -> by
 
 
 def write_dump(path: PathLike, dump: Dump, realsize: int | None = None,
-               byteorder: str | None = None) -> None:
+               byteorder: str | None = None, checksum: bool = True) -> None:
     """Write ``dump`` to ``path`` in the layout of spec §10.4, atomically.
 
     ``realsize`` (4: legacy float32, 8: float64) and ``byteorder`` ('<', '>' or '=' for native)
     default to ``dump.realsize`` and ``dump.byteorder``. Values are rounded to the REAL size of
     the file; reading a file and writing it back with the same layout reproduces it bit for bit.
+    ``checksum``: also write ``<path>.sha256`` (:func:`commit_with_checksum`, as the core does);
+    False writes the dump alone, as the original did (a checksum file already beside it is
+    then removed, since it would no longer match).
     Raises ``ValueError`` when the arrays do not match ``dump.n``.
     """
     rs = int(dump.realsize if realsize is None else realsize)
     bo = dump.byteorder if byteorder is None else byteorder
-    atomic_write_bytes(path, _dump_bytes(path, dump, rs, bo))
+    data = _dump_bytes(path, dump, rs, bo)
+    if checksum:
+        commit_with_checksum(path, data)
+        return
+    atomic_write_bytes(path, data)
+    try:
+        os.unlink(checksum_path(path))
+    except FileNotFoundError:
+        pass
 
 
 _OUT_RE = re.compile(r"^out(\d+)\.sph$")
