@@ -22,6 +22,10 @@
 !> one; a write error (disk full, quota, I/O error) gives a one-line message and
 !> leaves the old file untouched. The temporary name is fixed (no PID), so a
 !> temporary left by a killed run is simply replaced by the next write.
+!> Every file written (dumps and restart.aux) gets the SHA-256 checksum file <name>.sha256
+!> beside it (module checksum: written around the rename so that it matches the file in
+!> place at every moment); read_restart verifies it and refuses a file that does not match
+!> (ierr 11); a dump without one (a legacy dump) is accepted and noted in the log.
 !>
 !> MPI: dump writes from rank 0 only and uses no communication, so it may be called
 !> by every rank or by rank 0 alone. checkpt and duout are collective (every rank
@@ -464,7 +468,8 @@ contains
   !> Refused, with a one-line message: every layout problem (the messages share their
   !> wording with starcrash.io.read_dump), a particle count whose state cannot fit in
   !> MemAvailable (parallel.run_memory_bytes), NNOPT >= N, and a NaN/Inf in T or in any
-  !> particle field (e.g. a crash_NNNNNN.sph renamed restart.sph).
+  !> particle field (e.g. a crash_NNNNNN.sph renamed restart.sph), and a file that does not
+  !> match its checksum file <name>.sha256 (module checksum; none: noted in the log).
   !> Collective over `comm` when nprocs > 1: rank 0 reads and broadcasts; every rank
   !> returns the same ierr (0 = success) and errmsg (one line naming the file).
   subroutine read_restart(filename, ierr, errmsg)

@@ -175,3 +175,20 @@ def test_pynbody_opens_the_snapshot(snapshot: tuple[Path, scio.Dump]) -> None:
     np.testing.assert_allclose((m[:, None] * x).sum(axis=0) / m.sum(), com, atol=1e-6)
     assert rho.min() == pytest.approx(rmin, rel=1e-6)
     assert rho.max() == pytest.approx(rmax, rel=1e-6)
+
+
+def test_fletcher32_detects_a_damaged_chunk(tmp_path: Path) -> None:
+    """Validation row 'HDF5 snapshots with Fletcher-32': every dataset has the filter, and one
+    flipped byte in the stored Coordinates makes the read fail with HDF5Error naming the file."""
+    path = tmp_path / "snap.hdf5"
+    hdf5.dump_to_hdf5(_random_dump(8, "<"), path)
+    with h5py.File(path, "r") as f:
+        gas = f["PartType0"]
+        assert all(gas[name].fletcher32 for name in gas)
+        offset = gas["Coordinates"].id.get_chunk_info(0).byte_offset
+    assert hdf5.hdf5_to_dump(path).n == 257
+    b = bytearray(path.read_bytes())
+    b[offset + 100] ^= 0x01
+    path.write_bytes(bytes(b))
+    with pytest.raises(hdf5.HDF5Error, match=rf"^{path}: /PartType0/Coordinates cannot be read"):
+        hdf5.hdf5_to_dump(path)

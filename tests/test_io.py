@@ -130,7 +130,9 @@ def test_reference_dump_roundtrip_bit_identical(reference_dir, tmp_path, folder,
     out = tmp_path / name
     scio.write_dump(out, d)
     assert out.read_bytes() == src.read_bytes()
-    assert os.listdir(tmp_path) == [name]  # no temporary file left behind
+    # no temporary file left behind; the checksum file beside the dump
+    assert sorted(os.listdir(tmp_path)) == [name, name + ".sha256"]
+    assert scio.verify_checksum(out)
 
 
 @pytest.mark.parametrize("realsize,byteorder", [(8, ">"), (8, "<"), (4, ">")])
@@ -187,7 +189,7 @@ def test_write_dump_validates_and_keeps_old_file(tmp_copy, tmp_path):
     with pytest.raises(ValueError, match="NLEFT"):
         scio.write_dump(path, d)
     assert path.read_bytes() == before
-    assert sorted(os.listdir(tmp_path)) == ["out010.sph"]
+    assert sorted(os.listdir(tmp_path)) == ["out010.sph"]  # nothing written, no checksum file
 
 
 def test_write_dump_from_scratch(tmp_path):

@@ -286,8 +286,10 @@ def test_nan_stops_with_a_crash_dump(straight: dict[int, Path], tmp_path: Path) 
     assert not np.all(np.isfinite(table))
     assert (d / "restart.sph").read_bytes() == before  # the good checkpoint is kept
     assert not any(p.name.startswith("out") for p in d.iterdir())  # no dump of the bad state
-    # a crash dump cannot be restarted by mistake
+    # a crash dump cannot be restarted by mistake (copied with its checksum file, so that the
+    # checksum matches and the values are what refuses it)
     shutil.copy(d / m.group(6), d / "restart.sph")
+    shutil.copy(d / (m.group(6) + ".sha256"), d / "restart.sph.sha256")
     proc = _exe(d)
     assert proc.returncode == 2 and "is not finite" in proc.stderr, proc.stderr
 
@@ -509,7 +511,8 @@ def test_second_run_in_a_folder_is_refused(straight: dict[int, Path], tmp_path: 
 
 
 def test_python_run_excludes_starcrash_x(tmp_path: Path) -> None:
-    """The other direction: `starcrash run` holds the lock, starcrash.x is refused."""
+    """Validation row 'Two runs in one folder' (its last part): `starcrash run` holds the lock,
+    starcrash.x is refused."""
     d = _setup(tmp_path / "py_first")
     p = subprocess.Popen([sys.executable, "-m", "starcrash.cli", "run", str(d)], env=mpi_env(),
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -534,7 +537,8 @@ def test_python_run_excludes_starcrash_x(tmp_path: Path) -> None:
 @pytest.mark.parametrize("first", ["starcrash.x", "starcrash run"])
 def test_kill9_leaves_no_stale_lock(straight: dict[int, Path], tmp_path: Path,
                                     first: str) -> None:
-    """Validation row 'kill -9 of a run, then a new run': the OS dropped the lock; the next
+    """Validation row 'kill -9 of a run, then a new run by the other entry point': the OS
+    dropped the lock; the next
     run (the other entry point) takes over, notes the earlier holder, and finishes exactly."""
     from corehelp import run_cli
 
@@ -564,7 +568,9 @@ def test_kill9_leaves_no_stale_lock(straight: dict[int, Path], tmp_path: Path,
 
 
 def test_lock_host_pid_check(tmp_path: Path) -> None:
-    """Where OS locks are node-local (STARCRASH_LOCK=hostpid), a holder line of another host
+    """Validation row 'Lock file naming another host with STARCRASH_LOCK=hostpid'.
+
+    Where OS locks are node-local (STARCRASH_LOCK=hostpid), a holder line of another host
     refuses the run; without the setting the flock decides and the stale line is noted."""
     d = _setup(tmp_path / "hostpid", tf=0.2)
     line = "host=elsewhere.example pid=4242 started=2026-01-01T00:00:00Z entry=starcrash.x"
@@ -592,9 +598,10 @@ def _flip(path: Path, offset: int) -> None:
 
 def test_restart_verifies_the_checksum(straight: dict[int, Path], tmp_path: Path,
                                        monkeypatch: pytest.MonkeyPatch) -> None:
-    """Validation row 'restart from a dump with one flipped byte': refused by both entry points
-    and the Python reader with the same one line (exit 2, nothing changed); the same dump
-    without its restart.sph.sha256 (a legacy dump) restarts, with a note, to the same files."""
+    """Validation rows 'Restart from a dump with one flipped byte in a particle record': refused
+    by both entry points and the Python reader with the same message (exit 2, nothing changed);
+    and 'Restart from a dump without checksum file' (ours renamed): the same dump without its
+    restart.sph.sha256 restarts, with the note, to the same files."""
     from corehelp import run_cli
 
     src = straight[1]
@@ -650,8 +657,8 @@ def test_restart_verifies_the_checksum(straight: dict[int, Path], tmp_path: Path
 
 
 def test_original_dump_restarts_without_checksum(tmp_path: Path) -> None:
-    """A dump of the original StarCrash (no checksum file) restarts as before, with the note,
-    through both entry points."""
+    """Validation row 'Restart from a dump without checksum file' (the original's reference
+    dump): it restarts as before, with the note, through both entry points."""
     from corehelp import run_cli
 
     ref = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "1es"

@@ -441,11 +441,28 @@ def read_dump(path: PathLike, verify: bool = True) -> Dump:
     as is). Any problem raises :class:`DumpError` with a one-line message naming the file.
     """
     p = os.fspath(path)
-    try:
-        with open(p, "rb") as fh:
-            data = fh.read()
-    except OSError as exc:
-        raise _fail(p, f"cannot read: {exc.strerror or exc}") from None
+    for _ in range(3):
+        try:
+            with open(p, "rb") as fh:
+                inode = os.fstat(fh.fileno()).st_ino
+                data = fh.read()
+        except OSError as exc:
+            raise _fail(p, f"cannot read: {exc.strerror or exc}") from None
+        try:
+            return _parse_dump(p, data, verify)
+        except DumpError:
+            # a run replaced the file (and its checksum file) while it was read: read again
+            try:
+                if os.stat(p).st_ino != inode:
+                    continue
+            except OSError:
+                pass
+            raise
+    return _parse_dump(p, data, verify)
+
+
+def _parse_dump(p: str, data: bytes, verify: bool) -> Dump:
+    """The work of :func:`read_dump` on the bytes of the file ``p``."""
     size = len(data)
     if size < _MARKER:
         raise _fail(p, f"not a StarCrash dump (file has only {size} bytes)")
