@@ -187,6 +187,23 @@ def test_sigterm_under_mpirun_two_ranks(straight: dict[int, Path], tmp_path: Pat
     _same_results(straight[2], d)
 
 
+def test_sigusr1_to_mpirun_stops_cleanly(straight: dict[int, Path], tmp_path: Path) -> None:
+    """Validation row 'SIGUSR1 to mpirun': forwarded to the ranks unchanged, so the default
+    odls_base_sigkill_timeout (which ends a job whose rank died quickly) suffices for a clean
+    stop; the continuation is bit-identical."""
+    d = _setup(tmp_path / "usr1")
+    p = subprocess.Popen(["mpirun", "-n", "2", starcrash_exe()], cwd=d, env=mpi_env(),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for_checkpoint(d, p, 10)
+    p.send_signal(signal.SIGUSR1)
+    _, err = p.communicate(timeout=120)
+    m = re.search(r"starcrash.x: stopped by SIGUSR1 at NIT=(\d+), T=", err)
+    assert m, err
+    assert scio.read_dump(d / "restart.sph").nit == int(m.group(1))
+    _ok(_exe(d, 2))
+    _same_results(straight[2], d)
+
+
 def test_checkmin_writes_restart_on_a_timer(straight: dict[int, Path], tmp_path: Path) -> None:
     d = _setup(tmp_path / "checkmin", nitch=100000, checkmin=0.0005)  # every 30 ms
     proc = _exe(d)
