@@ -7,7 +7,7 @@
 !> volatile flag, which is async-signal-safe; the main loop of starcrash.x looks at
 !> the flag once per iteration, the ranks agree on it by an all-reduce (MPI_MAX),
 !> and then restart.sph is written and the run stops with exit code 128 + signal
-!> (130 for SIGINT, 143 for SIGTERM, the shell convention for "ended by a signal",
+!> (130 for SIGINT, 143 for SIGTERM, 138 for SIGUSR1, the shell convention for "ended by a signal",
 !> so a job script can tell an interrupted run from a finished one).
 !> The handler also puts the default action back, so a second signal ends the
 !> process at once (the dumps are atomic, so that is safe too).
@@ -22,20 +22,25 @@
 !> log are lost then, which nobody would have seen anyway; a terminal of a process
 !> started without a launcher, and a regular file, are left alone.
 !>
+!> SIGUSR1 is what mpirun forwards to the ranks unchanged (`kill -USR1 <mpirun pid>`;
+!> SLURM: --signal=USR1@120): a clean stop under mpirun that needs no raised
+!> odls_base_sigkill_timeout, which keeps mpirun's quick end of a job whose rank died
+!> (SIGTERM, then SIGKILL after that timeout: about 2 s by default; README).
+!>
 !> SIGXFSZ (a file size limit, `ulimit -f`, exceeded) is ignored, so that the write
 !> fails with EFBIG and dump_io reports it in one line like a full disk and keeps the
 !> old file (by default the process would be killed, by libgfortran's handler).
 !>
 !> Only starcrash_main installs the handlers: when the core runs inside Python
 !> (the f2py api), Python keeps its own SIGINT handling (KeyboardInterrupt).
-!> The numbers are those of Linux: SIGINT = 2, SIGTERM = 15, SIGXFSZ = 25.
+!> The numbers are those of Linux: SIGINT = 2, SIGUSR1 = 10, SIGTERM = 15, SIGXFSZ = 25.
 module signals
   use, intrinsic :: iso_c_binding, only: c_int, c_long, c_char, c_funptr, c_funloc, &
        c_null_funptr, c_null_char, c_intptr_t
   implicit none
   private
 
-  integer(c_int), parameter, public :: sigint = 2, sigterm = 15
+  integer(c_int), parameter, public :: sigint = 2, sigterm = 15, sigusr1 = 10
   integer(c_int), parameter :: sigxfsz = 25
   !> SIG_IGN is the handler address 1
   integer(c_intptr_t), parameter :: sig_ign = 1
@@ -93,7 +98,7 @@ module signals
 
 contains
 
-  !> Install the flag-setting handler for SIGINT and SIGTERM.
+  !> Install the flag-setting handler for SIGINT, SIGTERM and SIGUSR1.
   subroutine install_stop_handlers()
     type(c_funptr) :: old
     integer(c_intptr_t) :: old_ign
@@ -112,6 +117,7 @@ contains
          (launched .or. c_isatty(1_c_int) == 0)
     old = c_signal(sigint, c_funloc(on_signal))
     old = c_signal(sigterm, c_funloc(on_signal))
+    old = c_signal(sigusr1, c_funloc(on_signal))
     old_ign = c_signal_ign(sigxfsz, sig_ign)
   end subroutine install_stop_handlers
 

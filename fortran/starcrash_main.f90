@@ -1063,10 +1063,10 @@ end module input_lint
 !> Bad input stops every rank with a one-line message naming the file, the field and
 !> the allowed values, and exit code 2, before any file is written (input_lint, then
 !> params.check_input, then the dump and setup reads of driver_start).
-!> SIGTERM/SIGINT (module signals): at the end of the current iteration restart.sph is
-!> written and the run stops with exit code 128 + signal (143, 130). Under mpirun,
-!> which forwards the signal and sends SIGKILL after odls_base_sigkill_timeout (1 s by
-!> default), give it time: mpirun --mca odls_base_sigkill_timeout 60 (README).
+!> SIGTERM/SIGINT/SIGUSR1 (module signals): at the end of the current iteration restart.sph
+!> is written and the run stops with exit code 128 + signal (143, 130, 138). Under mpirun,
+!> which turns SIGTERM/SIGINT into SIGTERM then SIGKILL after odls_base_sigkill_timeout
+!> (1 s by default) but forwards SIGUSR1 unchanged: kill -USR1 <mpirun pid> (README).
 !> Run-time failures (a NaN, the NNMAX memory guard, a failed dump) end with code 3.
 program starcrash_main
   use mpi
@@ -1074,12 +1074,14 @@ program starcrash_main
   use params, only: read_input_namelist, check_input, iname
   use state, only: nit, t
   use driver, only: driver_start, driver_step, driver_finish, driver_checkpoint
-  use signals, only: install_stop_handlers, signal_received, sigint, sigterm
+  use signals, only: install_stop_handlers, signal_received, sigint, sigterm, sigusr1
+  use run_lock, only: take_run_lock, release_run_lock
   use input_lint, only: lint_input, lint_init, check_setup_files
   use timing, only: timer_push, timer_pop, ph_comm, ph_other
   implicit none
   integer :: ierr, ios, sig(1), rank, nranks
   character(len=512) :: errmsg
+  character(len=1280) :: note
   character(len=3) :: code
   character(len=8) :: signame
   logical :: restart, done
@@ -1106,6 +1108,11 @@ program starcrash_main
   call check_input('sph.input', .not. restart, ios, errmsg)
   if (ios /= 0) call fail(errmsg)
 
+  ! one run per folder: the lock before anything is written (module run_lock)
+  call take_run_lock(MPI_COMM_WORLD, rank, 'starcrash.x', ios, errmsg, note)
+  if (ios /= 0) call fail(errmsg)
+  if (rank == 0 .and. len_trim(note) > 0) write(output_unit, '(a)') ' INIT: '//trim(note)
+
   call install_stop_handlers()
   if (restart) then
     call driver_start(MPI_COMM_WORLD, '   ', 'restart.sph', ios, errmsg)
@@ -1126,6 +1133,7 @@ program starcrash_main
       signame = 'signal'
       if (sig(1) == sigterm) signame = 'SIGTERM'
       if (sig(1) == sigint) signame = 'SIGINT'
+      if (sig(1) == sigusr1) signame = 'SIGUSR1'
       call driver_checkpoint(trim(signame))
       call driver_finish()
       if (rank == 0) then
@@ -1135,11 +1143,13 @@ program starcrash_main
              ': restart.sph written; run starcrash.x again in this folder to continue'
         flush(error_unit)
       end if
+      call release_run_lock()
       call MPI_Finalize(ierr)
       stop 128 + sig(1), quiet=.true.
     end if
   end do
   call driver_finish()
+  call release_run_lock()
   call MPI_Finalize(ierr)
 
 contains
