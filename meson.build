@@ -126,17 +126,32 @@ core_sources = files(
 # compile flags as an inert -D (gfortran ignores it without -cpp): fs.read makes
 # meson reconfigure when the file changes, the flags change, and ninja recompiles
 # every object of the core.
+# The generated includes of module params (below) are keyed the same way, by the hash of
+# the table they are made from: an edit of the table reconfigures and recompiles the core.
 fortran_includes = ['fortran/kernel_spline.inc']
+generated_include_sources = ['python/starcrash/variables.py']
 include_stamps = []
-foreach inc : fortran_includes
+foreach inc : fortran_includes + generated_include_sources
   # fs.read registers the file as a reconfigure dependency; the hash keys the flags
   fs.read(inc)
   include_stamps += '-DSTARCRASH_INCLUDE_' + fs.stem(inc).to_upper() + '=' + fs.hash(inc, 'md5')
 endforeach
 
+# The one table of the &INPUT / &INITT variables (python/starcrash/variables.py, also the
+# Python package's) written as the Fortran includes of module params (fortran/params.f90):
+# declarations and defaults, the namelist group, the name/type/rule arrays, an accessor.
+# Build outputs only (never committed). As a source of the core they are made before any
+# compile (an order-only dependency); the hash above makes an edit of the table recompile.
+input_table = custom_target(
+  'input_table',
+  input: 'python/starcrash/variables.py',
+  output: ['input_table.inc', 'input_namelist.inc', 'input_procs.inc'],
+  command: [py, '@INPUT@', '@OUTDIR@'],
+)
+
 core_lib = static_library(
   'starcrash_core',
-  core_sources,
+  core_sources + [input_table],
   extra_files: fortran_includes,
   fortran_args: fortran_strict + include_stamps,
   dependencies: core_deps,
@@ -232,8 +247,9 @@ py.extension_module(
 executable(
   'starcrash.x',
   'fortran/starcrash_main.f90',
+  'fortran/input_reader.f90',
   'fortran/signals.f90',
-  fortran_args: fortran_strict,
+  fortran_args: fortran_strict + include_stamps,
   link_with: core_lib,
   dependencies: core_deps,
   install: true,

@@ -1,10 +1,14 @@
-"""Every bad input is refused by both entry points before any work starts.
+"""Every bad input is refused by both entry points before any work starts, with the same words.
 
 The corpus is tests/bad_inputs/<case>/ (written by tests/bad_inputs/make_corpus.py): the run
 files of a folder that must be refused, and ``expected.txt`` with the substrings the single
 error line must contain. For every case, ``starcrash.x`` and ``starcrash run`` must exit with
-code 2, print exactly one error line naming the file and the field, and leave every file of the
-folder as it was (the corpus files and the results of an "earlier run" added here).
+code 2, print exactly one error line naming the file and the field, the SAME line from both
+(after their prefixes ``starcrash.x: error: `` and ``starcrash: error: ``, and with the run
+folder's path, by which `starcrash run` names some files, removed), and leave every file
+of the folder as it was (the corpus files and the results of an "earlier run" added here). Every
+ready run folder of inputs/ is accepted by both (each starts its run). The README's bad-input
+row states the number of cases, which test_corpus_is_large_and_current checks.
 
 starcrash.x runs as a singleton MPI process here (0.3 s a case; under mpirun a refusal costs
 2.3 s because mpirun waits after a non-zero exit); a sample of cases also runs under
@@ -15,16 +19,24 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import re
 import shutil
 import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
 
 from corehelp import mpi_env, run_cli, run_exe, starcrash_exe
 
-CORPUS = Path(__file__).resolve().parent / "bad_inputs"
+REPO = Path(__file__).resolve().parents[1]
+CORPUS = REPO / "tests" / "bad_inputs"
 CASES = sorted(p.name for p in CORPUS.iterdir() if (p / "expected.txt").is_file())
+#: The ready run folders of inputs/ (evrard and sedov are made by their make_*.py scripts).
+VALID = sorted(p.name for p in (REPO / "inputs").iterdir()
+               if (p / "sph.input").is_file() and ((p / "sph.init").is_file()
+                                                   or (p / "restart.sph").is_file()))
 
 #: Cases also run under mpirun with two ranks (one of each kind of check).
 MPI_SAMPLE = ["input_unknown_variable", "input_nnopt_equals_nnmax", "init_unknown_iname",
@@ -64,8 +76,14 @@ def _check(proc: subprocess.CompletedProcess[str], expect: list[str]) -> None:
 
 
 def test_corpus_is_large_and_current(tmp_path: Path) -> None:
-    """At least 30 cases, and the folders are what make_corpus.py writes."""
-    assert len(CASES) >= 30
+    """The README states the number of cases; the folders are what make_corpus.py writes."""
+    row = [ln for ln in (REPO / "README.md").read_text().splitlines()
+           if ln.startswith("| Bad input:")]
+    assert len(row) == 1, row
+    stated = re.search(r"a corpus of (\d+) cases", row[0])
+    assert stated, row[0]
+    assert int(stated.group(1)) == len(CASES) >= 30
+    assert "identical messages from both entry points" in row[0]
     spec = importlib.util.spec_from_file_location("make_corpus", CORPUS / "make_corpus.py")
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
@@ -76,24 +94,69 @@ def test_corpus_is_large_and_current(tmp_path: Path) -> None:
         assert _snapshot(tmp_path / case) == _snapshot(CORPUS / case), case
 
 
-@pytest.mark.parametrize("case", CASES)
-def test_starcrash_x_refuses(tmp_path: Path, case: str) -> None:
-    d, expect = _folder(tmp_path, case)
-    before = _snapshot(d)
-    proc = subprocess.run([starcrash_exe()], cwd=d, env=mpi_env(), capture_output=True,
-                          text=True, timeout=120)
-    _check(proc, expect)
-    assert proc.stderr.startswith("starcrash.x: error: ")
-    assert _snapshot(d) == before
+def _message(proc: subprocess.CompletedProcess[str], prefix: str) -> str:
+    """The one error line of a refused start, without the entry point's prefix."""
+    line = _error_line(proc.stderr)
+    assert line.startswith(prefix), line
+    return line[len(prefix):]
 
 
 @pytest.mark.parametrize("case", CASES)
-def test_starcrash_run_refuses(tmp_path: Path, case: str) -> None:
-    d, expect = _folder(tmp_path, case)
-    before = _snapshot(d)
-    proc = run_cli(["run", str(d)], cwd=tmp_path, timeout=120)
-    _check(proc, expect)
-    assert _snapshot(d) == before
+def test_both_entry_points_refuse_with_the_same_message(tmp_path: Path, case: str) -> None:
+    """starcrash.x, `starcrash run`: exit 2, the expected line, the same line, no file changed."""
+    dx, expect = _folder(tmp_path / "x", case)
+    before = _snapshot(dx)
+    px = subprocess.run([starcrash_exe()], cwd=dx, env=mpi_env(), capture_output=True,
+                        text=True, timeout=120)
+    _check(px, expect)
+    assert px.stderr.startswith("starcrash.x: error: ")
+    assert _snapshot(dx) == before
+
+    dp, _ = _folder(tmp_path / "py", case)
+    pp = run_cli(["run", str(dp)], cwd=tmp_path, timeout=120)
+    _check(pp, expect)
+    assert _snapshot(dp) == before
+
+    # starcrash.x names a file as it opens it, in the run folder ("sph.init"); `starcrash run`
+    # by its full path where it opens it ("/.../case/sph.init"): the rest is the same line
+    msg_py = _message(pp, "starcrash: error: ").replace(str(dp.resolve()) + "/", "")
+    assert _message(px, "starcrash.x: error: ") == msg_py
+
+
+def _accepted(cmd: list[str], d: Path, timeout: float = 120) -> tuple[bool, str]:
+    """Start `cmd` in run folder `d`; accepted once it writes a file (the checks come first).
+
+    Returns (accepted, stderr). A refused start exits with code 2 before writing anything; an
+    accepted one is stopped (SIGKILL) as soon as a new file appears, or may finish (code 0).
+    """
+    before = set(p.name for p in d.iterdir())
+    err = d.parent / (d.name + ".stderr")
+    with open(err, "w") as fh:
+        proc = subprocess.Popen(cmd, cwd=d, env=mpi_env(), stdout=subprocess.DEVNULL, stderr=fh)
+        t0 = time.monotonic()
+        try:
+            while proc.poll() is None and time.monotonic() - t0 < timeout:
+                if set(p.name for p in d.iterdir()) - before:
+                    return True, err.read_text()
+                time.sleep(0.05)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+    return proc.returncode == 0, err.read_text()
+
+
+@pytest.mark.parametrize("folder", VALID)
+def test_both_entry_points_accept_every_ready_input_folder(tmp_path: Path, folder: str) -> None:
+    """Each ready folder of inputs/ gets past the checks of starcrash.x and of `starcrash run`."""
+    assert len(VALID) >= 13
+    for name, cmd in (("x", [starcrash_exe()]), ("py", [sys.executable, "-m", "starcrash.cli",
+                                                         "run", "."])):
+        d = tmp_path / name
+        shutil.copytree(REPO / "inputs" / folder, d)
+        ok, err = _accepted(cmd, d)
+        assert ok, f"{name}: {err[-2000:]}"
+        assert "error" not in err.lower(), f"{name}: {err[-2000:]}"
 
 
 @pytest.mark.parametrize("case", MPI_SAMPLE)

@@ -17,6 +17,11 @@ NNMAX (neighbour-list cap, 200), NITCH (checkpoint interval in iterations, 25), 
 size of dumps, 4 or 8; default 4) and GRAVSELF (1: remove each particle's interaction with its own
 mesh cloud; default 1).
 
+The variables, their types, defaults and single-variable rules are the one table of
+:mod:`starcrash.variables`, which ``starcrash.x`` is built from too; the rules that involve
+several variables are the named :data:`starcrash.variables.CROSS_RULES`, implemented here in
+``_CROSS_CHECKS`` and in ``params.check_input`` (fortran/params.f90) with the same words.
+
 Every problem raises :class:`InputError` (a ``ValueError``) with one line naming the file, the
 variable and the allowed values, e.g. ``sph.input: NNOPT=300 must be < NNMAX=200``. A new run
 is also refused when its particle count cannot fit in memory, and :func:`read_init` checks that
@@ -29,9 +34,11 @@ import math
 import numbers
 import os
 import re
-from dataclasses import dataclass, fields
+from collections.abc import Callable
+from dataclasses import field, fields, make_dataclass
 from typing import Any, Union
 
+from . import variables as _table
 from .io import PosError, atomic_write_bytes, read_pos
 
 PathLike = Union[str, "os.PathLike[str]"]
@@ -64,30 +71,19 @@ class InputError(ValueError):
 
 
 #: The twelve setups of spec §1.4 / §9.13.
-KNOWN_INAMES: tuple[str, ...] = ("1em", "1es", "2cs", "2cm", "2cr", "2qs", "2qm", "2qr",
-                                 "2i1", "2iq", "hy1", "hyq")
+KNOWN_INAMES: tuple[str, ...] = _table.KNOWN_INAMES
 #: Setups this version of starcrash can build.
 BUILT_INAMES: tuple[str, ...] = KNOWN_INAMES
 
+_INPUT_TABLE = tuple(v for v in _table.VARIABLES if v.group == "input")
 #: The 32 variables of the original &INPUT, in the original order (spec §1.3).
-INPUT_VARIABLES: tuple[str, ...] = (
-    "tf", "dtout", "gam", "n", "nnopt", "nav", "alpha", "beta", "eta2", "ngr",
-    "xgrmin", "xgrmax", "ygrmin", "ygrmax", "zgrmin", "zgrmax", "xgrlim", "ygrlim", "zgrlim",
-    "hmin", "hmax", "nrelax", "trelax", "sep0", "qdar", "amns", "rns", "rp", "vpeak",
-    "treloff", "ngravrad", "sol",
-)
+INPUT_VARIABLES: tuple[str, ...] = tuple(v.name for v in _INPUT_TABLE if v.origin == "1.0")
 #: The optional run-time settings added by starcrash (spec §1.5).
-EXTRA_VARIABLES: tuple[str, ...] = ("ngrav", "nnmax", "nitch", "dumpbytes", "gravself",
-                                    "checkmin", "ndensplot")
+EXTRA_VARIABLES: tuple[str, ...] = tuple(v.name for v in _INPUT_TABLE if v.origin != "1.0")
 #: Variables that have no sensible default and must be present in sph.input.
-REQUIRED_VARIABLES: tuple[str, ...] = ("tf", "gam", "n", "nnopt")
+REQUIRED_VARIABLES: tuple[str, ...] = tuple(v.name for v in _INPUT_TABLE if v.required)
 
-_INT_VARIABLES = frozenset({"n", "nnopt", "nav", "ngr", "nrelax", "ngravrad",
-                            "ngrav", "nnmax", "nitch", "dumpbytes", "gravself",
-                            "ndensplot"})
-
-_BINARY_INAMES = frozenset({"2cs", "2cm", "2cr", "2qs", "2qm", "2qr", "2i1", "2iq",
-                            "hy1", "hyq"})
+_INT_VARIABLES = frozenset(v.name for v in _INPUT_TABLE if v.type == "int")
 
 #: Files each setup reads from the run folder (spec §9.7-9.10), checked by :func:`read_init`.
 SETUP_FILES: dict[str, tuple[str, ...]] = {
@@ -105,7 +101,7 @@ SETUP_FILES: dict[str, tuple[str, ...]] = {
 # setups keep about N/2).
 _BYTES_PER_PARTICLE = 300
 _BYTES_PER_NEIGHBOUR = 4
-_BYTES_PER_FFT_CELL = 8
+_BYTES_PER_FFT_CELL = 4
 
 
 def mem_available_bytes() -> int:
@@ -133,60 +129,37 @@ def format_gbytes(nbytes: int) -> str:
     return f"{nbytes / 1e9:.1f} GB"
 
 
-@dataclass(kw_only=True)
-class RunInput:
-    """All variables of &INPUT (spec §1.3) plus the run-time settings of spec §1.5.
+_RUNINPUT_DOC = """All variables of &INPUT (spec §1.3) plus the run-time settings of spec §1.5.
 
-    Code units (G = 1). TF, GAM, N and NNOPT are required (no default). The other defaults are
-    those of the Fortran module ``params`` and make the variable inert: no dumps (DTOUT = 0), no
-    artificial viscosity, NGR = 1 with a +-2 box, no h clamps (HMIN = HMAX = -1, a value <= 0
-    switches a clamp off), no relaxation, relaxation never switched off (TRELOFF = 1e30), no
-    radiation reaction, SOL = 1000, unit mass and radius (AMNS = RNS = 1), QDAR = 1.
-    """
+    Code units (G = 1). A dataclass made from the table :data:`starcrash.variables.VARIABLES`
+    (keyword arguments only, in namelist order; ``int`` or ``float`` fields). TF, GAM, N and
+    NNOPT are required (no default). The other defaults are those of the table (and so of the
+    Fortran module ``params``) and make the variable inert: no dumps (DTOUT = 0), no artificial
+    viscosity, NGR = 1 with a +-2 box, no h clamps (HMIN = HMAX = -1, a value <= 0 switches a
+    clamp off), no relaxation, relaxation never switched off (TRELOFF = 1e30), no radiation
+    reaction, SOL = 1000, unit mass and radius (AMNS = RNS = 1), QDAR = 1.
 
-    tf: float                #: end time of the run [time]
-    dtout: float = 0.0       #: >0 time between dumps; <0 every INT(|DTOUT|) iterations; 0 none
-    gam: float               #: adiabatic index Gamma (> 1)
-    n: int                   #: requested particle count (meaning depends on the setup, §9)
-    nnopt: int               #: target neighbour count, self included
-    nav: int = 0             #: artificial viscosity: 0 none, 1 Balsara, 2 Monaghan, 3 HK
-    alpha: float = 0.0       #: AV alpha
-    beta: float = 0.0        #: AV beta
-    eta2: float = 0.0        #: AV eta^2
-    ngr: int = 1             #: gravity mode (§6.1): 0, 1, 2, 21, 90-99, 290-299, 398
-    xgrmin: float = -2.0     #: gravity box for NGR = 1 [length]
-    xgrmax: float = 2.0
-    ygrmin: float = -2.0
-    ygrmax: float = 2.0
-    zgrmin: float = -2.0
-    zgrmax: float = 2.0
-    xgrlim: float = 0.0      #: limit box half-widths for NGR = 21, 9x, 29x, 398 [length]
-    ygrlim: float = 0.0
-    zgrlim: float = 0.0
-    hmin: float = -1.0       #: lower clamp on h [length]; <= 0 switches it off
-    hmax: float = -1.0       #: upper clamp on h [length]; <= 0 switches it off
-    nrelax: int = 0          #: 0 dynamics, 1 single-star drag, 2 corotating binary relaxation
-    trelax: float = 0.0      #: drag time scale [time] (> 0 when NRELAX >= 1)
-    sep0: float = 0.0        #: initial binary separation [length]
-    qdar: float = 1.0        #: mass ratio M2/M1 (<= 1)
-    amns: float = 1.0        #: mass of the primary [mass]
-    rns: float = 1.0         #: radius of the primary [length]
-    rp: float = 0.0          #: periastron distance of hyperbolic setups [length]
-    vpeak: float = 0.0       #: relative speed at infinity of hyperbolic setups [length/time]
-    treloff: float = 1.0e30  #: time at which relaxation is switched off [time]
-    ngravrad: int = 0        #: 1 = radiation reaction on
-    sol: float = 1000.0      #: speed of light [length/time]
-    ngrav: int = 64          #: gravity grid nodes per dimension (FFT grid 2*NGRAV)
-    nnmax: int = 200         #: neighbour-list cap
-    nitch: int = 25          #: iterations between restart.sph checkpoints
-    dumpbytes: int = 4       #: REAL size of dumps: 4 (legacy) or 8
-    gravself: int = 1        #: 1: subtract the self-interaction of each mesh cloud
-    checkmin: float = 0.0    #: also write restart.sph every CHECKMIN wall-clock minutes (0: off)
-    ndensplot: int = 0       #: DENSPLOT grid (densNNNN.dat) every NDENSPLOT iterations (0: off)
+    Fields (name: description):
 
-    def as_dict(self) -> dict[str, Any]:
-        """All variables as a {lower-case name: value} dict in namelist order."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+""" + "".join(f"    * ``{v.name}``: {v.doc}\n" for v in _INPUT_TABLE)
+
+
+def _as_dict(self: Any) -> dict[str, Any]:
+    """All variables as a {lower-case name: value} dict in namelist order."""
+    return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def _runinput_field(v: _table.Variable) -> tuple[str, type, Any]:
+    typ: type = int if v.type == "int" else float
+    if v.required:
+        return (v.name, typ, field(metadata={"doc": v.doc}))
+    value = int(v.default) if v.type == "int" else float(v.default)  # type: ignore[arg-type]
+    return (v.name, typ, field(default=value, metadata={"doc": v.doc}))
+
+
+RunInput = make_dataclass("RunInput", [_runinput_field(v) for v in _INPUT_TABLE], kw_only=True,
+                          namespace={"__doc__": _RUNINPUT_DOC, "as_dict": _as_dict,
+                                     "__module__": __name__})
 
 
 _DEFAULTS: dict[str, Any] = {
@@ -288,10 +261,10 @@ def read_namelist_file(path: PathLike, group: str) -> dict[str, Any]:
     separated by commas or blanks, then ``/``, ``&END`` or ``$END``; '!' starts a comment; text
     before the group (other groups) is skipped. A value is an int, float, bool or str (see
     ``_word_value``; quoted text is a str), a list when several values are given (``r*c``
-    repeats c r times), or None for a null value (``X= ,``). A variable given twice keeps the
-    last value, as Fortran does. Raises :class:`InputError` if the file cannot be read, has no
-    such group, ends before the terminator, or is not of this form (an '=' without a variable
-    name, a value before the first name, a name that is not an identifier).
+    repeats c r times), or None for a null value (``X= ,``). Raises :class:`InputError` if the
+    file cannot be read, has no such group, ends before the terminator, or is not of this form
+    (an '=' without a variable name, a value before the first name, a name that is not an
+    identifier, a variable given more than once: gfortran would keep the last value silently).
     """
     p = os.fspath(path)
     try:
@@ -325,7 +298,8 @@ def read_namelist_file(path: PathLike, group: str) -> dict[str, Any]:
                 raise InputError(f"{p}: malformed namelist file: {val!r} is not a variable name")
             finish()
             name, items = val.lower(), []
-            out.pop(name, None)  # a repeated variable: the last one wins (and its position)
+            if name in out:
+                raise InputError(f"{p}: {name.upper()} is given more than once")
         elif kind == "eq":
             if prev != "word":
                 where = f"in the value of {name.upper()}" if name else "before the first variable"
@@ -548,128 +522,119 @@ def _check_types(run: RunInput, source: str) -> None:
                 raise InputError(f"{source}: {label}={_show(value)} must be finite")
 
 
-def validate(run: RunInput, source: str, iname: str | None = None,
-             need_polytrope: bool = True) -> None:
-    """Check the values of ``run``; raise :class:`InputError` on the first problem.
+def _shown(run: RunInput, name: str) -> str:
+    """``NAME=value`` as the messages show it (an integer plain, a real as its repr)."""
+    value = getattr(run, name)
+    return f"{name.upper()}={int(value) if name in _INT_VARIABLES else _show(value)}"
 
-    ``source`` is the file name used in the message. The rules (spec §1.3, §1.5, §5, §6.1, §8.5,
-    §9):
 
-    * every value has the right type and every real is finite;
-    * TF > 0; GAM > 1; 2 <= NNOPT < NNMAX (NNOPT counts the particle itself);
-    * NAV in {0, 1, 2, 3}; ALPHA, BETA, ETA2 >= 0;
-    * NGR >= 0 (0 no gravity, 1 fixed box, 2 particle extent, 21, 90-99, 290-299, 398; any
-      other value > 1 behaves like 2); for NGR = 1 the box must have max > min on every axis;
-      for NGR = 21, 90-99, 290-299 and 398 the LIM half-widths must be > 0;
-    * HMIN and HMAX both > 0 need HMAX >= HMIN (a value <= 0 switches that clamp off);
-    * NRELAX in {0, 1, 2}; TRELAX > 0 when NRELAX >= 1;
-    * SEP0, RP, VPEAK >= 0; SOL > 0; NGRAVRAD in {0, 1};
-    * AMNS > 0 and RNS > 0, and N >= 1, unless ``need_polytrope`` is False (a restart, where
-      N comes from the dump and no star is built, spec §9.13);
-    * NGRAV even and >= 8; NNMAX >= 3; NITCH >= 1; DUMPBYTES in {4, 8}; GRAVSELF in {0, 1};
-      CHECKMIN >= 0; NDENSPLOT >= 0;
-    * the run fits in memory: every MPI rank needs at least 300 + 4 NNOPT bytes per particle
-      (a new run has at least N/4 particles) plus 8 (2 NGRAV)^3 bytes for the gravity grid,
-      compared with MemAvailable of /proc/meminfo.
+def _rule_problem(run: RunInput, name: str, rule: _table.Rule, suffix: str) -> str | None:
+    """The message of a broken single-variable rule of the table (None when it holds)."""
+    x = getattr(run, name)
+    shown = _shown(run, name)
+    if rule.op == ">" and not x > rule.bound:
+        return f"{shown} must be > {rule.text}{suffix}"
+    if rule.op == ">=" and not x >= rule.bound:
+        return f"{shown} must be >= {rule.text}{suffix}"
+    if rule.op == "in" and x not in rule.values:
+        return f"{shown} not one of {rule.text}{suffix}"
+    if rule.op == "interval" and not rule.bound < x <= rule.upper:
+        return f"{shown} must be in {rule.text}{suffix}"
+    if rule.op == "even>=" and (x < rule.bound or x % 2):
+        return f"{shown} must be even and >= {rule.text}{suffix}"
+    return None
 
-    With ``iname`` the setup-specific rules are checked too: binaries need SEP0 > 0, the 2q*
-    setups need 0 < QDAR <= 1 and GAM > 4/3, hyperbolic setups need RP > 0 and VPEAK > 0.
-    """
-    s = source
-    _check_types(run, s)
 
-    def bad(msg: str) -> None:
-        raise InputError(f"{s}: {msg}")
-
-    r = run
-    if not r.tf > 0:
-        bad(f"TF={_show(r.tf)} must be > 0")
-    if not r.gam > 1:
-        bad(f"GAM={_show(r.gam)} must be > 1")
-    if need_polytrope and r.n < 1:
-        bad(f"N={r.n} must be >= 1")
-    if r.nnmax < 3:
-        bad(f"NNMAX={r.nnmax} must be >= 3")
-    if r.nnopt < 2:
-        bad(f"NNOPT={r.nnopt} must be >= 2 (the particle itself is counted)")
-    if r.nnopt >= r.nnmax:
-        bad(f"NNOPT={r.nnopt} must be < NNMAX={r.nnmax}")
-    if r.nav not in (0, 1, 2, 3):
-        bad(f"NAV={r.nav} not one of 0,1,2,3")
-    for name in ("alpha", "beta", "eta2"):
-        if getattr(r, name) < 0:
-            bad(f"{name.upper()}={_show(getattr(r, name))} must be >= 0")
-    if r.ngr < 0:
-        bad(f"NGR={r.ngr} must be >= 0 (0, 1, 2, 21, 90-99, 290-299, 398; other values > 1 "
-            f"behave like 2)")
+def _grid_box_ordered(r: RunInput, need_polytrope: bool) -> str | None:
     if r.ngr == 1:
         for ax in "xyz":
             lo, hi = getattr(r, f"{ax}grmin"), getattr(r, f"{ax}grmax")
             if not hi > lo:
-                bad(f"{ax.upper()}GRMAX={_show(hi)} must be > {ax.upper()}GRMIN={_show(lo)} "
-                    f"for NGR=1")
+                return (f"{ax.upper()}GRMAX={_show(hi)} must be > {ax.upper()}GRMIN={_show(lo)} "
+                        f"for NGR=1")
+    return None
+
+
+def _grid_limits_positive(r: RunInput, need_polytrope: bool) -> str | None:
     if r.ngr == 21 or 90 <= r.ngr <= 99 or 290 <= r.ngr <= 299 or r.ngr == 398:
         for ax in "xyz":
             lim = getattr(r, f"{ax}grlim")
             if not lim > 0:
-                bad(f"{ax.upper()}GRLIM={_show(lim)} must be > 0 for NGR={r.ngr}")
-    if r.hmin > 0 and r.hmax > 0 and r.hmax < r.hmin:
-        bad(f"HMAX={_show(r.hmax)} must be >= HMIN={_show(r.hmin)} (or <= 0 to switch the "
-            f"clamp off)")
-    if r.nrelax not in (0, 1, 2):
-        bad(f"NRELAX={r.nrelax} not one of 0,1,2")
-    if r.nrelax >= 1 and not r.trelax > 0:
-        bad(f"TRELAX={_show(r.trelax)} must be > 0 when NRELAX={r.nrelax}")
-    for name in ("sep0", "rp", "vpeak"):
-        if getattr(r, name) < 0:
-            bad(f"{name.upper()}={_show(getattr(r, name))} must be >= 0")
-    for name in ("amns", "rns") if need_polytrope else ():
-        if not getattr(r, name) > 0:
-            bad(f"{name.upper()}={_show(getattr(r, name))} must be > 0")
-    if r.ngravrad not in (0, 1):
-        bad(f"NGRAVRAD={r.ngravrad} not one of 0,1")
-    if not r.sol > 0:
-        bad(f"SOL={_show(r.sol)} must be > 0")
-    if r.ngrav < 8 or r.ngrav % 2:
-        bad(f"NGRAV={r.ngrav} must be even and >= 8")
-    if r.nitch < 1:
-        bad(f"NITCH={r.nitch} must be >= 1")
-    if r.dumpbytes not in (4, 8):
-        bad(f"DUMPBYTES={r.dumpbytes} not one of 4,8")
-    if r.gravself not in (0, 1):
-        bad(f"GRAVSELF={r.gravself} not one of 0,1")
-    if r.checkmin < 0:
-        bad(f"CHECKMIN={r.checkmin} must be >= 0")
-    if r.ndensplot < 0:
-        bad(f"NDENSPLOT={r.ndensplot} must be >= 0")
+                return f"{ax.upper()}GRLIM={_show(lim)} must be > 0 for NGR={r.ngr}"
+    return None
+
+
+def _memory(r: RunInput, need_polytrope: bool) -> str | None:
     avail = mem_available_bytes()
-    if avail > 0:
-        if need_polytrope:
-            need = run_memory_bytes(r.n // 4, r.nnopt, r.ngrav, r.ngr > 0)
-            if need > avail:
-                bad(f"N={r.n} needs at least {format_gbytes(need)} of memory per MPI rank (with "
+    if avail <= 0:
+        return None
+    if need_polytrope:
+        need = run_memory_bytes(r.n // 4, r.nnopt, r.ngrav, r.ngr > 0)
+        if need > avail:
+            return (f"N={r.n} needs at least {format_gbytes(need)} of memory per MPI rank (with "
                     f"NNOPT={r.nnopt}, NGRAV={r.ngrav}), only {format_gbytes(avail)} is "
                     f"available (MemAvailable)")
-        elif r.ngr > 0:
-            need = run_memory_bytes(0, r.nnopt, r.ngrav, True)
-            if need > avail:
-                bad(f"NGRAV={r.ngrav} needs at least {format_gbytes(need)} of memory per MPI "
+    elif r.ngr > 0:
+        need = run_memory_bytes(0, r.nnopt, r.ngrav, True)
+        if need > avail:
+            return (f"NGRAV={r.ngrav} needs at least {format_gbytes(need)} of memory per MPI "
                     f"rank for the gravity grid, only {format_gbytes(avail)} is available "
                     f"(MemAvailable)")
+    return None
 
-    if iname is None:
-        return
-    code = validate_iname(iname, s)
-    if code in _BINARY_INAMES and not r.sep0 > 0:
-        bad(f"SEP0={_show(r.sep0)} must be > 0 for INAME {code!r}")
-    if code in ("2qs", "2qm", "2qr"):
-        if not 0 < r.qdar <= 1:
-            bad(f"QDAR={_show(r.qdar)} must be in (0, 1] for INAME {code!r}")
-        if r.gam <= 4.0 / 3.0:
-            # R2 = RNS q^((G-2)/(3G-4)) is undefined at G = 4/3 (the core refuses it too)
-            bad(f"GAM={_show(r.gam)} must be > 4/3 for INAME {code!r}")
-    if code in ("hy1", "hyq"):
-        if not r.rp > 0:
-            bad(f"RP={_show(r.rp)} must be > 0 for INAME {code!r}")
-        if not r.vpeak > 0:
-            bad(f"VPEAK={_show(r.vpeak)} must be > 0 for INAME {code!r}")
+
+#: The code of the cross rules that :func:`validate` runs (:data:`starcrash.variables.CROSS_RULES`
+#: but ``nnopt_below_restart_n``, which :func:`starcrash.driver.prepare` checks once the dump is
+#: read): (run, need_polytrope) -> the message, or None when the rule holds.
+_CROSS_CHECKS: dict[str, Callable[[RunInput, bool], str | None]] = {
+    "nnopt_below_nnmax": lambda r, _: (f"NNOPT={r.nnopt} must be < NNMAX={r.nnmax}"
+                                       if r.nnopt >= r.nnmax else None),
+    "grid_box_ordered": _grid_box_ordered,
+    "grid_limits_positive": _grid_limits_positive,
+    "hmax_not_below_hmin": lambda r, _: (
+        f"HMAX={_show(r.hmax)} must be >= HMIN={_show(r.hmin)} (or <= 0 to switch the clamp off)"
+        if r.hmin > 0 and r.hmax > 0 and r.hmax < r.hmin else None),
+    "trelax_when_relaxing": lambda r, _: (
+        f"TRELAX={_show(r.trelax)} must be > 0 when NRELAX={r.nrelax}"
+        if r.nrelax >= 1 and not r.trelax > 0 else None),
+    "memory": _memory,
+}
+
+
+def validate(run: RunInput, source: str, iname: str | None = None,
+             need_polytrope: bool = True) -> None:
+    """Check the values of ``run``; raise :class:`InputError` on the first problem.
+
+    ``source`` is the file name used in the message. First every value must have the right
+    type and every real must be finite; then the checks run in the order of
+    :func:`starcrash.variables.check_sequence`: the single-variable rules of the table
+    (:data:`starcrash.variables.VARIABLES`: TF > 0, GAM > 1, NNOPT >= 2, NAV in 0..3, ...; N,
+    AMNS, RNS only when ``need_polytrope``, i.e. not for a restart, where N comes from the dump
+    and no star is built, spec §9.13), the cross rules (:data:`starcrash.variables.CROSS_RULES`:
+    NNOPT < NNMAX, the NGR = 1 box, the limit box of NGR = 21/9x/29x/398, HMAX >= HMIN,
+    TRELAX > 0 when relaxing, and the memory guard: every MPI rank needs at least
+    300 + 4 NNOPT bytes per particle (a new run has at least N/4 particles) plus 8 (2 NGRAV)^3
+    bytes for the gravity grid, against MemAvailable of /proc/meminfo), and with ``iname`` the
+    setup rules of the table (binaries: SEP0 > 0; 2q*: 0 < QDAR <= 1 and GAM > 4/3;
+    hyperbolic: RP > 0, VPEAK > 0).
+    """
+    _check_types(run, source)
+    code: str | None = None
+    for check in _table.check_sequence():
+        msg: str | None = None
+        if check.endswith("@setup"):
+            if iname is not None and code is None:
+                code = validate_iname(iname, source)
+            v = _table.by_name(check[:-len("@setup")])
+            rule = v.parsed_setup
+            if code is not None and rule is not None and code in v.setup_rule_for:
+                msg = _rule_problem(run, v.name, rule, f" for INAME {code!r}")
+        elif check in _CROSS_CHECKS:
+            msg = _CROSS_CHECKS[check](run, need_polytrope)
+        else:
+            v = _table.by_name(check)
+            rule = v.parsed
+            if rule is not None and (need_polytrope or not v.new_run_only):
+                msg = _rule_problem(run, v.name, rule, v.note)
+        if msg is not None:
+            raise InputError(f"{source}: {msg}")

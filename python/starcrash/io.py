@@ -386,13 +386,12 @@ def read_dump(path: PathLike) -> Dump:
     bad = (recs["m1"] != plen) | (recs["m2"] != plen)
     if bad.any():
         k = int(np.argmax(bad))
-        raise _fail(p, f"record {k + 2}: bad record marker (found {int(recs['m1'][k])} and "
-                       f"{int(recs['m2'][k])}, expected {plen} for a particle record)")
+        # the words of starcrash.x (fortran/dump_io.f90), so that both entry points agree
+        raise _fail(p, f"record {k + 2}: bad record marker (particle {k + 1})")
     tdt = _trailer_dtype(bo)
     trl = np.frombuffer(data, dtype=tdt, count=1, offset=hdt.itemsize + n * pdt.itemsize)[0]
     if int(trl["m1"]) != 8 or int(trl["m2"]) != 8:
-        raise _fail(p, f"record {n + 2}: bad record marker (found {int(trl['m1'])} and "
-                       f"{int(trl['m2'])}, expected 8 for the (N, NLEFT) trailer)")
+        raise _fail(p, f"record {n + 2}: bad record marker (the (N, NLEFT) trailer)")
     if int(trl["n"]) != n:
         raise _fail(p, f"trailer N={int(trl['n'])} disagrees with header N={n}")
     if int(trl["nleft"]) != nleft:

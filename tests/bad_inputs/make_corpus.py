@@ -112,6 +112,19 @@ def cases() -> dict[str, tuple[dict[str, str | bytes], list[str]]]:
         "sph.input: no &INPUT namelist group found")
     add("input_array_syntax", {"sph.input": sph_input().replace("N= 1000", "N(1)= 1000"), **new},
         "sph.input: malformed namelist file: 'N(1)' is not a variable name")
+    # a variable given twice (issue 16): refused, not the last value silently kept
+    add("input_duplicate_variable",
+        {"sph.input": sph_input().replace(" NNOPT= 48 ,\n", " NNOPT= 48, NNOPT=49\n"), **new},
+        "sph.input: NNOPT is given more than once")
+    add("input_duplicate_variable_other_case",
+        {"sph.input": sph_input().replace(" TF= 1.0 ,\n", " TF= 1.0 ,\n tf= 2.0 ,\n"), **new},
+        "sph.input: TF is given more than once")
+    add("input_duplicate_null_value",
+        {"sph.input": sph_input().replace(" NAV= 0 ,\n", " NAV= ,\n NAV= 1 ,\n"), **new},
+        "sph.input: NAV is given more than once")
+    add("init_duplicate_iname", {"sph.input": sph_input(),
+                                 "sph.init": " &INITT\n INAME='1es'\n INAME='1em'\n &END\n"},
+        "sph.init: INAME is given more than once")
     inp("input_unknown_variable", "sph.input: unknown variable 'XYZ'", xyz="3")
     inp("input_misspelled_variable", "sph.input: unknown variable 'NNOTP'", nnotp="48",
         nnopt=None)
@@ -178,6 +191,9 @@ def cases() -> dict[str, tuple[dict[str, str | bytes], list[str]]]:
     add("setup_pos_count_mismatch", {"sph.input": sph_input(), "sph.init": sph_init("2cr"),
                                      "pos.sph": pos_text(5, 3)},
         "pos.sph: header N=5 but 3 particle lines follow")
+    add("setup_2qs_gam_4_3", {"sph.input": sph_input(gam="1.3333333333333333"),
+                              "sph.init": sph_init("2qs")},
+        "sph.input: GAM=1.3333333333333333 must be > 4/3 for INAME '2qs'")
     add("setup_axes_zero", {"sph.input": sph_input(), "sph.init": sph_init("2i1"),
                             "pos.sph": pos_text(4, 4),
                             "axes1.sph": "  0.1000000E+01  0.0000000E+00  0.8000000E+00\n"},
