@@ -110,6 +110,7 @@ core_sources = files(
   'fortran/random.f90',
   'fortran/setups_single.f90',
   'fortran/setups_binary.f90',
+  'fortran/history_row.f90',
   'fortran/biout.f90',
   'fortran/gwout.f90',
   'fortran/setups.f90',

@@ -83,7 +83,7 @@ end subroutine sc_lattice_spacing
 !> COM at the origin, masses, h, A). ierr /= 0 also when np would exceed nmax.
 subroutine sc_setup1es(nreq, nnopt, gam, amns, rns, nmax, np, x, y, z, am, hp, a, &
                        ierr, errmsg)
-  use setups_single, only: setup1es_particles
+  use setups_single, only: single_star_into
   implicit none
   integer,            intent(in)  :: nreq, nnopt, nmax
   real(8),            intent(in)  :: gam, amns, rns
@@ -95,34 +95,14 @@ subroutine sc_setup1es(nreq, nnopt, gam, amns, rns, nmax, np, x, y, z, am, hp, a
   !f2py intent(in) nreq, nnopt, gam, amns, rns, nmax
   !f2py intent(out) np, x, y, z, am, hp, a, ierr, errmsg
   !f2py depend(nmax) x, y, z, am, hp, a
-  real(8), allocatable :: xs(:), ys(:), zs(:), ams(:), hps(:), as(:)
-  call setup1es_particles(nreq, nnopt, gam, amns, rns, np, xs, ys, zs, ams, hps, as, &
-                          ierr, errmsg)
-  call copy_out()
-
-contains
-
-  !> Copy into the nmax-long arrays (zero beyond np); np > nmax is the original's
-  !> "Reached nmax" error.
-  subroutine copy_out()
-    x = 0; y = 0; z = 0; am = 0; hp = 0; a = 0
-    if (ierr /= 0) then
-      np = 0
-    else if (np > nmax) then
-      write(errmsg, '(a,i0,a,i0)') '1es: Reached nmax: ', np, ' particles > nmax = ', nmax
-      ierr = 10
-      np = 0
-    else
-      x(1:np) = xs; y(1:np) = ys; z(1:np) = zs
-      am(1:np) = ams; hp(1:np) = hps; a(1:np) = as
-    end if
-  end subroutine copy_out
+  call single_star_into('1es', nreq, nnopt, gam, amns, rns, nmax, np, x, y, z, am, hp, a, &
+       ierr, errmsg)
 end subroutine sc_setup1es
 
 !> SETUP1EM particles (equal masses, OPTHP2 initial h) in nmax-long arrays.
 subroutine sc_setup1em(nreq, nnopt, gam, amns, rns, nmax, np, x, y, z, am, hp, a, &
                        ierr, errmsg)
-  use setups_single, only: setup1em_particles
+  use setups_single, only: single_star_into
   implicit none
   integer,            intent(in)  :: nreq, nnopt, nmax
   real(8),            intent(in)  :: gam, amns, rns
@@ -134,28 +114,8 @@ subroutine sc_setup1em(nreq, nnopt, gam, amns, rns, nmax, np, x, y, z, am, hp, a
   !f2py intent(in) nreq, nnopt, gam, amns, rns, nmax
   !f2py intent(out) np, x, y, z, am, hp, a, ierr, errmsg
   !f2py depend(nmax) x, y, z, am, hp, a
-  real(8), allocatable :: xs(:), ys(:), zs(:), ams(:), hps(:), as(:)
-  call setup1em_particles(nreq, nnopt, gam, amns, rns, np, xs, ys, zs, ams, hps, as, &
-                          ierr, errmsg)
-  call copy_out()
-
-contains
-
-  !> Copy into the nmax-long arrays (zero beyond np); np > nmax is the original's
-  !> "Reached nmax" error.
-  subroutine copy_out()
-    x = 0; y = 0; z = 0; am = 0; hp = 0; a = 0
-    if (ierr /= 0) then
-      np = 0
-    else if (np > nmax) then
-      write(errmsg, '(a,i0,a,i0)') '1em: Reached nmax: ', np, ' particles > nmax = ', nmax
-      ierr = 10
-      np = 0
-    else
-      x(1:np) = xs; y(1:np) = ys; z(1:np) = zs
-      am(1:np) = ams; hp(1:np) = hps; a(1:np) = as
-    end if
-  end subroutine copy_out
+  call single_star_into('1em', nreq, nnopt, gam, amns, rns, nmax, np, x, y, z, am, hp, a, &
+       ierr, errmsg)
 end subroutine sc_setup1em
 
 !> OPTHP2 initial smoothing lengths for n particles (positions about the star).

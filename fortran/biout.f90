@@ -26,6 +26,7 @@ module binary_output
   use params, only: quiet
   use state, only: npart, nleft, t, x, y, z, am
   use parallel, only: is_root
+  use history_row, only: write_row
   implicit none
   private
   public :: biout, biout_values
@@ -55,7 +56,6 @@ contains
   subroutine biout(unit)
     integer, intent(in) :: unit
     real(dp) :: vals(7)
-    integer :: k
     call biout_values(vals)
     if (.not. is_root()) return
     if (.not. quiet) then
@@ -63,13 +63,7 @@ contains
            ' Rr=', vals(5)
       flush(output_unit)
     end if
-    if (unit /= -1) then
-      do k = 1, 7
-        if (abs(vals(k)) < 1.0e-99_dp) vals(k) = 0
-      end do
-      write(unit, '(7e14.6)') vals
-      flush(unit)
-    end if
+    call write_row(unit, vals, '(7e14.6)')
   end subroutine biout
 
   !> Centre of mass c of particles i1..i2, the largest distance rmax of one of them from c,

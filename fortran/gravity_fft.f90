@@ -835,8 +835,8 @@ contains
     logical,  intent(in)    :: selfcorr
     real(dp), intent(inout) :: gx(n), gy(n), gz(n), grpot(n)
     integer,  intent(inout) :: npout
-    integer :: ip, ijk(3), p, q, r, a, b, c
-    real(dp) :: f(3), wx(0:1), wy(0:1), wz(0:1), w, sp, sx, sy, sz, inv2h(3), s(4)
+    integer :: ip, ijk(3)
+    real(dp) :: f(3), sp, sx, sy, sz, inv2h(3), s(4)
     logical :: inside
 
     inv2h = 0.5_dp / h
@@ -846,27 +846,7 @@ contains
         npout = npout + 1
         cycle
       end if
-      wx = [1.0_dp - f(1), f(1)]
-      wy = [1.0_dp - f(2), f(2)]
-      wz = [1.0_dp - f(3), f(3)]
-      sp = 0.0_dp
-      sx = 0.0_dp
-      sy = 0.0_dp
-      sz = 0.0_dp
-      do r = 0, 1
-        c = ijk(3) + r
-        do q = 0, 1
-          b = ijk(2) + q
-          do p = 0, 1
-            a = ijk(1) + p
-            w = wx(p) * wy(q) * wz(r)
-            sp = sp + w * phi(a, b, c)
-            if (a > 1) sx = sx + w * (phi(a - 1, b, c) - phi(a + 1, b, c))
-            if (b > 1) sy = sy + w * (phi(a, b - 1, c) - phi(a, b + 1, c))
-            if (c > 1) sz = sz + w * (phi(a, b, c - 1) - phi(a, b, c + 1))
-          end do
-        end do
-      end do
+      call cic_sums(phi, ijk, f, sp, sx, sy, sz)
       grpot(ip) = sp
       gx(ip) = sx * inv2h(1)
       gy(ip) = sy * inv2h(2)
@@ -880,6 +860,40 @@ contains
       end if
     end do
   end subroutine interpolate
+
+  !> §6.5 CIC sums at cell ijk (fractions f) of grid g (1:ng+1 per dimension): sp, the sum
+  !> of w g over the 8 nodes, and sx, sy, sz, the sums of w times the central differences
+  !> g(a-1) - g(a+1) (likewise in b and c), a difference across the lower face (index 1)
+  !> left out (B2). interpolate (QGRAV: phi) and qgravrad (rrad, strict cells) share it.
+  pure subroutine cic_sums(g, ijk, f, sp, sx, sy, sz)
+    real(dp), intent(in)  :: g(:, :, :)
+    integer,  intent(in)  :: ijk(3)
+    real(dp), intent(in)  :: f(3)
+    real(dp), intent(out) :: sp, sx, sy, sz
+    real(dp) :: wx(0:1), wy(0:1), wz(0:1), w
+    integer :: p, q, r, a, b, c
+    wx = [1.0_dp - f(1), f(1)]
+    wy = [1.0_dp - f(2), f(2)]
+    wz = [1.0_dp - f(3), f(3)]
+    sp = 0.0_dp
+    sx = 0.0_dp
+    sy = 0.0_dp
+    sz = 0.0_dp
+    do r = 0, 1
+      c = ijk(3) + r
+      do q = 0, 1
+        b = ijk(2) + q
+        do p = 0, 1
+          a = ijk(1) + p
+          w = wx(p) * wy(q) * wz(r)
+          sp = sp + w * g(a, b, c)
+          if (a > 1) sx = sx + w * (g(a - 1, b, c) - g(a + 1, b, c))
+          if (b > 1) sy = sy + w * (g(a, b - 1, c) - g(a, b + 1, c))
+          if (c > 1) sz = sz + w * (g(a, b, c - 1) - g(a, b, c + 1))
+        end do
+      end do
+    end do
+  end subroutine cic_sums
 
   !> Self terms per unit mass: [potential, gx, gy, gz] that a particle in cell ijk with
   !> fractions f gets from its own CIC cloud through the mesh (4piG = gnear).
@@ -1103,7 +1117,7 @@ contains
     real(dp), intent(in)  :: box(9)
     real(dp), intent(in)  :: q3(6)
     real(dp), intent(out) :: dpx(n), dpy(n), dpz(n)
-    real(dp) :: h(3), gmin(3), f(3), wx(0:1), wy(0:1), wz(0:1), w, inv2h(3), sx, sy, sz, &
+    real(dp) :: h(3), gmin(3), f(3), wx(0:1), wy(0:1), wz(0:1), inv2h(3), sp, sx, sy, sz, &
          xa, yb, zc, qx, qy, qz
     integer :: ip, ijk(3), p, q, r, a, b, c, kl
     logical :: inside
@@ -1164,25 +1178,8 @@ contains
     do ip = 1, n
       call strict_cell(ip)
       if (.not. inside) cycle
-      wx = [1.0_dp - f(1), f(1)]
-      wy = [1.0_dp - f(2), f(2)]
-      wz = [1.0_dp - f(3), f(3)]
-      sx = 0.0_dp
-      sy = 0.0_dp
-      sz = 0.0_dp
-      do r = 0, 1
-        c = ijk(3) + r
-        do q = 0, 1
-          b = ijk(2) + q
-          do p = 0, 1
-            a = ijk(1) + p
-            w = wx(p) * wy(q) * wz(r)
-            sx = sx + w * (rrad(a - 1, b, c) - rrad(a + 1, b, c))
-            sy = sy + w * (rrad(a, b - 1, c) - rrad(a, b + 1, c))
-            sz = sz + w * (rrad(a, b, c - 1) - rrad(a, b, c + 1))
-          end do
-        end do
-      end do
+      ! a strict cell has ijk >= 2: no difference is left out at a lower face
+      call cic_sums(rrad, ijk, f, sp, sx, sy, sz)
       dpx(ip) = sx * inv2h(1)
       dpy(ip) = sy * inv2h(2)
       dpz(ip) = sz * inv2h(3)

@@ -19,6 +19,7 @@ module gw_output
   use params, only: gam, quiet
   use state, only: npart, t, am, a, rho, nn, vxs, vys, vzs, xm2, ym2, zm2, gx, gy, gz
   use parallel, only: is_root
+  use history_row, only: write_row
   implicit none
   private
   public :: gwout, gwout_values
@@ -49,7 +50,6 @@ contains
   subroutine gwout(unit)
     integer, intent(in) :: unit
     real(dp) :: vals(7)
-    integer :: k
     call gwout_values(vals)
     if (.not. is_root()) return
     if (.not. quiet) then
@@ -57,14 +57,7 @@ contains
            ' Hcross=', 2 * vals(5)
       flush(output_unit)
     end if
-    if (unit /= -1) then
-      ! |value| < 1e-99 as 0 so that the E15.7 field keeps its exponent letter
-      do k = 1, 7
-        if (abs(vals(k)) < 1.0e-99_dp) vals(k) = 0
-      end do
-      write(unit, '(7e15.7)') vals
-      flush(unit)
-    end if
+    call write_row(unit, vals, '(7e15.7)')
   end subroutine gwout
 
 end module gw_output

@@ -428,6 +428,17 @@ contains
     call compare_header(who, fname, hdr)
   end subroutine read_star
 
+  !> Star 1 from pos.sph, star 2 from pos2.sph (2qr, 2iq, hyq).
+  subroutine read_pair(who, s1, s2, ierr, errmsg)
+    character(len=*), intent(in)    :: who
+    type(star_t),     intent(inout) :: s1, s2
+    integer,          intent(out)   :: ierr
+    character(len=*), intent(out)   :: errmsg
+    call read_star('pos.sph', who, s1, ierr, errmsg)
+    if (ierr /= 0) return
+    call read_star('pos2.sph', who, s2, ierr, errmsg)
+  end subroutine read_pair
+
   !> B10: the star-1 count comes from pos.sph; say so when sph.input's N differs.
   subroutine warn_count(who, n1)
     character(len=*), intent(in) :: who
@@ -445,59 +456,65 @@ contains
   subroutine setup2cs(ierr, errmsg)
     integer,          intent(out) :: ierr
     character(len=*), intent(out) :: errmsg
-    type(star_t) :: s1, s2
-    call check_sep0('2cs', ierr, errmsg)
-    if (ierr /= 0) return
-    call setup1es_particles(n_input, nnopt, gam, amns, rns, s1%n, s1%x, s1%y, s1%z, s1%m, &
-         s1%h, s1%a, ierr, errmsg, verbose=talk())
-    if (ierr /= 0) then
-      errmsg = '2cs: '//trim(errmsg)
-      return
-    end if
-    allocate(s1%rho(s1%n))
-    s1%rho = 0
-    s2 = s1
-    call place_on_x('2cs', s1, s2, -1.0_dp)
-    call adopt_binary(s1, s2)
-    call lfstart()
+    call corotating_copies('2cs', ierr, errmsg)
   end subroutine setup2cs
 
   !> SETUP2CM: two copies of the 1em Monte Carlo star (h from OPTHP2 on the single star).
   subroutine setup2cm(ierr, errmsg)
     integer,          intent(out) :: ierr
     character(len=*), intent(out) :: errmsg
-    type(star_t) :: s1, s2
-    call check_sep0('2cm', ierr, errmsg)
-    if (ierr /= 0) return
-    call setup1em_particles(n_input, nnopt, gam, amns, rns, s1%n, s1%x, s1%y, s1%z, s1%m, &
-         s1%h, s1%a, ierr, errmsg, verbose=talk())
-    if (ierr /= 0) then
-      errmsg = '2cm: '//trim(errmsg)
-      return
-    end if
-    allocate(s1%rho(s1%n))
-    s1%rho = 0
-    call h_passes(s1, opthp2_passes, 'OPTHP2')
-    s2 = s1
-    call place_on_x('2cm', s1, s2, -1.0_dp)
-    call adopt_binary(s1, s2)
-    call lfstart()
+    call corotating_copies('2cm', ierr, errmsg)
   end subroutine setup2cm
 
   !> SETUP2CR: two copies of the relaxed star of pos.sph.
   subroutine setup2cr(ierr, errmsg)
     integer,          intent(out) :: ierr
     character(len=*), intent(out) :: errmsg
+    call corotating_copies('2cr', ierr, errmsg)
+  end subroutine setup2cr
+
+  !> The equal-mass corotating binaries: star 1 is the 1es lattice star ('2cs'), the 1em
+  !> Monte Carlo star with OPTHP2 h ('2cm') or the relaxed star of pos.sph ('2cr'); star 2
+  !> is its copy.
+  subroutine corotating_copies(code, ierr, errmsg)
+    character(len=3), intent(in)  :: code
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
     type(star_t) :: s1, s2
-    call check_sep0('2cr', ierr, errmsg)
+    call check_sep0(code, ierr, errmsg)
     if (ierr /= 0) return
-    call read_star('pos.sph', '2cr', s1, ierr, errmsg)
-    if (ierr /= 0) return
+    if (code == '2cr') then
+      call read_star('pos.sph', code, s1, ierr, errmsg)
+      if (ierr /= 0) return
+    else
+      if (code == '2cs') then
+        call setup1es_particles(n_input, nnopt, gam, amns, rns, s1%n, s1%x, s1%y, s1%z, s1%m, &
+             s1%h, s1%a, ierr, errmsg, verbose=talk())
+      else
+        call setup1em_particles(n_input, nnopt, gam, amns, rns, s1%n, s1%x, s1%y, s1%z, s1%m, &
+             s1%h, s1%a, ierr, errmsg, verbose=talk())
+      end if
+      if (ierr /= 0) then
+        errmsg = code//': '//trim(errmsg)
+        return
+      end if
+      allocate(s1%rho(s1%n))
+      s1%rho = 0
+      if (code == '2cm') call h_passes(s1, opthp2_passes, 'OPTHP2')
+    end if
     s2 = s1
-    call place_on_x('2cr', s1, s2, -1.0_dp)
+    call start_corotating(code, s1, s2)
+  end subroutine corotating_copies
+
+  !> The end of every corotating setup: the stars on the x axis (star 1 at -x), adopted
+  !> as the particles of the run, then LFSTART.
+  subroutine start_corotating(code, s1, s2)
+    character(len=3), intent(in)    :: code
+    type(star_t),     intent(inout) :: s1, s2
+    call place_on_x(code, s1, s2, -1.0_dp)
     call adopt_binary(s1, s2)
     call lfstart()
-  end subroutine setup2cr
+  end subroutine start_corotating
 
   ! ------------------------------------------------------------------------------------------
   ! Corotating binaries, q = QDAR < 1 (spec §9.4, §9.8)
@@ -563,9 +580,7 @@ contains
       write(*, *) '2qs: TOTAL MASSES WERE', real(total1, sp), real(total2, sp), &
            ' changing to ', real(amns, sp), real(m2, sp)
     end if
-    call place_on_x('2qs', s1, s2, -1.0_dp)
-    call adopt_binary(s1, s2)
-    call lfstart()
+    call start_corotating('2qs', s1, s2)
   end subroutine setup2qs
 
   !> Lattice masses renormalised to mtot (positions about the star centre), rho = 0.
@@ -648,9 +663,7 @@ contains
     call h_passes(s1, opthp2_passes, 'OPTHP2')
     call opthp3(s2, m2, r2, ierr, errmsg)
     if (ierr /= 0) return
-    call place_on_x('2qm', s1, s2, -1.0_dp)
-    call adopt_binary(s1, s2)
-    call lfstart()
+    call start_corotating('2qm', s1, s2)
   end subroutine setup2qm
 
   !> OPTHP3 (spec §9.4, sane form of B9): h of the secondary (mass m2, radius r2, positions
@@ -677,9 +690,7 @@ contains
     real(dp) :: qfile
     call check_sep0('2qr', ierr, errmsg)
     if (ierr /= 0) return
-    call read_star('pos.sph', '2qr', s1, ierr, errmsg)
-    if (ierr /= 0) return
-    call read_star('pos2.sph', '2qr', s2, ierr, errmsg)
+    call read_pair('2qr', s1, s2, ierr, errmsg)
     if (ierr /= 0) return
     call warn_count('2qr', s1%n)
     qfile = sum(s2%m) / sum(s1%m)
@@ -688,9 +699,7 @@ contains
       if (abs(qfile - qdar) > 1.0e-3_dp * qfile) write(*, '(a)') &
            ' 2qr: WARNING: QDAR differs from the file masses; the file masses are used'
     end if
-    call place_on_x('2qr', s1, s2, -1.0_dp)
-    call adopt_binary(s1, s2)
-    call lfstart()
+    call start_corotating('2qr', s1, s2)
   end subroutine setup2qr
 
   !> The &INPUT values the polytrope setups need; the message names the field.
@@ -761,9 +770,7 @@ contains
     real(dp), allocatable :: x01(:), x02(:)
     call check_sep0('2iq', ierr, errmsg)
     if (ierr /= 0) return
-    call read_star('pos.sph', '2iq', s1, ierr, errmsg)
-    if (ierr /= 0) return
-    call read_star('pos2.sph', '2iq', s2, ierr, errmsg)
+    call read_pair('2iq', s1, s2, ierr, errmsg)
     if (ierr /= 0) return
     call read_axes('axes1.sph', '2iq', ax1, ierr, errmsg)
     if (ierr /= 0) return
@@ -856,9 +863,7 @@ contains
     integer,          intent(out) :: ierr
     character(len=*), intent(out) :: errmsg
     type(star_t) :: s1, s2
-    call read_star('pos.sph', 'hyq', s1, ierr, errmsg)
-    if (ierr /= 0) return
-    call read_star('pos2.sph', 'hyq', s2, ierr, errmsg)
+    call read_pair('hyq', s1, s2, ierr, errmsg)
     if (ierr /= 0) return
     qdar = sum(s2%m) / sum(s1%m)
     if (talk()) write(*, '(a,es15.7)') ' hyq: QDAR = M2/M1 from the files =', qdar

@@ -38,7 +38,7 @@ module setups_single
   implicit none
   private
 
-  public :: setup1es_particles, setup1em_particles, opthp2_guess
+  public :: setup1es_particles, setup1em_particles, single_star_into, opthp2_guess
   public :: polytrope_table, lattice_spacing, lattice_place, lattice_masses
   public :: lattice_count_1es, mc_try, mc_place, table_index, subtract_com, lattice_h
 
@@ -447,6 +447,39 @@ contains
     call subtract_com(x, y, z, am)
     call opthp2_guess(np, x, y, z, nnopt, gam, amns, rns, hp, ierr, errmsg, verbose=talk)
   end subroutine setup1em_particles
+
+  !> SETUP1ES (code '1es') or SETUP1EM ('1em') particles in the first np entries of
+  !> nmax-long arrays, zero beyond np (the f2py entry points sc_setup1es, sc_setup1em).
+  !> np > nmax is the original's "Reached nmax" error (ierr = 10, np = 0).
+  subroutine single_star_into(code, nreq, nnopt, gam, amns, rns, nmax, np, x, y, z, am, hp, &
+                              a, ierr, errmsg)
+    character(len=3), intent(in)  :: code
+    integer,          intent(in)  :: nreq, nnopt, nmax
+    real(dp),         intent(in)  :: gam, amns, rns
+    integer,          intent(out) :: np
+    real(dp),         intent(out) :: x(nmax), y(nmax), z(nmax), am(nmax), hp(nmax), a(nmax)
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    real(dp), allocatable :: xs(:), ys(:), zs(:), ams(:), hps(:), as(:)
+    if (code == '1es') then
+      call setup1es_particles(nreq, nnopt, gam, amns, rns, np, xs, ys, zs, ams, hps, as, &
+                              ierr, errmsg)
+    else
+      call setup1em_particles(nreq, nnopt, gam, amns, rns, np, xs, ys, zs, ams, hps, as, &
+                              ierr, errmsg)
+    end if
+    x = 0; y = 0; z = 0; am = 0; hp = 0; a = 0
+    if (ierr /= 0) then
+      np = 0
+    else if (np > nmax) then
+      write(errmsg, '(a,a,i0,a,i0)') code, ': Reached nmax: ', np, ' particles > nmax = ', nmax
+      ierr = 10
+      np = 0
+    else
+      x(1:np) = xs; y(1:np) = ys; z(1:np) = zs
+      am(1:np) = ams; hp(1:np) = hps; a(1:np) = as
+    end if
+  end subroutine single_star_into
 
   !> OPTHP2 initial guess (§9.3): for all n particles (positions about the star's
   !> centre) h_i = 0.9 C (NNOPT/n_i)**(1/3) RNS, with n_i = rho(r_i) n/AMNS from POLY

@@ -5,7 +5,8 @@ files of a folder that must be refused, and ``expected.txt`` with the substrings
 error line must contain. For every case, ``starcrash.x`` and ``starcrash run`` must exit with
 code 2, print exactly one error line naming the file and the field, the SAME line from both
 (after their prefixes ``starcrash.x: error: `` and ``starcrash: error: ``, and with the run
-folder's path, by which `starcrash run` names some files, removed), and leave every file
+folder's path, by which `starcrash run` names some files, and the free memory that the memory
+guard quotes removed), and leave every file
 of the folder as it was (the corpus files and the results of an "earlier run" added here). Every
 ready run folder of inputs/ is accepted by both (each starts its run). The README's bad-input
 row states the number of cases, which test_corpus_is_large_and_current checks.
@@ -120,7 +121,12 @@ def test_both_entry_points_refuse_with_the_same_message(tmp_path: Path, case: st
     # starcrash.x names a file as it opens it, in the run folder ("sph.init"); `starcrash run`
     # by its full path where it opens it ("/.../case/sph.init"): the rest is the same line
     msg_py = _message(pp, "starcrash: error: ").replace(str(dp.resolve()) + "/", "")
-    assert _message(px, "starcrash.x: error: ") == msg_py
+    assert _same_run(_message(px, "starcrash.x: error: ")) == _same_run(msg_py)
+
+
+def _same_run(msg: str) -> str:
+    """The memory guard names MemAvailable, which changes between two starts: mask it."""
+    return re.sub(r"only [0-9.]+ GB is available", "only (MemAvailable) GB is available", msg)
 
 
 def _accepted(cmd: list[str], d: Path, timeout: float = 120) -> tuple[bool, str]:
