@@ -94,6 +94,7 @@ fortranobject_c = files(incdir_f2py / 'fortranobject.c')
 core_sources = files(
   'fortran/kinds.f90',
   'fortran/timing.f90',
+  'fortran/text_case.f90',
   'fortran/params.f90',
   'fortran/state.f90',
   'fortran/parallel.f90',

@@ -24,6 +24,7 @@ module input_reader
        ieee_negative_inf, ieee_is_finite
   use kinds, only: dp
   use parallel, only: repr_real
+  use text_case, only: upper, lower, istr
   use params, only: input_nvar, input_name, input_type, input_required, known_inames
   implicit none
   private
@@ -1014,35 +1015,5 @@ contains
     allocate(toks(min(m, size(buf))))
     toks = buf(1:min(m, size(buf)))
   end subroutine split_ws
-
-  function istr(i) result(t)
-    integer, intent(in) :: i
-    character(len=:), allocatable :: t
-    character(len=16) :: buf
-    write(buf, '(i0)') i
-    t = trim(buf)
-  end function istr
-
-  pure function lower(s) result(l)
-    character(len=*), intent(in) :: s
-    character(len=len(s)) :: l
-    integer :: k, ic
-    l = s
-    do k = 1, len(s)
-      ic = iachar(s(k:k))
-      if (ic >= iachar('A') .and. ic <= iachar('Z')) l(k:k) = achar(ic + 32)
-    end do
-  end function lower
-
-  pure function upper(s) result(u)
-    character(len=*), intent(in) :: s
-    character(len=len(s)) :: u
-    integer :: k, ic
-    u = s
-    do k = 1, len(s)
-      ic = iachar(s(k:k))
-      if (ic >= iachar('a') .and. ic <= iachar('z')) u(k:k) = achar(ic - 32)
-    end do
-  end function upper
 
 end module input_reader

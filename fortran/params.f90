@@ -74,6 +74,7 @@ contains
   subroutine check_input(source, need_polytrope, ierr, errmsg)
     use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
     use parallel, only: repr_real
+    use text_case, only: upper, lower, istr
     character(len=*), intent(in)  :: source
     logical,          intent(in)  :: need_polytrope
     integer,          intent(out) :: ierr
@@ -93,7 +94,7 @@ contains
         return
       end if
     end do
-    code = lower3(adjustl(iname))
+    code = lower(adjustl(iname))
     do k = 1, input_ncheck
       chk = input_check(k)
       at = index(chk, '@')
@@ -163,6 +164,7 @@ contains
   subroutine cross_check(rule, source, need_polytrope, errmsg)
     use, intrinsic :: iso_fortran_env, only: int64
     use parallel, only: repr_real, mem_available_bytes, run_memory_bytes, format_gbytes
+    use text_case, only: istr
     character(len=*), intent(in) :: rule, source
     logical, intent(in) :: need_polytrope
     character(len=*), intent(inout) :: errmsg
@@ -239,35 +241,5 @@ contains
     end do
     k = 0
   end function var_index
-
-  pure function istr(i) result(t)
-    integer, intent(in) :: i
-    character(len=:), allocatable :: t
-    character(len=16) :: buf
-    write(buf, '(i0)') i
-    t = trim(buf)
-  end function istr
-
-  pure function upper(s) result(u)
-    character(len=*), intent(in) :: s
-    character(len=len(s)) :: u
-    integer :: k, ic
-    u = s
-    do k = 1, len(s)
-      ic = iachar(s(k:k))
-      if (ic >= iachar('a') .and. ic <= iachar('z')) u(k:k) = achar(ic - 32)
-    end do
-  end function upper
-
-  pure function lower3(c) result(l)
-    character(len=*), intent(in) :: c
-    character(len=3) :: l
-    integer :: j, ic
-    l = c
-    do j = 1, 3
-      ic = iachar(l(j:j))
-      if (ic >= iachar('A') .and. ic <= iachar('Z')) l(j:j) = achar(ic + 32)
-    end do
-  end function lower3
 
 end module params

@@ -520,6 +520,38 @@ contains
   ! Corotating binaries, q = QDAR < 1 (spec §9.4, §9.8)
   ! ------------------------------------------------------------------------------------------
 
+  !> The start of 2qs and 2qm (spec §9.4, §9.8): SEP0 and the polytrope inputs checked,
+  !> star 2's mass m2 = QDAR AMNS and radius r2 (mass-radius law), for 2qm its particle count
+  !> n2 = INT(QDAR N) >= 1 (0 for 2qs), and the POLY tables (rho, K) of both stars.
+  subroutine unequal_stars(who, m2, r2, n2, rho1, k1, rho2, k2, ierr, errmsg)
+    character(len=3),      intent(in)  :: who
+    real(dp),              intent(out) :: m2, r2, k1, k2
+    integer,               intent(out) :: n2
+    real(dp), allocatable, intent(out) :: rho1(:), rho2(:)
+    integer,               intent(out) :: ierr
+    character(len=*),      intent(out) :: errmsg
+    m2 = 0; r2 = 0; k1 = 0; k2 = 0; n2 = 0
+    call check_sep0(who, ierr, errmsg)
+    if (ierr /= 0) return
+    call check_star_inputs(who, ierr, errmsg)
+    if (ierr /= 0) return
+    call secondary_radius(who, gam, qdar, rns, r2, ierr, errmsg)
+    if (ierr /= 0) return
+    m2 = qdar * amns
+    if (who == '2qm') then
+      n2 = int(qdar * real(n_input, dp))
+      if (n2 < 1) then
+        write(errmsg, '(a,i0,a)') '2qm: &INPUT N*QDAR gives n2 = ', n2, &
+             ' particles for star 2 (must be >= 1)'
+        ierr = 1
+        return
+      end if
+    end if
+    call polytrope_table(who, gam, amns, rns, rho1, k1, ierr, errmsg)
+    if (ierr /= 0) return
+    call polytrope_table(who, gam, m2, r2, rho2, k2, ierr, errmsg)
+  end subroutine unequal_stars
+
   !> SETUP2QS: star 1 on the 1es lattice, star 2 on a lattice of the same spacing within R2
   !> (continuing the ran1 sequence), masses from each star's polytrope, A = K of star 1, one
   !> h = RNS (NNOPT/(4 NLEFT))**0.3333 for all.
@@ -529,19 +561,9 @@ contains
     type(star_t) :: s1, s2
     real(dp), allocatable :: rho1(:), rho2(:)
     real(dp) :: k1, k2, m2, r2, s, total1, total2, h
-    integer :: idum, kmax1, kmax2
+    integer :: idum, kmax1, kmax2, n2
     character(len=256) :: msg
-    call check_sep0('2qs', ierr, errmsg)
-    if (ierr /= 0) return
-
-    call check_star_inputs('2qs', ierr, errmsg)
-    if (ierr /= 0) return
-    call secondary_radius('2qs', gam, qdar, rns, r2, ierr, errmsg)
-    if (ierr /= 0) return
-    m2 = qdar * amns
-    call polytrope_table('2qs', gam, amns, rns, rho1, k1, ierr, errmsg)
-    if (ierr /= 0) return
-    call polytrope_table('2qs', gam, m2, r2, rho2, k2, ierr, errmsg)
+    call unequal_stars('2qs', m2, r2, n2, rho1, k1, rho2, k2, ierr, errmsg)
     if (ierr /= 0) return
 
     idum = seed_setup
@@ -606,24 +628,7 @@ contains
     real(dp) :: k1, k2, m2, r2
     integer :: idum, n2, ntries
     character(len=256) :: msg
-    call check_sep0('2qm', ierr, errmsg)
-    if (ierr /= 0) return
-
-    call check_star_inputs('2qm', ierr, errmsg)
-    if (ierr /= 0) return
-    call secondary_radius('2qm', gam, qdar, rns, r2, ierr, errmsg)
-    if (ierr /= 0) return
-    m2 = qdar * amns
-    n2 = int(qdar * real(n_input, dp))
-    if (n2 < 1) then
-      write(errmsg, '(a,i0,a)') '2qm: &INPUT N*QDAR gives n2 = ', n2, &
-           ' particles for star 2 (must be >= 1)'
-      ierr = 1
-      return
-    end if
-    call polytrope_table('2qm', gam, amns, rns, rho1, k1, ierr, errmsg)
-    if (ierr /= 0) return
-    call polytrope_table('2qm', gam, m2, r2, rho2, k2, ierr, errmsg)
+    call unequal_stars('2qm', m2, r2, n2, rho1, k1, rho2, k2, ierr, errmsg)
     if (ierr /= 0) return
 
     idum = seed_setup
