@@ -23,20 +23,32 @@ def test_every_fortran_include_is_a_build_dependency_of_the_core() -> None:
 
     Meson does not follow Fortran INCLUDE lines, so meson.build lists them in
     ``fortran_includes`` (their hashes key the core's compile flags). This fails when a
-    source includes a local file that the list lacks, or the list names a missing file.
+    source includes a local file that the list lacks, or the list names a missing file. The
+    includes generated from python/starcrash/variables.py (issue 19) are keyed by that file's
+    hash (``generated_include_sources``); any other include must be fftw3.f03.
     """
     import re
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
+    meson = (root / "meson.build").read_text()
+    target = re.search(r"custom_target\(\s*'input_table',(.*?)\n\)", meson, flags=re.S)
+    assert target, "meson.build has no input_table target"
+    generated = set(re.findall(r"'([a-z_]+\.inc)'", target.group(1)))
     included = set()
     for src in (root / "fortran").glob("*.f90"):
         for name in re.findall(r"^\s*include\s+'([^']+)'", src.read_text(), flags=re.M | re.I):
-            if (root / "fortran" / name).exists():  # fftw3.f03 is a system header
+            if (root / "fortran" / name).exists():
                 included.add(f"fortran/{name}")
-    listed = re.search(r"fortran_includes\s*=\s*\[([^\]]*)\]", (root / "meson.build").read_text())
+            else:  # a system header, or made at build time from a table keyed in the flags
+                assert name == "fftw3.f03" or name in generated, name
+    listed = re.search(r"fortran_includes\s*=\s*\[([^\]]*)\]", meson)
     assert listed, "meson.build has no fortran_includes list"
     names = set(re.findall(r"'([^']+)'", listed.group(1)))
     assert included, "no local Fortran include found (the scan is broken)"
     assert included <= names, f"includes missing from meson.build: {sorted(included - names)}"
     assert all((root / n).exists() for n in names), names
+    # the generated includes are keyed by the hash of the file they are made from
+    sources = re.search(r"generated_include_sources\s*=\s*\[([^\]]*)\]", meson)
+    assert sources and "'python/starcrash/variables.py'" in sources.group(1)
+    assert "input: 'python/starcrash/variables.py'" in target.group(1)

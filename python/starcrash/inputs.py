@@ -188,7 +188,7 @@ _NULL = _Null()
 def _word_value(word: str) -> Any:
     """An unquoted namelist value: int, float, bool, or else the word itself as a string.
 
-    The rules (shared with starcrash.x, fortran/starcrash_main.f90): an optional sign and
+    The rules (shared with starcrash.x, fortran/input_reader.f90): an optional sign and
     digits is an integer; digits with a '.' and/or an E or D exponent is a real (Fortran's D
     exponent allowed, an overflow is inf); NaN, Inf and Infinity are reals; T, F, .T., .F.,
     .TRUE., .FALSE., TRUE and FALSE are logicals; anything else is a character string.
