@@ -27,7 +27,7 @@ module params
   real(dp), parameter, public :: rhotiny = 1.0e-10_dp
   integer,  parameter, public :: nrgrid = 10000     !< POLY table length used by the setups
 
-  public :: read_input_namelist, check_input, input_value
+  public :: read_input_namelist, check_input
 
 contains
 

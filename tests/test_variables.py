@@ -47,10 +47,19 @@ def test_every_cross_rule_is_implemented_by_both_readers() -> None:
 
 @pytest.mark.parametrize("rule", sorted(variables.CROSS_RULES))
 def test_every_cross_rule_has_a_refused_case(rule: str) -> None:
-    """Each cross rule is broken by corpus cases (run through both entry points elsewhere)."""
+    """Each cross rule is what refuses its corpus cases (both entry points: test_bad_inputs)."""
     assert set(RULE_CASES) == set(variables.CROSS_RULES)
     for case in RULE_CASES[rule]:
-        assert (CORPUS / case / "expected.txt").is_file(), case
+        expected = (CORPUS / case / "expected.txt").read_text().splitlines()[0]
+        if rule == "nnopt_below_restart_n":  # the drivers' check, once the dump is read
+            assert (CORPUS / case / "restart.sph").is_file()
+            assert "must be below the N=" in expected
+            continue
+        run = inputs.read_input(CORPUS / case / "sph.input", check=False)
+        check = inputs._CROSS_CHECKS[rule]
+        msg = check(run, False) or check(run, True)  # a restart's validation, a new run's
+        assert msg is not None, case
+        assert expected in f"sph.input: {msg}", (case, msg)
 
 
 def test_check_order_names_only_checks_of_the_table() -> None:
