@@ -98,12 +98,28 @@ contains
       call fail('missing required variables '//trim(missing))
       return
     end if
+    ! every type first, then every real's finiteness: the order of starcrash.inputs
+    ! (read_input's conversion, then validate), so that a file with both problems gets the
+    ! same first message from both
     do iv = 1, input_nvar
       k = find_assignment(asg, trim(input_name(iv)))
       if (k == 0) cycle
       if (.not. non_null(asg(k))) cycle
       call check_type(asg(k), input_type(iv:iv) == 'I')
       if (ierr /= 0) return
+    end do
+    do iv = 1, input_nvar
+      if (input_type(iv:iv) /= 'R') cycle
+      k = find_assignment(asg, trim(input_name(iv)))
+      if (k == 0) cycle
+      if (.not. non_null(asg(k))) cycle
+      ! gfortran stops on an overflowing real; Python reads inf and validate refuses it
+      if (classify(asg(k)%items(1)) == v_real) then
+        if (.not. ieee_is_finite(word_real(asg(k)%items(1)%text))) then
+          call fail(upper(asg(k)%name)//'='//show(asg(k)%items(1))//' must be finite')
+          return
+        end if
+      end if
     end do
 
   contains
@@ -135,10 +151,6 @@ contains
         end if
       else if (vk /= v_int .and. vk /= v_real) then
         call fail(label//'='//show(as%items(1))//' must be a real number')
-      else if (vk == v_real) then
-        ! gfortran stops on an overflowing real; Python reads inf and validate refuses it
-        if (.not. ieee_is_finite(word_real(as%items(1)%text))) &
-             call fail(label//'='//show(as%items(1))//' must be finite')
       end if
     end subroutine check_type
 

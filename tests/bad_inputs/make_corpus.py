@@ -141,6 +141,9 @@ def cases() -> dict[str, tuple[dict[str, str | bytes], list[str]]]:
         n="3000000000")
     inp("input_tf_nan", "sph.input: TF=nan must be finite", tf="NaN")
     inp("input_hmax_overflow", "sph.input: HMAX=inf must be finite", hmax="1.0e999")
+    # every type is checked before any real's finiteness (in both readers)
+    inp("input_type_error_after_nan", "sph.input: N=1.0, 1.0 must be a single value", tf="NaN",
+        n="2*1.0")
     # --- sph.input: values
     inp("input_nav_4", "sph.input: NAV=4 not one of 0,1,2,3", nav="4")
     inp("input_ngr_negative", "sph.input: NGR=-1 must be >= 0", ngr="-1")
