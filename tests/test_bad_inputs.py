@@ -8,8 +8,9 @@ code 2, print exactly one error line naming the file and the field, the SAME lin
 folder's path, by which `starcrash run` names some files, and the free memory that the memory
 guard quotes removed), and leave every file
 of the folder as it was (the corpus files and the results of an "earlier run" added here). Every
-ready run folder of inputs/ is accepted by both (each starts its run). The README's bad-input
-row states the number of cases, which test_corpus_is_large_and_current checks.
+ready run folder of inputs/ is accepted by both (each starts its run), and 40 random edits of a
+small input (seeded) get the same answer from starcrash.x and the Python reader. The README's
+bad-input row states the number of cases, which test_corpus_is_large_and_current checks.
 
 starcrash.x runs as a singleton MPI process here (0.3 s a case; under mpirun a refusal costs
 2.3 s because mpirun waits after a non-zero exit); a sample of cases also runs under
@@ -177,3 +178,66 @@ def test_starcrash_x_refuses_under_mpirun(tmp_path: Path, case: str) -> None:
     for sub in expect:
         assert sub in ours[0]
     assert _snapshot(d) == before
+
+
+#: Pieces of random sph.input files (test_random_inputs_get_the_same_answer_from_both_readers).
+_FUZZ_VALUES = ["0", "1", "-1", "2", "3", "4", "8", "21", "95", "1.0", "0.0", "-2.5", "1e3",
+                "1.0d0", "NaN", "Inf", "1.0e999", "'x'", "abc", ".true.", "T", "2*1.0", "",
+                "3000000000", "+5", "1.3333333333333333"]
+_FUZZ_NAMES = ["NAV", "ALPHA", "NGR", "XGRLIM", "XGRMAX", "HMIN", "HMAX", "TRELAX", "SEP0",
+               "QDAR", "AMNS", "RNS", "RP", "VPEAK", "NGRAVRAD", "SOL", "NGRAV", "NNMAX", "NITCH",
+               "DUMPBYTES", "GRAVSELF", "CHECKMIN", "NDENSPLOT", "TF", "GAM", "N", "NNOPT", "XYZ",
+               "nnopt", "Gam"]
+_FUZZ_BASE = [("TF", "1.0"), ("DTOUT", "1.0"), ("GAM", "2.0"), ("N", "300"), ("NNOPT", "30"),
+              ("NGR", "1"), ("XGRMIN", "-1.5"), ("XGRMAX", "1.5"), ("YGRMIN", "-1.5"),
+              ("YGRMAX", "1.5"), ("ZGRMIN", "-1.5"), ("ZGRMAX", "1.5"), ("NRELAX", "1"),
+              ("TRELAX", "1.0")]
+
+
+def _python_answer(d: Path) -> str | None:
+    """What the Python reader says of folder d (None: accepted): read, validate, like prepare."""
+    from starcrash import inputs
+
+    try:
+        run = inputs.read_input(d / "sph.input")
+        iname = inputs.read_init(d / "sph.init")
+        inputs.validate(run, "sph.input", iname=iname, need_polytrope=True)
+    except inputs.InputError as exc:
+        return str(exc).replace(str(d) + "/", "")
+    return None
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_random_inputs_get_the_same_answer_from_both_readers(tmp_path: Path, seed: int) -> None:
+    """Random edits of a small 1es/1em/2qs input (values of every kind, repeats, unknown names,
+    removed lines, an unknown INAME): starcrash.x refuses with the Python reader's line, or
+    starts the run where it accepts (the setup-level checks of driver.prepare are not used)."""
+    import random
+
+    rng = random.Random(seed)
+    for k in range(10):
+        items = list(_FUZZ_BASE)
+        for _ in range(rng.randint(1, 3)):
+            r = rng.random()
+            if r < 0.7:
+                items.append((rng.choice(_FUZZ_NAMES), rng.choice(_FUZZ_VALUES)))
+            elif r < 0.85:
+                items.pop(rng.randrange(len(items)))
+            else:
+                i = rng.randrange(len(items))
+                items[i] = (items[i][0], rng.choice(_FUZZ_VALUES))
+        d = tmp_path / f"case{k}"
+        d.mkdir()
+        (d / "sph.input").write_text(" &INPUT\n" + "".join(f" {a}= {b} ,\n" for a, b in items)
+                                     + " &END\n")
+        code = rng.choice(["1es", "1em", "2qs", "xyz"])
+        (d / "sph.init").write_text(f" &INITT\n INAME='{code}'\n &END\n")
+        expect = _python_answer(d)
+        if expect is None:
+            ok, err = _accepted([starcrash_exe()], d)
+            assert ok and "error" not in err.lower(), ((d / "sph.input").read_text(), err)
+        else:
+            proc = subprocess.run([starcrash_exe()], cwd=d, env=mpi_env(), capture_output=True,
+                                  text=True, timeout=120)
+            assert proc.returncode == 2, (expect, proc.stderr[-2000:])
+            assert _message(proc, "starcrash.x: error: ") == expect, (d / "sph.input").read_text()
