@@ -168,3 +168,14 @@ def test_a_repeated_variable_is_refused(tmp_path: Path) -> None:
     p.write_text(" &INPUT\n TF= 1.0 , GAM= 2.0 , N= 100 , NNOPT= 48, nnopt= 49 /\n")
     with pytest.raises(inputs.InputError, match=r"sph.input: NNOPT is given more than once$"):
         inputs.read_input(p)
+
+
+def test_the_f2py_setter_takes_every_variable_of_the_table() -> None:
+    """sc_set_input (fortran/api.f90) is the one hand-written list left (f2py needs explicit
+    arguments): it must take the &INPUT variables of the table, in their order, plus QUIET."""
+    src = (REPO / "fortran" / "api.f90").read_text()
+    m = re.search(r"subroutine sc_set_input\(([^)]*)\)", src)
+    assert m
+    args = [a.strip() for a in m.group(1).replace("&", " ").split(",")]
+    names = [v.name for v in variables.VARIABLES if v.group == "input"]
+    assert args == names + ["quiet"]

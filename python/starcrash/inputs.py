@@ -150,6 +150,7 @@ def _as_dict(self: Any) -> dict[str, Any]:
 
 
 def _runinput_field(v: _table.Variable) -> tuple[str, type, Any]:
+    """The (name, type, field) of RunInput for one row of the table."""
     typ: type = int if v.type == "int" else float
     if v.required:
         return (v.name, typ, field(metadata={"doc": v.doc}))
@@ -509,6 +510,7 @@ def write_init(path: PathLike, iname: str) -> None:
 
 
 def _check_types(run: RunInput, source: str) -> None:
+    """Every value of the right type (a RunInput built by hand), every real finite."""
     for name in INPUT_VARIABLES + EXTRA_VARIABLES:
         value = getattr(run, name)
         label = name.upper()
@@ -546,6 +548,7 @@ def _rule_problem(run: RunInput, name: str, rule: _table.Rule, suffix: str) -> s
 
 
 def _grid_box_ordered(r: RunInput, need_polytrope: bool) -> str | None:
+    """Cross rule grid_box_ordered: NGR = 1 needs max > min on every axis."""
     if r.ngr == 1:
         for ax in "xyz":
             lo, hi = getattr(r, f"{ax}grmin"), getattr(r, f"{ax}grmax")
@@ -556,6 +559,7 @@ def _grid_box_ordered(r: RunInput, need_polytrope: bool) -> str | None:
 
 
 def _grid_limits_positive(r: RunInput, need_polytrope: bool) -> str | None:
+    """Cross rule grid_limits_positive: NGR = 21, 90-99, 290-299, 398 need LIM > 0."""
     if r.ngr == 21 or 90 <= r.ngr <= 99 or 290 <= r.ngr <= 299 or r.ngr == 398:
         for ax in "xyz":
             lim = getattr(r, f"{ax}grlim")
@@ -565,6 +569,7 @@ def _grid_limits_positive(r: RunInput, need_polytrope: bool) -> str | None:
 
 
 def _memory(r: RunInput, need_polytrope: bool) -> str | None:
+    """Cross rule memory: the particles and the gravity grid fit MemAvailable."""
     avail = mem_available_bytes()
     if avail <= 0:
         return None

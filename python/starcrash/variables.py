@@ -67,6 +67,7 @@ def parse_rule(text: str) -> Rule:
     t = text.strip()
 
     def num(s: str) -> float:
+        """A bound: a number or a fraction 'a/b'."""
         s = s.strip()
         if "/" in s:
             a, b = s.split("/")
@@ -263,16 +264,19 @@ def _f_real(x: float) -> str:
 
 
 def _f_str(s: str) -> str:
+    """A Fortran character literal."""
     return "'" + s.replace("'", "''") + "'"
 
 
 def _f_array(decl: str, name: str, items: list[str], per_line: int = 6) -> str:
+    """A Fortran array declaration ``decl :: name(n) = [type :: items]`` over several lines."""
     rows = [", ".join(items[i:i + per_line]) for i in range(0, len(items), per_line)]
     body = ", &\n       ".join(rows)
     return f"  {decl} :: {name}({len(items)}) = [{decl.split(',')[0]} :: &\n       {body}]\n"
 
 
 def _rule_arrays(rules: list[Rule | None], prefix: str) -> str:
+    """The arrays PREFIX_op, _lo, _hi, _text of one rule per variable (op 0: no rule)."""
     ops = [str(_OPS[r.op]) if r else "0" for r in rules]
     lo = [_f_real(r.bound) if r else "0.0_dp" for r in rules]
     hi = [_f_real(r.upper) if r else "0.0_dp" for r in rules]
