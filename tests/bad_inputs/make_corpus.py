@@ -9,6 +9,7 @@ deterministic, and the test fails when the folders are out of date with this scr
 
 from __future__ import annotations
 
+import hashlib
 import re
 import shutil
 import struct
@@ -229,6 +230,17 @@ def cases() -> dict[str, tuple[dict[str, str | bytes], list[str]]]:
     add("dump_trailer_nleft", {**rin, "restart.sph": flip(good, hlen + 3 * plen + 8,
                                                            struct.pack("<i", 2))},
         "restart.sph: trailer NLEFT=2 disagrees with header NLEFT=3")
+    # a dump changed after it was written (one flipped byte of particle 2's X), beside the
+    # checksum of the good dump (issue 16: refused, naming the file), and a malformed checksum
+    good_digest = hashlib.sha256(good).hexdigest()
+    add("dump_checksum_mismatch",
+        {**rin, "restart.sph": flip(good, hlen + plen + 4, b"\x7f"),
+         "restart.sph.sha256": f"{good_digest}  restart.sph\n"},
+        "restart.sph: does not match its checksum in",
+        "restart.sph.sha256 (changed after it was written")
+    add("dump_checksum_file_malformed",
+        {**rin, "restart.sph": good, "restart.sph.sha256": "not a digest  restart.sph\n"},
+        "restart.sph.sha256: not a checksum file")
     add("dump_header_n_zero", {**rin, "restart.sph": flip(good, 4, struct.pack("<i", 0))},
         "restart.sph: header N=0 must be >= 1")
     add("dump_other_format", {**rin, "restart.sph": b"\x89HDF\r\n\x1a\n" + bytes(range(256)) * 4},
