@@ -132,7 +132,8 @@ core_sources = files(
 # every object of the core.
 # The generated includes of module params (below) are keyed the same way, by the hash of
 # the table they are made from: an edit of the table reconfigures and recompiles the core.
-fortran_includes = ['fortran/kernel_spline.inc']
+fortran_includes = ['fortran/kernel_spline.inc', 'fortran/kernel_wendland.inc',
+                    'fortran/kernel_blocks.inc']
 generated_include_sources = ['python/starcrash/variables.py']
 include_stamps = []
 foreach inc : fortran_includes + generated_include_sources

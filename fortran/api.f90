@@ -14,7 +14,7 @@
 subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
      xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, &
      nrelax, trelax, sep0, qdar, amns, rns, rp, vpeak, treloff, ngravrad, sol, &
-     ngrav, nnmax, nitch, dumpbytes, gravself, checkmin, ndensplot, quiet)
+     ngrav, nnmax, nitch, dumpbytes, gravself, checkmin, ndensplot, nkernel, cn, quiet)
   use kinds, only: dp
   use params, only: p_tf => tf, p_dtout => dtout, p_gam => gam, p_n => n_input, p_nnopt => nnopt, &
        p_nav => nav, p_alpha => alpha, p_beta => beta, p_eta2 => eta2, p_ngr => ngr, &
@@ -24,13 +24,14 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
        p_sep0 => sep0, p_qdar => qdar, p_amns => amns, p_rns => rns, p_rp => rp, p_vpeak => vpeak, &
        p_treloff => treloff, p_ngravrad => ngravrad, p_sol => sol, p_ngrav => ngrav, &
        p_nnmax => nnmax, p_nitch => nitch, p_dumpbytes => dumpbytes, p_gravself => gravself, &
-       p_quiet => quiet, p_checkmin => checkmin, p_ndensplot => ndensplot
+       p_quiet => quiet, p_checkmin => checkmin, p_ndensplot => ndensplot, p_nkernel => nkernel, &
+       p_cn => cn
   implicit none
   real(dp), intent(in) :: tf, dtout, gam, alpha, beta, eta2, xgrmin, xgrmax, ygrmin, ygrmax, &
        zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, trelax, sep0, qdar, amns, rns, rp, &
-       vpeak, treloff, sol, checkmin
+       vpeak, treloff, sol, checkmin, cn
   integer, intent(in) :: n, nnopt, nav, ngr, nrelax, ngravrad, ngrav, nnmax, nitch, dumpbytes, &
-       gravself, ndensplot, quiet
+       gravself, ndensplot, nkernel, quiet
   p_tf = tf; p_dtout = dtout; p_gam = gam; p_n = n; p_nnopt = nnopt; p_nav = nav
   p_alpha = alpha; p_beta = beta; p_eta2 = eta2; p_ngr = ngr
   p_xgrmin = xgrmin; p_xgrmax = xgrmax; p_ygrmin = ygrmin; p_ygrmax = ygrmax
@@ -39,7 +40,7 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
   p_qdar = qdar; p_amns = amns; p_rns = rns; p_rp = rp; p_vpeak = vpeak; p_treloff = treloff
   p_ngravrad = ngravrad; p_sol = sol; p_ngrav = ngrav; p_nnmax = nnmax; p_nitch = nitch
   p_dumpbytes = dumpbytes; p_gravself = gravself; p_quiet = (quiet /= 0)
-  p_checkmin = checkmin; p_ndensplot = ndensplot
+  p_checkmin = checkmin; p_ndensplot = ndensplot; p_nkernel = nkernel; p_cn = cn
 end subroutine sc_set_input
 
 !> The core's own check of the parameters (the same as starcrash.x applies).
@@ -140,16 +141,18 @@ subroutine sc_load_particles(fcomm, n, x, y, z, vx, vy, vz, am, hp, a)
   call gravquant(n)
 end subroutine sc_load_particles
 
-!> Analytic kernel W(u) and DW(u) = W'(u)/u.
-subroutine sc_kernel(n, u, wv, dwv)
+!> Analytic kernel W(u) and DW(u) = W'(u)/u of NKERNEL = nk (0 cubic spline, the default;
+!> 1 Wendland C6; 2 Wendland C4), as the pair loops evaluate them.
+subroutine sc_kernel(n, u, wv, dwv, nk)
   use kinds, only: dp
-  use kernel, only: w, dw
+  use kernel, only: kernel_w, kernel_dw
   implicit none
-  integer, intent(in) :: n
+  integer, intent(in) :: n, nk
   real(dp), intent(in) :: u(n)
   real(dp), intent(out) :: wv(n), dwv(n)
   !f2py intent(out) wv, dwv
-  wv = w(u); dwv = dw(u)
+  !f2py integer optional, intent(in) :: nk = 0
+  wv = kernel_w(nk, u); dwv = kernel_dw(nk, u)
 end subroutine sc_kernel
 
 !> TABULINIT tables and CTAB.

@@ -4,10 +4,15 @@
 !>
 !> computed as in the original: each owner i adds m_j W_ij(h_i)/2 to itself and
 !> m_i W_ij(h_i)/2 to j (j in L(i) exactly when r_ij < 2 h_i), then the partial
-!> sums are all-reduced. Then rho = max(rho, RHOTINY) and POR2 = A rho^(GAM-2).
+!> sums are all-reduced. With a Wendland kernel (NKERNEL = 1, 2) the density then loses
+!> the fraction eps(NNOPT) of its self term that Dehnen & Aly (2012, eq. 18) found the
+!> kernels overestimate it by (kernel%self_bias_fraction). Then rho = max(rho, RHOTINY) and
+!> POR2 = A rho^(GAM-2).
+!> Run-time parameters: GAM, NKERNEL, NNOPT.
 module density
   use kinds, only: dp, pi
-  use params, only: gam, rhotiny
+  use params, only: gam, rhotiny, nkernel, nnopt
+  use kernel, only: kernel_w, self_bias_fraction
   use state, only: npart, x, y, z, am, hp, a, rho, por2
   use parallel, only: n_lower, n_upper, sum_reduce
   use neighbours, only: nene, nbr_start, nbr_end, nbr_list, longest_list
@@ -72,9 +77,16 @@ contains
     call timer_pop()
   end subroutine block_densities
 
-  !> The all-reduce of the partial sums, the floor RHOTINY and POR2 = A rho^(GAM-2).
+  !> The all-reduce of the partial sums, the Wendland kernels' self-contribution correction,
+  !> the floor RHOTINY and POR2 = A rho^(GAM-2).
   subroutine finish_densities()
+    real(dp) :: self_bias
     call sum_reduce(rho(1:npart))
+    if (nkernel /= 0) then
+      ! eps m_i W(0, h_i): at most 6% of the self term (C6 at NNOPT = 48), so rho stays > 0
+      self_bias = self_bias_fraction(nkernel, nnopt) * kernel_w(nkernel, 0.0_dp)
+      rho(1:npart) = rho(1:npart) - self_bias * am(1:npart) / hp(1:npart)**3
+    end if
     rho(1:npart) = max(rho(1:npart), rhotiny)
     if (gam == 2.0_dp) then
       ! rho^0 = 1 exactly: the same bits without N calls of pow (the n = 1 polytropes)
@@ -114,9 +126,7 @@ contains
     hi2inv = 1.0_dp / (ph(i) * ph(i))
     hi3inv = hi2inv / ph(i)
     halfmi = 0.5_dp * pm(i)
-    do k = 1, k2 - k1 + 1
-      w(k) = wkern(r2(k) * hi2inv) * hi3inv
-    end do
+    call kernel_w_block(nkernel, k2 - k1 + 1, r2, hi2inv, hi3inv, w)
     rhoi = 0
     do k = 1, k2 - k1 + 1
       j = list(k1 + k - 1)
@@ -138,5 +148,7 @@ contains
   end subroutine ensure_buffer
 
   include 'kernel_spline.inc'
+  include 'kernel_wendland.inc'
+  include 'kernel_blocks.inc'
 
 end module density

@@ -28,7 +28,7 @@
 !> Run-time parameters: NAV, ALPHA, BETA, ETA2, GAM, NGR, NRELAX, GRAVSELF.
 module forces
   use kinds, only: dp, pi
-  use params, only: nav, ngr, nrelax, ngravrad, gravself, quiet, gam, alpha, beta, eta2, &
+  use params, only: nav, nkernel, ngr, nrelax, ngravrad, gravself, quiet, gam, alpha, beta, eta2, &
        xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim
   use state, only: npart, t, x, y, z, vx, vy, vz, am, hp, a, rho, por2, vxdot, vydot, vzdot, &
        adot, gx, gy, gz, grpot, divv, curlv, uijmax, freacx, freacy, freacz, ensure_freac
@@ -185,8 +185,9 @@ contains
       j = list(k1 + k - 1)
       dx = xi - px(j); dy = yi - py(j); dz = zi - pz(j)
       bx(k) = dx; by(k) = dy; bz(k) = dz
-      bw(k) = dwkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi5inv
+      bw(k) = dx*dx + dy*dy + dz*dz
     end do
+    call kernel_dw_block(nkernel, nlist, hi2inv, hi5inv, bw)
     do k = 1, nlist
       j = list(k1 + k - 1)
       dx = bx(k); dy = by(k); dz = bz(k)
@@ -262,8 +263,13 @@ contains
       j = list(k1 + k - 1)
       dx = xi - px(j); dy = yi - py(j); dz = zi - pz(j)
       bx(k) = dx; by(k) = dy; bz(k) = dz
+      bmj(k) = dx*dx + dy*dy + dz*dz
+    end do
+    call kernel_dw_block(nkernel, nlist, hi2inv, hi5inv, bmj)
+    do k = 1, nlist
+      j = list(k1 + k - 1)
       ! as owner_pairs: (POR2_i + POR2_j + Pi_ij) D_ij with Pi_ij = 0, then (m/2) c_ij
-      cij = (ppi + pp(j) + 0.0_dp) * (dwkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi5inv)
+      cij = (ppi + pp(j) + 0.0_dp) * bmj(k)
       bmj(k) = (0.5_dp * pm(j)) * cij
       bmi(k) = halfmi * cij
     end do
@@ -314,5 +320,7 @@ contains
   end subroutine gravity
 
   include 'kernel_spline.inc'
+  include 'kernel_wendland.inc'
+  include 'kernel_blocks.inc'
 
 end module forces

@@ -1,11 +1,16 @@
-!> kernel: the cubic-spline SPH kernel of Rasio & Shapiro (1992), support 2h (spec §2).
+!> kernel: the SPH kernels, support 2h: the cubic spline of Rasio & Shapiro (1992) (spec §2,
+!> NKERNEL = 0, StarCrash's), and the Wendland (1995) C6 and C4 kernels (NKERNEL = 1, 2,
+!> StarSmasher's numbering; Dehnen & Aly 2012), kernel_wendland.inc.
 !>
 !>   W(u)  = (1/pi) { 1 - 3/2 u^2 + 3/4 u^3   (0 <= u < 1)
 !>                  { 1/4 (2-u)^3             (1 <= u < 2),   0 beyond
 !>   DW(u) = W'(u)/u, so that grad_i W(r_ij, h) = DW(u) r_ij / h^5.
 !>
-!> The pair loops evaluate W and DW analytically (wkern, dwkern, from u^2 = r^2/h^2),
-!> from kernel_spline.inc, which those modules include so that it is inlined there.
+!> The pair loops evaluate W and DW analytically from u^2 = r^2/h^2 (kernel_spline.inc,
+!> kernel_wendland.inc), one owner's list at a time through kernel_blocks.inc, which picks
+!> the run's kernel outside the loop; those modules include the three files so that the
+!> kernels are inlined there. kernel_w / kernel_dw give any of them by NKERNEL (tests, sc_kernel).
+!> Run-time parameter: NKERNEL (module params), read by the pair-loop modules.
 !> TABULINIT builds the original's NTAB-point tables in u^2 (spec §2, Appendix B4)
 !> for users who want them; they are not used by the loops (README: differences).
 module kernel
@@ -17,7 +22,7 @@ module kernel
   real(dp), allocatable, public :: wtab(:), dwtab(:)
   real(dp), public :: ctab = 0
 
-  public :: tabulinit, wkern, dwkern, w, dw
+  public :: tabulinit, wkern, dwkern, w, dw, kernel_w, kernel_dw, self_bias_fraction
 
 contains
 
@@ -34,7 +39,52 @@ contains
     dw = dwkern(u * u)
   end function dw
 
+  !> W(u) of NKERNEL = nk (0 cubic spline, 1 Wendland C6, 2 Wendland C4) for u = r/h.
+  elemental real(dp) function kernel_w(nk, u)
+    integer, intent(in) :: nk
+    real(dp), intent(in) :: u
+    select case (nk)
+    case (1)
+      kernel_w = wkern_c6(u * u)
+    case (2)
+      kernel_w = wkern_c4(u * u)
+    case default
+      kernel_w = wkern(u * u)
+    end select
+  end function kernel_w
+
+  !> W'(u)/u of NKERNEL = nk for u = r/h, as kernel_w.
+  elemental real(dp) function kernel_dw(nk, u)
+    integer, intent(in) :: nk
+    real(dp), intent(in) :: u
+    select case (nk)
+    case (1)
+      kernel_dw = dwkern_c6(u * u)
+    case (2)
+      kernel_dw = dwkern_c4(u * u)
+    case default
+      kernel_dw = dwkern(u * u)
+    end select
+  end function kernel_dw
+
+  !> Dehnen & Aly (2012, eqs. 18-19): the Wendland kernels overestimate the density by a
+  !> fraction of the self-contribution, rho = sum - eps m W(0, h), eps = eps100 (N_H/100)^-alpha
+  !> with N_H the neighbours within the support (NNOPT here): C6 eps100 = 0.0116, alpha = 2.236;
+  !> C4 0.01342, 1.579. Zero for the cubic spline (StarCrash's density is uncorrected).
+  pure real(dp) function self_bias_fraction(nk, nh)
+    integer, intent(in) :: nk, nh
+    select case (nk)
+    case (1)
+      self_bias_fraction = 0.0116_dp * (real(nh, dp) / 100.0_dp)**(-2.236_dp)
+    case (2)
+      self_bias_fraction = 0.01342_dp * (real(nh, dp) / 100.0_dp)**(-1.579_dp)
+    case default
+      self_bias_fraction = 0
+    end select
+  end function self_bias_fraction
+
   include 'kernel_spline.inc'
+  include 'kernel_wendland.inc'
 
   !> TABULINIT: WTAB(t) = W(sqrt(s_t)), DWTAB(t) = DW(sqrt(s_t)), s_t = 4(t-1)/(NTAB-1) + 1e-15.
   subroutine tabulinit()

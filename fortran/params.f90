@@ -3,8 +3,8 @@
 !> Holds the 32 variables of the legacy &INPUT namelist (spec §1.3), the INAME of
 !> &INITT (spec §1.4) and the settings that StarCrash 1.0 fixed at compile time
 !> (spec §1.5) and that are run-time choices here (NGRAV, NNMAX, NITCH, DUMPBYTES,
-!> GRAVSELF, CHECKMIN, NDENSPLOT), read as optional extra variables of &INPUT so that
-!> old files keep working. Their declarations, defaults, the namelist group and the
+!> GRAVSELF, CHECKMIN, NDENSPLOT, and the Courant factor CN), read as optional extra
+!> variables of &INPUT so that old files keep working, and the new choices (NKERNEL). Their declarations, defaults, the namelist group and the
 !> single-variable rules come from the one table python/starcrash/variables.py, which
 !> meson turns into the includes input_table.inc, input_namelist.inc and input_procs.inc
 !> at build time; the rules that involve several variables are the named CROSS_RULES of
@@ -22,7 +22,6 @@ module params
   logical,  public :: quiet = .false.
 
   ! --- fixed constants of the algorithm (spec Appendix A) ---
-  real(dp), parameter, public :: cn = 0.6_dp        !< Courant factor
   real(dp), parameter, public :: tiny = 1.0e-10_dp  !< TSTEP acceleration floor
   real(dp), parameter, public :: rhotiny = 1.0e-10_dp
   integer,  parameter, public :: nrgrid = 10000     !< POLY table length used by the setups

@@ -8,7 +8,7 @@
 !> Run-time parameters: GAM, ALPHA, BETA (module params).
 module viscosity
   use kinds, only: dp, pi
-  use params, only: gam, alpha, beta
+  use params, only: gam, alpha, beta, nkernel
   use state, only: npart, x, y, z, vx, vy, vz, am, hp, a, rho, divv, curlv
   use parallel, only: n_lower, n_upper, sum_reduce
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
@@ -62,8 +62,9 @@ contains
     do k = 1, k2 - k1 + 1
       j = list(k1 + k - 1)
       dx = px(i) - px(j); dy = py(i) - py(j); dz = pz(i) - pz(j)
-      bw(k) = dwkern((dx*dx + dy*dy + dz*dz) * hi2inv) * hi5inv
+      bw(k) = dx*dx + dy*dy + dz*dz
     end do
+    call kernel_dw_block(nkernel, k2 - k1 + 1, hi2inv, hi5inv, bw)
     do k = 1, k2 - k1 + 1
       j = list(k1 + k - 1)
       if (j == i) cycle
@@ -121,5 +122,7 @@ contains
   end function hk_pressure
 
   include 'kernel_spline.inc'
+  include 'kernel_wendland.inc'
+  include 'kernel_blocks.inc'
 
 end module viscosity

@@ -4,6 +4,8 @@ Written from the spec's closed forms, not from the Fortran loops: dense pair mat
 of gather-scatter over neighbour lists, the kernel from its piecewise polynomial. The core
 must agree with it to round-off (the same sums in another order). Units: code units (G = 1).
 
+The kernel is NKERNEL's (0 cubic spline, 1 Wendland C6, 2 Wendland C4).
+
 Conventions (spec §5.0): r_ij = r_i - r_j, v_ij = v_i - v_j, w_ij = r_ij . v_ij; j is a
 neighbour of i when r_ij < 2 h_i (self included); D_ij = W'(u)/u / h_i^5 with u = r_ij / h_i,
 so that grad_i W(r_ij, h_i) = D_ij r_ij, and every sum uses the symmetrised
@@ -17,21 +19,47 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def kernel_w(u: np.ndarray) -> np.ndarray:
-    """Cubic spline W(u) of Rasio & Shapiro (1992), support 2, normalised with 1/pi."""
+def kernel_w(u: np.ndarray, nkernel: int = 0) -> np.ndarray:
+    """W(u), u = r/h, of NKERNEL = 0 (the cubic spline of Rasio & Shapiro 1992, normalised with
+    1/pi), 1 (Wendland C6) or 2 (Wendland C4); support u < 2 for all. The Wendland kernels in
+    the form of Dehnen & Aly (2012, Table 1) with support radius H = 2h and q = r/H:
+    C6 = 1365/(64 pi H^3) (1-q)^8 (1 + 8q + 25q^2 + 32q^3), C4 = 495/(32 pi H^3) (1-q)^6
+    (1 + 6q + 35q^2/3); h = 1 here, so H^3 = 8."""
     u = np.asarray(u, dtype=float)
-    inner = 1.0 - 1.5 * u**2 + 0.75 * u**3
-    outer = 0.25 * (2.0 - u) ** 3
-    return np.where(u < 1.0, inner, np.where(u < 2.0, outer, 0.0)) / np.pi
+    if nkernel == 0:
+        inner = 1.0 - 1.5 * u**2 + 0.75 * u**3
+        outer = 0.25 * (2.0 - u) ** 3
+        return np.where(u < 1.0, inner, np.where(u < 2.0, outer, 0.0)) / np.pi
+    q = np.minimum(u / 2.0, 1.0)
+    if nkernel == 1:
+        return 1365.0 / (64.0 * np.pi * 8.0) * (1 - q) ** 8 * (1 + 8 * q + 25 * q**2 + 32 * q**3)
+    if nkernel == 2:
+        return 495.0 / (32.0 * np.pi * 8.0) * (1 - q) ** 6 * (1 + 6 * q + 35.0 / 3.0 * q**2)
+    raise ValueError(f"NKERNEL = {nkernel}")
 
 
-def kernel_dw(u: np.ndarray) -> np.ndarray:
-    """DW(u) = W'(u)/u of the cubic spline (-3/pi at u = 0, zero for u >= 2)."""
+def kernel_dw(u: np.ndarray, nkernel: int = 0) -> np.ndarray:
+    """DW(u) = W'(u)/u of kernel_w (finite at u = 0, zero for u >= 2): the spline's -3/pi at 0;
+    the Wendland kernels from dW/dq = (dW/du) 2, so W'(u)/u = (dW/dq) / (4 q)."""
     u = np.asarray(u, dtype=float)
-    inner = -3.0 + 2.25 * u
-    with np.errstate(divide="ignore", invalid="ignore"):
-        outer = -0.75 * (2.0 - u) ** 2 / u
-    return np.where(u < 1.0, inner, np.where(u < 2.0, outer, 0.0)) / np.pi
+    if nkernel == 0:
+        inner = -3.0 + 2.25 * u
+        with np.errstate(divide="ignore", invalid="ignore"):
+            outer = -0.75 * (2.0 - u) ** 2 / u
+        return np.where(u < 1.0, inner, np.where(u < 2.0, outer, 0.0)) / np.pi
+    q = np.minimum(u / 2.0, 1.0)
+    if nkernel == 1:   # d/dq (1-q)^8 (1 + 8q + 25q^2 + 32q^3) = -22 q (1 + 7q + 16q^2) (1-q)^7
+        dwdq_over_q = -22.0 * (1 + 7 * q + 16 * q**2) * (1 - q) ** 7
+        return 1365.0 / (64.0 * np.pi * 8.0) * dwdq_over_q / 4.0
+    if nkernel == 2:   # d/dq (1-q)^6 (1 + 6q + 35q^2/3) = -(56/3) q (1 + 5q) (1-q)^5
+        dwdq_over_q = -56.0 / 3.0 * (1 + 5 * q) * (1 - q) ** 5
+        return 495.0 / (32.0 * np.pi * 8.0) * dwdq_over_q / 4.0
+    raise ValueError(f"NKERNEL = {nkernel}")
+
+
+#: Dehnen & Aly (2012) eq. 19: (eps_100, alpha) of the Wendland density correction
+#: rho -= eps m W(0, h), eps = eps_100 (N_H / 100)^-alpha, N_H = NNOPT (C6, C4).
+SELF_BIAS = {1: (0.0116, 2.236), 2: (0.01342, 1.579)}
 
 
 @dataclass
@@ -48,7 +76,7 @@ class Particles:
 class SPHSums:
     """Every pair quantity of a particle set as dense (n, n) matrices, index [i, j]."""
 
-    def __init__(self, p: Particles, gam: float) -> None:
+    def __init__(self, p: Particles, gam: float, nkernel: int = 0, nnopt: int = 48) -> None:
         self.p, self.gam = p, gam
         self.rij = p.x[:, None, :] - p.x[None, :, :]
         self.vij = p.v[:, None, :] - p.v[None, :, :]
@@ -56,10 +84,14 @@ class SPHSums:
         r = np.sqrt(self.r2)
         h = p.h
         # W(r_ij, h_i) / h_i^3 and D_ij; both vanish exactly where r_ij >= 2 h_i
-        wi = kernel_w(r / h[:, None]) / h[:, None] ** 3
-        self.d_i = kernel_dw(r / h[:, None]) / h[:, None] ** 5
+        wi = kernel_w(r / h[:, None], nkernel) / h[:, None] ** 3
+        self.d_i = kernel_dw(r / h[:, None], nkernel) / h[:, None] ** 5
         self.dbar = 0.5 * (self.d_i + self.d_i.T)
         self.rho = np.sum(p.m[None, :] * 0.5 * (wi + wi.T), axis=1)
+        if nkernel in SELF_BIAS:
+            eps100, alpha = SELF_BIAS[nkernel]
+            eps = eps100 * (nnopt / 100.0) ** (-alpha)
+            self.rho -= eps * p.m * kernel_w(np.zeros(1), nkernel)[0] / h**3
         self.por2 = p.a * self.rho ** (gam - 2.0)
         self.cs = np.sqrt(gam * p.a * self.rho ** (gam - 1.0))
         self.w = np.sum(self.rij * self.vij, axis=2)

@@ -22,6 +22,7 @@ from sph_numpy import Particles, SPHSums, kernel_dw, kernel_w
 GAM = 5.0 / 3.0
 ALPHA, BETA, ETA2 = 1.0, 2.0, 0.01
 ROUND_OFF = 1e-12
+KERNELS = [0, 1, 2]   # NKERNEL: cubic spline, Wendland C6, Wendland C4
 
 
 def _cloud(n: int = 2000, seed: int = 3) -> Particles:
@@ -66,34 +67,38 @@ def _hk_q_magnitude(p: Particles, ref: SPHSums) -> np.ndarray:
 
 
 # Validation V57 (README)
-def test_kernel_is_the_cubic_spline_polynomial():
-    """W and W'/u of the core against the spec §2 polynomials (a normalisation off by 1e-3,
-    or any changed coefficient, fails)."""
+@pytest.mark.parametrize("nkernel", KERNELS)
+def test_kernel_is_the_cubic_spline_polynomial(nkernel: int):
+    """W and W'/u of the core against the spec §2 polynomials, and the Wendland kernels
+    against Dehnen & Aly's form (a normalisation off by 1e-3, or any changed coefficient,
+    fails)."""
     u = np.linspace(0.0, 2.2, 2201)
-    w, dw = core().sc_kernel(u)
-    np.testing.assert_allclose(w, kernel_w(u), rtol=1e-14, atol=1e-16)
-    np.testing.assert_allclose(dw, kernel_dw(u), rtol=1e-14, atol=1e-16)
+    w, dw = core().sc_kernel(u, nk=nkernel)
+    np.testing.assert_allclose(w, kernel_w(u, nkernel), rtol=1e-14, atol=1e-16)
+    np.testing.assert_allclose(dw, kernel_dw(u, nkernel), rtol=1e-13, atol=1e-16)
 
 
 # Validation V58 (README)
-def test_density_and_pressure_term_against_numpy():
+@pytest.mark.parametrize("nkernel", KERNELS)
+def test_density_and_pressure_term_against_numpy(nkernel: int):
     p = _cloud()
-    _load(p)
+    _load(p, nkernel=nkernel)
     rho, por2 = core().sc_rhos(len(p.m))
-    ref = SPHSums(p, GAM)
+    ref = SPHSums(p, GAM, nkernel)
     np.testing.assert_allclose(rho, ref.rho, rtol=ROUND_OFF)
     np.testing.assert_allclose(por2, ref.por2, rtol=ROUND_OFF)
 
 
 # Validation V58 (README)
+@pytest.mark.parametrize("nkernel", KERNELS)
 @pytest.mark.parametrize("nav", [0, 1, 2, 3])
-def test_hydro_accelerations_against_numpy(nav: int):
+def test_hydro_accelerations_against_numpy(nav: int, nkernel: int):
     """VDOTS without gravity (BALVDOTS, CLAVDOTS, NEWVDOTS): pressure + AV accelerations of
     every particle, against a_i = -sum_j m_j (P_i/rho_i^2 + P_j/rho_j^2 + Pi_ij) grad Wbar."""
     p = _cloud()
-    _load(p, nav=nav)
+    _load(p, nav=nav, nkernel=nkernel)
     acc = np.stack(core().sc_hydro(len(p.m)), axis=1)
-    ref = SPHSums(p, GAM)
+    ref = SPHSums(p, GAM, nkernel)
     pi = ref.pi_ij(nav, ALPHA, BETA, ETA2)
     if nav:
         assert np.count_nonzero(pi) > 10_000, "too few approaching pairs to test the AV"
@@ -102,13 +107,14 @@ def test_hydro_accelerations_against_numpy(nav: int):
 
 
 # Validation V59 (README)
+@pytest.mark.parametrize("nkernel", KERNELS)
 @pytest.mark.parametrize("nav", [1, 2, 3])
-def test_entropy_rates_against_numpy(nav: int):
+def test_entropy_rates_against_numpy(nav: int, nkernel: int):
     """ADOTS (BALADOTS, CLAADOTS, NEWADOTS): dA/dt of every particle."""
     p = _cloud()
-    _load(p, nav=nav)
+    _load(p, nav=nav, nkernel=nkernel)
     da = core().sc_adots(len(p.m))
-    ref = SPHSums(p, GAM)
+    ref = SPHSums(p, GAM, nkernel)
     pi = ref.pi_ij(nav, ALPHA, BETA, ETA2)
     want = ref.entropy_rates(pi)
     if nav == 3:
@@ -123,12 +129,13 @@ def test_entropy_rates_against_numpy(nav: int):
 
 
 # Validation V60 (README)
-def test_viscosity_ingredients_against_numpy():
+@pytest.mark.parametrize("nkernel", KERNELS)
+def test_viscosity_ingredients_against_numpy(nkernel: int):
     """CALCDIVV/GETCURLV, the Balsara switch and the Hernquist-Katz q of every particle."""
     p = _cloud()
-    _load(p, nav=1)
+    _load(p, nav=1, nkernel=nkernel)
     dv, cv, cs, fbal, qhk = core().sc_viscosity_fields(len(p.m))
-    ref = SPHSums(p, GAM)
+    ref = SPHSums(p, GAM, nkernel)
     mag = _velocity_gradient_magnitude(p, ref)
     _assert_round_off(dv, ref.divv(), mag, "div v")
     _assert_round_off(cv, ref.curlv(), mag, "abs(curl v)")

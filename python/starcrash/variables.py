@@ -200,6 +200,11 @@ VARIABLES: tuple[Variable, ...] = (
        "(0: off)", rule=">= 0", origin=_S),
     _V("ndensplot", "int", 0, "DENSPLOT grids every NDENSPLOT iterations (0: off)", rule=">= 0",
        origin=_S),
+    _V("nkernel", "int", 0, "smoothing kernel, StarSmasher's numbering: 0 cubic spline "
+       "(StarCrash), 1 Wendland C6, 2 Wendland C4; support 2h for all", rule="in 0,1,2",
+       origin=_S),
+    _V("cn", "real", 0.6, "Courant factor: DT = CN times the shortest particle time scale of TSTEP",
+       rule="in (0, 1]", origin=_S),
     _V("iname", "str", None, "the setup, a three-letter code (spec §9.13)", rule="one of KNOWN",
        group="initt", length=3),
 )
@@ -223,7 +228,7 @@ CHECK_ORDER: tuple[str, ...] = (
     "tf", "gam", "n", "nnmax", "nnopt", "nnopt_below_nnmax", "nav", "alpha", "beta", "eta2",
     "ngr", "grid_box_ordered", "grid_limits_positive", "hmax_not_below_hmin", "nrelax",
     "trelax_when_relaxing", "sep0", "rp", "vpeak", "amns", "rns", "ngravrad", "sol", "ngrav",
-    "nitch", "dumpbytes", "gravself", "checkmin", "ndensplot", "memory",
+    "nitch", "dumpbytes", "gravself", "checkmin", "ndensplot", "nkernel", "cn", "memory",
     "sep0@setup", "qdar@setup", "gam@setup", "rp@setup", "vpeak@setup",
 )
 

@@ -169,6 +169,9 @@ def cases() -> dict[str, tuple[dict[str, str | bytes], list[str]]]:
     inp("input_ngrav_odd", "sph.input: NGRAV=63 must be even and >= 8", ngrav="63")
     inp("input_nitch_zero", "sph.input: NITCH=0 must be >= 1", nitch="0")
     inp("input_checkmin_negative", "sph.input: CHECKMIN=-1.0 must be >= 0", checkmin="-1.0")
+    inp("input_nkernel_3", "sph.input: NKERNEL=3 not one of 0,1,2", nkernel="3")
+    inp("input_cn_zero", "sph.input: CN=0.0 must be in (0, 1]", cn="0.0")
+    inp("input_cn_above_1", "sph.input: CN=1.5 must be in (0, 1]", cn="1.5")
     inp("input_memory_particles", "sph.input: N=2000000000 needs at least",
         "of memory per MPI rank", n="2000000000")
     inp("input_memory_gravity_grid", "sph.input: NGRAV=2048 needs at least",

@@ -1,0 +1,49 @@
+! kernel_blocks.inc: the kernel of the run (NKERNEL: 0 cubic spline, 1 Wendland C6, 2 Wendland
+! C4) over one owner's list, chosen once per list: the select stands outside the loops, each
+! loop calls one inlined kernel (kernel_spline.inc, kernel_wendland.inc, INCLUDEd beside this
+! file) and vectorises. The cubic-spline loops compute exactly what the pair loops computed
+! before NKERNEL existed (the same expressions: the same bits).
+
+  !> w(k) = W(u_k)/h^3 with u_k^2 = r2(k) h2inv, k = 1..m.
+  subroutine kernel_w_block(nk, m, r2, h2inv, h3inv, w)
+    integer, intent(in) :: nk, m
+    real(dp), intent(in) :: r2(*), h2inv, h3inv
+    real(dp), intent(out) :: w(*)
+    integer :: k
+    select case (nk)
+    case (1)
+      do k = 1, m
+        w(k) = wkern_c6(r2(k) * h2inv) * h3inv
+      end do
+    case (2)
+      do k = 1, m
+        w(k) = wkern_c4(r2(k) * h2inv) * h3inv
+      end do
+    case default
+      do k = 1, m
+        w(k) = wkern(r2(k) * h2inv) * h3inv
+      end do
+    end select
+  end subroutine kernel_w_block
+
+  !> In place: b(k) = r_k^2 on entry, D_k = (W'(u_k)/u_k)/h^5 on exit, u_k^2 = r_k^2 h2inv.
+  subroutine kernel_dw_block(nk, m, h2inv, h5inv, b)
+    integer, intent(in) :: nk, m
+    real(dp), intent(in) :: h2inv, h5inv
+    real(dp), intent(inout) :: b(*)
+    integer :: k
+    select case (nk)
+    case (1)
+      do k = 1, m
+        b(k) = dwkern_c6(b(k) * h2inv) * h5inv
+      end do
+    case (2)
+      do k = 1, m
+        b(k) = dwkern_c4(b(k) * h2inv) * h5inv
+      end do
+    case default
+      do k = 1, m
+        b(k) = dwkern(b(k) * h2inv) * h5inv
+      end do
+    end select
+  end subroutine kernel_dw_block
