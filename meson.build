@@ -116,6 +116,7 @@ core_sources = files(
   'fortran/gwout.f90',
   'fortran/setups.f90',
   'fortran/sha256.c',
+  'fortran/posix.f90',
   'fortran/checksum.f90',
   'fortran/dump_io.f90',
   'fortran/densplot.f90',

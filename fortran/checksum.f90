@@ -29,6 +29,7 @@
 module checksum
   use, intrinsic :: iso_fortran_env, only: int8, int64, output_unit
   use, intrinsic :: iso_c_binding, only: c_int, c_char, c_null_char, c_int64_t, c_loc, c_ptr
+  use posix, only: c_open, c_close, c_fsync, c_rename
   implicit none
   private
 
@@ -66,29 +67,6 @@ module checksum
       integer(int64), intent(inout) :: state(*)
       character(kind=c_char), intent(out) :: hex(64)
     end subroutine c_sha256_final
-    function c_rename(oldpath, newpath) bind(c, name='rename') result(r)
-      import :: c_int, c_char
-      character(kind=c_char), intent(in) :: oldpath(*), newpath(*)
-      integer(c_int) :: r
-    end function c_rename
-    ! open(2) is variadic; the mode argument is read only with O_CREAT, which is
-    ! never passed here, so the two-argument interface is safe.
-    function c_open(path, flags) bind(c, name='open') result(fd)
-      import :: c_int, c_char
-      character(kind=c_char), intent(in) :: path(*)
-      integer(c_int), value :: flags
-      integer(c_int) :: fd
-    end function c_open
-    function c_fsync(fd) bind(c, name='fsync') result(r)
-      import :: c_int
-      integer(c_int), value :: fd
-      integer(c_int) :: r
-    end function c_fsync
-    function c_close(fd) bind(c, name='close') result(r)
-      import :: c_int
-      integer(c_int), value :: fd
-      integer(c_int) :: r
-    end function c_close
   end interface
 
 contains

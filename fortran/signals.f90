@@ -37,6 +37,7 @@
 module signals
   use, intrinsic :: iso_c_binding, only: c_int, c_long, c_char, c_funptr, c_funloc, &
        c_null_funptr, c_null_char, c_intptr_t
+  use posix, only: c_open, c_close, c_dup2
   implicit none
   private
 
@@ -77,23 +78,6 @@ module signals
       integer(c_long), value :: offset
       integer(c_long) :: r
     end function c_lseek
-    ! open(2) is variadic; without O_CREAT the mode is never read
-    function c_open(path, flags) bind(c, name='open') result(fd)
-      import :: c_int, c_char
-      character(kind=c_char), intent(in) :: path(*)
-      integer(c_int), value :: flags
-      integer(c_int) :: fd
-    end function c_open
-    function c_dup2(oldfd, newfd) bind(c, name='dup2') result(r)
-      import :: c_int
-      integer(c_int), value :: oldfd, newfd
-      integer(c_int) :: r
-    end function c_dup2
-    function c_close(fd) bind(c, name='close') result(r)
-      import :: c_int
-      integer(c_int), value :: fd
-      integer(c_int) :: r
-    end function c_close
   end interface
 
 contains
