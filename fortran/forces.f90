@@ -25,7 +25,8 @@
 !> switch) and NAV = 3 (q_i, and the TSTEP term, also while relaxing as NEWVDOTS does).
 !> Pairs of two particles without pressure (A = 0, c = 0) get no Balsara viscosity (the
 !> original's mu would be 0/0 there).
-!> Run-time parameters: NAV, ALPHA, BETA, ETA2, GAM, NGR, NRELAX, GRAVSELF.
+!> Run-time parameters: NAV, ALPHA, BETA, ETA2, GAM, NGR, NRELAX, GRAVSELF, NKERNEL (the kernel
+!> of the pair loops, kernel_blocks.inc).
 module forces
   use kinds, only: dp, pi
   use params, only: nav, nkernel, ngr, nrelax, ngravrad, gravself, quiet, gam, alpha, beta, eta2, &

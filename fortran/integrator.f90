@@ -12,7 +12,7 @@
 !> NAV = 3 the compression rate h max(0, -div v)), clipped so that T + DT does not pass TF.
 !> Timing (module timing): ADOTS is timed here as ph_hydro; NENE and RHOS (density%nene_rhos)
 !> and VDOTS (module forces) time their parts themselves.
-!> Run-time parameters: TF, NAV, NRELAX, CN = 0.6.
+!> Run-time parameters: TF, NAV, NRELAX, CN (the Courant factor, default 0.6 as in StarCrash).
 module integrator
   use kinds, only: dp
   use params, only: tf, nav, nrelax, cn, tiny, alpha, beta, quiet, gam

@@ -5,7 +5,7 @@
 !>   curl v_i = (1/rho_i) sum_j m_j (v_i - v_j) x grad_i Wbar_ij   (only |curl v| is kept)
 !>   Balsara (1995) switch f_i = |div v| / (|div v| + |curl v| + 1e-5 c_i/h_i)
 !>   Hernquist & Katz (1989) q_i = alpha h rho c |div v| + beta h^2 rho (div v)^2 for div v < 0
-!> Run-time parameters: GAM, ALPHA, BETA (module params).
+!> Run-time parameters: GAM, ALPHA, BETA, NKERNEL (module params).
 module viscosity
   use kinds, only: dp, pi
   use params, only: gam, alpha, beta, nkernel
