@@ -705,11 +705,16 @@ def test_biout_single_star_has_no_star2_columns(tmp_path: Path) -> None:
 
 
 def test_nrelax2_needs_two_stars(tmp_path: Path) -> None:
+    """NRELAX = 2 (the corotating-binary relaxation) with one star: refused by the input rules
+    (a setup rule of the table; the corpus case setup_1es_nrelax_2 runs both entry points).
+    RELAX and CMADJ keep their own guard (abort_run: 'NRELAX=2 needs a binary') for callers of
+    the core that bypass the input checks."""
     write_input(tmp_path / "sph.input", n=1000, tf=0.1, nrelax=2)
     write_init(tmp_path / "sph.init", "1es")
     proc = run_exe(tmp_path, nranks=1)
     assert proc.returncode == 2
-    assert "NRELAX=2 needs a binary" in proc.stderr + proc.stdout
+    assert "sph.input: NRELAX=2 not one of 0,1 for INAME '1es'" in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sph.init", "sph.input"]
 
 
 # ------------------------------------------------------------------------------------------

@@ -170,7 +170,7 @@ VARIABLES: tuple[Variable, ...] = (
     _V("hmin", "real", -1.0, "lower clamp on h [length]; <= 0 switches it off"),
     _V("hmax", "real", -1.0, "upper clamp on h [length]; <= 0 switches it off"),
     _V("nrelax", "int", 0, "0 dynamics, 1 single-star drag, 2 corotating binary relaxation",
-       rule="in 0,1,2"),
+       rule="in 0,1,2", setup_rule="in 0,1", setup_rule_for=("1em", "1es")),
     _V("trelax", "real", 0.0, "drag time scale [time] (> 0 when NRELAX >= 1)"),
     _V("sep0", "real", 0.0, "initial (for NRELAX = 2 enforced) binary separation [length]",
        rule=">= 0", setup_rule="> 0", setup_rule_for=BINARY_SETUPS, setups=BINARY_SETUPS),
@@ -229,7 +229,7 @@ CHECK_ORDER: tuple[str, ...] = (
     "ngr", "grid_box_ordered", "grid_limits_positive", "hmax_not_below_hmin", "nrelax",
     "trelax_when_relaxing", "sep0", "rp", "vpeak", "amns", "rns", "ngravrad", "sol", "ngrav",
     "nitch", "dumpbytes", "gravself", "checkmin", "ndensplot", "nkernel", "cn", "memory",
-    "sep0@setup", "qdar@setup", "gam@setup", "rp@setup", "vpeak@setup",
+    "sep0@setup", "qdar@setup", "gam@setup", "rp@setup", "vpeak@setup", "nrelax@setup",
 )
 
 

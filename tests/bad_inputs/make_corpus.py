@@ -198,6 +198,8 @@ def cases() -> dict[str, tuple[dict[str, str | bytes], list[str]]]:
     add("setup_pos_count_mismatch", {"sph.input": sph_input(), "sph.init": sph_init("2cr"),
                                      "pos.sph": pos_text(5, 3)},
         "pos.sph: header N=5 but 3 particle lines follow")
+    add("setup_1es_nrelax_2", {"sph.input": sph_input(nrelax="2"), "sph.init": sph_init("1es")},
+        "sph.input: NRELAX=2 not one of 0,1 for INAME '1es'")
     add("setup_2qs_gam_4_3", {"sph.input": sph_input(gam="1.3333333333333333"),
                               "sph.init": sph_init("2qs")},
         "sph.input: GAM=1.3333333333333333 must be > 4/3 for INAME '2qs'")
