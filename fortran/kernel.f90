@@ -39,32 +39,24 @@ contains
     dw = dwkern(u * u)
   end function dw
 
-  !> W(u) of NKERNEL = nk (0 cubic spline, 1 Wendland C6, 2 Wendland C4) for u = r/h.
+  !> W(u) of NKERNEL = nk (0 cubic spline, 1 Wendland C6, 2 Wendland C4) for u = r/h,
+  !> through the pair loops' own kernel_w_block (so that sc_kernel tests what they evaluate).
   elemental real(dp) function kernel_w(nk, u)
     integer, intent(in) :: nk
     real(dp), intent(in) :: u
-    select case (nk)
-    case (1)
-      kernel_w = wkern_c6(u * u)
-    case (2)
-      kernel_w = wkern_c4(u * u)
-    case default
-      kernel_w = wkern(u * u)
-    end select
+    real(dp) :: w1(1)
+    call kernel_w_block(nk, 1, [u * u], 1.0_dp, 1.0_dp, w1)
+    kernel_w = w1(1)
   end function kernel_w
 
-  !> W'(u)/u of NKERNEL = nk for u = r/h, as kernel_w.
+  !> W'(u)/u of NKERNEL = nk for u = r/h, through kernel_dw_block, as kernel_w.
   elemental real(dp) function kernel_dw(nk, u)
     integer, intent(in) :: nk
     real(dp), intent(in) :: u
-    select case (nk)
-    case (1)
-      kernel_dw = dwkern_c6(u * u)
-    case (2)
-      kernel_dw = dwkern_c4(u * u)
-    case default
-      kernel_dw = dwkern(u * u)
-    end select
+    real(dp) :: b(1)
+    b(1) = u * u
+    call kernel_dw_block(nk, 1, 1.0_dp, 1.0_dp, b)
+    kernel_dw = b(1)
   end function kernel_dw
 
   !> Dehnen & Aly (2012, eqs. 18-19): the Wendland kernels overestimate the density by a
@@ -85,6 +77,7 @@ contains
 
   include 'kernel_spline.inc'
   include 'kernel_wendland.inc'
+  include 'kernel_blocks.inc'
 
   !> TABULINIT: WTAB(t) = W(sqrt(s_t)), DWTAB(t) = DW(sqrt(s_t)), s_t = 4(t-1)/(NTAB-1) + 1e-15.
   subroutine tabulinit()

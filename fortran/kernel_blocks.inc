@@ -5,7 +5,7 @@
 ! before NKERNEL existed (the same expressions: the same bits).
 
   !> w(k) = W(u_k)/h^3 with u_k^2 = r2(k) h2inv, k = 1..m.
-  subroutine kernel_w_block(nk, m, r2, h2inv, h3inv, w)
+  pure subroutine kernel_w_block(nk, m, r2, h2inv, h3inv, w)
     integer, intent(in) :: nk, m
     real(dp), intent(in) :: r2(*), h2inv, h3inv
     real(dp), intent(out) :: w(*)
@@ -27,7 +27,7 @@
   end subroutine kernel_w_block
 
   !> In place: b(k) = r_k^2 on entry, D_k = (W'(u_k)/u_k)/h^5 on exit, u_k^2 = r_k^2 h2inv.
-  subroutine kernel_dw_block(nk, m, h2inv, h5inv, b)
+  pure subroutine kernel_dw_block(nk, m, h2inv, h5inv, b)
     integer, intent(in) :: nk, m
     real(dp), intent(in) :: h2inv, h5inv
     real(dp), intent(inout) :: b(*)

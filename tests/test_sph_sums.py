@@ -60,9 +60,9 @@ def _velocity_gradient_magnitude(p: Particles, ref: SPHSums) -> np.ndarray:
                   * np.linalg.norm(ref.vij, axis=2), axis=1) / ref.rho
 
 
-def _hk_q_magnitude(p: Particles, ref: SPHSums) -> np.ndarray:
-    """q_i with div v replaced by the magnitude of its terms (the scale of q's round-off)."""
-    mag = _velocity_gradient_magnitude(p, ref)
+def _hk_q_magnitude(p: Particles, ref: SPHSums, mag: np.ndarray) -> np.ndarray:
+    """q_i with div v replaced by ``mag``, the magnitude of its terms (the scale of q's
+    round-off, :func:`_velocity_gradient_magnitude`)."""
     return ALPHA * p.h * ref.rho * ref.cs * mag + BETA * p.h**2 * ref.rho * mag**2
 
 
@@ -120,7 +120,7 @@ def test_entropy_rates_against_numpy(nav: int, nkernel: int):
     if nav == 3:
         # Pi_ij = q_i/rho_i^2 + q_j/rho_j^2 carries the round-off of div v, which is relative
         # to the magnitude of its terms, not to div v itself: bound Pi by those magnitudes
-        qmag = _hk_q_magnitude(p, ref) / ref.rho**2
+        qmag = _hk_q_magnitude(p, ref, _velocity_gradient_magnitude(p, ref)) / ref.rho**2
         pi = np.where(pi != 0, qmag[:, None] + qmag[None, :], 0.0)
     terms = np.abs(p.m[None, :] * pi * ref.w * ref.dbar)
     scale = 0.5 * (GAM - 1.0) * np.sum(terms, axis=1) / ref.rho ** (GAM - 1.0)
@@ -145,7 +145,7 @@ def test_viscosity_ingredients_against_numpy(nkernel: int):
     _assert_round_off(fbal, ref.balsara(), mag / den, "Balsara factor")
     q = ref.hk_q(ALPHA, BETA)
     assert 0.2 < np.mean(q > 0) < 0.8, "both signs of div v must occur"
-    _assert_round_off(qhk, q, _hk_q_magnitude(p, ref), "Hernquist-Katz q")
+    _assert_round_off(qhk, q, _hk_q_magnitude(p, ref, mag), "Hernquist-Katz q")
 
 
 def _lattice(velocity) -> tuple[Particles, np.ndarray]:
