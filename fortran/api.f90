@@ -5,7 +5,7 @@
 !> Run control:  sc_set_input, sc_check_input, sc_start, sc_step, sc_finish, sc_energies,
 !>               sc_write_start_dump, sc_write_dump
 !> State access: sc_npart, sc_get_particles, sc_load_particles
-!> Pieces for tests: sc_kernel, sc_tables, sc_nene, sc_rhos, sc_hydro, sc_adots,
+!> Pieces for tests: sc_kernel, sc_tables, sc_nene, sc_rhos, sc_nene_rhos, sc_hydro, sc_adots,
 !>               sc_viscosity_fields, sc_adjust
 !> Timing:       sc_timers, sc_timers_config, sc_timers_reset, sc_timers_report
 !> Build:        sc_build_info
@@ -14,7 +14,7 @@
 subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
      xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, &
      nrelax, trelax, sep0, qdar, amns, rns, rp, vpeak, treloff, ngravrad, sol, &
-     ngrav, nnmax, nitch, dumpbytes, gravself, checkmin, ndensplot, nkernel, cn, quiet)
+     ngrav, nnmax, nitch, dumpbytes, gravself, checkmin, ndensplot, nkernel, cn, ngradh, quiet)
   use kinds, only: dp
   use params, only: p_tf => tf, p_dtout => dtout, p_gam => gam, p_n => n_input, p_nnopt => nnopt, &
        p_nav => nav, p_alpha => alpha, p_beta => beta, p_eta2 => eta2, p_ngr => ngr, &
@@ -25,13 +25,13 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
        p_treloff => treloff, p_ngravrad => ngravrad, p_sol => sol, p_ngrav => ngrav, &
        p_nnmax => nnmax, p_nitch => nitch, p_dumpbytes => dumpbytes, p_gravself => gravself, &
        p_quiet => quiet, p_checkmin => checkmin, p_ndensplot => ndensplot, p_nkernel => nkernel, &
-       p_cn => cn
+       p_cn => cn, p_ngradh => ngradh
   implicit none
   real(dp), intent(in) :: tf, dtout, gam, alpha, beta, eta2, xgrmin, xgrmax, ygrmin, ygrmax, &
        zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, trelax, sep0, qdar, amns, rns, rp, &
        vpeak, treloff, sol, checkmin, cn
   integer, intent(in) :: n, nnopt, nav, ngr, nrelax, ngravrad, ngrav, nnmax, nitch, dumpbytes, &
-       gravself, ndensplot, nkernel, quiet
+       gravself, ndensplot, nkernel, ngradh, quiet
   p_tf = tf; p_dtout = dtout; p_gam = gam; p_n = n; p_nnopt = nnopt; p_nav = nav
   p_alpha = alpha; p_beta = beta; p_eta2 = eta2; p_ngr = ngr
   p_xgrmin = xgrmin; p_xgrmax = xgrmax; p_ygrmin = ygrmin; p_ygrmax = ygrmax
@@ -41,6 +41,7 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
   p_ngravrad = ngravrad; p_sol = sol; p_ngrav = ngrav; p_nnmax = nnmax; p_nitch = nitch
   p_dumpbytes = dumpbytes; p_gravself = gravself; p_quiet = (quiet /= 0)
   p_checkmin = checkmin; p_ndensplot = ndensplot; p_nkernel = nkernel; p_cn = cn
+  p_ngradh = ngradh
 end subroutine sc_set_input
 
 !> The core's own check of the parameters (the same as starcrash.x applies).
@@ -213,6 +214,26 @@ subroutine sc_hydro(n, ax, ay, az)
   call hydro_accelerations()
   ax = vxdot(1:n); ay = vydot(1:n); az = vzdot(1:n)
 end subroutine sc_hydro
+
+!> NENE and the density of every iteration (density%nene_rhos: with NGRADH = 1 the joint
+!> h-density solve of module gradh) on the loaded particles; returns h, rho, NN and, for
+!> NGRADH = 1, psi = (h/(3 n Omega)) d rho/d h (zeros otherwise).
+subroutine sc_nene_rhos(n, hp, rho, nn, psi)
+  use kinds, only: dp
+  use params, only: ngradh
+  use state, only: shp => hp, srho => rho, snn => nn
+  use density, only: nene_rhos
+  use gradh, only: gpsi => psi
+  implicit none
+  integer, intent(in) :: n
+  real(dp), intent(out) :: hp(n), rho(n), psi(n)
+  integer, intent(out) :: nn(n)
+  !f2py intent(out) hp, rho, nn, psi
+  call nene_rhos(.false.)
+  hp = shp(1:n); rho = srho(1:n); nn = snn(1:n)
+  psi = 0
+  if (ngradh == 1) psi = gpsi(1:n)
+end subroutine sc_nene_rhos
 
 !> ADJUST on the current NN; returns the new h.
 subroutine sc_adjust(n, hp)

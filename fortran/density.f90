@@ -11,12 +11,13 @@
 !> Run-time parameters: GAM, NKERNEL, NNOPT.
 module density
   use kinds, only: dp, pi
-  use params, only: gam, rhotiny, nkernel, nnopt
+  use params, only: gam, rhotiny, nkernel, nnopt, ngradh
   use kernel, only: kernel_w, self_bias_fraction
   use state, only: npart, x, y, z, am, hp, a, rho, por2
   use parallel, only: n_lower, n_upper, sum_reduce
   use neighbours, only: nene, nbr_start, nbr_end, nbr_list, longest_list
   use timing, only: timer_push, timer_pop, ph_nene, ph_rhos
+  use gradh, only: gradh_nene_rhos
   implicit none
   private
   public :: rhos, nene_rhos
@@ -40,6 +41,14 @@ contains
   subroutine nene_rhos(verbose)
     logical, intent(in) :: verbose
     logical :: fused
+    if (ngradh == 1) then
+      ! the variational formulation: h and rho solved together (module gradh)
+      call gradh_nene_rhos(verbose)
+      call timer_push(ph_rhos)
+      call pressure_factors()
+      call timer_pop()
+      return
+    end if
     call timer_push(ph_nene)
     rho(1:npart) = 0
     call nene(verbose, on_block=block_densities, fused=fused)
@@ -87,6 +96,11 @@ contains
       self_bias = self_bias_fraction(nkernel, nnopt) * kernel_w(nkernel, 0.0_dp)
       rho(1:npart) = rho(1:npart) - self_bias * am(1:npart) / hp(1:npart)**3
     end if
+    call pressure_factors()
+  end subroutine finish_densities
+
+  !> The floor RHOTINY and POR2 = A rho^(GAM-2).
+  subroutine pressure_factors()
     rho(1:npart) = max(rho(1:npart), rhotiny)
     if (gam == 2.0_dp) then
       ! rho^0 = 1 exactly: the same bits without N calls of pow (the n = 1 polytropes)
@@ -94,7 +108,7 @@ contains
     else
       por2(1:npart) = a(1:npart) * rho(1:npart)**(gam - 2.0_dp)
     end if
-  end subroutine finish_densities
+  end subroutine pressure_factors
 
   !> r2(k) = |r_i - r_j|^2 for the entries j of list(k1:k2).
   subroutine owner_separations(i, k1, k2, list, px, py, pz, r2)

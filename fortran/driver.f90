@@ -37,7 +37,7 @@ module driver
   use kinds, only: dp
   use params, only: tf, dtout, gam, nnopt, nav, alpha, beta, eta2, ngr, xgrmin, xgrmax, ygrmin, &
        ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, nrelax, trelax, sep0, &
-       ngravrad, sol, ngrav, treloff, quiet, checkmin, nitch
+       ngravrad, sol, ngrav, treloff, quiet, checkmin, nitch, ngradh
   use state, only: npart, t, dt, nit, nout, omega2, initgr, x, y, z, vx, vy, vz, hp, rho, a, &
        vxdot, vydot, vzdot
   use parallel, only: parallel_init, gravquant, is_root, comm, nprocs, n_lower, n_upper, &
@@ -166,7 +166,8 @@ contains
     if (.not. ieee_is_finite(dt)) call stop_bad_step()
     call advance()
     call check_finite()
-    call adjust()
+    ! NGRADH = 1 solves h with the density (module gradh); ADJUST is StarCrash 1.0's rule
+    if (ngradh == 0) call adjust()
     nit = nit + 1
     call timer_iteration()
     nout_before = nout

@@ -40,6 +40,8 @@
 !> 'SCAUX001', N, NIT (int64), T (float64, bit-identical to the dump's), then UIJMAX(N),
 !> DIVV(N) (float64), native byte order. read_restart_aux loads it only when N, NIT
 !> and T match the dump just read, so a stale or missing file only costs bit-exactness.
+!> Runs with NGRADH = 1 write 'SCAUX002' instead: the same, with DT (float64, the last step,
+!> which the variable-step kick of module integrator needs) after T.
 !>
 !> Timing (module timing): DUMP, CHECKPT and DUOUT are timed as I/O (ph_io), the
 !> broadcast of the outcome included.
@@ -52,7 +54,7 @@ module dump_io
   use kinds, only: dp, sp, i4
   use params, only: tf, dtout, gam, nnopt, nav, alpha, beta, eta2, ngr, &
        xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, &
-       hmin, hmax, nrelax, trelax, sep0, ngravrad, sol, nitch, dumpbytes, ngrav, quiet
+       hmin, hmax, nrelax, trelax, sep0, ngravrad, sol, nitch, dumpbytes, ngrav, quiet, ngradh
   use state, only: npart, nleft, nit, nout, initgr, t, dt, omega2, q2, q3, allocate_state, &
        x, y, z, am, hp, rho, vx, vy, vz, vxdot, vydot, vzdot, a, adot, gx, gy, gz, grpot, &
        ux, uy, uz, uijmax, divv
@@ -172,9 +174,15 @@ contains
     logical :: wrote_final
     tmpname = '.'//filename//'.tmp'
     iom = ''
-    buf = [transfer('SCAUX001', mold), transfer(int(npart, int64), mold), &
-         transfer(int(nit, int64), mold), transfer(t, mold), transfer(uijmax(1:npart), mold), &
-         transfer(divv(1:npart), mold)]
+    if (ngradh == 1) then
+      buf = [transfer('SCAUX002', mold), transfer(int(npart, int64), mold), &
+           transfer(int(nit, int64), mold), transfer(t, mold), transfer(dt, mold), &
+           transfer(uijmax(1:npart), mold), transfer(divv(1:npart), mold)]
+    else
+      buf = [transfer('SCAUX001', mold), transfer(int(npart, int64), mold), &
+           transfer(int(nit, int64), mold), transfer(t, mold), transfer(uijmax(1:npart), mold), &
+           transfer(divv(1:npart), mold)]
+    end if
     digest = sha256_of(buf)
     open(newunit=unit, file=tmpname, access='stream', form='unformatted', status='replace', &
          action='write', iostat=ios, iomsg=iom)
@@ -212,7 +220,7 @@ contains
     integer(int64) :: n8, nit8, fsize
     integer(int8), allocatable :: buf(:)
     real(dp) :: t8
-    integer :: unit, ios, mpierr, status
+    integer :: unit, ios, mpierr, status, k0
     logical :: exists
     found = .false.
     if (is_root()) then
@@ -222,7 +230,7 @@ contains
              action='read', iostat=ios)
         if (ios == 0) then
           inquire(unit=unit, size=fsize)
-          if (fsize == 32 + 16 * int(npart, int64)) then
+          if (fsize == 32 + 16 * int(npart, int64) .or. fsize == 40 + 16 * int(npart, int64)) then
             allocate(buf(fsize))
             read(unit, iostat=ios) buf
             if (ios == 0) then
@@ -233,9 +241,15 @@ contains
                 n8 = transfer(buf(9:16), n8)
                 nit8 = transfer(buf(17:24), nit8)
                 t8 = transfer(buf(25:32), t8)
-                if (magic == 'SCAUX001' .and. n8 == npart .and. nit8 == nit .and. t8 == t) then
-                  uijmax(1:npart) = transfer(buf(33:32+8*npart), 0.0_dp, npart)
-                  divv(1:npart) = transfer(buf(33+8*npart:fsize), 0.0_dp, npart)
+                ! SCAUX002: the last step DT after T
+                k0 = 32
+                if (magic == 'SCAUX002') k0 = 40
+                if ((magic == 'SCAUX001' .or. magic == 'SCAUX002') .and. &
+                     fsize == k0 + 16 * int(npart, int64) .and. n8 == npart .and. &
+                     nit8 == nit .and. t8 == t) then
+                  if (k0 == 40) dt = transfer(buf(33:40), 0.0_dp)
+                  uijmax(1:npart) = transfer(buf(k0+1:k0+8*npart), 0.0_dp, npart)
+                  divv(1:npart) = transfer(buf(k0+1+8*npart:fsize), 0.0_dp, npart)
                   found = .true.
                 end if
               else if (.not. quiet) then
@@ -254,6 +268,7 @@ contains
     if (nprocs > 1) then
       call MPI_Bcast(found, 1, MPI_LOGICAL, 0, comm, mpierr)
       if (found) then
+        call MPI_Bcast(dt, 1, MPI_DOUBLE_PRECISION, 0, comm, mpierr)
         call MPI_Bcast(uijmax, npart, MPI_DOUBLE_PRECISION, 0, comm, mpierr)
         call MPI_Bcast(divv, npart, MPI_DOUBLE_PRECISION, 0, comm, mpierr)
       end if

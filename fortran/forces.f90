@@ -29,13 +29,14 @@
 !> of the pair loops, kernel_blocks.inc).
 module forces
   use kinds, only: dp, pi
-  use params, only: nav, nkernel, ngr, nrelax, ngravrad, gravself, quiet, gam, alpha, beta, eta2, &
+  use params, only: nav, nkernel, ngradh, ngr, nrelax, ngravrad, gravself, quiet, gam, alpha, beta, eta2, &
        xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim
   use state, only: npart, t, x, y, z, vx, vy, vz, am, hp, a, rho, por2, vxdot, vydot, vzdot, &
        adot, gx, gy, gz, grpot, divv, curlv, uijmax, freacx, freacy, freacz, ensure_freac
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce, abort_run
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   use viscosity, only: calcdivv, sound_speed, balsara_factor, hk_pressure
+  use gradh, only: psi
   use gravity_fft, only: qgrav
   use radiation_reaction, only: doqgrav
   use relaxation, only: relax
@@ -127,7 +128,15 @@ contains
     end if
     if (want_acc .and. (nav == 1 .or. nav == 2)) uijmax(1:n) = 0
 
-    if (want_acc .and. .not. (with_av .or. want_adot)) then
+    if (want_acc .and. ngradh == 1) then
+      ! the variational equations (module gradh): momenta m a summed, then divided by m
+      do i = n_lower, n_upper
+        ii = i - n_lower + 1
+        call owner_gradh_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, with_av, x, y, z, &
+             vx, vy, vz, am, hp, por2, rho, cs, fac, psi, bdx, bdy, bdz, bdw, acc, umax)
+        if (with_av .and. (nav == 1 .or. nav == 2)) uijmax(i) = umax
+      end do
+    else if (want_acc .and. .not. (with_av .or. want_adot)) then
       ! pressure only (relaxation, NAV = 0): the pair factors vectorise with the kernel
       do i = n_lower, n_upper
         ii = i - n_lower + 1
@@ -146,6 +155,11 @@ contains
 
     if (want_acc) then
       call sum_reduce(acc)
+      if (ngradh == 1) then
+        acc(1:n) = acc(1:n) / am(1:n)
+        acc(n+1:2*n) = acc(n+1:2*n) / am(1:n)
+        acc(2*n+1:3*n) = acc(2*n+1:3*n) / am(1:n)
+      end if
       vxdot(1:n) = acc(1:n)
       vydot(1:n) = acc(n+1:2*n)
       vzdot(1:n) = acc(2*n+1:3*n)
@@ -240,6 +254,80 @@ contains
     end if
     if (want_adot) acc(i) = acc(i) + adi / prgm1(i)
   end subroutine owner_pairs
+
+  !> The pairs of owner i for NGRADH = 1 (module gradh): the momenta m a into acc (acc(j),
+  !> acc(n+j), acc(2n+j)). For j in L(i) (r_ij < 2 h_i), D_ij = D(r_ij, h_i):
+  !>   m_i a_i -= F_ij r_ij,  m_j a_j += F_ij r_ij,
+  !>   F_ij = m_i (m_j - psi_i) POR2_i D_ij + m_i m_j Pi_ij D_ij / 2,
+  !> the first the term of h_i in the gradient of the Lagrangian (the term of h_j comes from
+  !> owner j's list), the second the AV of StarCrash on the symmetrised kernel gradient (each
+  !> owner's half, as in owner_pairs): the same Pi_ij and D_ij as ADOTS' heating, so the AV
+  !> conserves energy too. umax as in owner_pairs.
+  subroutine owner_gradh_pairs(i, k1, k2, list, n, with_av, px, py, pz, pvx, pvy, pvz, pm, ph, &
+       pp, prho, pcs, pfac, ppsi, bx, by, bz, bw, acc, umax)
+    integer, intent(in) :: i, k1, k2, list(*), n
+    logical, intent(in) :: with_av
+    real(dp), intent(in) :: px(*), py(*), pz(*), pvx(*), pvy(*), pvz(*), pm(*), ph(*), pp(*), &
+         prho(*), pcs(*), pfac(*), ppsi(*)
+    real(dp), intent(inout) :: bx(*), by(*), bz(*), bw(*), acc(*)
+    real(dp), intent(out) :: umax
+    integer :: k, j, nlist
+    real(dp) :: hi, hi2inv, hi5inv, dx, dy, dz, r2, wij, hij, mu, pij, ci2, fij, axi, ayi, azi, &
+         mi, mipi, psii, xi, yi, zi
+    hi = ph(i)
+    hi2inv = 1.0_dp / (hi * hi)
+    hi5inv = hi2inv * hi2inv / hi
+    mi = pm(i)
+    mipi = mi * pp(i)
+    psii = ppsi(i)
+    axi = 0; ayi = 0; azi = 0; umax = 0
+    xi = px(i); yi = py(i); zi = pz(i)
+    nlist = k2 - k1 + 1
+    do k = 1, nlist
+      j = list(k1 + k - 1)
+      dx = xi - px(j); dy = yi - py(j); dz = zi - pz(j)
+      bx(k) = dx; by(k) = dy; bz(k) = dz
+      bw(k) = dx*dx + dy*dy + dz*dz
+    end do
+    call kernel_dw_block(nkernel, nlist, hi2inv, hi5inv, bw)
+    do k = 1, nlist
+      j = list(k1 + k - 1)
+      dx = bx(k); dy = by(k); dz = bz(k)
+      pij = 0
+      if (with_av) then
+        wij = dx*(pvx(i) - pvx(j)) + dy*(pvy(i) - pvy(j)) + dz*(pvz(i) - pvz(j))
+        if (wij < 0) then
+          r2 = dx*dx + dy*dy + dz*dz
+          hij = 0.5_dp * (hi + ph(j))
+          select case (nav)
+          case (1)
+            if (pcs(i) + pcs(j) > 0) then
+              mu = hij * wij * (pfac(i) + pfac(j)) / ((pcs(i) + pcs(j)) * (r2 + eta2 * hij * hij))
+              pij = 0.5_dp * gam * (pp(i) + pp(j)) * (-alpha * mu + beta * mu * mu)
+              umax = max(umax, 0.5_dp * (pcs(i) + pcs(j)) * abs(mu))
+            end if
+          case (2)
+            mu = wij / (hij * (r2 / (hij * hij) + eta2))
+            ci2 = 0.5_dp * (pcs(i)**2 + pcs(j)**2)
+            pij = (-alpha * mu * sqrt(ci2) + beta * mu * mu) / (0.5_dp * (prho(i) + prho(j)))
+            umax = max(umax, abs(mu))
+          case (3)
+            pij = pfac(i) + pfac(j)
+          end select
+        end if
+      end if
+      fij = (mipi * (pm(j) - psii) + 0.5_dp * mi * pm(j) * pij) * bw(k)
+      axi = axi - fij * dx
+      ayi = ayi - fij * dy
+      azi = azi - fij * dz
+      acc(j)       = acc(j)       + fij * dx
+      acc(n + j)   = acc(n + j)   + fij * dy
+      acc(2*n + j) = acc(2*n + j) + fij * dz
+    end do
+    acc(i) = acc(i) + axi
+    acc(n + i) = acc(n + i) + ayi
+    acc(2*n + i) = acc(2*n + i) + azi
+  end subroutine owner_gradh_pairs
 
   !> owner_pairs without AV and dA/dt (the same sums, the same bits): the factors
   !> (m_j/2) c_ij and (m_i/2) c_ij, c_ij = (POR2_i + POR2_j + 0) D_ij, are computed in the

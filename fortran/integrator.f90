@@ -15,7 +15,7 @@
 !> Run-time parameters: TF, NAV, NRELAX, CN (the Courant factor, default 0.6 as in StarCrash).
 module integrator
   use kinds, only: dp
-  use params, only: tf, nav, nrelax, cn, tiny, alpha, beta, quiet, gam
+  use params, only: tf, nav, nrelax, cn, tiny, alpha, beta, quiet, gam, ngradh
   use state, only: npart, t, dt, initgr, x, y, z, vx, vy, vz, ux, uy, uz, hp, a, rho, nn, &
        vxdot, vydot, vzdot, adot, uijmax, divv
   use parallel, only: gravquant, is_root
@@ -39,7 +39,8 @@ contains
   subroutine tstep()
     integer, parameter :: chunk = 512
     integer :: i, i0, k, nk
-    real(dp) :: dtmin, amag, cs(chunk), dtv(chunk), lim(chunk)
+    real(dp) :: dtmin, amag, cs(chunk), dtv(chunk), lim(chunk), dt_last
+    dt_last = dt
     dtmin = 1.5e6_dp
     do i0 = 1, npart, chunk
       nk = min(chunk, npart - i0 + 1)
@@ -76,7 +77,27 @@ contains
     end do
     dt = cn * dtmin
     if (t + dt > tf) dt = tf - t
+    if (ngradh == 1) call resynchronise_kick(dt_last)
   end subroutine tstep
+
+  !> NGRADH = 1: the leapfrog becomes kick-drift-kick with variable steps. StarCrash kicks
+  !> v^{n+1/2} by the step just taken, dt_n, at the end of step n (ADVANCE), where KDK kicks
+  !> by (dt_n + dt_{n+1})/2: the velocity between iterations is v^n + dt_n/2 a^n, and a step
+  !> that differs from the last one leaves an O(dt_{n+1} - dt_n) error in the kinetic
+  !> energy (first order in time where the steps change, as after a blast). Once TSTEP knows
+  !> dt_{n+1}, v gets the missing (dt_{n+1} - dt_n)/2 a^n. dt_last = 0 (LFSTART, or a restart
+  !> without the step in restart.aux) adds nothing. Time-reversible: Hairer, Lubich & Wanner
+  !> (2003), Geometric Numerical Integration, sect. VIII.3 (Störmer-Verlet with step changes).
+  subroutine resynchronise_kick(dt_last)
+    real(dp), intent(in) :: dt_last
+    real(dp) :: dkick
+    if (dt_last <= 0) return
+    dkick = 0.5_dp * (dt - dt_last)
+    vx(1:npart) = vx(1:npart) + dkick * vxdot(1:npart)
+    vy(1:npart) = vy(1:npart) + dkick * vydot(1:npart)
+    vz(1:npart) = vz(1:npart) + dkick * vzdot(1:npart)
+    call u_from_v()
+  end subroutine resynchronise_kick
 
   !> ADVANCE: one step of length DT (spec §8.2, with the u/v distinction of §7.4).
   subroutine advance()
@@ -144,6 +165,7 @@ contains
   subroutine lfstart()
     if (is_root() .and. .not. quiet) write(*, '(a)') ' LFSTART: starting'
     t = 0
+    dt = 0   ! no step before this one (the KDK resynchronisation of NGRADH = 1 adds nothing)
     adot(1:npart) = 0
     call gravquant(npart)
     call nene_rhos(.not. quiet)

@@ -205,6 +205,9 @@ VARIABLES: tuple[Variable, ...] = (
        origin=_S),
     _V("cn", "real", 0.6, "Courant factor: DT = CN times the shortest particle time scale of TSTEP",
        rule="in (0, 1]", origin=_S),
+    _V("ngradh", "int", 0, "hydrodynamics: 0 StarCrash 1.0 (h by ADJUST, no grad-h terms), "
+       "1 variational grad-h SPH (h and rho solved together, Omega terms)", rule="in 0,1",
+       origin=_S),
     _V("iname", "str", None, "the setup, a three-letter code (spec §9.13)", rule="one of KNOWN",
        group="initt", length=3),
 )
@@ -228,7 +231,7 @@ CHECK_ORDER: tuple[str, ...] = (
     "tf", "gam", "n", "nnmax", "nnopt", "nnopt_below_nnmax", "nav", "alpha", "beta", "eta2",
     "ngr", "grid_box_ordered", "grid_limits_positive", "hmax_not_below_hmin", "nrelax",
     "trelax_when_relaxing", "sep0", "rp", "vpeak", "amns", "rns", "ngravrad", "sol", "ngrav",
-    "nitch", "dumpbytes", "gravself", "checkmin", "ndensplot", "nkernel", "cn", "memory",
+    "nitch", "dumpbytes", "gravself", "checkmin", "ndensplot", "nkernel", "cn", "ngradh", "memory",
     "sep0@setup", "qdar@setup", "gam@setup", "rp@setup", "vpeak@setup", "nrelax@setup",
 )
 

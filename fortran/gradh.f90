@@ -1,0 +1,332 @@
+!> gradh: the smoothing lengths and densities of the variational ("grad-h") SPH of NGRADH = 1
+!> (README "Conservative SPH"; Springel & Hernquist 2002; Monaghan 2002; Price 2012, sect. 3;
+!> Gaburov, Lombardi & Portegies Zwart 2010, App. A for the number-density form).
+!>
+!> Each particle's h and density are solved together, by gather over its own kernel:
+!>   n_i   = sum_j W(r_ij, h_i)                       (number density, self included)
+!>   rho_i = sum_j m_j W(r_ij, h_i)  [- eps m_i W(0, h_i) for the Wendland kernels, module kernel]
+!>   (4 pi/3) (2 h_i)^3 n_i = NNOPT                    (the kernel-weighted neighbour number)
+!> The constraint is on the NUMBER density, so unequal masses (1es) set h by the particle
+!> spacing, not by the mass per volume (Gaburov et al. 2010 App. A). Differentiating it,
+!>   d rho_i = sum_j (m_j - psi_i) grad_i W_ij(h_i) . d r_ij,
+!>   psi_i = (h_i / (3 n_i Omega_i)) d rho_i/d h_i,   Omega_i = 1 + (h_i/(3 n_i)) d n_i/d h_i,
+!> which is what the pressure force of module forces (owner_gradh_pairs) is derived from, so
+!> that the Lagrangian sum m (v^2/2 - u(rho, A)) gives equations that conserve energy and
+!> momentum to the accuracy of the time integration. (Equal masses: m_j - psi_i = m/Omega_i,
+!> the usual grad-h factor.) A particle whose h is held at HMIN or HMAX has an h that does not
+!> depend on the positions: psi_i = 0 there, and the equations stay conservative.
+!>
+!> The solve, per owner: NENE builds the lists for h_i (1 + search_margin) from the h of the
+!> last solve, then Newton-Raphson on f(h) = (4 pi/3)(2h)^3 n(h) - NNOPT, safeguarded by
+!> bisection inside the bracket that the iterates give (f is non-decreasing in h: each
+!> neighbour's h^3 W(r, h) = w(r/h) grows with h). A guess that already meets the tolerance
+!> is kept unchanged, so a restart from a dump with 8-byte reals continues bit for bit. An h
+!> beyond the search radius widens that particle's search (NENE again, 26% more in radius
+!> each time); an h that still cannot be found stops the run with a message naming the
+!> particle, after the state is written to crash_NNNNNN.sph. The lists are then cut to
+!> r_ij < 2 h_i, so that every later loop sees exactly the kernel's neighbours (NN).
+!>
+!> Run-time parameters: NGRADH (= 1 selects this module, density%nene_rhos), NNOPT, NKERNEL,
+!> HMIN, HMAX.
+module gradh
+  use kinds, only: dp, pi
+  use params, only: nnopt, nkernel, hmin, hmax, quiet
+  use state, only: npart, nit, t, x, y, z, am, hp, rho, nn
+  use kernel, only: self_bias_fraction, kernel_w
+  use parallel, only: n_lower, n_upper, nprocs, comm, sum_reduce, sum_reduce_int, &
+       max_reduce_int, is_root, stop_run
+  use neighbours, only: nene, nbr_start, nbr_end, nbr_list, longest_list
+  use dump_io, only: dump
+  use timing, only: timer_push, timer_pop, ph_nene, ph_rhos
+  implicit none
+  private
+  public :: gradh_nene_rhos, neighbour_number_of_self
+
+  !> psi_i = (h_i/(3 n_i Omega_i)) d rho_i/d h_i [mass] of the last solve, every particle
+  !> (0 where h is held at HMIN or HMAX); the pressure force of module forces uses it
+  real(dp), allocatable, public :: psi(:)
+  !> relative tolerance on the neighbour number: |f(h)| <= h_tolerance NNOPT (h to ~3e-11)
+  real(dp), parameter, public :: h_tolerance = 1.0e-10_dp
+  !> the lists are searched to 2 h (1 + search_margin) around the last h: an h that grows by
+  !> less in one half step (all but violent shocks) is found in one NENE
+  real(dp), parameter :: search_margin = 0.1_dp
+  !> a particle whose h is not bracketed widens its search by this factor (2^(1/3)) per NENE
+  real(dp), parameter :: widen = 1.2599210498948732_dp
+  integer, parameter :: max_widenings = 40   !< 2^(40/3) ~ 10^4 times the last h
+  integer, parameter :: max_iterations = 100 !< Newton + bisection steps of one solve
+
+  integer, parameter :: solved = 0, held = 1, needs_wider = 2, no_root = 3
+
+  real(dp), allocatable :: hsearch(:), hold(:), packed(:)
+  real(dp), allocatable :: r2buf(:), wbuf(:), dbuf(:)
+  integer, allocatable :: status(:)
+
+contains
+
+  !> (4 pi/3) (2h)^3 W(0, h): what the particle itself adds to the neighbour number (10.7 for
+  !> the cubic spline, 28.4 Wendland C6, 20.6 C4). NNOPT must exceed it for the constraint
+  !> to have a root (a check of the input table).
+  real(dp) function neighbour_number_of_self(nk)
+    integer, intent(in) :: nk
+    neighbour_number_of_self = (32.0_dp * pi / 3.0_dp) * kernel_w(nk, 0.0_dp)
+  end function neighbour_number_of_self
+
+  !> NENE and the h-density solve of every particle (this rank's owners, then shared): HP,
+  !> RHO (before the floor and POR2 of density%nene_rhos), NN and psi. Timed: the NENE calls
+  !> as ph_nene, the solve as ph_rhos.
+  subroutine gradh_nene_rhos(verbose)
+    logical, intent(in) :: verbose
+    integer :: ii, i, nlocal, round, nwide(1), key(1)
+    call ensure_arrays()
+    nlocal = n_upper - n_lower + 1
+    hold(1:npart) = hp(1:npart)
+    hsearch(1:npart) = hp(1:npart) * (1.0_dp + search_margin)
+    status(1:nlocal) = needs_wider
+    do round = 0, max_widenings
+      call timer_push(ph_nene)
+      hp(1:npart) = hsearch(1:npart)
+      call nene(verbose .and. round == 0)
+      hp(1:npart) = hold(1:npart)
+      call timer_pop()
+      call timer_push(ph_rhos)
+      call ensure_list_buffers()
+      nwide = 0
+      key = 0
+      do ii = 1, nlocal
+        if (status(ii) /= needs_wider) cycle
+        i = ii + n_lower - 1
+        call solve_owner(i, nbr_start(ii), nbr_end(ii), hsearch(i), status(ii))
+        if (status(ii) == needs_wider) then
+          nwide(1) = nwide(1) + 1
+          hsearch(i) = hsearch(i) * widen
+        else if (status(ii) == no_root .and. key(1) == 0) then
+          key(1) = npart + 1 - i
+        end if
+      end do
+      call max_reduce_int(key)
+      if (key(1) > 0) call stop_unsolved(npart + 1 - key(1), 'no h meets the constraint')
+      call sum_reduce_int(nwide)
+      call timer_pop()
+      if (nwide(1) == 0) exit
+      if (verbose .and. is_root()) write(*, '(a,i0,a)') ' GRADH: ', nwide(1), &
+           ' particles search wider for h'
+      if (round == max_widenings) then
+        key = 0
+        do ii = 1, nlocal
+          if (status(ii) == needs_wider) then
+            key(1) = npart + 1 - (ii + n_lower - 1)
+            exit
+          end if
+        end do
+        call max_reduce_int(key)
+        call stop_unsolved(npart + 1 - key(1), 'h is beyond 10^4 times its last value')
+      end if
+      ! the next NENE keeps the solved h (their search is unchanged) and the guesses of the rest
+      hold(1:npart) = hp(1:npart)
+    end do
+    call timer_push(ph_rhos)
+    call cut_lists(nlocal)
+    call share_owner_values()
+    call timer_pop()
+  end subroutine gradh_nene_rhos
+
+  !> Solve owner i (its list nbr_list(k1:k2), complete for h <= hs): HP(i), RHO(i), psi(i)
+  !> and st = solved, held (at HMIN/HMAX), needs_wider (the root lies beyond hs) or no_root.
+  subroutine solve_owner(i, k1, k2, hs, st)
+    integer, intent(in) :: i, k1, k2
+    real(dp), intent(in) :: hs
+    integer, intent(out) :: st
+    integer :: m, it
+    real(dp) :: h, hlo, hhi, hup, f, fp, rhoi, drho, dhfac, hn
+    logical :: bracketed, lo_known
+    m = k2 - k1 + 1
+    call list_separations(i, nbr_list(k1:k2), m)
+    hup = hs
+    if (hmax > 0) hup = min(hup, hmax)
+    hlo = 0
+    if (hmin > 0) hlo = hmin
+    hhi = hup
+    bracketed = .false.
+    ! f(0+) < 0 (NNOPT exceeds the self term: input rule); f(HMIN) is not known yet
+    lo_known = (hlo == 0)
+    h = min(max(hp(i), hlo), hup)
+    if (h <= 0) h = 0.5_dp * hup
+    st = no_root
+    do it = 1, max_iterations
+      call evaluate(i, k1, m, h, f, fp, rhoi, drho, dhfac)
+      if (abs(f) <= h_tolerance * nnopt) then
+        st = solved
+        exit
+      end if
+      if (f < 0) then
+        if (h >= hup) then
+          ! the root lies beyond the search radius, or HMAX holds h
+          st = needs_wider
+          if (hmax > 0 .and. hup >= hmax) st = held
+          exit
+        end if
+        hlo = h
+        lo_known = .true.
+      else
+        if (h <= hlo) then
+          st = held   ! f(HMIN) > 0: HMIN holds h
+          exit
+        end if
+        hhi = h
+        bracketed = .true.
+      end if
+      hn = h - f / fp
+      if (.not. (fp > 0 .and. hn > hlo .and. hn < hhi)) then
+        if (.not. lo_known .and. hn <= hlo) then
+          hn = hlo   ! test HMIN itself
+        else if (bracketed) then
+          hn = 0.5_dp * (hlo + hhi)
+        else
+          hn = hup   ! no upper bracket yet: test the edge of the search
+        end if
+      end if
+      if (hn == h) then
+        ! the bracket is exhausted in floating point: h is the root to round-off
+        st = solved
+        exit
+      end if
+      h = hn
+    end do
+    if (st == needs_wider .or. st == no_root) return
+    hp(i) = h
+    rho(i) = rhoi
+    if (st == held) then
+      psi(i) = 0
+    else
+      psi(i) = dhfac * drho
+    end if
+  end subroutine solve_owner
+
+  !> At h for owner i (r2buf(1:m) its squared separations): f = (4 pi/3)(2h)^3 n - NNOPT and
+  !> fp = df/dh, rho_i and d rho_i/dh (the Wendland self-correction included), and
+  !> dhfac = h/(3 n Omega) = h/(3 n + h dn/dh).
+  subroutine evaluate(i, k1, m, h, f, fp, rhoi, drho, dhfac)
+    integer, intent(in) :: i, k1, m
+    real(dp), intent(in) :: h
+    real(dp), intent(out) :: f, fp, rhoi, drho, dhfac
+    real(dp), parameter :: c8 = 32.0_dp * pi / 3.0_dp
+    real(dp) :: h2inv, h3inv, n, dn, dwdh, self
+    integer :: k, j
+    h2inv = 1.0_dp / (h * h)
+    h3inv = h2inv / h
+    call kernel_w_block(nkernel, m, r2buf, h2inv, h3inv, wbuf)
+    dbuf(1:m) = r2buf(1:m)
+    call kernel_dw_block(nkernel, m, h2inv, h2inv * h3inv, dbuf)
+    n = 0; dn = 0; rhoi = 0; drho = 0
+    do k = 1, m
+      j = nbr_list(k1 + k - 1)
+      ! d W/d h = -(3 W + r^2 D)/h, D = W'(u)/(u h^5)
+      dwdh = -(3.0_dp * wbuf(k) + r2buf(k) * dbuf(k)) / h
+      n = n + wbuf(k)
+      dn = dn + dwdh
+      rhoi = rhoi + am(j) * wbuf(k)
+      drho = drho + am(j) * dwdh
+    end do
+    if (nkernel /= 0) then
+      self = self_bias_fraction(nkernel, nnopt) * kernel_w(nkernel, 0.0_dp) * am(i) * h3inv
+      rhoi = rhoi - self
+      drho = drho + 3.0_dp * self / h
+    end if
+    f = c8 * h**3 * n - nnopt
+    fp = c8 * h * h * (3.0_dp * n + h * dn)
+    dhfac = h / (3.0_dp * n + h * dn)
+  end subroutine evaluate
+
+  !> r2buf(1:m) = |r_i - r_j|^2 over the list entries j.
+  subroutine list_separations(i, list, m)
+    integer, intent(in) :: i, m, list(m)
+    integer :: k, j
+    real(dp) :: dx, dy, dz
+    do k = 1, m
+      j = list(k)
+      dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
+      r2buf(k) = dx*dx + dy*dy + dz*dz
+    end do
+  end subroutine list_separations
+
+  !> Cut every owner's list to r_ij < 2 h_i in place (order kept: the sums over a list do not
+  !> change, the entries cut had W = 0), and NN to the new lengths on every rank.
+  subroutine cut_lists(nlocal)
+    integer, intent(in) :: nlocal
+    integer :: ii, i, k, kout, j
+    real(dp) :: h4, dx, dy, dz
+    nn(1:npart) = 0
+    do ii = 1, nlocal
+      i = ii + n_lower - 1
+      h4 = 4.0_dp * hp(i) * hp(i)
+      kout = nbr_start(ii) - 1
+      do k = nbr_start(ii), nbr_end(ii)
+        j = nbr_list(k)
+        dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
+        if (dx*dx + dy*dy + dz*dz < h4) then
+          kout = kout + 1
+          nbr_list(kout) = j
+        end if
+      end do
+      nbr_end(ii) = kout
+      nn(i) = kout - nbr_start(ii) + 1
+    end do
+    call sum_reduce_int(nn(1:npart))
+  end subroutine cut_lists
+
+  !> HP, RHO and psi of this rank's owners to every rank (zeros elsewhere, then one sum:
+  !> exact, so every rank holds the owners' bits).
+  subroutine share_owner_values()
+    integer :: n
+    if (nprocs <= 1) return
+    n = npart
+    packed(1:3*n) = 0
+    packed(n_lower:n_upper) = hp(n_lower:n_upper)
+    packed(n + n_lower:n + n_upper) = rho(n_lower:n_upper)
+    packed(2*n + n_lower:2*n + n_upper) = psi(n_lower:n_upper)
+    call sum_reduce(packed(1:3*n))
+    hp(1:n) = packed(1:n)
+    rho(1:n) = packed(n+1:2*n)
+    psi(1:n) = packed(2*n+1:3*n)
+  end subroutine share_owner_values
+
+  !> A particle whose h cannot be found: the state goes to crash_NNNNNN.sph (8-byte reals)
+  !> and every rank stops with one line naming it (exit code 3).
+  subroutine stop_unsolved(ibad, why)
+    integer, intent(in) :: ibad
+    character(len=*), intent(in) :: why
+    character(len=32) :: fname
+    character(len=512) :: msg, dmsg
+    integer :: ios
+    write(fname, '(a,i6.6,a)') 'crash_', nit + 1, '.sph'
+    call dump(trim(fname), 8, ios, dmsg)
+    write(msg, '(a,i0,a,a,a,i0,a,es15.8,a,a)') 'GRADH: particle ', ibad, ': ', why, &
+         ' (NGRADH = 1) at NIT=', nit + 1, ', T=', t, '; the state is in ', trim(fname)
+    if (ios /= 0) msg = trim(msg)//' (writing it failed: '//trim(dmsg)//')'
+    call stop_run(msg, 3)
+  end subroutine stop_unsolved
+
+  subroutine ensure_arrays()
+    if (allocated(psi)) then
+      if (size(psi) == npart) return
+      deallocate(psi, hsearch, hold, packed, status)
+    end if
+    allocate(psi(npart), hsearch(npart), hold(npart), packed(3 * npart), status(npart))
+    psi = 0
+  end subroutine ensure_arrays
+
+  subroutine ensure_list_buffers()
+    integer :: need
+    need = longest_list()
+    if (allocated(r2buf)) then
+      if (size(r2buf) >= need) return
+      deallocate(r2buf, wbuf, dbuf)
+    end if
+    allocate(r2buf(need), wbuf(need), dbuf(need))
+  end subroutine ensure_list_buffers
+
+  include 'kernel_spline.inc'
+  include 'kernel_wendland.inc'
+  include 'kernel_blocks.inc'
+
+end module gradh
