@@ -20,7 +20,7 @@ module density
   use gradh, only: gradh_nene_rhos
   implicit none
   private
-  public :: rhos, nene_rhos
+  public :: rhos, nene_rhos, pressure_factors
 
   real(dp), allocatable :: wbuf(:)   !< kernel values of one owner's list
   real(dp), allocatable :: sbuf(:)   !< squared separations of one owner's list (rhos)

@@ -45,7 +45,7 @@ module forces
   private
 
   integer, public :: npout_grav = 0   !< particles off the gravity grid at the last QGRAV
-  real(dp), allocatable :: acc(:), cs(:), fac(:), rgm1(:)
+  real(dp), allocatable :: acc(:), cs(:), fac(:), rgm1(:), heat(:)
   !> one owner's list (pair_sums): separations bdx..bdz, kernel gradients bdw (owner_pairs)
   !> or the pair factors (m_j/2) c_ij in bdw and (m_i/2) c_ij in bdh (owner_pressure_pairs)
   real(dp), allocatable :: bdx(:), bdy(:), bdz(:), bdw(:), bdh(:)
@@ -97,6 +97,7 @@ contains
   !> ADOTS: dA/dt from the AV (only while NRELAX = 0; dA/dt = 0 for GAM = 1, fixing B28).
   subroutine adots()
     if (nrelax /= 0) return
+    if (ngradh == 1) return   ! dA/dt came with the accelerations (owner_gradh_pairs)
     if (nav < 1 .or. nav > 3) call abort_run('ADOTS: ILLEGAL VALUE OF NAV', 2)
     if (gam == 1.0_dp) then
       adot(1:npart) = 0
@@ -129,13 +130,19 @@ contains
     if (want_acc .and. (nav == 1 .or. nav == 2)) uijmax(1:n) = 0
 
     if (want_acc .and. ngradh == 1) then
-      ! the variational equations (module gradh): momenta m a summed, then divided by m
+      ! the variational equations (module gradh): momenta m a summed, then divided by m; with
+      ! AV the entropy rates of the same Pi_ij in the same pass (the KDK of module integrator)
+      heat = 0
       do i = n_lower, n_upper
         ii = i - n_lower + 1
         call owner_gradh_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, with_av, x, y, z, &
-             vx, vy, vz, am, hp, por2, rho, cs, fac, psi, bdx, bdy, bdz, bdw, acc, umax)
+             vx, vy, vz, am, hp, por2, rho, cs, fac, rgm1, psi, bdx, bdy, bdz, bdw, acc, heat, umax)
         if (with_av .and. (nav == 1 .or. nav == 2)) uijmax(i) = umax
       end do
+      if (with_av) then
+        call sum_reduce(heat)
+        adot(1:n) = heat(1:n)
+      end if
     else if (want_acc .and. .not. (with_av .or. want_adot)) then
       ! pressure only (relaxation, NAV = 0): the pair factors vectorise with the kernel
       do i = n_lower, n_upper
@@ -261,26 +268,27 @@ contains
   !>   F_ij = m_i (m_j - psi_i) POR2_i D_ij + m_i m_j Pi_ij D_ij / 2,
   !> the first the term of h_i in the gradient of the Lagrangian (the term of h_j comes from
   !> owner j's list), the second the AV of StarCrash on the symmetrised kernel gradient (each
-  !> owner's half, as in owner_pairs): the same Pi_ij and D_ij as ADOTS' heating, so the AV
-  !> conserves energy too. umax as in owner_pairs.
+  !> owner's half, as in owner_pairs). With AV, heat gets dA/dt of the same Pi_ij and D_ij
+  !> (the sums of ADOTS), so the AV work and heating cancel exactly at each evaluation.
+  !> umax as in owner_pairs.
   subroutine owner_gradh_pairs(i, k1, k2, list, n, with_av, px, py, pz, pvx, pvy, pvz, pm, ph, &
-       pp, prho, pcs, pfac, ppsi, bx, by, bz, bw, acc, umax)
+       pp, prho, pcs, pfac, prgm1, ppsi, bx, by, bz, bw, acc, heat, umax)
     integer, intent(in) :: i, k1, k2, list(*), n
     logical, intent(in) :: with_av
     real(dp), intent(in) :: px(*), py(*), pz(*), pvx(*), pvy(*), pvz(*), pm(*), ph(*), pp(*), &
-         prho(*), pcs(*), pfac(*), ppsi(*)
-    real(dp), intent(inout) :: bx(*), by(*), bz(*), bw(*), acc(*)
+         prho(*), pcs(*), pfac(*), prgm1(*), ppsi(*)
+    real(dp), intent(inout) :: bx(*), by(*), bz(*), bw(*), acc(*), heat(*)
     real(dp), intent(out) :: umax
     integer :: k, j, nlist
     real(dp) :: hi, hi2inv, hi5inv, dx, dy, dz, r2, wij, hij, mu, pij, ci2, fij, axi, ayi, azi, &
-         mi, mipi, psii, xi, yi, zi
+         mi, mipi, psii, xi, yi, zi, sij, adi
     hi = ph(i)
     hi2inv = 1.0_dp / (hi * hi)
     hi5inv = hi2inv * hi2inv / hi
     mi = pm(i)
     mipi = mi * pp(i)
     psii = ppsi(i)
-    axi = 0; ayi = 0; azi = 0; umax = 0
+    axi = 0; ayi = 0; azi = 0; adi = 0; umax = 0
     xi = px(i); yi = py(i); zi = pz(i)
     nlist = k2 - k1 + 1
     do k = 1, nlist
@@ -314,6 +322,10 @@ contains
           case (3)
             pij = pfac(i) + pfac(j)
           end select
+          ! dA/dt of ADOTS (owner_pairs): S_ij = (G-1)/2 Pi_ij D_ij w_ij, halves to i and j
+          sij = 0.5_dp * (gam - 1.0_dp) * pij * bw(k) * wij
+          adi = adi + 0.5_dp * pm(j) * sij
+          heat(j) = heat(j) + 0.5_dp * mi * sij / prgm1(j)
         end if
       end if
       fij = (mipi * (pm(j) - psii) + 0.5_dp * mi * pm(j) * pij) * bw(k)
@@ -327,6 +339,7 @@ contains
     acc(i) = acc(i) + axi
     acc(n + i) = acc(n + i) + ayi
     acc(2*n + i) = acc(2*n + i) + azi
+    if (with_av) heat(i) = heat(i) + adi / prgm1(i)
   end subroutine owner_gradh_pairs
 
   !> owner_pairs without AV and dA/dt (the same sums, the same bits): the factors
@@ -381,9 +394,9 @@ contains
     integer, intent(in) :: n
     if (allocated(acc)) then
       if (size(acc) == 3 * n) return
-      deallocate(acc, cs, fac, rgm1)
+      deallocate(acc, cs, fac, rgm1, heat)
     end if
-    allocate(acc(3 * n), cs(n), fac(n), rgm1(n))
+    allocate(acc(3 * n), cs(n), fac(n), rgm1(n), heat(n))
   end subroutine ensure_work
 
   !> bdx.. large enough for the longest list of this rank.

@@ -19,7 +19,7 @@ module integrator
   use state, only: npart, t, dt, initgr, x, y, z, vx, vy, vz, ux, uy, uz, hp, a, rho, nn, &
        vxdot, vydot, vzdot, adot, uijmax, divv
   use parallel, only: gravquant, is_root
-  use density, only: nene_rhos
+  use density, only: nene_rhos, pressure_factors
   use forces, only: vdots, adots
   use relaxation, only: cmadj
   use radiation_reaction, only: u_from_v
@@ -103,6 +103,10 @@ contains
   subroutine advance()
     real(dp) :: dth
     logical :: entropy
+    if (ngradh == 1) then
+      call advance_kdk()
+      return
+    end if
     call ensure_scratch()
     dth = 0.5_dp * dt
     entropy = (nav >= 1 .and. nrelax == 0)
@@ -135,6 +139,42 @@ contains
     call u_from_v()
     t = t + dt
   end subroutine advance
+
+  !> ADVANCE for NGRADH = 1: kick-drift-kick with one force evaluation per step (the
+  !> velocity between iterations is v^n + dt_n/2 a^n, resynchronised by TSTEP). The entropy is
+  !> a KDK variable too: with AV, A^{n+1/2} = A^n + dt/2 dA/dt^n, the forces and dA/dt^{n+1}
+  !> are evaluated at x^{n+1} with the predicted v^{n+1} and A^{n+1} = A^n + dt dA/dt^n, in
+  !> one pass (module forces), and A^{n+1} = A^{n+1/2} + dt/2 dA/dt^{n+1}. The AV work and
+  !> its heating then come from the same Pi_ij at the same time level. One density solve per
+  !> step instead of StarCrash's two (its half-step RHOS for ADOTS).
+  subroutine advance_kdk()
+    real(dp) :: dth
+    logical :: entropy
+    call ensure_scratch()
+    dth = 0.5_dp * dt
+    entropy = (nav >= 1 .and. nrelax == 0)
+    if (entropy) then
+      ao(1:npart) = a(1:npart) + dth * adot(1:npart)
+      a(1:npart) = a(1:npart) + dt * adot(1:npart)
+    end if
+    call drift(dt)
+    if (nrelax >= 1) call cmadj()
+    call nene_rhos(.not. quiet)
+    vxo(1:npart) = vx(1:npart); vyo(1:npart) = vy(1:npart); vzo(1:npart) = vz(1:npart)
+    vx(1:npart) = vxo(1:npart) + dth * vxdot(1:npart)
+    vy(1:npart) = vyo(1:npart) + dth * vydot(1:npart)
+    vz(1:npart) = vzo(1:npart) + dth * vzdot(1:npart)
+    call vdots()
+    if (entropy) then
+      a(1:npart) = ao(1:npart) + dth * adot(1:npart)
+      call pressure_factors()
+    end if
+    vx(1:npart) = vxo(1:npart) + dt * vxdot(1:npart)
+    vy(1:npart) = vyo(1:npart) + dt * vydot(1:npart)
+    vz(1:npart) = vzo(1:npart) + dt * vzdot(1:npart)
+    call u_from_v()
+    t = t + dt
+  end subroutine advance_kdk
 
   !> Drift x by dth with the coordinate velocity: u when INITGR = 3 (radiation reaction,
   !> spec §7.4, §8.2 steps 3 and 5), else the leapfrog v.

@@ -151,8 +151,8 @@ VARIABLES: tuple[Variable, ...] = (
        rule=">= 1", new_run_only=True, setups=_NEW_STAR, fortran="n_input"),
     _V("nnopt", "int", None, "target neighbour count, the particle itself included", rule=">= 2",
        note=" (the particle itself is counted)", initial=48),
-    _V("nav", "int", 0, "artificial viscosity: 0 none, 1 Balsara, 2 Monaghan, 3 Hernquist-Katz",
-       rule="in 0,1,2,3"),
+    _V("nav", "int", 0, "artificial viscosity: 0 none, 1 Balsara, 2 Monaghan, 3 Hernquist-Katz, "
+       "4 Monaghan with the Cullen-Dehnen switch (ALPHA its maximum)", rule="in 0,1,2,3,4"),
     _V("alpha", "real", 0.0, "artificial viscosity alpha", rule=">= 0"),
     _V("beta", "real", 0.0, "artificial viscosity beta", rule=">= 0"),
     _V("eta2", "real", 0.0, "artificial viscosity eta^2", rule=">= 0"),
