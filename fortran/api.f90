@@ -6,7 +6,7 @@
 !>               sc_write_start_dump, sc_write_dump
 !> State access: sc_npart, sc_get_particles, sc_load_particles
 !> Pieces for tests: sc_kernel, sc_tables, sc_nene, sc_rhos, sc_nene_rhos, sc_hydro, sc_adots,
-!>               sc_viscosity_fields, sc_adjust
+!>               sc_viscosity_fields, sc_av_switch, sc_adjust
 !> Timing:       sc_timers, sc_timers_config, sc_timers_reset, sc_timers_report
 !> Build:        sc_build_info
 
@@ -127,7 +127,7 @@ end subroutine sc_get_particles
 subroutine sc_load_particles(fcomm, n, x, y, z, vx, vy, vz, am, hp, a)
   use kinds, only: dp
   use state, only: allocate_state, sx => x, sy => y, sz => z, svx => vx, svy => vy, svz => vz, &
-       sam => am, shp => hp, sa => a, sux => ux, suy => uy, suz => uz, nleft
+       sam => am, shp => hp, sa => a, sux => ux, suy => uy, suz => uz, nleft, st => t, sdt => dt
   use parallel, only: parallel_init, gravquant
   use kernel, only: tabulinit
   implicit none
@@ -139,6 +139,7 @@ subroutine sc_load_particles(fcomm, n, x, y, z, vx, vy, vz, am, hp, a)
   sx = x; sy = y; sz = z; svx = vx; svy = vy; svz = vz; sux = vx; suy = vy; suz = vz
   sam = am; shp = hp; sa = a
   nleft = n
+  st = 0; sdt = 0   ! no step taken yet (the NAV = 4 switch and the KDK resync read DT)
   call gravquant(n)
 end subroutine sc_load_particles
 
@@ -234,6 +235,24 @@ subroutine sc_nene_rhos(n, hp, rho, nn, psi)
   psi = 0
   if (ngradh == 1) psi = gpsi(1:n)
 end subroutine sc_nene_rhos
+
+!> The Cullen-Dehnen switch (NAV = 4, module viscosity) on the current lists and densities:
+!> start = 1 resets alpha_i to ALPHA and forgets the div v history (LFSTART); then CALCDIVV
+!> and one switch update for a step of length dtstep. Returns alpha_i and div v.
+subroutine sc_av_switch(n, start, dtstep, alpha_i, dv)
+  use kinds, only: dp
+  use state, only: alphaav, divv
+  use viscosity, only: calcdivv, switch_start, switch_update
+  implicit none
+  integer, intent(in) :: n, start
+  real(dp), intent(in) :: dtstep
+  real(dp), intent(out) :: alpha_i(n), dv(n)
+  !f2py intent(out) alpha_i, dv
+  if (start /= 0) call switch_start()
+  call calcdivv()
+  call switch_update(dtstep)
+  alpha_i = alphaav(1:n); dv = divv(1:n)
+end subroutine sc_av_switch
 
 !> ADJUST on the current NN; returns the new h.
 subroutine sc_adjust(n, hp)

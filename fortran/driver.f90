@@ -45,6 +45,7 @@ module driver
   use kernel, only: tabulinit
   use neighbours, only: nene, adjust, reset_neighbour_warning
   use integrator, only: tstep, advance
+  use viscosity, only: switch_resume
   use gravity_fft, only: qgrav_setup, qgrav_release
   use setups, only: run_setup
   use dump_io, only: read_restart, read_restart_aux, checkpt, dump, dump_hdr_i, dump_realsize
@@ -97,6 +98,7 @@ contains
     call tabulinit()
     if (ngr > 0) call qgrav_setup(fcomm, ngrav)
     restart = len_trim(restart_file) > 0
+    found_aux = .false.
     if (restart) then
       call read_restart(trim(restart_file), ierr, errmsg)
       if (ierr /= 0) return
@@ -108,6 +110,8 @@ contains
              ' INIT: no matching restart.aux: the first step after this restart uses no AV '// &
              'signal speeds (not bit-exact)'
       end if
+      ! the Cullen-Dehnen alpha_i and div v history (restart.aux), else alpha_i = ALPHA
+      if (nav == 4) call switch_resume(found_aux)
       omega2 = 0
       call gravquant(npart)
       ! Sane B22: the dump was written in the dynamical phase (its NRELAX is 0 and it

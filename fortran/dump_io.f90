@@ -41,7 +41,8 @@
 !> DIVV(N) (float64), native byte order. read_restart_aux loads it only when N, NIT
 !> and T match the dump just read, so a stale or missing file only costs bit-exactness.
 !> Runs with NGRADH = 1 write 'SCAUX002' instead: the same, with DT (float64, the last step,
-!> which the variable-step kick of module integrator needs) after T.
+!> which the variable-step kick of module integrator needs) after T; runs with NAV = 4 write
+!> 'SCAUX002' with the Cullen-Dehnen ALPHA_i(N) after DIVV (for any NGRADH).
 !>
 !> Timing (module timing): DUMP, CHECKPT and DUOUT are timed as I/O (ph_io), the
 !> broadcast of the outcome included.
@@ -57,7 +58,7 @@ module dump_io
        hmin, hmax, nrelax, trelax, sep0, ngravrad, sol, nitch, dumpbytes, ngrav, quiet, ngradh
   use state, only: npart, nleft, nit, nout, initgr, t, dt, omega2, q2, q3, allocate_state, &
        x, y, z, am, hp, rho, vx, vy, vz, vxdot, vydot, vzdot, a, adot, gx, gy, gz, grpot, &
-       ux, uy, uz, uijmax, divv
+       ux, uy, uz, uijmax, divv, alphaav, ensure_alphaav
   use parallel, only: comm, nprocs, is_root, abort_run, stop_run, mem_available_bytes, &
        run_memory_bytes, format_gbytes, repr_real
   use timing, only: timer_push, timer_pop, ph_io
@@ -174,7 +175,12 @@ contains
     logical :: wrote_final
     tmpname = '.'//filename//'.tmp'
     iom = ''
-    if (ngradh == 1) then
+    if (nav == 4) then
+      buf = [transfer('SCAUX002', mold), transfer(int(npart, int64), mold), &
+           transfer(int(nit, int64), mold), transfer(t, mold), transfer(dt, mold), &
+           transfer(uijmax(1:npart), mold), transfer(divv(1:npart), mold), &
+           transfer(alphaav(1:npart), mold)]
+    else if (ngradh == 1) then
       buf = [transfer('SCAUX002', mold), transfer(int(npart, int64), mold), &
            transfer(int(nit, int64), mold), transfer(t, mold), transfer(dt, mold), &
            transfer(uijmax(1:npart), mold), transfer(divv(1:npart), mold)]
@@ -221,6 +227,7 @@ contains
     integer(int8), allocatable :: buf(:)
     real(dp) :: t8
     integer :: unit, ios, mpierr, status, k0
+    logical :: with_alpha
     logical :: exists
     found = .false.
     if (is_root()) then
@@ -230,7 +237,8 @@ contains
              action='read', iostat=ios)
         if (ios == 0) then
           inquire(unit=unit, size=fsize)
-          if (fsize == 32 + 16 * int(npart, int64) .or. fsize == 40 + 16 * int(npart, int64)) then
+          if (fsize == 32 + 16 * int(npart, int64) .or. fsize == 40 + 16 * int(npart, int64) .or. &
+               fsize == 40 + 24 * int(npart, int64)) then
             allocate(buf(fsize))
             read(unit, iostat=ios) buf
             if (ios == 0) then
@@ -244,13 +252,19 @@ contains
                 ! SCAUX002: the last step DT after T
                 k0 = 32
                 if (magic == 'SCAUX002') k0 = 40
+                ! SCAUX002 of a NAV = 4 run: ALPHA_i (N) after DIVV
+                with_alpha = (k0 == 40 .and. fsize == k0 + 24 * int(npart, int64))
                 if ((magic == 'SCAUX001' .or. magic == 'SCAUX002') .and. &
-                     fsize == k0 + 16 * int(npart, int64) .and. n8 == npart .and. &
-                     nit8 == nit .and. t8 == t) then
+                     (fsize == k0 + 16 * int(npart, int64) .or. with_alpha) .and. &
+                     n8 == npart .and. nit8 == nit .and. t8 == t) then
                   if (k0 == 40) dt = transfer(buf(33:40), 0.0_dp)
                   uijmax(1:npart) = transfer(buf(k0+1:k0+8*npart), 0.0_dp, npart)
-                  divv(1:npart) = transfer(buf(k0+1+8*npart:fsize), 0.0_dp, npart)
-                  found = .true.
+                  divv(1:npart) = transfer(buf(k0+1+8*npart:k0+16*npart), 0.0_dp, npart)
+                  if (with_alpha) then
+                    call ensure_alphaav(alpha)
+                    alphaav(1:npart) = transfer(buf(k0+1+16*npart:fsize), 0.0_dp, npart)
+                  end if
+                  found = (with_alpha .or. nav /= 4)
                 end if
               else if (.not. quiet) then
                 write(output_unit, '(a)') ' INIT: '//trim(cmsg)//': not used'
@@ -269,6 +283,10 @@ contains
       call MPI_Bcast(found, 1, MPI_LOGICAL, 0, comm, mpierr)
       if (found) then
         call MPI_Bcast(dt, 1, MPI_DOUBLE_PRECISION, 0, comm, mpierr)
+        if (nav == 4) then
+          call ensure_alphaav(alpha)
+          call MPI_Bcast(alphaav, npart, MPI_DOUBLE_PRECISION, 0, comm, mpierr)
+        end if
         call MPI_Bcast(uijmax, npart, MPI_DOUBLE_PRECISION, 0, comm, mpierr)
         call MPI_Bcast(divv, npart, MPI_DOUBLE_PRECISION, 0, comm, mpierr)
       end if

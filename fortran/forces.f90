@@ -31,11 +31,11 @@ module forces
   use kinds, only: dp, pi
   use params, only: nav, nkernel, ngradh, ngr, nrelax, ngravrad, gravself, quiet, gam, alpha, beta, eta2, &
        xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim
-  use state, only: npart, t, x, y, z, vx, vy, vz, am, hp, a, rho, por2, vxdot, vydot, vzdot, &
+  use state, only: npart, t, dt, alphaav, x, y, z, vx, vy, vz, am, hp, a, rho, por2, vxdot, vydot, vzdot, &
        adot, gx, gy, gz, grpot, divv, curlv, uijmax, freacx, freacy, freacz, ensure_freac
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce, abort_run
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
-  use viscosity, only: calcdivv, sound_speed, balsara_factor, hk_pressure
+  use viscosity, only: calcdivv, sound_speed, balsara_factor, hk_pressure, switch_update
   use gradh, only: psi
   use gravity_fft, only: qgrav
   use radiation_reaction, only: doqgrav
@@ -45,6 +45,7 @@ module forces
   private
 
   integer, public :: npout_grav = 0   !< particles off the gravity grid at the last QGRAV
+  real(dp) :: beta_per_alpha = 0      !< BETA/ALPHA of the Cullen-Dehnen switch (NAV = 4)
   real(dp), allocatable :: acc(:), cs(:), fac(:), rgm1(:), heat(:)
   !> one owner's list (pair_sums): separations bdx..bdz, kernel gradients bdw (owner_pairs)
   !> or the pair factors (m_j/2) c_ij in bdw and (m_i/2) c_ij in bdh (owner_pressure_pairs)
@@ -86,11 +87,16 @@ contains
   !> Hydrodynamic (pressure + AV) accelerations, the BALVDOTS/CLAVDOTS/NEWVDOTS dispatch.
   subroutine hydro_accelerations()
     logical :: with_av
-    if (nav < 0 .or. nav > 3) call abort_run('VDOTS: ILLEGAL VALUE OF NAV', 2)
+    if (nav < 0 .or. nav > 4) call abort_run('VDOTS: ILLEGAL VALUE OF NAV', 2)
     with_av = (nav /= 0 .and. nrelax == 0)
     ! Balsara needs div v and curl v; NEWVDOTS computes div v even while relaxing (TSTEP
     ! uses it for NAV = 3); Monaghan needs neither
     if ((with_av .and. nav == 1) .or. nav == 3) call calcdivv()
+    if (with_av .and. nav == 4) then
+      ! the Cullen-Dehnen switch at the new positions, from the step just taken (module viscosity)
+      call calcdivv()
+      call switch_update(dt)
+    end if
     call pair_sums(with_av, .true., .false.)
   end subroutine hydro_accelerations
 
@@ -98,12 +104,13 @@ contains
   subroutine adots()
     if (nrelax /= 0) return
     if (ngradh == 1) return   ! dA/dt came with the accelerations (owner_gradh_pairs)
-    if (nav < 1 .or. nav > 3) call abort_run('ADOTS: ILLEGAL VALUE OF NAV', 2)
+    if (nav < 1 .or. nav > 4) call abort_run('ADOTS: ILLEGAL VALUE OF NAV', 2)
     if (gam == 1.0_dp) then
       adot(1:npart) = 0
       return
     end if
-    if (nav /= 2) call calcdivv()
+    ! Monaghan and the Cullen-Dehnen switch (whose alpha_i VDOTS keeps) need no div v here
+    if (nav == 1 .or. nav == 3) call calcdivv()
     call pair_sums(.true., .false., .true.)
   end subroutine adots
 
@@ -125,9 +132,13 @@ contains
         fac(1:n) = balsara_factor(divv(1:n), curlv(1:n), cs(1:n), hp(1:n))
       case (3)
         fac(1:n) = hk_pressure(divv(1:n), cs(1:n), hp(1:n), rho(1:n)) / rho(1:n)**2
+      case (4)
+        fac(1:n) = alphaav(1:n)
+        beta_per_alpha = 0
+        if (alpha > 0) beta_per_alpha = beta / alpha
       end select
     end if
-    if (want_acc .and. (nav == 1 .or. nav == 2)) uijmax(1:n) = 0
+    if (want_acc .and. (nav == 1 .or. nav == 2 .or. nav == 4)) uijmax(1:n) = 0
 
     if (want_acc .and. ngradh == 1) then
       ! the variational equations (module gradh): momenta m a summed, then divided by m; with
@@ -137,7 +148,7 @@ contains
         ii = i - n_lower + 1
         call owner_gradh_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, with_av, x, y, z, &
              vx, vy, vz, am, hp, por2, rho, cs, fac, rgm1, psi, bdx, bdy, bdz, bdw, acc, heat, umax)
-        if (with_av .and. (nav == 1 .or. nav == 2)) uijmax(i) = umax
+        if (with_av .and. (nav == 1 .or. nav == 2 .or. nav == 4)) uijmax(i) = umax
       end do
       if (with_av) then
         call sum_reduce(heat)
@@ -156,7 +167,7 @@ contains
         call owner_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, with_av, want_acc, &
              want_adot, x, y, z, vx, vy, vz, am, hp, por2, rho, cs, fac, rgm1, bdx, bdy, bdz, &
              bdw, acc, umax)
-        if (want_acc .and. with_av .and. (nav == 1 .or. nav == 2)) uijmax(i) = umax
+        if (want_acc .and. with_av .and. (nav == 1 .or. nav == 2 .or. nav == 4)) uijmax(i) = umax
       end do
     end if
 
@@ -170,7 +181,7 @@ contains
       vxdot(1:n) = acc(1:n)
       vydot(1:n) = acc(n+1:2*n)
       vzdot(1:n) = acc(2*n+1:3*n)
-      if (with_av .and. (nav == 1 .or. nav == 2)) call max_reduce(uijmax(1:n))
+      if (with_av .and. (nav == 1 .or. nav == 2 .or. nav == 4)) call max_reduce(uijmax(1:n))
     else if (want_adot) then
       call sum_reduce(acc(1:n))
       adot(1:n) = acc(1:n)
@@ -193,7 +204,7 @@ contains
     real(dp), intent(out) :: umax
     integer :: k, j, nlist
     real(dp) :: hi, hi2inv, hi5inv, dx, dy, dz, r2, dij, wij, hij, mu, pij, cij, sij, &
-         axi, ayi, azi, adi, halfmi, halfmj, ci2, xi, yi, zi
+         axi, ayi, azi, adi, halfmi, halfmj, ci2, xi, yi, zi, aij
     hi = ph(i)
     hi2inv = 1.0_dp / (hi * hi)
     hi5inv = hi2inv * hi2inv / hi
@@ -234,6 +245,13 @@ contains
             umax = max(umax, abs(mu))
           case (3)
             pij = pfac(i) + pfac(j)
+          case (4)
+            ! Monaghan's Pi with alpha_ij = (alpha_i + alpha_j)/2, beta scaled with it
+            mu = wij / (hij * (r2 / (hij * hij) + eta2))
+            ci2 = 0.5_dp * (pcs(i)**2 + pcs(j)**2)
+            aij = 0.5_dp * (pfac(i) + pfac(j))
+            pij = aij * (-mu * sqrt(ci2) + beta_per_alpha * mu * mu) / (0.5_dp * (prho(i) + prho(j)))
+            umax = max(umax, abs(mu))
           end select
           if (want_adot) then
             sij = 0.5_dp * (gam - 1.0_dp) * pij * dij * wij
@@ -281,7 +299,7 @@ contains
     real(dp), intent(out) :: umax
     integer :: k, j, nlist
     real(dp) :: hi, hi2inv, hi5inv, dx, dy, dz, r2, wij, hij, mu, pij, ci2, fij, axi, ayi, azi, &
-         mi, mipi, psii, xi, yi, zi, sij, adi
+         mi, mipi, psii, xi, yi, zi, sij, adi, aij
     hi = ph(i)
     hi2inv = 1.0_dp / (hi * hi)
     hi5inv = hi2inv * hi2inv / hi
@@ -321,6 +339,13 @@ contains
             umax = max(umax, abs(mu))
           case (3)
             pij = pfac(i) + pfac(j)
+          case (4)
+            ! Monaghan's Pi with alpha_ij = (alpha_i + alpha_j)/2, beta scaled with it
+            mu = wij / (hij * (r2 / (hij * hij) + eta2))
+            ci2 = 0.5_dp * (pcs(i)**2 + pcs(j)**2)
+            aij = 0.5_dp * (pfac(i) + pfac(j))
+            pij = aij * (-mu * sqrt(ci2) + beta_per_alpha * mu * mu) / (0.5_dp * (prho(i) + prho(j)))
+            umax = max(umax, abs(mu))
           end select
           ! dA/dt of ADOTS (owner_pairs): S_ij = (G-1)/2 Pi_ij D_ij w_ij, halves to i and j
           sij = 0.5_dp * (gam - 1.0_dp) * pij * bw(k) * wij

@@ -46,7 +46,7 @@ module gradh
   !> (0 where h is held at HMIN or HMAX); the pressure force of module forces uses it
   real(dp), allocatable, public :: psi(:)
   !> relative tolerance on the neighbour number: |f(h)| <= h_tolerance NNOPT (h to ~3e-11)
-  real(dp), parameter, public :: h_tolerance = 1.0e-10_dp
+  real(dp), parameter, public :: h_tolerance = 1.0e-8_dp
   !> the lists are searched to 2 h (1 + search_margin) around the last h: an h that grows by
   !> less in one half step (all but violent shocks) is found in one NENE
   real(dp), parameter :: search_margin = 0.1_dp
@@ -58,7 +58,8 @@ module gradh
   integer, parameter :: solved = 0, held = 1, needs_wider = 2, no_root = 3
 
   real(dp), allocatable :: hsearch(:), hold(:), packed(:)
-  real(dp), allocatable :: r2buf(:), wbuf(:), dbuf(:)
+  real(dp), allocatable :: r2buf(:), mbuf(:), wbuf(:), dbuf(:)
+  real(dp) :: self_weight = 0   !< eps W(0) of the Wendland self-correction (0: spline)
   integer, allocatable :: status(:)
 
 contains
@@ -78,6 +79,7 @@ contains
     logical, intent(in) :: verbose
     integer :: ii, i, nlocal, round, nwide(1), key(1)
     call ensure_arrays()
+    self_weight = self_bias_fraction(nkernel, nnopt) * kernel_w(nkernel, 0.0_dp)
     nlocal = n_upper - n_lower + 1
     hold(1:npart) = hp(1:npart)
     hsearch(1:npart) = hp(1:npart) * (1.0_dp + search_margin)
@@ -153,7 +155,7 @@ contains
     if (h <= 0) h = 0.5_dp * hup
     st = no_root
     do it = 1, max_iterations
-      call evaluate(i, k1, m, h, f, fp, rhoi, drho, dhfac)
+      call evaluate(i, m, h, f, fp, rhoi, drho, dhfac)
       if (abs(f) <= h_tolerance * nnopt) then
         st = solved
         exit
@@ -202,33 +204,33 @@ contains
     end if
   end subroutine solve_owner
 
-  !> At h for owner i (r2buf(1:m) its squared separations): f = (4 pi/3)(2h)^3 n - NNOPT and
+  !> At h for owner i (r2buf(1:m) and mbuf(1:m): the squared separations and masses of its list): f = (4 pi/3)(2h)^3 n - NNOPT and
   !> fp = df/dh, rho_i and d rho_i/dh (the Wendland self-correction included), and
   !> dhfac = h/(3 n Omega) = h/(3 n + h dn/dh).
-  subroutine evaluate(i, k1, m, h, f, fp, rhoi, drho, dhfac)
-    integer, intent(in) :: i, k1, m
+  subroutine evaluate(i, m, h, f, fp, rhoi, drho, dhfac)
+    integer, intent(in) :: i, m
     real(dp), intent(in) :: h
     real(dp), intent(out) :: f, fp, rhoi, drho, dhfac
     real(dp), parameter :: c8 = 32.0_dp * pi / 3.0_dp
-    real(dp) :: h2inv, h3inv, n, dn, dwdh, self
-    integer :: k, j
+    real(dp) :: h2inv, h3inv, n, dn, self
+    integer :: k
     h2inv = 1.0_dp / (h * h)
     h3inv = h2inv / h
-    call kernel_w_block(nkernel, m, r2buf, h2inv, h3inv, wbuf)
-    dbuf(1:m) = r2buf(1:m)
-    call kernel_dw_block(nkernel, m, h2inv, h2inv * h3inv, dbuf)
+    call kernel_w_g_block(nkernel, m, r2buf, h2inv, wbuf, dbuf)
     n = 0; dn = 0; rhoi = 0; drho = 0
     do k = 1, m
-      j = nbr_list(k1 + k - 1)
-      ! d W/d h = -(3 W + r^2 D)/h, D = W'(u)/(u h^5)
-      dwdh = -(3.0_dp * wbuf(k) + r2buf(k) * dbuf(k)) / h
       n = n + wbuf(k)
-      dn = dn + dwdh
-      rhoi = rhoi + am(j) * wbuf(k)
-      drho = drho + am(j) * dwdh
+      dn = dn + dbuf(k)
+      rhoi = rhoi + mbuf(k) * wbuf(k)
+      drho = drho + mbuf(k) * dbuf(k)
     end do
-    if (nkernel /= 0) then
-      self = self_bias_fraction(nkernel, nnopt) * kernel_w(nkernel, 0.0_dp) * am(i) * h3inv
+    ! W = w/h^3, dW/dh = -g/h^4
+    n = n * h3inv
+    dn = -dn * h3inv / h
+    rhoi = rhoi * h3inv
+    drho = -drho * h3inv / h
+    if (self_weight > 0) then
+      self = self_weight * am(i) * h3inv
       rhoi = rhoi - self
       drho = drho + 3.0_dp * self / h
     end if
@@ -237,7 +239,7 @@ contains
     dhfac = h / (3.0_dp * n + h * dn)
   end subroutine evaluate
 
-  !> r2buf(1:m) = |r_i - r_j|^2 over the list entries j.
+  !> r2buf(1:m) = |r_i - r_j|^2 and mbuf(1:m) = m_j over the list entries j.
   subroutine list_separations(i, list, m)
     integer, intent(in) :: i, m, list(m)
     integer :: k, j
@@ -246,6 +248,7 @@ contains
       j = list(k)
       dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
       r2buf(k) = dx*dx + dy*dy + dz*dz
+      mbuf(k) = am(j)
     end do
   end subroutine list_separations
 
@@ -320,9 +323,9 @@ contains
     need = longest_list()
     if (allocated(r2buf)) then
       if (size(r2buf) >= need) return
-      deallocate(r2buf, wbuf, dbuf)
+      deallocate(r2buf, mbuf, wbuf, dbuf)
     end if
-    allocate(r2buf(need), wbuf(need), dbuf(need))
+    allocate(r2buf(need), mbuf(need), wbuf(need), dbuf(need))
   end subroutine ensure_list_buffers
 
   include 'kernel_spline.inc'

@@ -17,12 +17,13 @@ module integrator
   use kinds, only: dp
   use params, only: tf, nav, nrelax, cn, tiny, alpha, beta, quiet, gam, ngradh
   use state, only: npart, t, dt, initgr, x, y, z, vx, vy, vz, ux, uy, uz, hp, a, rho, nn, &
-       vxdot, vydot, vzdot, adot, uijmax, divv
+       vxdot, vydot, vzdot, adot, uijmax, divv, alphaav
   use parallel, only: gravquant, is_root
   use density, only: nene_rhos, pressure_factors
   use forces, only: vdots, adots
   use relaxation, only: cmadj
   use radiation_reaction, only: u_from_v
+  use viscosity, only: switch_start
   use timing, only: timer_push, timer_pop, ph_hydro
   implicit none
   private
@@ -58,6 +59,10 @@ contains
         ! and, for Balsara, max (c_i+c_j)/2 |mu_ij| (module forces)
         dtv(1:nk) = hp(i0:i0+nk-1) / (cs(1:nk) * (1 + 1.2_dp * alpha) + &
              1.2_dp * beta * uijmax(i0:i0+nk-1))
+      case (4)
+        ! the Cullen-Dehnen switch: alpha_i, and beta scaled with it (module viscosity)
+        dtv(1:nk) = hp(i0:i0+nk-1) / (cs(1:nk) * (1 + 1.2_dp * alphaav(i0:i0+nk-1)) + &
+             1.2_dp * beta * (alphaav(i0:i0+nk-1) / max(alpha, tiny)) * uijmax(i0:i0+nk-1))
       case (3)
         ! Hernquist-Katz: the compression rate h |div v| (B5)
         dtv(1:nk) = hp(i0:i0+nk-1) / (cs(1:nk) * (1 + 1.2_dp * alpha) + &
@@ -207,6 +212,7 @@ contains
     t = 0
     dt = 0   ! no step before this one (the KDK resynchronisation of NGRADH = 1 adds nothing)
     adot(1:npart) = 0
+    if (nav == 4) call switch_start()
     call gravquant(npart)
     call nene_rhos(.not. quiet)
     call vdots()

@@ -47,3 +47,34 @@
       end do
     end select
   end subroutine kernel_dw_block
+
+  !> The h-density solve of module gradh, one pass: w(k) = W(u_k) and g(k) = 3 W(u_k) +
+  !> u_k W'(u_k), dimensionless (so W(r, h) = w/h^3 and dW/dh = -g/h^4), u_k^2 = r2(k) h2inv.
+  !> Both kernel functions of the same u_k in one loop: the square root is computed once.
+  pure subroutine kernel_w_g_block(nk, m, r2, h2inv, w, g)
+    integer, intent(in) :: nk, m
+    real(dp), intent(in) :: r2(*), h2inv
+    real(dp), intent(out) :: w(*), g(*)
+    integer :: k
+    real(dp) :: u2
+    select case (nk)
+    case (1)
+      do k = 1, m
+        u2 = r2(k) * h2inv
+        w(k) = wkern_c6(u2)
+        g(k) = 3.0_dp * w(k) + u2 * dwkern_c6(u2)
+      end do
+    case (2)
+      do k = 1, m
+        u2 = r2(k) * h2inv
+        w(k) = wkern_c4(u2)
+        g(k) = 3.0_dp * w(k) + u2 * dwkern_c4(u2)
+      end do
+    case default
+      do k = 1, m
+        u2 = r2(k) * h2inv
+        w(k) = wkern(u2)
+        g(k) = 3.0_dp * w(k) + u2 * dwkern(u2)
+      end do
+    end select
+  end subroutine kernel_w_g_block

@@ -27,11 +27,12 @@ module state
   real(dp), allocatable, public :: gx(:), gy(:), gz(:)
   real(dp), allocatable, public :: divv(:), curlv(:), uijmax(:)
   real(dp), allocatable, public :: freacx(:), freacy(:), freacz(:) !< NGRAVRAD = 1 only (ensure_freac)
+  real(dp), allocatable, public :: alphaav(:)  !< per-particle AV alpha, NAV = 4 only (ensure_alphaav)
   real(dp), allocatable, public :: vxs(:), vys(:), vzs(:)     !< output scratch (ENOUT)
   real(dp), allocatable, public :: xm2(:), ym2(:), zm2(:)     !< output scratch (ENOUT, GWOUT)
   integer,  allocatable, public :: nn(:)                      !< neighbours incl. self; 0 = off the cell grid
 
-  public :: allocate_state, free_state, ensure_freac
+  public :: allocate_state, free_state, ensure_freac, ensure_alphaav
 
 contains
 
@@ -56,6 +57,7 @@ contains
          grpot, vxdot, vydot, vzdot, adot, gx, gy, gz, divv, curlv, uijmax, &
          vxs, vys, vzs, xm2, ym2, zm2, nn)
     if (allocated(freacx)) deallocate(freacx, freacy, freacz)
+    if (allocated(alphaav)) deallocate(alphaav)
     npart = 0
   end subroutine free_state
 
@@ -69,5 +71,17 @@ contains
     allocate(freacx(npart), freacy(npart), freacz(npart))
     freacx = 0; freacy = 0; freacz = 0
   end subroutine ensure_freac
+
+  !> The per-particle viscosity coefficient of the Cullen-Dehnen switch (NAV = 4) exists only
+  !> in runs that use it; `initial` (the switch's maximum, ALPHA) where first made.
+  subroutine ensure_alphaav(initial)
+    real(dp), intent(in) :: initial
+    if (allocated(alphaav)) then
+      if (size(alphaav) == npart) return
+      deallocate(alphaav)
+    end if
+    allocate(alphaav(npart))
+    alphaav = initial
+  end subroutine ensure_alphaav
 
 end module state

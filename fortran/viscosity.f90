@@ -5,16 +5,33 @@
 !>   curl v_i = (1/rho_i) sum_j m_j (v_i - v_j) x grad_i Wbar_ij   (only |curl v| is kept)
 !>   Balsara (1995) switch f_i = |div v| / (|div v| + |curl v| + 1e-5 c_i/h_i)
 !>   Hernquist & Katz (1989) q_i = alpha h rho c |div v| + beta h^2 rho (div v)^2 for div v < 0
-!> Run-time parameters: GAM, ALPHA, BETA, NKERNEL (module params).
+!> NAV = 4, the time-dependent viscosity of Cullen & Dehnen (2010, sect. 2.2-2.3) as in Phantom
+!> (Price et al. 2018, sect. 2.2.9), per particle (state%alphaav), updated once per force
+!> evaluation of a dynamical step at the new positions (switch_update):
+!>   A_i = xi_i max(0, -d(div v_i)/dt),  d(div v)/dt from the div v of two successive steps,
+!>   xi_i = (div v)^2 / ((div v)^2 + |curl v|^2 + (1e-5 c_i/h_i)^2)   (shear limiter),
+!>   alpha_loc = ALPHA h_i^2 A_i / (c_i^2 + h_i^2 A_i),
+!>   alpha_i = alpha_loc where alpha_loc >= alpha_i, else alpha_i decays to alpha_loc on the
+!>   time scale tau_i = h_i/(decay_sigma c_i) (integrated exactly over the step).
+!> ALPHA is the maximum; the beta term scales with alpha_i/ALPHA (Cullen & Dehnen use
+!> beta = 2 alpha), so both terms switch off in shear flows. A new run starts from alpha_i =
+!> ALPHA; restart.aux keeps alpha_i and the last div v, so 8-byte restarts stay bit-exact.
+!> Run-time parameters: GAM, ALPHA, BETA, NKERNEL, NAV (module params).
 module viscosity
   use kinds, only: dp, pi
   use params, only: gam, alpha, beta, nkernel
-  use state, only: npart, x, y, z, vx, vy, vz, am, hp, a, rho, divv, curlv
+  use state, only: npart, x, y, z, vx, vy, vz, am, hp, a, rho, divv, curlv, alphaav, ensure_alphaav
   use parallel, only: n_lower, n_upper, sum_reduce
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   implicit none
   private
   public :: calcdivv, sound_speed, balsara_factor, hk_pressure
+  public :: switch_start, switch_resume, switch_update, shear_limiter
+
+  !> Cullen & Dehnen's decay: tau = h/(decay_sigma c) (their 2 l = 0.1; Phantom's 0.1)
+  real(dp), parameter, public :: decay_sigma = 0.1_dp
+  real(dp), allocatable :: divv_last(:)   !< div v of the last switch_update
+  logical :: have_divv_last = .false.
 
   real(dp), allocatable :: work(:)
   real(dp), allocatable :: bdw(:)   !< kernel gradients of one owner's list
@@ -87,6 +104,73 @@ contains
       work(3*n + j) = work(3*n + j) + halfmi * dij * kz
     end do
   end subroutine owner_divv
+
+  !> A new run (LFSTART): alpha_i = ALPHA, no div v history yet.
+  subroutine switch_start()
+    call ensure_alphaav(alpha)
+    alphaav(1:npart) = alpha
+    have_divv_last = .false.
+  end subroutine switch_start
+
+  !> A restart: alpha_i and the last div v came from restart.aux (found), or alpha_i = ALPHA
+  !> and no history (not bit-exact then).
+  subroutine switch_resume(found)
+    logical, intent(in) :: found
+    call ensure_alphaav(alpha)
+    if (.not. found) alphaav(1:npart) = alpha
+    have_divv_last = found
+    if (found) call keep_divv()
+  end subroutine switch_resume
+
+  !> After CALCDIVV at the end of a step of length dtstep: the new alpha_i (module header);
+  !> dtstep = 0 (LFSTART) only records div v.
+  subroutine switch_update(dtstep)
+    real(dp), intent(in) :: dtstep
+    integer :: i
+    real(dp) :: ci, hi, growth, aloc, xi
+    call ensure_alphaav(alpha)
+    if (dtstep > 0 .and. have_divv_last) then
+      do i = 1, npart
+        ci = sound_speed(a(i), rho(i))
+        hi = hp(i)
+        xi = shear_limiter(divv(i), curlv(i), ci, hi)
+        growth = hi * hi * xi * max(0.0_dp, -(divv(i) - divv_last(i)) / dtstep)
+        if (growth > 0) then
+          aloc = alpha * growth / (ci * ci + growth)
+        else
+          aloc = 0
+        end if
+        if (aloc >= alphaav(i)) then
+          alphaav(i) = aloc
+        else if (ci > 0) then
+          alphaav(i) = aloc + (alphaav(i) - aloc) * exp(-decay_sigma * ci * dtstep / hi)
+        end if
+      end do
+    end if
+    call keep_divv()
+    have_divv_last = .true.
+  end subroutine switch_update
+
+  subroutine keep_divv()
+    if (allocated(divv_last)) then
+      if (size(divv_last) /= npart) deallocate(divv_last)
+    end if
+    if (.not. allocated(divv_last)) allocate(divv_last(npart))
+    divv_last(1:npart) = divv(1:npart)
+  end subroutine keep_divv
+
+  !> Cullen & Dehnen's limiter in Balsara's form: 1 in pure compression, 0 in pure shear or
+  !> rotation; 0 where the velocity field is uniform and the gas has no pressure.
+  elemental real(dp) function shear_limiter(dv, cv, ci, hi)
+    real(dp), intent(in) :: dv, cv, ci, hi
+    real(dp) :: den
+    den = dv * dv + cv * cv + (1.0e-5_dp * ci / hi)**2
+    if (den > 0) then
+      shear_limiter = dv * dv / den
+    else
+      shear_limiter = 0
+    end if
+  end function shear_limiter
 
   !> Adiabatic sound speed c = sqrt(GAM A rho^(GAM-1)).
   elemental real(dp) function sound_speed(ai, rhoi)

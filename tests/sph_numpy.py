@@ -153,3 +153,62 @@ class SPHSums:
         """dA_i/dt = (G-1)/(2 rho_i^(G-1)) sum_j m_j Pi_ij v_ij . grad_i Wbar_ij (spec §5.0)."""
         s = np.sum(self.p.m[None, :] * pi * self.w * self.dbar, axis=1)
         return 0.5 * (self.gam - 1.0) * s / self.rho ** (self.gam - 1.0)
+
+
+def kernel_g(u: np.ndarray, nkernel: int = 0) -> np.ndarray:
+    """g(u) = 3 W(u) + u W'(u), dimensionless: dW(r, h)/dh = -g(r/h)/h^4."""
+    return 3.0 * kernel_w(u, nkernel) + u * u * kernel_dw(u, nkernel)
+
+
+class GradhSums(SPHSums):
+    """The variational (grad-h, NGRADH = 1) quantities of module gradh from its equations, for
+    given smoothing lengths h (the core's solution): gather-only densities rho_i = sum_j m_j
+    W(r_ij, h_i) (Wendland self-correction included), the number density n_i, Omega_i, psi_i and
+    the accelerations derived from the Lagrangian."""
+
+    def __init__(self, p: Particles, gam: float, nkernel: int = 0, nnopt: int = 48) -> None:
+        super().__init__(p, gam, nkernel, nnopt)
+        h = p.h
+        u = np.sqrt(self.r2) / h[:, None]
+        w = kernel_w(u, nkernel) / h[:, None] ** 3
+        dwdh = -kernel_g(u, nkernel) / h[:, None] ** 4
+        self.n = np.sum(w, axis=1)
+        self.dndh = np.sum(dwdh, axis=1)
+        self.rho = np.sum(p.m[None, :] * w, axis=1)
+        self.drhodh = np.sum(p.m[None, :] * dwdh, axis=1)
+        if nkernel in SELF_BIAS:
+            eps100, alpha = SELF_BIAS[nkernel]
+            self_w = eps100 * (nnopt / 100.0) ** (-alpha) * kernel_w(np.zeros(1), nkernel)[0]
+            self.rho -= self_w * p.m / h**3
+            self.drhodh += 3.0 * self_w * p.m / h**4
+        self.neighbour_number = 32.0 * np.pi / 3.0 * h**3 * self.n
+        self.omega = 1.0 + h * self.dndh / (3.0 * self.n)
+        self.psi = h / (3.0 * self.n * self.omega) * self.drhodh
+        self.por2 = p.a * self.rho ** (gam - 2.0)
+        self.cs = np.sqrt(gam * p.a * self.rho ** (gam - 1.0))
+
+    def pressure_accelerations(self) -> tuple[np.ndarray, np.ndarray]:
+        """a_i = -sum_j [(m_j - psi_i) POR2_i D_ij(h_i) + (m_j/m_i)(m_i - psi_j) POR2_j D_ji(h_j)]
+        r_ij, and the sum of the magnitudes of the terms per particle."""
+        m = self.p.m
+        ci = (m[None, :] - self.psi[:, None]) * self.por2[:, None] * self.d_i
+        cj = (m[None, :] / m[:, None]) * (m[:, None] - self.psi[None, :]) * self.por2[None, :] \
+            * self.d_i.T
+        terms = (ci + cj)[:, :, None] * self.rij
+        return -np.sum(terms, axis=1), np.sum(np.abs(ci[:, :, None] * self.rij)
+                                              + np.abs(cj[:, :, None] * self.rij), axis=(1, 2))
+
+    def pi_ij(self, nav: int, alpha: float, beta: float, eta2: float,
+              alpha_i: np.ndarray | None = None) -> np.ndarray:
+        """Pi_ij of NAV = 0..3 as SPHSums, and NAV = 4: Monaghan's with alpha_ij = (alpha_i +
+        alpha_j)/2 and beta alpha_ij/alpha."""
+        if nav != 4:
+            return super().pi_ij(nav, alpha, beta, eta2)
+        assert alpha_i is not None
+        hij = 0.5 * (self.p.h[:, None] + self.p.h[None, :])
+        mu = self.w / (hij * (self.r2 / hij**2 + eta2))
+        cij = np.sqrt(0.5 * (self.cs[:, None] ** 2 + self.cs[None, :] ** 2))
+        rhoij = 0.5 * (self.rho[:, None] + self.rho[None, :])
+        aij = 0.5 * (alpha_i[:, None] + alpha_i[None, :])
+        pi = aij * (-mu * cij + beta / alpha * mu**2) / rhoij
+        return np.where(self.w < 0, pi, 0.0)
