@@ -6,7 +6,7 @@
 !>               sc_write_start_dump, sc_write_dump
 !> State access: sc_npart, sc_get_particles, sc_load_particles
 !> Pieces for tests: sc_kernel, sc_tables, sc_nene, sc_rhos, sc_nene_rhos, sc_hydro, sc_adots,
-!>               sc_viscosity_fields, sc_av_switch, sc_adjust
+!>               sc_viscosity_fields, sc_av_switch, sc_gradh_tolerance, sc_adjust
 !> Timing:       sc_timers, sc_timers_config, sc_timers_reset, sc_timers_report
 !> Build:        sc_build_info
 
@@ -253,6 +253,20 @@ subroutine sc_av_switch(n, start, dtstep, alpha_i, dv)
   call switch_update(dtstep)
   alpha_i = alphaav(1:n); dv = divv(1:n)
 end subroutine sc_av_switch
+
+!> The relative tolerance of the NGRADH = 1 h-density solve on the neighbour number (module
+!> gradh, default 1e-6); tol <= 0 restores the default. For tests.
+subroutine sc_gradh_tolerance(tol)
+  use kinds, only: dp
+  use gradh, only: h_tolerance
+  implicit none
+  real(dp), intent(in) :: tol
+  if (tol > 0) then
+    h_tolerance = tol
+  else
+    h_tolerance = 1.0e-6_dp
+  end if
+end subroutine sc_gradh_tolerance
 
 !> ADJUST on the current NN; returns the new h.
 subroutine sc_adjust(n, hp)

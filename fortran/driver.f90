@@ -46,6 +46,7 @@ module driver
   use neighbours, only: nene, adjust, reset_neighbour_warning
   use integrator, only: tstep, advance
   use viscosity, only: switch_resume
+  use gradh, only: gradh_start_run
   use gravity_fft, only: qgrav_setup, qgrav_release
   use setups, only: run_setup
   use dump_io, only: read_restart, read_restart_aux, checkpt, dump, dump_hdr_i, dump_realsize
@@ -112,6 +113,7 @@ contains
       end if
       ! the Cullen-Dehnen alpha_i and div v history (restart.aux), else alpha_i = ALPHA
       if (nav == 4) call switch_resume(found_aux)
+      if (ngradh == 1) call gradh_start_run(found_aux)
       omega2 = 0
       call gravquant(npart)
       ! Sane B22: the dump was written in the dynamical phase (its NRELAX is 0 and it
@@ -126,6 +128,7 @@ contains
     else
       call run_setup(code(1:3), ierr, errmsg)
       if (ierr /= 0) return
+      call gradh_start_run(.false.)
     end if
     call nene(.not. quiet)
     if (is_root() .and. .not. quiet) call print_parameters()

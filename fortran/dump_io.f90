@@ -40,9 +40,11 @@
 !> 'SCAUX001', N, NIT (int64), T (float64, bit-identical to the dump's), then UIJMAX(N),
 !> DIVV(N) (float64), native byte order. read_restart_aux loads it only when N, NIT
 !> and T match the dump just read, so a stale or missing file only costs bit-exactness.
-!> Runs with NGRADH = 1 write 'SCAUX002' instead: the same, with DT (float64, the last step,
-!> which the variable-step kick of module integrator needs) after T; runs with NAV = 4 write
-!> 'SCAUX002' with the Cullen-Dehnen ALPHA_i(N) after DIVV (for any NGRADH).
+!> Runs with NGRADH = 1 or NAV = 4 write 'SCAUX002' instead: after T come DT (float64, the last
+!> step: the variable-step kick of module integrator and gradh's extrapolation of h need it)
+!> and FLAGS (int64), then UIJMAX(N), DIVV(N) and the arrays FLAGS names, in this order:
+!> 1 = the Cullen-Dehnen ALPHA_i(N) (NAV = 4), 2 = HPREV(N), the h of the solve before the last
+!> (NGRADH = 1).
 !>
 !> Timing (module timing): DUMP, CHECKPT and DUOUT are timed as I/O (ph_io), the
 !> broadcast of the outcome included.
@@ -58,7 +60,7 @@ module dump_io
        hmin, hmax, nrelax, trelax, sep0, ngravrad, sol, nitch, dumpbytes, ngrav, quiet, ngradh
   use state, only: npart, nleft, nit, nout, initgr, t, dt, omega2, q2, q3, allocate_state, &
        x, y, z, am, hp, rho, vx, vy, vz, vxdot, vydot, vzdot, a, adot, gx, gy, gz, grpot, &
-       ux, uy, uz, uijmax, divv, alphaav, ensure_alphaav
+       ux, uy, uz, uijmax, divv, alphaav, ensure_alphaav, hprev
   use parallel, only: comm, nprocs, is_root, abort_run, stop_run, mem_available_bytes, &
        run_memory_bytes, format_gbytes, repr_real
   use timing, only: timer_push, timer_pop, ph_io
@@ -69,6 +71,9 @@ module dump_io
   private
 
   public :: dump, checkpt, duout, read_restart, read_restart_aux
+
+  !> restart.aux SCAUX002 flags: which optional arrays follow DIVV, in this order
+  integer(int64), parameter :: aux_alpha = 1, aux_hprev = 2
 
   !> Values of the last dump read by read_restart that sph.input overrides
   !> (§9.13): the lead may compare them with params and warn.
@@ -173,17 +178,18 @@ contains
     character(len=512) :: cmsg
     character(len=64) :: digest
     logical :: wrote_final
+    integer(int64) :: flags
     tmpname = '.'//filename//'.tmp'
     iom = ''
-    if (nav == 4) then
+    if (nav == 4 .or. ngradh == 1) then
+      flags = 0
+      if (nav == 4) flags = flags + aux_alpha
+      if (ngradh == 1) flags = flags + aux_hprev
       buf = [transfer('SCAUX002', mold), transfer(int(npart, int64), mold), &
            transfer(int(nit, int64), mold), transfer(t, mold), transfer(dt, mold), &
-           transfer(uijmax(1:npart), mold), transfer(divv(1:npart), mold), &
-           transfer(alphaav(1:npart), mold)]
-    else if (ngradh == 1) then
-      buf = [transfer('SCAUX002', mold), transfer(int(npart, int64), mold), &
-           transfer(int(nit, int64), mold), transfer(t, mold), transfer(dt, mold), &
-           transfer(uijmax(1:npart), mold), transfer(divv(1:npart), mold)]
+           transfer(flags, mold), transfer(uijmax(1:npart), mold), transfer(divv(1:npart), mold)]
+      if (nav == 4) buf = [buf, transfer(alphaav(1:npart), mold)]
+      if (ngradh == 1) buf = [buf, transfer(hprev(1:npart), mold)]
     else
       buf = [transfer('SCAUX001', mold), transfer(int(npart, int64), mold), &
            transfer(int(nit, int64), mold), transfer(t, mold), transfer(uijmax(1:npart), mold), &
@@ -226,8 +232,8 @@ contains
     integer(int64) :: n8, nit8, fsize
     integer(int8), allocatable :: buf(:)
     real(dp) :: t8
-    integer :: unit, ios, mpierr, status, k0
-    logical :: with_alpha
+    integer :: unit, ios, mpierr, status, k0, nextra
+    integer(int64) :: flags
     logical :: exists
     found = .false.
     if (is_root()) then
@@ -237,8 +243,7 @@ contains
              action='read', iostat=ios)
         if (ios == 0) then
           inquire(unit=unit, size=fsize)
-          if (fsize == 32 + 16 * int(npart, int64) .or. fsize == 40 + 16 * int(npart, int64) .or. &
-               fsize == 40 + 24 * int(npart, int64)) then
+          if (fsize >= 32 + 16 * int(npart, int64)) then
             allocate(buf(fsize))
             read(unit, iostat=ios) buf
             if (ios == 0) then
@@ -249,22 +254,35 @@ contains
                 n8 = transfer(buf(9:16), n8)
                 nit8 = transfer(buf(17:24), nit8)
                 t8 = transfer(buf(25:32), t8)
-                ! SCAUX002: the last step DT after T
+                ! SCAUX002: DT and the flags of the optional arrays after T
                 k0 = 32
-                if (magic == 'SCAUX002') k0 = 40
-                ! SCAUX002 of a NAV = 4 run: ALPHA_i (N) after DIVV
-                with_alpha = (k0 == 40 .and. fsize == k0 + 24 * int(npart, int64))
+                flags = 0
+                nextra = 0
+                if (magic == 'SCAUX002' .and. fsize >= 48) then
+                  k0 = 48
+                  flags = transfer(buf(41:48), flags)
+                  if (iand(flags, aux_alpha) /= 0) nextra = nextra + 1
+                  if (iand(flags, aux_hprev) /= 0) nextra = nextra + 1
+                end if
                 if ((magic == 'SCAUX001' .or. magic == 'SCAUX002') .and. &
-                     (fsize == k0 + 16 * int(npart, int64) .or. with_alpha) .and. &
-                     n8 == npart .and. nit8 == nit .and. t8 == t) then
-                  if (k0 == 40) dt = transfer(buf(33:40), 0.0_dp)
+                     fsize == k0 + 8 * (2 + nextra) * int(npart, int64) .and. n8 == npart .and. &
+                     nit8 == nit .and. t8 == t .and. (nav /= 4 .or. iand(flags, aux_alpha) /= 0) &
+                     .and. (ngradh /= 1 .or. iand(flags, aux_hprev) /= 0)) then
+                  if (k0 == 48) dt = transfer(buf(33:40), 0.0_dp)
                   uijmax(1:npart) = transfer(buf(k0+1:k0+8*npart), 0.0_dp, npart)
                   divv(1:npart) = transfer(buf(k0+1+8*npart:k0+16*npart), 0.0_dp, npart)
-                  if (with_alpha) then
+                  k0 = k0 + 16 * npart
+                  if (iand(flags, aux_alpha) /= 0) then
                     call ensure_alphaav(alpha)
-                    alphaav(1:npart) = transfer(buf(k0+1+16*npart:fsize), 0.0_dp, npart)
+                    alphaav(1:npart) = transfer(buf(k0+1:k0+8*npart), 0.0_dp, npart)
+                    k0 = k0 + 8 * npart
                   end if
-                  found = (with_alpha .or. nav /= 4)
+                  if (iand(flags, aux_hprev) /= 0) then
+                    if (allocated(hprev)) deallocate(hprev)
+                    allocate(hprev(npart))
+                    hprev(1:npart) = transfer(buf(k0+1:k0+8*npart), 0.0_dp, npart)
+                  end if
+                  found = .true.
                 end if
               else if (.not. quiet) then
                 write(output_unit, '(a)') ' INIT: '//trim(cmsg)//': not used'
@@ -286,6 +304,10 @@ contains
         if (nav == 4) then
           call ensure_alphaav(alpha)
           call MPI_Bcast(alphaav, npart, MPI_DOUBLE_PRECISION, 0, comm, mpierr)
+        end if
+        if (ngradh == 1) then
+          if (.not. allocated(hprev)) allocate(hprev(npart))
+          call MPI_Bcast(hprev, npart, MPI_DOUBLE_PRECISION, 0, comm, mpierr)
         end if
         call MPI_Bcast(uijmax, npart, MPI_DOUBLE_PRECISION, 0, comm, mpierr)
         call MPI_Bcast(divv, npart, MPI_DOUBLE_PRECISION, 0, comm, mpierr)

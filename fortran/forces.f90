@@ -146,9 +146,14 @@ contains
       heat = 0
       do i = n_lower, n_upper
         ii = i - n_lower + 1
-        call owner_gradh_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, with_av, x, y, z, &
-             vx, vy, vz, am, hp, por2, rho, cs, fac, rgm1, psi, bdx, bdy, bdz, bdw, acc, heat, umax)
-        if (with_av .and. (nav == 1 .or. nav == 2 .or. nav == 4)) uijmax(i) = umax
+        if (with_av) then
+          call owner_gradh_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, x, y, z, vx, vy, &
+               vz, am, hp, por2, rho, cs, fac, rgm1, psi, bdx, bdy, bdz, bdw, acc, heat, umax)
+          if (nav == 1 .or. nav == 2 .or. nav == 4) uijmax(i) = umax
+        else
+          call owner_gradh_pressure_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, x, y, z, &
+               am, hp, por2, psi, bdx, bdy, bdz, bdw, acc)
+        end if
       end do
       if (with_av) then
         call sum_reduce(heat)
@@ -286,13 +291,12 @@ contains
   !>   F_ij = m_i (m_j - psi_i) POR2_i D_ij + m_i m_j Pi_ij D_ij / 2,
   !> the first the term of h_i in the gradient of the Lagrangian (the term of h_j comes from
   !> owner j's list), the second the AV of StarCrash on the symmetrised kernel gradient (each
-  !> owner's half, as in owner_pairs). With AV, heat gets dA/dt of the same Pi_ij and D_ij
+  !> owner's half, as in owner_pairs). heat gets dA/dt of the same Pi_ij and D_ij
   !> (the sums of ADOTS), so the AV work and heating cancel exactly at each evaluation.
   !> umax as in owner_pairs.
-  subroutine owner_gradh_pairs(i, k1, k2, list, n, with_av, px, py, pz, pvx, pvy, pvz, pm, ph, &
+  subroutine owner_gradh_pairs(i, k1, k2, list, n, px, py, pz, pvx, pvy, pvz, pm, ph, &
        pp, prho, pcs, pfac, prgm1, ppsi, bx, by, bz, bw, acc, heat, umax)
     integer, intent(in) :: i, k1, k2, list(*), n
-    logical, intent(in) :: with_av
     real(dp), intent(in) :: px(*), py(*), pz(*), pvx(*), pvy(*), pvz(*), pm(*), ph(*), pp(*), &
          prho(*), pcs(*), pfac(*), prgm1(*), ppsi(*)
     real(dp), intent(inout) :: bx(*), by(*), bz(*), bw(*), acc(*), heat(*)
@@ -320,38 +324,36 @@ contains
       j = list(k1 + k - 1)
       dx = bx(k); dy = by(k); dz = bz(k)
       pij = 0
-      if (with_av) then
-        wij = dx*(pvx(i) - pvx(j)) + dy*(pvy(i) - pvy(j)) + dz*(pvz(i) - pvz(j))
-        if (wij < 0) then
-          r2 = dx*dx + dy*dy + dz*dz
-          hij = 0.5_dp * (hi + ph(j))
-          select case (nav)
-          case (1)
-            if (pcs(i) + pcs(j) > 0) then
-              mu = hij * wij * (pfac(i) + pfac(j)) / ((pcs(i) + pcs(j)) * (r2 + eta2 * hij * hij))
-              pij = 0.5_dp * gam * (pp(i) + pp(j)) * (-alpha * mu + beta * mu * mu)
-              umax = max(umax, 0.5_dp * (pcs(i) + pcs(j)) * abs(mu))
-            end if
-          case (2)
-            mu = wij / (hij * (r2 / (hij * hij) + eta2))
-            ci2 = 0.5_dp * (pcs(i)**2 + pcs(j)**2)
-            pij = (-alpha * mu * sqrt(ci2) + beta * mu * mu) / (0.5_dp * (prho(i) + prho(j)))
-            umax = max(umax, abs(mu))
-          case (3)
-            pij = pfac(i) + pfac(j)
-          case (4)
-            ! Monaghan's Pi with alpha_ij = (alpha_i + alpha_j)/2, beta scaled with it
-            mu = wij / (hij * (r2 / (hij * hij) + eta2))
-            ci2 = 0.5_dp * (pcs(i)**2 + pcs(j)**2)
-            aij = 0.5_dp * (pfac(i) + pfac(j))
-            pij = aij * (-mu * sqrt(ci2) + beta_per_alpha * mu * mu) / (0.5_dp * (prho(i) + prho(j)))
-            umax = max(umax, abs(mu))
-          end select
-          ! dA/dt of ADOTS (owner_pairs): S_ij = (G-1)/2 Pi_ij D_ij w_ij, halves to i and j
-          sij = 0.5_dp * (gam - 1.0_dp) * pij * bw(k) * wij
-          adi = adi + 0.5_dp * pm(j) * sij
-          heat(j) = heat(j) + 0.5_dp * mi * sij / prgm1(j)
-        end if
+      wij = dx*(pvx(i) - pvx(j)) + dy*(pvy(i) - pvy(j)) + dz*(pvz(i) - pvz(j))
+      if (wij < 0) then
+        r2 = dx*dx + dy*dy + dz*dz
+        hij = 0.5_dp * (hi + ph(j))
+        select case (nav)
+        case (1)
+          if (pcs(i) + pcs(j) > 0) then
+            mu = hij * wij * (pfac(i) + pfac(j)) / ((pcs(i) + pcs(j)) * (r2 + eta2 * hij * hij))
+            pij = 0.5_dp * gam * (pp(i) + pp(j)) * (-alpha * mu + beta * mu * mu)
+            umax = max(umax, 0.5_dp * (pcs(i) + pcs(j)) * abs(mu))
+          end if
+        case (2)
+          mu = wij / (hij * (r2 / (hij * hij) + eta2))
+          ci2 = 0.5_dp * (pcs(i)**2 + pcs(j)**2)
+          pij = (-alpha * mu * sqrt(ci2) + beta * mu * mu) / (0.5_dp * (prho(i) + prho(j)))
+          umax = max(umax, abs(mu))
+        case (3)
+          pij = pfac(i) + pfac(j)
+        case (4)
+          ! Monaghan's Pi with alpha_ij = (alpha_i + alpha_j)/2, beta scaled with it
+          mu = wij / (hij * (r2 / (hij * hij) + eta2))
+          ci2 = 0.5_dp * (pcs(i)**2 + pcs(j)**2)
+          aij = 0.5_dp * (pfac(i) + pfac(j))
+          pij = aij * (-mu * sqrt(ci2) + beta_per_alpha * mu * mu) / (0.5_dp * (prho(i) + prho(j)))
+          umax = max(umax, abs(mu))
+        end select
+        ! dA/dt of ADOTS (owner_pairs): S_ij = (G-1)/2 Pi_ij D_ij w_ij, halves to i and j
+        sij = 0.5_dp * (gam - 1.0_dp) * pij * bw(k) * wij
+        adi = adi + 0.5_dp * pm(j) * sij
+        heat(j) = heat(j) + 0.5_dp * mi * sij / prgm1(j)
       end if
       fij = (mipi * (pm(j) - psii) + 0.5_dp * mi * pm(j) * pij) * bw(k)
       axi = axi - fij * dx
@@ -364,8 +366,51 @@ contains
     acc(i) = acc(i) + axi
     acc(n + i) = acc(n + i) + ayi
     acc(2*n + i) = acc(2*n + i) + azi
-    if (with_av) heat(i) = heat(i) + adi / prgm1(i)
+    heat(i) = heat(i) + adi / prgm1(i)
   end subroutine owner_gradh_pairs
+
+  !> owner_gradh_pairs without AV (relaxation, NAV = 0): the pair factors F_ij = m_i (m_j -
+  !> psi_i) POR2_i D_ij in the vectorised first pass, then the scatter, as owner_pressure_pairs.
+  subroutine owner_gradh_pressure_pairs(i, k1, k2, list, n, px, py, pz, pm, ph, pp, ppsi, bx, &
+       by, bz, bf, acc)
+    integer, intent(in) :: i, k1, k2, list(*), n
+    real(dp), intent(in) :: px(*), py(*), pz(*), pm(*), ph(*), pp(*), ppsi(*)
+    real(dp), intent(inout) :: bx(*), by(*), bz(*), bf(*), acc(*)
+    integer :: k, j, nlist
+    real(dp) :: hi, hi2inv, hi5inv, dx, dy, dz, axi, ayi, azi, mipi, psii, xi, yi, zi
+    hi = ph(i)
+    hi2inv = 1.0_dp / (hi * hi)
+    hi5inv = hi2inv * hi2inv / hi
+    mipi = pm(i) * pp(i)
+    psii = ppsi(i)
+    axi = 0; ayi = 0; azi = 0
+    xi = px(i); yi = py(i); zi = pz(i)
+    nlist = k2 - k1 + 1
+    do k = 1, nlist
+      j = list(k1 + k - 1)
+      dx = xi - px(j); dy = yi - py(j); dz = zi - pz(j)
+      bx(k) = dx; by(k) = dy; bz(k) = dz
+      bf(k) = dx*dx + dy*dy + dz*dz
+    end do
+    call kernel_dw_block(nkernel, nlist, hi2inv, hi5inv, bf)
+    do k = 1, nlist
+      j = list(k1 + k - 1)
+      bf(k) = mipi * (pm(j) - psii) * bf(k)
+    end do
+    do k = 1, nlist
+      j = list(k1 + k - 1)
+      dx = bx(k); dy = by(k); dz = bz(k)
+      axi = axi - bf(k) * dx
+      ayi = ayi - bf(k) * dy
+      azi = azi - bf(k) * dz
+      acc(j)       = acc(j)       + bf(k) * dx
+      acc(n + j)   = acc(n + j)   + bf(k) * dy
+      acc(2*n + j) = acc(2*n + j) + bf(k) * dz
+    end do
+    acc(i) = acc(i) + axi
+    acc(n + i) = acc(n + i) + ayi
+    acc(2*n + i) = acc(2*n + i) + azi
+  end subroutine owner_gradh_pressure_pairs
 
   !> owner_pairs without AV and dA/dt (the same sums, the same bits): the factors
   !> (m_j/2) c_ij and (m_i/2) c_ij, c_ij = (POR2_i + POR2_j + 0) D_ij, are computed in the

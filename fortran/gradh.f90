@@ -16,8 +16,10 @@
 !> the usual grad-h factor.) A particle whose h is held at HMIN or HMAX has an h that does not
 !> depend on the positions: psi_i = 0 there, and the equations stay conservative.
 !>
-!> The solve, per owner: NENE builds the lists for h_i (1 + search_margin) from the h of the
-!> last solve, then Newton-Raphson on f(h) = (4 pi/3)(2h)^3 n(h) - NNOPT, safeguarded by
+!> The solve, per owner: the guess extrapolates the h of the last two solves linearly in time
+!> (h + (h - hprev) DT/DT_last, within 20% of h: in a star near equilibrium the guess then meets
+!> the tolerance at once, and one kernel pass gives rho and psi), NENE builds the lists for
+!> max(h, guess)(1 + search_margin) + |guess - h|, then Newton-Raphson on f(h) = (4 pi/3)(2h)^3 n(h) - NNOPT, safeguarded by
 !> bisection inside the bracket that the iterates give (f is non-decreasing in h: each
 !> neighbour's h^3 W(r, h) = w(r/h) grows with h). A guess that already meets the tolerance
 !> is kept unchanged, so a restart from a dump with 8-byte reals continues bit for bit. An h
@@ -31,25 +33,33 @@
 module gradh
   use kinds, only: dp, pi
   use params, only: nnopt, nkernel, hmin, hmax, quiet
-  use state, only: npart, nit, t, x, y, z, am, hp, rho, nn
+  use state, only: npart, nit, t, dt, x, y, z, am, hp, rho, nn, hprev
   use kernel, only: self_bias_fraction, kernel_w
   use parallel, only: n_lower, n_upper, nprocs, comm, sum_reduce, sum_reduce_int, &
        max_reduce_int, is_root, stop_run
-  use neighbours, only: nene, nbr_start, nbr_end, nbr_list, longest_list
+  use neighbours, only: nene, nbr_start, nbr_end, nbr_list
   use dump_io, only: dump
   use timing, only: timer_push, timer_pop, ph_nene, ph_rhos
   implicit none
   private
-  public :: gradh_nene_rhos, neighbour_number_of_self
+  public :: gradh_nene_rhos, neighbour_number_of_self, gradh_start_run
 
   !> psi_i = (h_i/(3 n_i Omega_i)) d rho_i/d h_i [mass] of the last solve, every particle
   !> (0 where h is held at HMIN or HMAX); the pressure force of module forces uses it
   real(dp), allocatable, public :: psi(:)
-  !> relative tolerance on the neighbour number: |f(h)| <= h_tolerance NNOPT (h to ~3e-11)
-  real(dp), parameter, public :: h_tolerance = 1.0e-8_dp
+  !> relative tolerance on the neighbour number: |f(h)| <= h_tolerance NNOPT, h to ~3e-7 (ten
+  !> times tighter than Phantom's tolh in its Sedov test; the energy error it leaves is below
+  !> 1e-6 of E per step). Tests tighten it (api sc_gradh_tolerance) to check the equations to
+  !> round-off.
+  real(dp), public :: h_tolerance = 1.0e-6_dp
   !> the lists are searched to 2 h (1 + search_margin) around the last h: an h that grows by
   !> less in one half step (all but violent shocks) is found in one NENE
-  real(dp), parameter :: search_margin = 0.1_dp
+  real(dp), parameter :: search_margin = 0.04_dp
+  !> the extrapolated guess stays within this factor of the last h
+  real(dp), parameter :: max_extrapolation = 1.2_dp
+  !> DT of the step of the last solve (0: no extrapolation: a new run, or a restart without
+  !> restart.aux); with hprev (state) it is what restart.aux keeps for an exact restart
+  real(dp), public :: dt_last_solve = 0
   !> a particle whose h is not bracketed widens its search by this factor (2^(1/3)) per NENE
   real(dp), parameter :: widen = 1.2599210498948732_dp
   integer, parameter :: max_widenings = 40   !< 2^(40/3) ~ 10^4 times the last h
@@ -57,10 +67,13 @@ module gradh
 
   integer, parameter :: solved = 0, held = 1, needs_wider = 2, no_root = 3
 
-  real(dp), allocatable :: hsearch(:), hold(:), packed(:)
+  real(dp), allocatable :: hsearch(:), hold(:), hbase(:), packed(:)
   real(dp), allocatable :: r2buf(:), mbuf(:), wbuf(:), dbuf(:)
   real(dp) :: self_weight = 0   !< eps W(0) of the Wendland self-correction (0: spline)
   integer, allocatable :: status(:)
+  !> this rank's particles that widen their search in this round, and the first without a root
+  !> (N + 1 - i, so that a max over the ranks finds the lowest i); solve_owner sets them
+  integer :: nwide(1) = 0, key(1) = 0
 
 contains
 
@@ -72,39 +85,53 @@ contains
     neighbour_number_of_self = (32.0_dp * pi / 3.0_dp) * kernel_w(nk, 0.0_dp)
   end function neighbour_number_of_self
 
+  !> A new run (found = .false.) or a restart with restart.aux (found: state%hprev and DT, the
+  !> step of the last solve, came from it): whether the first solve may extrapolate h.
+  subroutine gradh_start_run(found)
+    logical, intent(in) :: found
+    dt_last_solve = 0
+    if (found .and. allocated(hprev)) dt_last_solve = dt
+  end subroutine gradh_start_run
+
   !> NENE and the h-density solve of every particle (this rank's owners, then shared): HP,
   !> RHO (before the floor and POR2 of density%nene_rhos), NN and psi. Timed: the NENE calls
   !> as ph_nene, the solve as ph_rhos.
   subroutine gradh_nene_rhos(verbose)
     logical, intent(in) :: verbose
-    integer :: ii, i, nlocal, round, nwide(1), key(1)
+    integer :: ii, nlocal, round
+    logical :: fused
     call ensure_arrays()
     self_weight = self_bias_fraction(nkernel, nnopt) * kernel_w(nkernel, 0.0_dp)
     nlocal = n_upper - n_lower + 1
-    hold(1:npart) = hp(1:npart)
-    hsearch(1:npart) = hp(1:npart) * (1.0_dp + search_margin)
+    hbase(1:npart) = hp(1:npart)
+    if (dt_last_solve > 0 .and. dt > 0) then
+      hold(1:npart) = hp(1:npart) + (hp(1:npart) - hprev(1:npart)) * (dt / dt_last_solve)
+      hold(1:npart) = min(max(hold(1:npart), hp(1:npart) / max_extrapolation), &
+           hp(1:npart) * max_extrapolation)
+    else
+      hold(1:npart) = hp(1:npart)
+    end if
+    hsearch(1:npart) = max(hp(1:npart), hold(1:npart)) * (1.0_dp + search_margin) + &
+         abs(hold(1:npart) - hp(1:npart))
     status(1:nlocal) = needs_wider
     do round = 0, max_widenings
       call timer_push(ph_nene)
       hp(1:npart) = hsearch(1:npart)
-      call nene(verbose .and. round == 0)
-      hp(1:npart) = hold(1:npart)
-      call timer_pop()
-      call timer_push(ph_rhos)
-      call ensure_list_buffers()
       nwide = 0
       key = 0
-      do ii = 1, nlocal
-        if (status(ii) /= needs_wider) cycle
-        i = ii + n_lower - 1
-        call solve_owner(i, nbr_start(ii), nbr_end(ii), hsearch(i), status(ii))
-        if (status(ii) == needs_wider) then
-          nwide(1) = nwide(1) + 1
-          hsearch(i) = hsearch(i) * widen
-        else if (status(ii) == no_root .and. key(1) == 0) then
-          key(1) = npart + 1 - i
-        end if
-      end do
+      ! the solve of each block of owners runs inside NENE, right after its lists are filtered,
+      ! on the squared separations the filter computed (solve_block)
+      call nene(verbose .and. round == 0, on_block=solve_block, fused=fused)
+      call timer_pop()
+      if (.not. fused) then
+        call timer_push(ph_rhos)
+        do ii = 1, nlocal
+          call solve_listed(ii)
+        end do
+        call timer_pop()
+      end if
+      hp(1:npart) = hold(1:npart)
+      call timer_push(ph_rhos)
       call max_reduce_int(key)
       if (key(1) > 0) call stop_unsolved(npart + 1 - key(1), 'no h meets the constraint')
       call sum_reduce_int(nwide)
@@ -123,26 +150,60 @@ contains
         call max_reduce_int(key)
         call stop_unsolved(npart + 1 - key(1), 'h is beyond 10^4 times its last value')
       end if
-      ! the next NENE keeps the solved h (their search is unchanged) and the guesses of the rest
-      hold(1:npart) = hp(1:npart)
     end do
     call timer_push(ph_rhos)
-    call cut_lists(nlocal)
+    ! a widening NENE rebuilt the lists of the particles solved before it: cut them again
+    if (round > 0) call cut_lists(nlocal)
+    call share_nn()
     call share_owner_values()
+    hprev(1:npart) = hbase(1:npart)
+    dt_last_solve = dt
     call timer_pop()
   end subroutine gradh_nene_rhos
 
-  !> Solve owner i (its list nbr_list(k1:k2), complete for h <= hs): HP(i), RHO(i), psi(i)
-  !> and st = solved, held (at HMIN/HMAX), needs_wider (the root lies beyond hs) or no_root.
-  subroutine solve_owner(i, k1, k2, hs, st)
-    integer, intent(in) :: i, k1, k2
-    real(dp), intent(in) :: hs
-    integer, intent(out) :: st
-    integer :: m, it
-    real(dp) :: h, hlo, hhi, hup, f, fp, rhoi, drho, dhfac, hn
+  !> neighbours%list_block_hook: the solves of owner slots ii0..ii1 whose lists NENE has just
+  !> filtered (r2(k - base): the squared separation of list entry k).
+  subroutine solve_block(ii0, ii1, base, r2)
+    integer, intent(in) :: ii0, ii1, base
+    real(dp), intent(in) :: r2(:)
+    integer :: ii, k1, m
+    call timer_push(ph_rhos)
+    do ii = ii0, ii1
+      if (status(ii) /= needs_wider) cycle
+      k1 = nbr_start(ii)
+      m = nbr_end(ii) - k1 + 1
+      call grow_list_buffers(m)
+      r2buf(1:m) = r2(k1 - base:k1 - base + m - 1)
+      call solve_owner(ii, m)
+    end do
+    call timer_pop()
+  end subroutine solve_block
+
+  !> The solve of owner slot ii (if it still needs one) with its separations computed here.
+  subroutine solve_listed(ii)
+    integer, intent(in) :: ii
+    integer :: m
+    if (status(ii) /= needs_wider) return
+    m = nbr_end(ii) - nbr_start(ii) + 1
+    call grow_list_buffers(m)
+    call list_separations(ii + n_lower - 1, nbr_list(nbr_start(ii):nbr_end(ii)), m)
+    call solve_owner(ii, m)
+  end subroutine solve_listed
+
+  !> Solve owner slot ii (particle i; its list nbr_list(k1:k1+m-1), complete for h <= HSEARCH(i),
+  !> squared separations in r2buf(1:m)) from the guess HOLD(i): HOLD(i) (the h of the run once
+  !> NENE is done), RHO(i), psi(i), the cut list and NN(i); status(ii) = solved, held (at HMIN or
+  !> HMAX), needs_wider (the root lies beyond the search: HSEARCH(i) widened) or no_root (the
+  !> first such particle goes to key_bad). Counts the widenings in nwide.
+  subroutine solve_owner(ii, m)
+    integer, intent(in) :: ii, m
+    integer :: i, k1, it, st
+    real(dp) :: h, hlo, hhi, hup, f, fp, rhoi, drho, dhfac, hn, hs
     logical :: bracketed, lo_known
-    m = k2 - k1 + 1
-    call list_separations(i, nbr_list(k1:k2), m)
+    i = ii + n_lower - 1
+    k1 = nbr_start(ii)
+    hs = hsearch(i)
+    mbuf(1:m) = am(nbr_list(k1:k1+m-1))
     hup = hs
     if (hmax > 0) hup = min(hup, hmax)
     hlo = 0
@@ -151,7 +212,7 @@ contains
     bracketed = .false.
     ! f(0+) < 0 (NNOPT exceeds the self term: input rule); f(HMIN) is not known yet
     lo_known = (hlo == 0)
-    h = min(max(hp(i), hlo), hup)
+    h = min(max(hold(i), hlo), hup)
     if (h <= 0) h = 0.5_dp * hup
     st = no_root
     do it = 1, max_iterations
@@ -194,15 +255,41 @@ contains
       end if
       h = hn
     end do
-    if (st == needs_wider .or. st == no_root) return
-    hp(i) = h
+    status(ii) = st
+    if (st == needs_wider) then
+      nwide(1) = nwide(1) + 1
+      hsearch(i) = hsearch(i) * widen
+      return
+    else if (st == no_root) then
+      if (key(1) == 0) key(1) = npart + 1 - i
+      return
+    end if
+    hold(i) = h
     rho(i) = rhoi
     if (st == held) then
       psi(i) = 0
     else
       psi(i) = dhfac * drho
     end if
+    call cut_list(i, k1, m, 4.0_dp * h * h)
   end subroutine solve_owner
+
+  !> Cut owner i's list (nbr_list(k1:k1+m-1), squared separations r2buf(1:m)) to r^2 < h4 in
+  !> place, order kept (the entries cut had W = 0: no sum over the list changes); NN(i).
+  subroutine cut_list(i, k1, m, h4)
+    integer, intent(in) :: i, k1, m
+    real(dp), intent(in) :: h4
+    integer :: k, kout
+    kout = k1 - 1
+    do k = 1, m
+      if (r2buf(k) < h4) then
+        kout = kout + 1
+        nbr_list(kout) = nbr_list(k1 + k - 1)
+      end if
+    end do
+    nbr_end(i - n_lower + 1) = kout
+    nn(i) = kout - k1 + 1
+  end subroutine cut_list
 
   !> At h for owner i (r2buf(1:m) and mbuf(1:m): the squared separations and masses of its list): f = (4 pi/3)(2h)^3 n - NNOPT and
   !> fp = df/dh, rho_i and d rho_i/dh (the Wendland self-correction included), and
@@ -239,7 +326,7 @@ contains
     dhfac = h / (3.0_dp * n + h * dn)
   end subroutine evaluate
 
-  !> r2buf(1:m) = |r_i - r_j|^2 and mbuf(1:m) = m_j over the list entries j.
+  !> r2buf(1:m) = |r_i - r_j|^2 over the list entries j.
   subroutine list_separations(i, list, m)
     integer, intent(in) :: i, m, list(m)
     integer :: k, j
@@ -248,17 +335,22 @@ contains
       j = list(k)
       dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
       r2buf(k) = dx*dx + dy*dy + dz*dz
-      mbuf(k) = am(j)
     end do
   end subroutine list_separations
 
-  !> Cut every owner's list to r_ij < 2 h_i in place (order kept: the sums over a list do not
-  !> change, the entries cut had W = 0), and NN to the new lengths on every rank.
+  !> NN of the owners' cut lists on every rank (zeros elsewhere, then one sum).
+  subroutine share_nn()
+    if (nprocs <= 1) return
+    nn(1:n_lower-1) = 0
+    nn(n_upper+1:npart) = 0
+    call sum_reduce_int(nn(1:npart))
+  end subroutine share_nn
+
+  !> Cut every owner's list to r_ij < 2 h_i in place (as cut_list, separations recomputed).
   subroutine cut_lists(nlocal)
     integer, intent(in) :: nlocal
     integer :: ii, i, k, kout, j
     real(dp) :: h4, dx, dy, dz
-    nn(1:npart) = 0
     do ii = 1, nlocal
       i = ii + n_lower - 1
       h4 = 4.0_dp * hp(i) * hp(i)
@@ -274,7 +366,6 @@ contains
       nbr_end(ii) = kout
       nn(i) = kout - nbr_start(ii) + 1
     end do
-    call sum_reduce_int(nn(1:npart))
   end subroutine cut_lists
 
   !> HP, RHO and psi of this rank's owners to every rank (zeros elsewhere, then one sum:
@@ -310,23 +401,33 @@ contains
   end subroutine stop_unsolved
 
   subroutine ensure_arrays()
+    if (allocated(hprev)) then
+      if (size(hprev) /= npart) deallocate(hprev)
+    end if
+    if (.not. allocated(hprev)) then
+      allocate(hprev(npart))
+      hprev = hp(1:npart)
+      dt_last_solve = 0
+    end if
     if (allocated(psi)) then
       if (size(psi) == npart) return
-      deallocate(psi, hsearch, hold, packed, status)
+      deallocate(psi, hsearch, hold, hbase, packed, status)
     end if
-    allocate(psi(npart), hsearch(npart), hold(npart), packed(3 * npart), status(npart))
+    allocate(psi(npart), hsearch(npart), hold(npart), hbase(npart), packed(3 * npart), &
+         status(npart))
     psi = 0
   end subroutine ensure_arrays
 
-  subroutine ensure_list_buffers()
-    integer :: need
-    need = longest_list()
+  !> The list buffers hold at least `need` entries (grown by a quarter beyond, so rarely).
+  subroutine grow_list_buffers(need)
+    integer, intent(in) :: need
     if (allocated(r2buf)) then
       if (size(r2buf) >= need) return
       deallocate(r2buf, mbuf, wbuf, dbuf)
     end if
-    allocate(r2buf(need), mbuf(need), wbuf(need), dbuf(need))
-  end subroutine ensure_list_buffers
+    allocate(r2buf(need + need / 4), mbuf(need + need / 4), wbuf(need + need / 4), &
+         dbuf(need + need / 4))
+  end subroutine grow_list_buffers
 
   include 'kernel_spline.inc'
   include 'kernel_wendland.inc'

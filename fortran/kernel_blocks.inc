@@ -56,7 +56,7 @@
     real(dp), intent(in) :: r2(*), h2inv
     real(dp), intent(out) :: w(*), g(*)
     integer :: k
-    real(dp) :: u2
+    real(dp) :: u2, u, inner, outer
     select case (nk)
     case (1)
       do k = 1, m
@@ -71,10 +71,15 @@
         g(k) = 3.0_dp * w(k) + u2 * dwkern_c4(u2)
       end do
     case default
+      ! the spline's pieces of kernel_spline.inc once: W = ((2-u)^3/4 - (1-u)^3 [u < 1])/pi,
+      ! u W'(u) = u (-3 (2-u)^2/4 + 3 (1-u)^2 [u < 1])/pi
       do k = 1, m
-        u2 = r2(k) * h2inv
-        w(k) = wkern(u2)
-        g(k) = 3.0_dp * w(k) + u2 * dwkern(u2)
+        u = sqrt(r2(k) * h2inv)
+        outer = max(0.0_dp, 2.0_dp - u)
+        inner = max(0.0_dp, 1.0_dp - u)
+        w(k) = (0.25_dp * outer**3 - inner**3) * (1.0_dp / pi)
+        g(k) = 3.0_dp * w(k) + u * (3.0_dp * inner * inner - 0.75_dp * outer * outer) * &
+             (1.0_dp / pi)
       end do
     end select
   end subroutine kernel_w_g_block

@@ -28,6 +28,7 @@ module state
   real(dp), allocatable, public :: divv(:), curlv(:), uijmax(:)
   real(dp), allocatable, public :: freacx(:), freacy(:), freacz(:) !< NGRAVRAD = 1 only (ensure_freac)
   real(dp), allocatable, public :: alphaav(:)  !< per-particle AV alpha, NAV = 4 only (ensure_alphaav)
+  real(dp), allocatable, public :: hprev(:)    !< h of the solve before the last, NGRADH = 1 (module gradh)
   real(dp), allocatable, public :: vxs(:), vys(:), vzs(:)     !< output scratch (ENOUT)
   real(dp), allocatable, public :: xm2(:), ym2(:), zm2(:)     !< output scratch (ENOUT, GWOUT)
   integer,  allocatable, public :: nn(:)                      !< neighbours incl. self; 0 = off the cell grid
@@ -58,6 +59,7 @@ contains
          vxs, vys, vzs, xm2, ym2, zm2, nn)
     if (allocated(freacx)) deallocate(freacx, freacy, freacz)
     if (allocated(alphaav)) deallocate(alphaav)
+    if (allocated(hprev)) deallocate(hprev)
     npart = 0
   end subroutine free_state
 

@@ -2,8 +2,9 @@
 against its own equations and the conservation laws it is derived to satisfy.
 
 * The h-density solve: every particle's kernel-weighted neighbour number (4 pi/3)(2h)^3 n_i
-  equals NNOPT to the solver's tolerance (1e-8), and rho_i, psi_i equal an independent numpy
-  evaluation (tests/sph_numpy.GradhSums) to round-off.
+  equals NNOPT to the solver's tolerance (1e-6 by default, 1e-12 here, so that the equations
+  are checked to round-off), and rho_i, psi_i equal an independent numpy evaluation
+  (tests/sph_numpy.GradhSums) to round-off.
 * The accelerations equal the numpy form of the grad-h force to round-off (1e-12 of the term
   magnitudes, as tests/test_sph_sums.py), and conserve linear momentum to round-off.
 * Energy, the point of the formulation: the rate of the thermal energy U(x) = sum m A rho^(G-1)
@@ -50,6 +51,14 @@ def _solve(p: Particles, x: np.ndarray | None = None, nkernel: int = 0, ngradh: 
     return core().sc_nene_rhos(len(p.m))
 
 
+@pytest.fixture(autouse=True)
+def _tight_solve():
+    """The h-density solve to 1e-12 of NNOPT in these tests (default 1e-6)."""
+    core().sc_gradh_tolerance(1e-12)
+    yield
+    core().sc_gradh_tolerance(0.0)
+
+
 def _hydro(n: int) -> np.ndarray:
     return np.stack(core().sc_hydro(n), axis=1)
 
@@ -60,17 +69,20 @@ def test_h_density_solve(nkernel: int) -> None:
     p = _cloud()
     h, rho, nn, psi = _solve(p, nkernel=nkernel)
     ref = GradhSums(Particles(p.x, p.v, p.m, h, p.a), GAM, nkernel, NNOPT)
-    # the constraint, to the solver's tolerance (gradh.h_tolerance = 1e-8 of NNOPT)
-    assert np.max(np.abs(ref.neighbour_number - NNOPT)) <= 1e-8 * NNOPT
+    # the constraint, to the solver's tolerance (1e-12 of NNOPT here)
+    assert np.max(np.abs(ref.neighbour_number - NNOPT)) <= 1e-12 * NNOPT
     # the lists are cut to r < 2h: NN counts exactly the kernel's neighbours
     np.testing.assert_array_equal(nn, np.sum(ref.r2 < 4.0 * h[:, None] ** 2, axis=1))
     np.testing.assert_allclose(rho, ref.rho, rtol=ROUND_OFF)
     # psi: a difference of sums (d rho/d h), compared on the scale of m/Omega
     scale = np.sum(p.m[None, :] * np.abs(ref.d_i) * ref.r2, axis=1) * h / 3.0
     assert np.max(np.abs(psi - ref.psi) / scale) < 1e-10
-    # h is the spacing of the particles, not of their mass: two particles of a clump with the
-    # same neighbours but different masses have the same h
     assert np.all(ref.omega > 0)
+    # the default tolerance of a run: 1e-6 of NNOPT
+    core().sc_gradh_tolerance(0.0)
+    h, *_ = _solve(p, nkernel=nkernel)
+    ref = GradhSums(Particles(p.x, p.v, p.m, h, p.a), GAM, nkernel, NNOPT)
+    assert np.max(np.abs(ref.neighbour_number - NNOPT)) <= 1e-6 * NNOPT
 
 
 # Validation V76 (README)
