@@ -337,6 +337,7 @@ contains
   end subroutine finish_timing
 
   subroutine print_parameters()
+    use params, only: formulation_text
     write(*, '(a,es16.8,a,i10)') ' INIT: T=', t, '      NIT=', nit
     write(*, '(a)') ' INIT: PARAMETERS FOR THIS RUN:'
     write(*, '(a,i8,a,i4,a,es11.4,a,es11.4)') ' N=', npart, ' NNOPT=', nnopt, ' HMIN=', hmin, ' HMAX=', hmax
@@ -350,6 +351,7 @@ contains
     write(*, '(a,i2,a,es11.4,a,i2,a,es11.4)') ' NRELAX=', nrelax, ' TRELAX=', trelax, &
          ' NGRAVRAD=', ngravrad, ' SOL=', sol
     write(*, '(a,i5)') ' NGRAV=', ngrav
+    write(*, '(a)') ' formulation: '//formulation_text()
   end subroutine print_parameters
 
 end module driver

@@ -4,11 +4,15 @@
 !> &INITT (spec §1.4) and the settings that StarCrash 1.0 fixed at compile time
 !> (spec §1.5) and that are run-time choices here (NGRAV, NNMAX, NITCH, DUMPBYTES,
 !> GRAVSELF, CHECKMIN, NDENSPLOT, and the Courant factor CN), read as optional extra
-!> variables of &INPUT so that old files keep working, and the new choices (NKERNEL). Their declarations, defaults, the namelist group and the
+!> variables of &INPUT so that old files keep working, and the new choices (NKERNEL, NGRADH).
+!> Their declarations, defaults, the namelist group and the
 !> single-variable rules come from the one table python/starcrash/variables.py, which
 !> meson turns into the includes input_table.inc, input_namelist.inc and input_procs.inc
 !> at build time; the rules that involve several variables are the named CROSS_RULES of
 !> that table, implemented in check_input (and in starcrash.inputs, with the same words).
+!> The table also gives the names of the formulation (ngradh_names, kernel_names, nav_names:
+!> formulation_text, printed by the run log) and the grad-h self count of each kernel
+!> (gradh_self_count, cross rule nnopt_above_self_count).
 module params
   use kinds, only: dp
   implicit none
@@ -26,7 +30,7 @@ module params
   real(dp), parameter, public :: rhotiny = 1.0e-10_dp
   integer,  parameter, public :: nrgrid = 10000     !< POLY table length used by the setups
 
-  public :: read_input_namelist, check_input
+  public :: read_input_namelist, check_input, formulation_text
 
 contains
 
@@ -203,6 +207,18 @@ contains
     case ('trelax_when_relaxing')
       if (nrelax >= 1 .and. .not. trelax > 0) &
            call bad('TRELAX='//repr_real(trelax)//' must be > 0 when NRELAX='//istr(nrelax))
+    case ('nnopt_above_self_count')
+      ! NGRADH = 1 solves h for the kernel-weighted neighbour number (4 pi/3)(2h)^3 n, to which
+      ! the particle itself adds (32 pi/3) w(0) at any h (gradh%neighbour_number_of_self):
+      ! a smaller NNOPT has no solution
+      if (ngradh == 1 .and. nkernel >= lbound(gradh_self_count, 1) .and. &
+           nkernel <= ubound(gradh_self_count, 1)) then
+        if (.not. real(nnopt, dp) > gradh_self_count(nkernel)) &
+             call bad('NNOPT='//istr(nnopt)//' must be > '//trim(gradh_self_text(nkernel))// &
+             ' for NGRADH=1 with NKERNEL='//istr(nkernel)//' ('//trim(kernel_names(nkernel))// &
+             '): the particle alone adds (32 pi/3) w(0) = '//trim(gradh_self_text(nkernel))// &
+             ' to the neighbour number (4 pi/3)(2h)^3 n that h is solved for')
+      end if
     case ('memory')
       ! every rank holds all particles: a new run has at least N/4 of them
       avail = mem_available_bytes()
@@ -231,6 +247,29 @@ contains
     end subroutine bad
 
   end subroutine cross_check
+
+  !> The formulation of the run in words, the text of starcrash.variables.formulation: NGRADH,
+  !> NKERNEL and NAV by their names in the table, e.g. 'variational grad-h SPH (NGRADH=1),
+  !> Wendland C4 kernel (NKERNEL=2), Cullen-Dehnen AV switch (NAV=4)'; a value outside the
+  !> table reads 'unknown'.
+  function formulation_text() result(s)
+    use text_case, only: istr
+    character(len=:), allocatable :: s
+    s = named(ngradh, ngradh_names, '')//' (NGRADH='//istr(ngradh)//'), '// &
+         named(nkernel, kernel_names, ' kernel')//' (NKERNEL='//istr(nkernel)//'), '// &
+         named(nav, nav_names, '')//' (NAV='//istr(nav)//')'
+  contains
+    function named(k, names, suffix) result(w)
+      integer, intent(in) :: k
+      character(len=*), intent(in) :: names(0:), suffix
+      character(len=:), allocatable :: w
+      if (k < 0 .or. k > ubound(names, 1)) then
+        w = 'unknown'
+      else
+        w = trim(names(k))//suffix
+      end if
+    end function named
+  end function formulation_text
 
   !> The index of variable `name` (lower case) in input_name, 0 if there is none.
   pure integer function var_index(name) result(k)

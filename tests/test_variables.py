@@ -13,6 +13,7 @@ import re
 from dataclasses import MISSING, fields
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from starcrash import inputs, variables
@@ -27,6 +28,8 @@ RULE_CASES: dict[str, list[str]] = {
     "grid_limits_positive": ["input_ngr21_no_limit"],
     "hmax_not_below_hmin": ["input_hmax_below_hmin"],
     "trelax_when_relaxing": ["input_trelax_zero"],
+    "nnopt_above_self_count": ["input_gradh_nnopt_20_c4", "input_gradh_nnopt_28_c6",
+                               "input_gradh_nnopt_10_spline"],
     "memory": ["input_memory_particles", "input_memory_gravity_grid"],
     "nnopt_below_restart_n": ["dump_nnopt_above_n"],
 }
@@ -179,3 +182,38 @@ def test_the_f2py_setter_takes_every_variable_of_the_table() -> None:
     args = [a.strip() for a in m.group(1).replace("&", " ").split(",")]
     names = [v.name for v in variables.VARIABLES if v.group == "input"]
     assert args == names + ["quiet"]
+
+
+# Validation V90 (README)
+@pytest.mark.parametrize("nkernel", sorted(variables.KERNEL_NAMES))
+def test_gradh_self_count_is_the_kernels_own_share(nkernel: int) -> None:
+    """GRADH_SELF_COUNT is (32 pi/3) w(0) of the kernel (tests/sph_numpy.py, the core's
+    sc_kernel); its text is that number to two decimals; the Python reader refuses NNOPT at or
+    below it with NGRADH = 1 and accepts the next integer, NGRADH = 0 never applies the rule
+    (starcrash.x: the corpus cases input_gradh_nnopt_*, tests/test_bad_inputs.py)."""
+    import math
+
+    import sph_numpy
+    from corehelp import core
+
+    count = variables.GRADH_SELF_COUNT[nkernel]
+    w0_numpy = float(sph_numpy.kernel_w(np.zeros(1), nkernel)[0])
+    w0_core = float(core().sc_kernel(np.zeros(1), nk=nkernel)[0][0])
+    for w0 in (w0_numpy, w0_core):
+        assert count == pytest.approx(32.0 * math.pi / 3.0 * w0, rel=1e-14)
+    text = variables.GRADH_SELF_TEXT[nkernel]
+    assert abs(float(text) - count) <= 0.005 and len(text.split(".")[1]) == 2
+    assert math.floor(count) == math.floor(float(text))   # no integer in between
+    check = inputs._CROSS_CHECKS["nnopt_above_self_count"]
+    lowest = math.floor(count) + 1
+    for ngradh, nnopt, refused in ((1, lowest - 1, True), (1, lowest, False),
+                                   (0, lowest - 1, False)):
+        run = inputs.RunInput(tf=1.0, gam=2.0, n=1000, nnopt=nnopt, ngradh=ngradh,
+                              nkernel=nkernel)
+        msg = check(run, True)
+        assert (msg is not None) == refused, (ngradh, nnopt, msg)
+        if refused:
+            assert msg.startswith(f"NNOPT={nnopt} must be > {text} for NGRADH=1 with "
+                                  f"NKERNEL={nkernel} ({variables.KERNEL_NAMES[nkernel]})")
+    decl = variables.fortran_includes()["input_table.inc"]
+    assert "gradh_self_count(0:2)" in decl and variables._f_real(count) in decl

@@ -588,6 +588,21 @@ def _memory(r: RunInput, need_polytrope: bool) -> str | None:
     return None
 
 
+def _nnopt_above_self_count(r: RunInput, need_polytrope: bool) -> str | None:
+    """Cross rule nnopt_above_self_count: with NGRADH = 1, h is solved for the kernel-weighted
+    neighbour number (4 pi/3)(2h)^3 sum_j W(r_ij, h) = NNOPT, to which the particle itself adds
+    (32 pi/3) w(0) at any h (:data:`starcrash.variables.GRADH_SELF_COUNT`): a smaller NNOPT has
+    no solution."""
+    if r.ngradh != 1 or r.nkernel not in _table.GRADH_SELF_COUNT:
+        return None
+    if r.nnopt > _table.GRADH_SELF_COUNT[r.nkernel]:
+        return None
+    text = _table.GRADH_SELF_TEXT[r.nkernel]
+    return (f"NNOPT={r.nnopt} must be > {text} for NGRADH=1 with NKERNEL={r.nkernel} "
+            f"({_table.KERNEL_NAMES[r.nkernel]}): the particle alone adds (32 pi/3) w(0) = "
+            f"{text} to the neighbour number (4 pi/3)(2h)^3 n that h is solved for")
+
+
 #: The code of the cross rules that :func:`validate` runs (:data:`starcrash.variables.CROSS_RULES`
 #: but ``nnopt_below_restart_n``, which :func:`starcrash.driver.prepare` checks once the dump is
 #: read): (run, need_polytrope) -> the message, or None when the rule holds.
@@ -602,6 +617,7 @@ _CROSS_CHECKS: dict[str, Callable[[RunInput, bool], str | None]] = {
     "trelax_when_relaxing": lambda r, _: (
         f"TRELAX={_show(r.trelax)} must be > 0 when NRELAX={r.nrelax}"
         if r.nrelax >= 1 and not r.trelax > 0 else None),
+    "nnopt_above_self_count": _nnopt_above_self_count,
     "memory": _memory,
 }
 
@@ -613,13 +629,15 @@ def validate(run: RunInput, source: str, iname: str | None = None,
     ``source`` is the file name used in the message. First every value must have the right
     type and every real must be finite; then the checks run in the order of
     :func:`starcrash.variables.check_sequence`: the single-variable rules of the table
-    (:data:`starcrash.variables.VARIABLES`: TF > 0, GAM > 1, NNOPT >= 2, NAV in 0..3, ...; N,
+    (:data:`starcrash.variables.VARIABLES`: TF > 0, GAM > 1, NNOPT >= 2, NAV in 0..4, ...; N,
     AMNS, RNS only when ``need_polytrope``, i.e. not for a restart, where N comes from the dump
     and no star is built, spec §9.13), the cross rules (:data:`starcrash.variables.CROSS_RULES`:
     NNOPT < NNMAX, the NGR = 1 box, the limit box of NGR = 21/9x/29x/398, HMAX >= HMIN,
-    TRELAX > 0 when relaxing, and the memory guard: every MPI rank needs at least
-    300 + 4 NNOPT bytes per particle (a new run has at least N/4 particles) plus 8 (2 NGRAV)^3
-    bytes for the gravity grid, against MemAvailable of /proc/meminfo), and with ``iname`` the
+    TRELAX > 0 when relaxing, NNOPT above the particle's own share of the neighbour number
+    with NGRADH = 1 (10.67 cubic spline, 28.44 Wendland C6, 20.63 C4), and the memory guard:
+    every MPI rank needs at least 300 + 4 NNOPT bytes per particle (a new run has at least N/4
+    particles) plus 8 (2 NGRAV)^3 bytes for the gravity grid, against MemAvailable of
+    /proc/meminfo), and with ``iname`` the
     setup rules of the table (binaries: SEP0 > 0; 2q*: 0 < QDAR <= 1 and GAM > 4/3;
     hyperbolic: RP > 0, VPEAK > 0).
     """

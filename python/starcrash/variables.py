@@ -29,12 +29,14 @@ A rule is a short string: ``"> 0"``, ``">= 2"``, ``"in 0,1,2,3"`` (one of the va
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from dataclasses import dataclass
 
-__all__ = ["BINARY_SETUPS", "CHECK_ORDER", "CROSS_RULES", "HYPERBOLIC_SETUPS",
-           "KNOWN_INAMES", "QBINARY_SETUPS", "VARIABLES", "Rule", "Variable", "by_name",
+__all__ = ["BINARY_SETUPS", "CHECK_ORDER", "CROSS_RULES", "GRADH_SELF_COUNT", "GRADH_SELF_TEXT",
+           "HYPERBOLIC_SETUPS", "KERNEL_NAMES", "KNOWN_INAMES", "NAV_NAMES", "NGRADH_NAMES",
+           "QBINARY_SETUPS", "VARIABLES", "Rule", "Variable", "by_name", "formulation",
            "fortran_includes", "parse_rule", "readme_table"]
 
 #: The twelve setups of spec §1.4 / §9.13, in the order of the spec.
@@ -219,6 +221,9 @@ CROSS_RULES: dict[str, str] = {
     "grid_limits_positive": "NGR = 21, 90-99, 290-299, 398: XGRLIM, YGRLIM, ZGRLIM > 0",
     "hmax_not_below_hmin": "HMIN > 0 and HMAX > 0: HMAX >= HMIN",
     "trelax_when_relaxing": "NRELAX >= 1: TRELAX > 0",
+    "nnopt_above_self_count": "NGRADH = 1: NNOPT > (32 pi/3) w(0), what the particle itself adds "
+                              "to the kernel-weighted neighbour number (4 pi/3)(2h)^3 n that h is "
+                              "solved for: 10.67 cubic spline, 28.44 Wendland C6, 20.63 C4",
     "memory": "the particles (a new run: N/4 at least) and the gravity grid fit MemAvailable",
     "nnopt_below_restart_n": "a restart: NNOPT < the N of restart.sph (checked where the dump "
                              "is read: driver.prepare, dump_io's restart read)",
@@ -231,9 +236,49 @@ CHECK_ORDER: tuple[str, ...] = (
     "tf", "gam", "n", "nnmax", "nnopt", "nnopt_below_nnmax", "nav", "alpha", "beta", "eta2",
     "ngr", "grid_box_ordered", "grid_limits_positive", "hmax_not_below_hmin", "nrelax",
     "trelax_when_relaxing", "sep0", "rp", "vpeak", "amns", "rns", "ngravrad", "sol", "ngrav",
-    "nitch", "dumpbytes", "gravself", "checkmin", "ndensplot", "nkernel", "cn", "ngradh", "memory",
+    "nitch", "dumpbytes", "gravself", "checkmin", "ndensplot", "nkernel", "cn", "ngradh",
+    "nnopt_above_self_count", "memory",
     "sep0@setup", "qdar@setup", "gam@setup", "rp@setup", "vpeak@setup", "nrelax@setup",
 )
+
+
+# ---------------------------------------------------------------------------------------------
+# The formulation of a run (NGRADH, NKERNEL, NAV): names for the logs, the grad-h self count
+# ---------------------------------------------------------------------------------------------
+
+#: NGRADH: the hydrodynamic formulation, as the run logs and ``starcrash info`` name it.
+NGRADH_NAMES: dict[int, str] = {0: "StarCrash 1.0", 1: "variational grad-h SPH"}
+#: NKERNEL: the smoothing kernel (StarSmasher's numbering, support 2h for all).
+KERNEL_NAMES: dict[int, str] = {0: "cubic spline", 1: "Wendland C6", 2: "Wendland C4"}
+#: NAV: the artificial viscosity.
+NAV_NAMES: dict[int, str] = {0: "no AV", 1: "Balsara AV", 2: "Monaghan AV",
+                             3: "Hernquist-Katz AV", 4: "Cullen-Dehnen AV switch"}
+
+#: NKERNEL: (32 pi/3) w(0) (dimensionless), what the particle itself adds to the kernel-weighted
+#: neighbour number (4 pi/3)(2h)^3 sum_j W(r_ij, h) that NGRADH = 1 solves h for, with
+#: W(r, h) = w(r/h)/h^3: the spline's w(0) = 1/pi gives 32/3; Wendland C6 1365/(512 pi) gives
+#: 1365/48; C4 495/(256 pi) gives 165/8 (Dehnen & Aly 2012, Table 1; fortran/kernel_wendland.inc,
+#: gradh.neighbour_number_of_self). Written as one exact division each, so that Python and
+#: Fortran hold the same double. NNOPT must exceed it (cross rule nnopt_above_self_count).
+GRADH_SELF_COUNT: dict[int, float] = {0: 32.0 / 3.0, 1: 1365.0 / 48.0, 2: 165.0 / 8.0}
+#: GRADH_SELF_COUNT as the messages show it: rounded half up to two decimals (no integer lies
+#: between a value and its text, so "NNOPT > text" is the rule for an integer NNOPT).
+GRADH_SELF_TEXT: dict[int, str] = {k: f"{math.floor(v * 100.0 + 0.5) / 100.0:.2f}"
+                                   for k, v in GRADH_SELF_COUNT.items()}
+
+
+def formulation(ngradh: int, nkernel: int, nav: int) -> str:
+    """The formulation of a run in words, as both run logs print it after ``formulation: ``.
+
+    E.g. ``variational grad-h SPH (NGRADH=1), Wendland C4 kernel (NKERNEL=2), Cullen-Dehnen AV
+    switch (NAV=4)``; a value outside the table reads ``unknown``.
+    """
+    def name(table: dict[int, str], value: int, suffix: str = "") -> str:
+        return table[value] + suffix if value in table else "unknown"
+
+    return (f"{name(NGRADH_NAMES, ngradh)} (NGRADH={ngradh}), "
+            f"{name(KERNEL_NAMES, nkernel, ' kernel')} (NKERNEL={nkernel}), "
+            f"{name(NAV_NAMES, nav)} (NAV={nav})")
 
 
 def by_name(name: str) -> Variable:
@@ -281,6 +326,22 @@ def _f_array(decl: str, name: str, items: list[str], per_line: int = 6) -> str:
     rows = [", ".join(items[i:i + per_line]) for i in range(0, len(items), per_line)]
     body = ", &\n       ".join(rows)
     return f"  {decl} :: {name}({len(items)}) = [{decl.split(',')[0]} :: &\n       {body}]\n"
+
+
+def _f_indexed(name: str, table: dict[int, str] | dict[int, float]) -> str:
+    """A Fortran parameter array ``name(0:n-1)`` of a table with the keys 0..n-1 (the
+    formulation's names and self counts), character or real(dp)."""
+    keys = sorted(table)
+    if keys != list(range(len(keys))):
+        raise ValueError(f"{name}: the keys must be 0..n-1, got {keys}")
+    vals = [table[k] for k in keys]
+    if all(isinstance(v, str) for v in vals):
+        width = max(len(str(v)) for v in vals)
+        decl, items = f"character(len={width})", [_f_str(str(v)) for v in vals]
+    else:
+        decl, items = "real(dp)", [_f_real(float(v)) for v in vals]
+    return (f"  {decl}, parameter, public :: {name}(0:{len(vals) - 1}) = [{decl} :: &\n"
+            f"       {', '.join(items)}]\n")
 
 
 def _rule_arrays(rules: list[Rule | None], prefix: str) -> str:
@@ -346,6 +407,12 @@ def fortran_includes() -> dict[str, str]:
                          [_f_str(c) for c in KNOWN_INAMES], 12))
     decl.append(_f_array(f"character(len={max(len(c) for c in CROSS_RULES)}), parameter, "
                          f"public", "cross_rules", [_f_str(c) for c in CROSS_RULES], 3))
+    decl.append("\n  ! --- the formulation (NGRADH, NKERNEL, NAV): names, grad-h self count ---\n")
+    decl.append(_f_indexed("ngradh_names", NGRADH_NAMES))
+    decl.append(_f_indexed("kernel_names", KERNEL_NAMES))
+    decl.append(_f_indexed("nav_names", NAV_NAMES))
+    decl.append(_f_indexed("gradh_self_count", GRADH_SELF_COUNT))
+    decl.append(_f_indexed("gradh_self_text", GRADH_SELF_TEXT))
 
     names = [v.name for v in inp]
     nml = [head, "    namelist /input/ " + ", &\n         ".join(

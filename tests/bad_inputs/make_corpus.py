@@ -146,7 +146,7 @@ def cases() -> dict[str, tuple[dict[str, str | bytes], list[str]]]:
     inp("input_type_error_after_nan", "sph.input: N=1.0, 1.0 must be a single value", tf="NaN",
         n="2*1.0")
     # --- sph.input: values
-    inp("input_nav_4", "sph.input: NAV=4 not one of 0,1,2,3", nav="4")
+    inp("input_nav_5", "sph.input: NAV=5 not one of 0,1,2,3,4", nav="5")
     inp("input_ngr_negative", "sph.input: NGR=-1 must be >= 0", ngr="-1")
     inp("input_nrelax_3", "sph.input: NRELAX=3 not one of 0,1,2", nrelax="3")
     inp("input_gam_1", "sph.input: GAM=1.0 must be > 1", gam="1.0")
@@ -172,6 +172,18 @@ def cases() -> dict[str, tuple[dict[str, str | bytes], list[str]]]:
     inp("input_nkernel_3", "sph.input: NKERNEL=3 not one of 0,1,2", nkernel="3")
     inp("input_cn_zero", "sph.input: CN=0.0 must be in (0, 1]", cn="0.0")
     inp("input_cn_above_1", "sph.input: CN=1.5 must be in (0, 1]", cn="1.5")
+    inp("input_ngradh_2", "sph.input: NGRADH=2 not one of 0,1", ngradh="2")
+    # NGRADH = 1 solves h for the neighbour number, to which the particle adds (32 pi/3) w(0)
+    why = "to the neighbour number (4 pi/3)(2h)^3 n that h is solved for"
+    inp("input_gradh_nnopt_20_c4",
+        "sph.input: NNOPT=20 must be > 20.63 for NGRADH=1 with NKERNEL=2 (Wendland C4): the "
+        "particle alone adds (32 pi/3) w(0) = 20.63 " + why, nnopt="20", ngradh="1", nkernel="2")
+    inp("input_gradh_nnopt_28_c6",
+        "sph.input: NNOPT=28 must be > 28.44 for NGRADH=1 with NKERNEL=1 (Wendland C6): the "
+        "particle alone adds (32 pi/3) w(0) = 28.44 " + why, nnopt="28", ngradh="1", nkernel="1")
+    inp("input_gradh_nnopt_10_spline",
+        "sph.input: NNOPT=10 must be > 10.67 for NGRADH=1 with NKERNEL=0 (cubic spline): the "
+        "particle alone adds (32 pi/3) w(0) = 10.67 " + why, nnopt="10", ngradh="1")
     inp("input_memory_particles", "sph.input: N=2000000000 needs at least",
         "of memory per MPI rank", n="2000000000")
     inp("input_memory_gravity_grid", "sph.input: NGRAV=2048 needs at least",
