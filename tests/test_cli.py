@@ -96,11 +96,14 @@ def test_init_1es_defaults_and_options(tmp_path: Path) -> None:
 
 
 def test_init_dynamical_run_gets_viscosity(tmp_path: Path) -> None:
-    d = tmp_path / "dyn"
-    _ok(run_cli(["init", str(d), "--setup", "1em", "--nrelax", "0", "--tf", "5"]))
-    run = inputs.read_input(d / "sph.input")
-    assert run.nrelax == 0 and run.tf == 5.0
-    assert (run.nav, run.alpha, run.beta, run.eta2) == (2, 0.5, 1.0, 0.01)
+    """The Cullen-Dehnen switch for a new run (ALPHA its maximum), Monaghan AV with --legacy."""
+    for legacy, nav in ((False, 4), (True, 2)):
+        d = tmp_path / f"dyn{nav}"
+        _ok(run_cli(["init", str(d), "--setup", "1em", "--nrelax", "0", "--tf", "5",
+                     *(["--legacy"] if legacy else [])]))
+        run = inputs.read_input(d / "sph.input")
+        assert run.nrelax == 0 and run.tf == 5.0
+        assert (run.nav, run.alpha, run.beta, run.eta2) == (nav, 0.5, 1.0, 0.01)
 
 
 def test_init_binaries_cover_the_stars(tmp_path: Path) -> None:
@@ -135,7 +138,7 @@ INIT_REFUSALS = {
     "nrelax_corot": (["--setup", "2cs", "--nrelax", "1"], ("--nrelax 1", "NRELAX=2")),
     "qdar_equal": (["--setup", "2cs", "--qdar", "0.5"], ("--qdar",)),
     "qdar_range": (["--setup", "2qs", "--qdar", "1.5"], ("--qdar 1.5", "(0, 1]")),
-    "nnopt_cap": (["--setup", "1es", "--nnopt", "150"], ("--nnopt 150", "NNMAX")),
+    "nnopt_cap": (["--setup", "1es", "--nnopt", "160"], ("--nnopt 160", "NNMAX")),
     "box_small": (["--setup", "1es", "--box", "0.5"], ("--box", "does not cover")),
     "missing_pos": (["--setup", "2cr"], ("pos.sph", "not found", "b2pos")),
     "overlap": (["--setup", "2cs", "--sep0", "1.5"], ("--sep0 1.5", "overlap")),
@@ -173,7 +176,7 @@ def test_init_interactive(tmp_path: Path) -> None:
     d = tmp_path / "ask"
     # setup 1em; AMNS default; RNS 2; N: a bad answer first ('lots'), then 3000; NNOPT default;
     # NRELAX 0 (no drag: TRELAX/TRELOFF are not asked); TF 4; DTOUT default; GAM 1.5;
-    # NAV default (2 for a dynamical run) and its three parameters by default.
+    # NAV default (4 for a dynamical run) and its three parameters by default.
     answers = "1em\n\n2\nlots\n3000\n\n0\n4\n\n1.5\n\n\n\n\n"
     proc = _ok(_dialogue(["init", str(d), "--interactive"], answers))
     assert "is not an integer" in proc.stdout
@@ -182,7 +185,7 @@ def test_init_interactive(tmp_path: Path) -> None:
     assert inputs.read_init(d / "sph.init") == "1em"
     assert (run.amns, run.rns, run.n, run.nrelax, run.tf, run.gam) == (1.0, 2.0, 3000, 0, 4.0,
                                                                         1.5)
-    assert run.dtout == pytest.approx(0.4) and run.nav == 2
+    assert run.dtout == pytest.approx(0.4) and run.nav == 4
 
 
 def test_init_interactive_end_of_input(tmp_path: Path) -> None:
@@ -197,7 +200,7 @@ def test_init_interactive_end_of_input(tmp_path: Path) -> None:
 
 def test_init_then_run(tmp_path: Path) -> None:
     d = tmp_path / "s"
-    _ok(run_cli(["init", str(d), "--setup", "1es", "--n", "2000", "--tf", "0.3",
+    _ok(run_cli(["init", str(d), "--legacy", "--setup", "1es", "--n", "2000", "--tf", "0.3",
                  "--nrelax", "0", "--dtout", "0.1"]))
     proc = _ok(run_cli(["run", str(d), "--progress-every", "2"]))
     prog = [ln for ln in proc.stdout.splitlines() if ln.strip().startswith("it ")]

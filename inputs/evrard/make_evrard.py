@@ -5,7 +5,8 @@
 
 A cold gas sphere at rest with rho = M / (2 pi R^2 r) inside R (M = R = G = 1), Gamma = 5/3 and
 u = 0.05 per unit mass: about N equal-mass particles on an FCC lattice stretched radially
-(r -> R (r/R)^(3/2)), h from the local density and 10 NENE + ADJUST passes, A from the SPH
+(r -> R (r/R)^(3/2)), h from the local density and 10 NENE + ADJUST passes (with NGRADH = 1
+in the sph.input: the grad-h solve of the run's start, with its NKERNEL), A from that SPH
 density (starcrash.initial.evrard). The run parameters come from the sph.input beside this
 script (Monaghan AV, NGR = 2, TF = 3); DIR gets that sph.input (with N set to the particle count)
 and a restart.sph made by the core after LFSTART. Continue it with `starcrash run DIR` or
@@ -37,7 +38,8 @@ def main(argv: list[str] | None = None) -> int:
         run = inputs.read_input(args.input)
         if args.n < 10:
             raise inputs.InputError(f"--n={args.n} must be >= 10")
-        p = initial.evrard(args.n, nnopt=run.nnopt, gam=run.gam, u0=U0)
+        p = initial.evrard(args.n, nnopt=run.nnopt, gam=run.gam, u0=U0, ngradh=run.ngradh,
+                           nkernel=run.nkernel)
         dump = initial.write_run(args.directory, *p.arrays(), run)
     except (inputs.InputError, initial.InitialConditionError) as exc:
         print(f"make_evrard: error: {exc}", file=sys.stderr)

@@ -8,7 +8,9 @@ N equal-mass particles on an FCC lattice; the energy E (default 1) is put into t
 within 2h of the centre, weighted by the kernel (starcrash.initial.sedov). For Gamma = 5/3 the
 shock radius is R(t) = 1.15167 (E t^2 / rho)^(1/5) until it nears the edge (R = 1 at t = 0.70
 for E = 1). The run parameters come from the sph.input beside this script (Monaghan AV, NGR = 0,
-TF = 0.5); DIR gets that sph.input and a restart.sph made by the core after LFSTART.
+TF = 0.5); DIR gets that sph.input and a restart.sph made by the core after LFSTART. Its
+NGRADH and NKERNEL are the formulation the h and densities are built with (NGRADH = 1: the
+grad-h solve of the run's start), so that the thermal energy is exactly E + u M in the run.
 """
 
 from __future__ import annotations
@@ -36,7 +38,8 @@ def main(argv: list[str] | None = None) -> int:
             raise inputs.InputError(f"--n={args.n} must be >= 100")
         if not args.energy > 0:
             raise inputs.InputError(f"--energy={args.energy} must be > 0")
-        p = initial.sedov(args.n, nnopt=run.nnopt, gam=run.gam, energy=args.energy)
+        p = initial.sedov(args.n, nnopt=run.nnopt, gam=run.gam, energy=args.energy,
+                          ngradh=run.ngradh, nkernel=run.nkernel)
         dump = initial.write_run(args.directory, *p.arrays(), run)
     except (inputs.InputError, initial.InitialConditionError) as exc:
         print(f"make_sedov: error: {exc}", file=sys.stderr)

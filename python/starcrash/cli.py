@@ -2,7 +2,7 @@
 
     starcrash init DIR --setup 1es [--n 20000 --gam 2 ...]   write sph.input / sph.init
     starcrash run DIR [--hdf5]                               run it (also under mpirun)
-    starcrash info FILE...                                   summarise dumps / snapshots
+    starcrash info FILE|DIR...                               summarise dumps / run folders
     starcrash convert FILE... --to hdf5|sph                  legacy dump <-> GADGET HDF5
     starcrash plot DIR                                       PNG pictures of the run
     starcrash b2pos FILE [-o pos.sph]                        relaxed dump -> pos.sph
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import inputs
+from . import inputs, variables
 from . import io as scio
 
 __all__ = ["CliError", "build_parser", "main"]
@@ -75,6 +75,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             hdf5=args.hdf5,
             warn=_warn,
             timing=not args.no_timing,
+            info=None if args.verbose else (lambda line: print(line, flush=True)),
         )
     except driver.RunInterrupted as exc:
         if rank == 0:
@@ -166,6 +167,44 @@ def _info_dump(name: str, what: str, d: scio.Dump) -> list[str]:
     return lines
 
 
+def _formulation_line(folder: Path, nav: int | None = None) -> str:
+    """``formulation: ...`` of the run whose sph.input is in ``folder`` (NGRADH and NKERNEL
+    are not in a dump: they come from sph.input; ``nav``, a dump's NAV, replaces its NAV)."""
+    sph = folder / "sph.input"
+    if not sph.is_file():
+        return ("formulation: unknown (a dump does not record NGRADH and NKERNEL, and no "
+                "sph.input is beside it)")
+    try:
+        run = inputs.read_input(sph, check=False)
+    except inputs.InputError as exc:
+        return f"formulation: unknown ({exc})"
+    text = variables.formulation(run.ngradh, run.nkernel, run.nav if nav is None else nav)
+    return f"formulation: {text}"
+
+
+def _info_folder(name: str, folder: Path) -> list[str]:
+    """``starcrash info DIR``: what the run folder starts from, its formulation and its dumps."""
+    from .driver import _group_files
+
+    lines = [f"{name}: run folder"]
+    if (folder / "restart.sph").is_file():
+        lines.append("  start: continues from restart.sph")
+    elif (folder / "sph.init").is_file():
+        try:
+            code = inputs.read_init(folder / "sph.init", check_files=False)
+            lines.append(f"  start: a new run of INAME '{code}' (sph.init)")
+        except inputs.InputError as exc:
+            lines.append(f"  start: unknown ({exc})")
+    else:
+        lines.append("  start: no sph.init and no restart.sph")
+    lines.append(f"  {_formulation_line(folder)}")
+    dumps = [e.name for e in scio.iter_dumps(folder)]
+    if (folder / "restart.sph").is_file():
+        dumps.append("restart.sph")
+    lines.append(f"  dumps: {', '.join(_group_files(dumps)) if dumps else 'none'}")
+    return lines
+
+
 def _info_pos(name: str, p: scio.Pos) -> list[str]:
     m = p.am
     com = (p.pos * m[:, None]).sum(axis=0) / m.sum()
@@ -181,13 +220,20 @@ def _info_pos(name: str, p: scio.Pos) -> list[str]:
 def _cmd_info(args: argparse.Namespace) -> int:
     status = 0
     for f in args.files:
+        if Path(f).is_dir():
+            print("\n".join(_info_folder(f, Path(f))))
+            continue
         try:
             what, obj = _load_any(f)
         except (CliError, ValueError) as exc:
             _err(str(exc))
             status = 2
             continue
-        lines = _info_pos(f, obj) if what == "pos" else _info_dump(f, what, obj)
+        if what == "pos":
+            lines = _info_pos(f, obj)
+        else:
+            lines = _info_dump(f, what, obj)
+            lines.append(f"  {_formulation_line(Path(f).parent, obj.nav)}")
         print("\n".join(lines))
     return status
 
@@ -311,8 +357,9 @@ _INIT_OPTIONS: tuple[tuple[str, type, str], ...] = (
     ("qdar", float, "unequal-mass setups: mass ratio M2/M1 <= 1 (default 0.5)"),
     ("rp", float, "hyperbolic: periastron distance (default 0.5 R)"),
     ("vpeak", float, "hyperbolic: relative speed at infinity (default 0.3 sqrt(M/R))"),
-    ("nav", int, "artificial viscosity 0-3 (default 0 while relaxing, else 2 = Monaghan)"),
-    ("alpha", float, "AV alpha"),
+    ("nav", int, "artificial viscosity 0-4 (default 0 while relaxing, else 4 = Monaghan with "
+     "the Cullen-Dehnen switch; 2 = Monaghan with --legacy)"),
+    ("alpha", float, "AV alpha (NAV=4: its maximum)"),
     ("beta", float, "AV beta"),
     ("eta2", float, "AV eta^2"),
     ("ngr", int, "gravity mode (default 1 = fixed box; 2 for hyperbolic runs)"),
@@ -321,9 +368,11 @@ _INIT_OPTIONS: tuple[tuple[str, type, str], ...] = (
     ("ngravrad", int, "1 = radiation reaction (dynamical runs only)"),
     ("sol", float, "speed of light in code units (default 1000)"),
     ("ngrav", int, "gravity grid nodes per dimension (default 64)"),
-    ("nnmax", int, "neighbour-list cap (default 200)"),
+    ("nnmax", int, "neighbour count above which NENE warns (default 300; 200 with --legacy)"),
     ("dumpbytes", int, "REAL size of dumps: 4 (legacy, default) or 8 (exact restarts)"),
     ("ndensplot", int, "DENSPLOT grid densNNNN.dat every K iterations (default 0: off)"),
+    ("ngradh", int, "hydrodynamics: 1 variational grad-h SPH (default), 0 StarCrash 1.0"),
+    ("nkernel", int, "kernel: 2 Wendland C4 (default), 1 Wendland C6, 0 cubic spline"),
 )
 
 
@@ -346,6 +395,8 @@ def _cmd_init(args: argparse.Namespace) -> int:
     for name in ("axes1", "axes2"):
         if getattr(args, name) is not None:
             choices[name] = tuple(getattr(args, name))
+    if args.legacy:
+        choices["legacy"] = True
     folder = Path(args.directory)
     iname = args.setup.lower() if args.setup else None
     if iname is not None and iname not in sd.SETUPS:
@@ -383,7 +434,11 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Write sph.input, sph.init (and axes1.sph/axes2.sph for the "
                        "irrotational setups) into DIR, from options or --interactive questions."
                        " Unset values get defaults suited to the setup; the chosen values are "
-                       "summarised. Unknown or contradictory choices are refused (exit 2).")
+                       "summarised. Unknown or contradictory choices are refused (exit 2). New "
+                       "runs get the modern formulation: variational grad-h SPH (NGRADH=1), the "
+                       "Wendland C4 kernel (NKERNEL=2) with NNOPT=100, and the Cullen-Dehnen AV "
+                       "switch (NAV=4) where there is a dynamical phase; --legacy writes "
+                       "StarCrash 1.0's choices instead.")
     i.add_argument("directory", metavar="DIR", help="run folder (created if missing)")
     i.add_argument("--setup", metavar="NAME", help="INAME: 1es, 1em (single stars), 2cs, 2cm, "
                    "2cr, 2qs, 2qm, 2qr (corotating binaries), 2i1, 2iq (irrotational), hy1, "
@@ -391,6 +446,10 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--interactive", action="store_true",
                    help="ask for the values the setup needs (Enter keeps the default)")
     i.add_argument("--force", action="store_true", help="overwrite existing input files")
+    i.add_argument("--legacy", action="store_true",
+                   help="StarCrash 1.0's formulation: NGRADH=0, cubic spline, NNOPT from the "
+                   "particle count, Monaghan AV (NAV=2) (exactly what init wrote before the "
+                   "modern default)")
     for name, typ, helptext in _INIT_OPTIONS:
         i.add_argument(f"--{name}", type=typ, metavar=name.upper(), help=helptext)
     i.add_argument("--box", type=float, nargs="+", metavar="L",
@@ -423,11 +482,14 @@ def build_parser() -> argparse.ArgumentParser:
                    "QGRAV, I/O, comm) after each outNNN.sph and at the end")
     r.set_defaults(func=_cmd_run)
 
-    f = sub.add_parser("info", help="summarise dumps, HDF5 snapshots or pos.sph files",
+    f = sub.add_parser("info", help="summarise dumps, HDF5 snapshots, pos.sph files or run "
+                       "folders",
                        description="Time, N, NLEFT, masses, centre of mass, energies, extent, h "
                        "and density ranges of each FILE (outNNN.sph, restart.sph, "
-                       "snapshot_NNN.hdf5, pos.sph).")
-    f.add_argument("files", nargs="+", metavar="FILE")
+                       "snapshot_NNN.hdf5, pos.sph), and the formulation of its run (NGRADH, "
+                       "NKERNEL from the sph.input beside it, NAV from the dump); for a run "
+                       "folder DIR, how it starts, its formulation and its dumps.")
+    f.add_argument("files", nargs="+", metavar="FILE|DIR")
     f.set_defaults(func=_cmd_info)
 
     c = sub.add_parser("convert", help="legacy dump <-> GADGET/SWIFT-layout HDF5 snapshot",

@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import inputs, runlock
+from . import inputs, runlock, variables
 from . import io as scio
 
 #: Setups the compiled core can build (the others stop with a clear message).
@@ -140,7 +140,9 @@ class RunSummary:
     """What a finished run reports (code units).
 
     ``timings``: wall seconds by phase of this launch, mean over the ranks (see
-    :func:`timings`); ``timed_iterations``: the iterations they cover.
+    :func:`timings`); ``timed_iterations``: the iterations they cover. ``formulation``: the
+    hydrodynamics, kernel and viscosity of the run in words
+    (:func:`starcrash.variables.formulation`, the line starcrash.x prints with its parameters).
     """
 
     directory: Path
@@ -163,6 +165,7 @@ class RunSummary:
     nleft: int | None = None
     timings: dict[str, float] = field(default_factory=dict)
     timed_iterations: int = 0
+    formulation: str = ""
 
     @property
     def virial_ratio(self) -> float:
@@ -185,6 +188,8 @@ class RunSummary:
             + ("" if single else f" (star 1: {self.nleft}, star 2: {self.npart - self.nleft})"),
             f"  iterations         {self.nit}, t = {self.t:.4f} (wall {self.wall_seconds:.1f} s)",
         ]
+        if self.formulation:
+            lines.append(f"  formulation        {self.formulation}")
         if single and n < 5:
             w_an, u_an = self.analytic_polytrope()
             lines += [
@@ -476,6 +481,7 @@ def run(
     handle_signals: bool = True,
     warn: Callable[[str], None] | None = None,
     timing: bool | None = None,
+    info: Callable[[str], None] | None = None,
 ) -> RunSummary:
     """Run the StarCrash calculation in `directory` and return its summary.
 
@@ -489,6 +495,9 @@ def run(
     warn(line) receives the validation warnings (rank 0). timing: the core prints its
     table of wall seconds by phase after each outNNN.sph and at the end (rank 0) -- True
     always, False never, None (default) only when not quiet, like the rest of its log.
+    info(line) receives, once the folder is validated and locked (rank 0), the line
+    ``formulation: ...`` that starcrash.x prints with its parameters
+    (:func:`starcrash.variables.formulation`).
     """
     from mpi4py import MPI
 
@@ -511,6 +520,8 @@ def run(
         raise RunError(refusal)
     if lock.note and warn is not None:
         warn(lock.note)
+    if root and info is not None:
+        info(f"formulation: {formulation_of(run_input)}")
     try:
         return _run_locked(d, mpicomm, run_input, iname, restart, quiet=quiet, progress=progress,
                            progress_every=progress_every, hdf5=hdf5,
@@ -603,9 +614,16 @@ def _run_locked(d: Path, mpicomm: object, run_input: inputs.RunInput, iname: str
         eint=float(eint), etot=float(etot), virial=float(vir), gam=run_input.gam,
         amns=run_input.amns, rns=run_input.rns, wall_seconds=time.perf_counter() - start,
         nleft=int(nleft), timings=timed, timed_iterations=niter_timed,
+        formulation=formulation_of(run_input),
     )
     _add_history(summary, run_input)
     return summary
+
+
+def formulation_of(run: inputs.RunInput) -> str:
+    """The formulation of ``run`` in words: NGRADH, NKERNEL and NAV by name
+    (:func:`starcrash.variables.formulation`)."""
+    return variables.formulation(run.ngradh, run.nkernel, run.nav)
 
 
 def timings(reduce: str = "local") -> dict[str, float]:

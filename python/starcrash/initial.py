@@ -14,9 +14,16 @@ Helpers for standard initial conditions:
   (equal-mass particles keep their rank in enclosed mass);
 * :func:`smoothing_lengths` -- h from the local density, h = (3 NNOPT m / (32 pi rho))^(1/3),
   so that the sphere of radius 2h holds NNOPT particles (the idea of OPTHP2, spec §9.3);
-* :func:`sph_density` -- NENE + ADJUST passes and RHOS of the core on given particles;
+* :func:`sph_density` -- NENE + ADJUST passes and RHOS of the core on given particles, or
+  with NGRADH = 1 the core's joint h-density solve of the grad-h formulation;
 * :func:`evrard` and :func:`sedov` -- the two shipped test problems (``inputs/evrard``,
   ``inputs/sedov``).
+
+The formulation: the builders take ``ngradh`` and ``nkernel`` (those of the run's sph.input,
+default 0 and 0: StarCrash 1.0, the cubic spline). With NGRADH = 1 their h and densities are
+the ones the run itself solves for at its start (LFSTART keeps an h that already meets the
+constraint, bit for bit), so that quantities set from the density (A from a thermal energy)
+hold exactly in the run; NGRADH = 0 gives the same bits as before NGRADH existed.
 """
 
 from __future__ import annotations
@@ -226,12 +233,19 @@ def run_arrays(directory: str | os.PathLike[str], x: Any, y: Any, z: Any, vx: An
 
 def sph_density(x: Any, y: Any, z: Any, m: Any, h: Any, nnopt: int, *, passes: int = 10,
                 nnmax: int = 200, hmin: float = -1.0, hmax: float = -1.0,
-                comm: Any | None = None) -> tuple[np.ndarray, np.ndarray]:
+                comm: Any | None = None, ngradh: int = 0,
+                nkernel: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Smoothing lengths and SPH densities of the particles, computed by the core.
 
-    Starting from `h`, `passes` rounds of NENE + ADJUST (spec §3, the passes of OPTHP2, §9.3)
-    move every h towards NNOPT neighbours (self included); then NENE + RHOS (§4) give the
-    density. Returns (h, rho) [length, mass/length^3]. The core's particle state is replaced.
+    NGRADH = 0 (StarCrash 1.0): starting from `h`, `passes` rounds of NENE + ADJUST (spec §3,
+    the passes of OPTHP2, §9.3) move every h towards NNOPT neighbours (self included); then
+    NENE + RHOS (§4) give the density, with kernel NKERNEL (0 cubic spline, 1 Wendland C6,
+    2 Wendland C4 with Dehnen & Aly's correction). NGRADH = 1: h and rho solved together from
+    the guess `h` (``_core.sc_nene_rhos``, module gradh: (4 pi/3)(2h)^3 sum_j W(r_ij, h) =
+    NNOPT), exactly what a run with these parameters computes at its start; `passes` is not
+    used. HMIN and HMAX clamp h in both (<= 0: off). Returns (h, rho) [length,
+    mass/length^3]. Raises :class:`inputs.InputError` for parameters a run would refuse (e.g.
+    NNOPT at or below the grad-h self count). The core's particle state is replaced.
     """
     from . import _core
 
@@ -239,12 +253,15 @@ def sph_density(x: Any, y: Any, z: Any, m: Any, h: Any, nnopt: int, *, passes: i
     arrs = validate_arrays(x, y, z, zeros, zeros, zeros, m, h, zeros)
     n = len(arrs[0])
     run = inputs.RunInput(tf=1.0, gam=5.0 / 3.0, n=n, nnopt=nnopt, nnmax=nnmax, ngr=0,
-                          hmin=hmin, hmax=hmax)
+                          hmin=hmin, hmax=hmax, ngradh=ngradh, nkernel=nkernel)
     inputs.validate(run, "sph_density", need_polytrope=False)
     args = run.as_dict()
     args["quiet"] = 1
     _core.sc_set_input(**args)
     _core.sc_load_particles(_world(comm).py2f(), *arrs)
+    if ngradh == 1:
+        hp, rho, _, _ = _core.sc_nene_rhos(n)
+        return np.array(hp, dtype=np.float64), np.array(rho, dtype=np.float64)
     hp = arrs[7].copy()
     for _ in range(passes):
         _core.sc_nene(n, 1)
@@ -346,13 +363,16 @@ def smoothing_lengths(m: Any, rho: Any, nnopt: int) -> np.ndarray:
 
 
 def evrard(n_target: int, nnopt: int = 48, gam: float = 5.0 / 3.0, u0: float = 0.05,
-           mass: float = 1.0, radius: float = 1.0, comm: Any | None = None) -> Particles:
+           mass: float = 1.0, radius: float = 1.0, comm: Any | None = None, *, ngradh: int = 0,
+           nkernel: int = 0) -> Particles:
     """Evrard (1988) collapse: a cold gas sphere with rho = M / (2 pi R^2 r) inside R, at rest.
 
     Equal-mass particles on an FCC lattice stretched radially (r_new = R (r_old/R)^(3/2)).
-    h starts from the analytic density and is refined by 10 NENE + ADJUST passes to NNOPT
-    neighbours; A = (Gamma - 1) u0 / rho^(Gamma - 1) with the SPH density, so that the initial
-    thermal energy is exactly u0 per unit mass (U = u0 M). Code units: G = 1.
+    h starts from the analytic density and is refined by :func:`sph_density` with the run's
+    formulation (`ngradh`, `nkernel`: NGRADH = 0, 10 NENE + ADJUST passes to NNOPT neighbours;
+    NGRADH = 1, the grad-h solve of the run's start); A = (Gamma - 1) u0 / rho^(Gamma - 1)
+    with that SPH density, so that the initial thermal energy is exactly u0 per unit mass
+    (U = u0 M) in the run. Code units: G = 1.
     """
     pos = stretch_to_profile(uniform_sphere_lattice(n_target, radius), radius, exponent=-1.0)
     n = len(pos)
@@ -360,7 +380,8 @@ def evrard(n_target: int, nnopt: int = 48, gam: float = 5.0 / 3.0, u0: float = 0
     r = np.sqrt(np.sum(pos * pos, axis=1))
     rho_exact = mass / (2.0 * math.pi * radius**2 * r)
     h0 = smoothing_lengths(m, rho_exact, nnopt)
-    h, rho = sph_density(pos[:, 0], pos[:, 1], pos[:, 2], m, h0, nnopt, comm=comm)
+    h, rho = sph_density(pos[:, 0], pos[:, 1], pos[:, 2], m, h0, nnopt, comm=comm,
+                         ngradh=ngradh, nkernel=nkernel)
     a = (gam - 1.0) * u0 / rho ** (gam - 1.0)
     zero = np.zeros(n)
     return Particles(pos[:, 0].copy(), pos[:, 1].copy(), pos[:, 2].copy(), zero, zero.copy(),
@@ -369,21 +390,25 @@ def evrard(n_target: int, nnopt: int = 48, gam: float = 5.0 / 3.0, u0: float = 0
 
 def sedov(n_target: int, nnopt: int = 48, gam: float = 5.0 / 3.0, energy: float = 1.0,
           rho0: float = 1.0, radius: float = 1.0, u_cold: float = 1.0e-6,
-          comm: Any | None = None) -> Particles:
+          comm: Any | None = None, *, ngradh: int = 0, nkernel: int = 0) -> Particles:
     """Sedov-Taylor blast: a cold uniform sphere (density rho0, radius R, u_cold per unit mass)
     at rest, with the energy E put into the particles near the centre.
 
-    Equal-mass particles on an FCC lattice; h from 10 NENE + ADJUST passes to NNOPT neighbours.
-    E is spread over the particles within 2 h_c of the centre (h_c: the h of the innermost
-    particle) with weights W(r_i, h_c) of the cubic-spline kernel, u_i = u_cold + E w_i / sum_j
-    m_j w_j; A = (Gamma - 1) u / rho^(Gamma - 1) with the SPH density, so that the SPH thermal
-    energy is exactly sum m u_cold + E. No gravity is intended (NGR = 0).
+    Equal-mass particles on an FCC lattice; h and rho from :func:`sph_density` with the run's
+    formulation (`ngradh`, `nkernel`: NGRADH = 0, 10 NENE + ADJUST passes to NNOPT
+    neighbours; NGRADH = 1, the grad-h solve the run starts with). E is spread over the
+    particles within 2 h_c of the centre (h_c: the h of the innermost particle) with weights
+    W(r_i, h_c) of the cubic-spline kernel (whatever NKERNEL: the weights only place E),
+    u_i = u_cold + E w_i / sum_j m_j w_j; A = (Gamma - 1) u / rho^(Gamma - 1) with that SPH
+    density, so that the thermal energy of the run is exactly sum m u_cold + E [energy]. No
+    gravity is intended (NGR = 0).
     """
     pos = uniform_sphere_lattice(n_target, radius)
     n = len(pos)
     m = np.full(n, rho0 * 4.0 * math.pi / 3.0 * radius**3 / n)
     h0 = smoothing_lengths(m, np.full(n, rho0), nnopt)
-    h, rho = sph_density(pos[:, 0], pos[:, 1], pos[:, 2], m, h0, nnopt, comm=comm)
+    h, rho = sph_density(pos[:, 0], pos[:, 1], pos[:, 2], m, h0, nnopt, comm=comm,
+                         ngradh=ngradh, nkernel=nkernel)
     r = np.sqrt(np.sum(pos * pos, axis=1))
     hc = float(h[np.argmin(r)])
     u = np.full(n, u_cold)

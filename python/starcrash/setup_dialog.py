@@ -21,8 +21,19 @@ relaxations and 20 t_dyn for dynamical runs; DTOUT = TF/10; relaxation over the 
 (TRELOFF = TF + 0.05, as testinput's "relax the whole run"); NGR = 1 with a box covering the
 stars with margin (a cube of +-1.5 R for a single star; for binaries x, y out to the far edge
 of the binary + 0.2 R and z +-1.3 R, the boxes of the reference runs), NGR = 2 (particle
-extent) for hyperbolic encounters; HMAX = RNS; no artificial viscosity while relaxing, Monaghan
-AV (NAV = 2, ALPHA = 0.5, BETA = 1, ETA2 = 0.01) when there is a dynamical phase.
+extent) for hyperbolic encounters; HMAX = RNS; no artificial viscosity while relaxing, AV
+with ALPHA = 0.5, BETA = 1, ETA2 = 0.01 when there is a dynamical phase.
+
+The formulation (README "Setups", "starcrash init"): a new run gets the modern one by default,
+:data:`MODERN` -- variational grad-h SPH (NGRADH = 1; Gaburov et al. 2010, Price 2012), the
+Wendland C4 kernel (NKERNEL = 2, StarSmasher's default, free of the pairing instability;
+Dehnen & Aly 2012) with NNOPT = 100 (at most NNMAX/2 and a quarter of a star's particles) and
+NNMAX = 300, and the Cullen & Dehnen (2010) switch (NAV = 4, ALPHA its maximum) where there
+is a dynamical phase.
+The choice ``legacy`` (``starcrash init --legacy``) writes StarCrash 1.0's, :data:`LEGACY`:
+NGRADH = 0, the cubic spline, NNOPT from the particle count (:func:`default_nnopt`), NNMAX =
+200 and Monaghan AV (NAV = 2), exactly the files ``starcrash init`` wrote before issue 18
+(tests/init_legacy). Relaxed setups take NNOPT from pos.sph either way.
 """
 
 from __future__ import annotations
@@ -37,14 +48,18 @@ from typing import Any, Union
 
 import numpy as np
 
-from . import inputs
+from . import inputs, variables
 from . import io as scio
 
 PathLike = Union[str, "os.PathLike[str]"]
 
 __all__ = [
     "CHOICES",
+    "LEGACY",
+    "MODERN",
     "SETUPS",
+    "AV_DEFAULTS",
+    "Formulation",
     "SetupError",
     "SetupKind",
     "StarBox",
@@ -52,6 +67,7 @@ __all__ = [
     "ask",
     "build_setup",
     "default_nnopt",
+    "default_nnopt_wendland",
     "expected_particles",
     "read_axes",
     "secondary_radius",
@@ -239,6 +255,36 @@ def star_layout(kind: SetupKind | str, run: inputs.RunInput, pos: scio.Pos | Non
 # ---------------------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class Formulation:
+    """The defaults of ``starcrash init`` for the formulation of a new run."""
+
+    ngradh: int      #: NGRADH: 0 StarCrash 1.0, 1 variational grad-h SPH
+    nkernel: int     #: NKERNEL: 0 cubic spline, 1 Wendland C6, 2 Wendland C4
+    nav_dynamical: int  #: NAV of a run with a dynamical phase (none while relaxing)
+    nnmax: int       #: NNMAX, the neighbour count above which NENE warns
+
+
+#: The default of new runs: grad-h SPH, Wendland C4 (NNOPT 100), Cullen-Dehnen switch; NNMAX
+#: 300, above the ~2.5 NNOPT neighbours of a lattice start (no warning at NNOPT = 100).
+MODERN = Formulation(ngradh=1, nkernel=2, nav_dynamical=4, nnmax=300)
+#: ``starcrash init --legacy``: StarCrash 1.0's choices (cubic spline, Monaghan AV).
+LEGACY = Formulation(ngradh=0, nkernel=0, nav_dynamical=2, nnmax=200)
+
+#: NAV: the default (ALPHA, BETA, ETA2) of ``starcrash init``; for NAV = 4 ALPHA is the
+#: switch's maximum (Monaghan's values).
+AV_DEFAULTS: dict[int, tuple[float, float, float]] = {
+    0: (0.0, 0.0, 0.0), 1: (1.0, 1.0, 0.01), 2: (0.5, 1.0, 0.01), 3: (0.5, 1.0, 0.01),
+    4: (0.5, 1.0, 0.01)}
+
+
+def default_nnopt_wendland(nparticles: int, nnmax: int = 200) -> int:
+    """Target neighbour count with a Wendland kernel: 100 (Dehnen & Aly 2012: C4 at NNOPT ~ 200
+    resolves like the spline at ~ 50, and no pairing at any NNOPT), at most NNMAX/2 and a
+    quarter of the ``nparticles`` of a star (small test stars)."""
+    return int(max(2, min(100, nnmax // 2, nparticles // 4)))
+
+
 def default_nnopt(nparticles: int, nnmax: int = 200) -> int:
     """Target neighbour count for a star of ``nparticles``: 24 log10(N) - 48 clamped to
     [32, 100] and to at most NNMAX/2 (48 for 10^4 particles, the reference runs)."""
@@ -294,7 +340,7 @@ CHOICES: tuple[str, ...] = (
     "n", "nnopt", "gam", "amns", "rns", "tf", "dtout", "nrelax", "trelax", "treloff", "sep0",
     "qdar", "rp", "vpeak", "nav", "alpha", "beta", "eta2", "ngr", "box", "hmin", "hmax",
     "ngravrad", "sol", "ngrav", "nnmax", "dumpbytes", "ndensplot", "pos", "pos2", "axes1",
-    "axes2",
+    "axes2", "ngradh", "nkernel", "legacy",
 )
 
 
@@ -392,6 +438,8 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
     ``folder`` is where pos.sph / pos2.sph / axes files are looked for when no 'pos' / 'pos2'
     choice names them. Raises :class:`SetupError` for an unknown INAME, an option the setup
     does not use, contradictory values or values the run would refuse (the message says why).
+    The formulation is :data:`MODERN` unless the choice ``legacy`` is true (:data:`LEGACY`);
+    the choices ``ngradh``, ``nkernel`` and ``nav`` override it.
     """
     code = str(iname).strip().lower()
     if code not in SETUPS:
@@ -404,6 +452,14 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
     _check_allowed(kind, given)
     base = Path(os.fspath(folder)) if folder is not None else Path(".")
     notes: list[str] = []
+    form = LEGACY if given.pop("legacy", False) else MODERN
+    ngradh = int(given.get("ngradh", form.ngradh))
+    nkernel = int(given.get("nkernel", form.nkernel))
+    if ngradh not in (0, 1):
+        _refuse(f"--ngradh {ngradh} not one of 0 (StarCrash 1.0), 1 (variational grad-h SPH)")
+    if nkernel not in (0, 1, 2):
+        _refuse(f"--nkernel {nkernel} not one of 0 (cubic spline), 1 (Wendland C6), "
+                f"2 (Wendland C4)")
 
     # --- the stars
     pos = pos2 = None
@@ -459,7 +515,7 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
         q = 1.0
 
     tdyn = _round_sig(math.sqrt(rns**3 / amns), 2)   # dynamical time, 2 digits for the defaults
-    nnmax = int(given.get("nnmax", 200))
+    nnmax = int(given.get("nnmax", form.nnmax))
 
     # relaxation and times
     forced = kind.forced_nrelax
@@ -484,12 +540,11 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
     if "nav" in given:
         nav = int(given["nav"])
     else:
-        nav = 2 if dynamical else 0
-    av_defaults = {0: (0.0, 0.0, 0.0), 1: (1.0, 1.0, 0.01), 2: (0.5, 1.0, 0.01),
-                   3: (0.5, 1.0, 0.01)}
-    if nav not in av_defaults:
-        _refuse(f"--nav {nav} not one of 0 (none), 1 (Balsara), 2 (Monaghan), 3 (Hernquist-Katz)")
-    a0, b0, e0 = av_defaults[nav]
+        nav = form.nav_dynamical if dynamical else 0
+    if nav not in AV_DEFAULTS:
+        _refuse(f"--nav {nav} not one of 0 (none), 1 (Balsara), 2 (Monaghan), 3 (Hernquist-Katz),"
+                f" 4 (Cullen-Dehnen switch)")
+    a0, b0, e0 = AV_DEFAULTS[nav]
     if nav == 0 and any(k in given for k in ("alpha", "beta", "eta2")):
         _refuse("--alpha/--beta/--eta2 given with no artificial viscosity (NAV=0); add --nav")
     alpha = float(given.get("alpha", a0))
@@ -524,7 +579,8 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
     run = replace(run, amns=amns, rns=rns, qdar=q, nnmax=nnmax)
     n1, n2 = expected_particles(kind, run)
     nstar = min(x for x in (n1, n2, pos.n if pos else 0, pos2.n if pos2 else 0) if x > 0)
-    nnopt = int(given.get("nnopt", nnopt_default or default_nnopt(nstar, nnmax)))
+    by_count = default_nnopt if nkernel == 0 else default_nnopt_wendland
+    nnopt = int(given.get("nnopt", nnopt_default or by_count(nstar, nnmax)))
     if nnopt < 2:
         _refuse(f"--nnopt {nnopt} must be >= 2 (the particle itself is counted)")
     if nnopt >= nnmax:
@@ -546,7 +602,7 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
                   vpeak=vpeak, treloff=treloff,
                   ngravrad=int(given.get("ngravrad", 0)), sol=float(given.get("sol", 1000.0)),
                   ngrav=int(given.get("ngrav", 64)), dumpbytes=int(given.get("dumpbytes", 4)),
-                  ndensplot=int(given.get("ndensplot", 0)))
+                  ndensplot=int(given.get("ndensplot", 0)), ngradh=ngradh, nkernel=nkernel)
     if run.ngravrad == 1 and relaxing and treloff >= tf:
         _refuse("--ngravrad 1 with relaxation over the whole run: radiation reaction acts only "
                 "while NRELAX=0")
@@ -635,7 +691,8 @@ _QUESTIONS: tuple[tuple[str, str, type], ...] = (
     ("treloff", "Switch relaxation off at TRELOFF (> TF: relax the whole run)", float),
     ("dtout", "Time between dumps DTOUT (> 0)", float),
     ("gam", "Adiabatic index GAM", float),
-    ("nav", "Artificial viscosity NAV (0 none, 1 Balsara, 2 Monaghan, 3 Hernquist-Katz)", int),
+    ("nav", "Artificial viscosity NAV (0 none, 1 Balsara, 2 Monaghan, 3 Hernquist-Katz, "
+     "4 Cullen-Dehnen switch)", int),
 )
 
 
@@ -815,9 +872,12 @@ def summary(result: SetupResult, folder: PathLike, written: list[Path]) -> str:
             else f"relaxation off at t = {r.treloff:g}"))
     lines.append(f"  time        TF = {r.tf:g} (t_dyn = sqrt(R^3/M) = {tdyn:.4g}), DTOUT = "
                  f"{r.dtout:g} ({int(math.ceil(r.tf / r.dtout)) + 1} dumps), {relax}")
-    av = {0: "none", 1: "Balsara", 2: "Monaghan", 3: "Hernquist-Katz"}[r.nav]
+    av = {0: "none", 1: "Balsara", 2: "Monaghan", 3: "Hernquist-Katz",
+          4: "Cullen-Dehnen switch"}[r.nav]
     lines.append(f"  viscosity   NAV = {r.nav} ({av})" + (
-        f", ALPHA = {r.alpha:g}, BETA = {r.beta:g}, ETA2 = {r.eta2:g}" if r.nav else ""))
+        f", ALPHA = {r.alpha:g}{' (maximum)' if r.nav == 4 else ''}, BETA = {r.beta:g}, "
+        f"ETA2 = {r.eta2:g}" if r.nav else ""))
+    lines.append(f"  formulation {variables.formulation(r.ngradh, r.nkernel, r.nav)}")
     if r.ngr == 1:
         lines.append(f"  gravity     NGR = 1, box x +-{r.xgrmax:g}, y +-{r.ygrmax:g}, "
                      f"z +-{r.zgrmax:g}, {r.ngrav}^3 nodes")
