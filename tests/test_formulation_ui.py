@@ -259,13 +259,18 @@ def test_initial_conditions_with_ngradh_0_are_unchanged() -> None:
     h, rho = _sph_density_before(s.x, s.y, s.z, s.m,
                                  initial.smoothing_lengths(s.m, np.ones(s.n), 40), 40)
     assert np.array_equal(s.h, h)
+    r = np.sqrt(s.x**2 + s.y**2 + s.z**2)   # the energy deposit of sedov before issue 18
+    q = r / float(h[np.argmin(r)])
+    w = np.where(q < 1, 1 - 1.5 * q**2 + 0.75 * q**3, np.where(q < 2, 0.25 * (2 - q) ** 3, 0.0))
+    u = np.full(s.n, 1.0e-6) + 1.0 * w / np.sum(s.m * w)
+    gm1 = 5.0 / 3.0 - 1.0
+    assert np.array_equal(s.A, gm1 * u / rho**gm1)
     assert _u_of(s, rho, 5.0 / 3.0) == pytest.approx(s.n * s.m[0] * 1e-6 + 1.0, rel=1e-12)
     e = initial.evrard(500, nnopt=40)
     r = np.sqrt(e.x**2 + e.y**2 + e.z**2)
     h, rho = _sph_density_before(e.x, e.y, e.z, e.m,
                                  initial.smoothing_lengths(e.m, 1.0 / (2.0 * math.pi * r), 40), 40)
     assert np.array_equal(e.h, h)
-    gm1 = 5.0 / 3.0 - 1.0
     assert np.array_equal(e.A, gm1 * 0.05 / rho**gm1)
 
 
