@@ -135,7 +135,7 @@ BAD_INPUTS = [
     (_edit(foo="1"), "unknown variable 'FOO'"),
     (_edit(gam="1.0"), "GAM=1.0 must be > 1"),
     (_edit(xgrmin="1", xgrmax="-1"), "XGRMAX=-1.0 must be > XGRMIN=1.0 for NGR=1"),
-    (_edit(nav="7"), "NAV=7 not one of 0,1,2,3"),
+    (_edit(nav="7"), "NAV=7 not one of 0,1,2,3,4"),
     (_edit(ngr="-1"), NGR_MSG),
     (_edit(ngr="21"), "XGRLIM=0.0 must be > 0 for NGR=21"),
     (_edit(ngr="295", xgrlim="2", ygrlim="2", zgrlim="-1"),
