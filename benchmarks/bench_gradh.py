@@ -39,7 +39,6 @@ def worker(n_request: int, iters: int, ngradh: int, nav: int, alpha: float, beta
 
     sys.path.insert(0, str(HERE))
     from bench_core import core_arguments  # the benchmark inputs of bench_core
-
     from starcrash import _core
 
     comm = MPI.COMM_WORLD

@@ -4,7 +4,7 @@
 !>
 !> Run control:  sc_set_input, sc_check_input, sc_start, sc_step, sc_finish, sc_energies,
 !>               sc_write_start_dump, sc_write_dump
-!> State access: sc_npart, sc_get_particles, sc_load_particles
+!> State access: sc_npart, sc_get_particles, sc_get_gravity, sc_load_particles
 !> Pieces for tests: sc_kernel, sc_tables, sc_nene, sc_rhos, sc_nene_rhos, sc_hydro, sc_adots,
 !>               sc_viscosity_fields, sc_av_switch, sc_gradh_tolerance, sc_adjust
 !> Timing:       sc_timers, sc_timers_config, sc_timers_reset, sc_timers_report
@@ -106,6 +106,17 @@ subroutine sc_npart(n, nleft)
   !f2py intent(out) n, nleft
   n = npart; nleft = s_nleft
 end subroutine sc_npart
+
+!> The self-gravity acceleration of the last QGRAV (GX, GY, GZ; zeros with NGR = 0).
+subroutine sc_get_gravity(n, gx, gy, gz)
+  use kinds, only: dp
+  use state, only: sgx => gx, sgy => gy, sgz => gz
+  implicit none
+  integer, intent(in) :: n
+  real(dp), intent(out), dimension(n) :: gx, gy, gz
+  !f2py intent(out) gx, gy, gz
+  gx = sgx(1:n); gy = sgy(1:n); gz = sgz(1:n)
+end subroutine sc_get_gravity
 
 !> Copy of the particle state (arrays of length n = current N).
 subroutine sc_get_particles(n, x, y, z, vx, vy, vz, am, hp, a, rho, vxdot, vydot, vzdot, grpot, nn)

@@ -37,7 +37,7 @@ module gradh
   use kernel, only: self_bias_fraction, kernel_w
   use parallel, only: n_lower, n_upper, nprocs, comm, sum_reduce, sum_reduce_int, &
        max_reduce_int, is_root, stop_run
-  use neighbours, only: nene, nbr_start, nbr_end, nbr_list
+  use neighbours, only: nene, nbr_start, nbr_end, nbr_list, guard_total
   use dump_io, only: dump
   use timing, only: timer_push, timer_pop, ph_nene, ph_rhos
   implicit none
@@ -113,6 +113,8 @@ contains
     end if
     hsearch(1:npart) = max(hp(1:npart), hold(1:npart)) * (1.0_dp + search_margin) + &
          abs(hold(1:npart) - hp(1:npart))
+    ! no list beyond what HMAX allows (the solve holds h there)
+    if (hmax > 0) hsearch(1:npart) = min(hsearch(1:npart), hmax)
     status(1:nlocal) = needs_wider
     do round = 0, max_widenings
       call timer_push(ph_nene)
@@ -121,7 +123,9 @@ contains
       key = 0
       ! the solve of each block of owners runs inside NENE, right after its lists are filtered,
       ! on the squared separations the filter computed (solve_block)
+      guard_total = .true.
       call nene(verbose .and. round == 0, on_block=solve_block, fused=fused)
+      guard_total = .false.
       call timer_pop()
       if (.not. fused) then
         call timer_push(ph_rhos)

@@ -53,6 +53,11 @@ module neighbours
   integer, public :: nnbig = 0                   !< the longest list of the last NENE
   !> a list longer than guard_factor*NNMAX stops the run (memory guard)
   integer, parameter, public :: guard_factor = 10
+  !> .true. (NGRADH = 1, module gradh): the guard is on the lists' total, guard_factor*NNMAX
+  !> per particle on average, and a single list may hold every particle. The grad-h solve gives
+  !> an isolated particle (ejecta) the h at which its kernel-weighted count is NNOPT, which can
+  !> reach far into a star: a long list of a few particles is physics there, not a runaway.
+  logical, public :: guard_total = .false.
   logical :: warned = .false.                    !< the NNMAX warning was printed in this run
 
   ! particles sorted by cell (counting sort): cell c holds sorted slots cstart(c)..cstart(c+1)-1,
@@ -148,6 +153,7 @@ contains
 
     nlocal = max(0, n_upper - n_lower + 1)
     guard = guard_factor * nnmax
+    if (guard_total) guard = max(guard, npart)
     ! the neighbours of the last NENE (0 before the first): the size the lists will need
     nn_prev = 0
     if (nlocal > 0) nn_prev = sum(int(nn(n_lower:n_upper), i8))
@@ -203,7 +209,16 @@ contains
     ! NN is now the same on every rank, so every rank takes the same decisions
     nex = count(nn(1:npart) > nnmax)
     nnbig = maxval(nn(1:npart))
-    if (nnbig > guard .and. .not. present_true(h_passes)) then
+    if (guard_total .and. .not. present_true(h_passes)) then
+      if (sum(int(nn(1:npart), i8)) > int(guard_factor, i8) * nnmax * npart) then
+        write(msg, '(a,i0,a,i0,a,i0,a,i0,a)') 'NENE: the neighbour lists hold ', &
+             sum(int(nn(1:npart), i8)), ' entries, more than ', guard_factor, '*NNMAX=', &
+             guard_factor * nnmax, ' per particle (the memory guard); set NNMAX >= ', &
+             int(sum(int(nn(1:npart), i8)) / (int(guard_factor, i8) * npart)) + 1, &
+             ' to allow it (or check HMIN/HMAX and the smoothing lengths)'
+        call stop_run(msg, 3)
+      end if
+    else if (nnbig > guard .and. .not. present_true(h_passes)) then
       write(msg, '(a,i0,a,i0,a,i0,a,i0,a,i0,a,i0,a)') 'NENE: ', nex, &
            ' particles have more than NNMAX=', nnmax, ' neighbours and the largest list (', &
            nnbig, ') exceeds the memory guard ', guard_factor, '*NNMAX=', guard, &

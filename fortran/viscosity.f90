@@ -10,9 +10,10 @@
 !> evaluation of a dynamical step at the new positions (switch_update):
 !>   A_i = xi_i max(0, -d(div v_i)/dt),  d(div v)/dt from the div v of two successive steps,
 !>   xi_i = (div v)^2 / ((div v)^2 + |curl v|^2 + (1e-5 c_i/h_i)^2)   (shear limiter),
-!>   alpha_loc = ALPHA h_i^2 A_i / (c_i^2 + h_i^2 A_i),
+!>   alpha_loc = ALPHA h_i^2 A_i / (vsig_i^2 + h_i^2 A_i),
 !>   alpha_i = alpha_loc where alpha_loc >= alpha_i, else alpha_i decays to alpha_loc on the
-!>   time scale tau_i = h_i/(decay_sigma c_i) (integrated exactly over the step).
+!>   time scale tau_i = h_i/(decay_sigma vsig_i) (integrated exactly over the step),
+!>   vsig_i the largest sound speed among i and its neighbours (signal_speeds).
 !> ALPHA is the maximum; the beta term scales with alpha_i/ALPHA (Cullen & Dehnen use
 !> beta = 2 alpha), so both terms switch off in shear flows. A new run starts from alpha_i =
 !> ALPHA; restart.aux keeps alpha_i and the last div v, so 8-byte restarts stay bit-exact.
@@ -21,7 +22,7 @@ module viscosity
   use kinds, only: dp, pi
   use params, only: gam, alpha, beta, nkernel
   use state, only: npart, x, y, z, vx, vy, vz, am, hp, a, rho, divv, curlv, alphaav, ensure_alphaav
-  use parallel, only: n_lower, n_upper, sum_reduce
+  use parallel, only: n_lower, n_upper, sum_reduce, max_reduce
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   implicit none
   private
@@ -31,6 +32,7 @@ module viscosity
   !> Cullen & Dehnen's decay: tau = h/(decay_sigma c) (their 2 l = 0.1; Phantom's 0.1)
   real(dp), parameter, public :: decay_sigma = 0.1_dp
   real(dp), allocatable :: divv_last(:)   !< div v of the last switch_update
+  real(dp), allocatable :: vsig(:)        !< the switch's signal speeds (signal_speeds)
   logical :: have_divv_last = .false.
 
   real(dp), allocatable :: work(:)
@@ -127,29 +129,57 @@ contains
   subroutine switch_update(dtstep)
     real(dp), intent(in) :: dtstep
     integer :: i
-    real(dp) :: ci, hi, growth, aloc, xi
+    real(dp) :: vs, hi, growth, aloc, xi
     call ensure_alphaav(alpha)
     if (dtstep > 0 .and. have_divv_last) then
+      call signal_speeds()
       do i = 1, npart
-        ci = sound_speed(a(i), rho(i))
+        vs = vsig(i)
         hi = hp(i)
-        xi = shear_limiter(divv(i), curlv(i), ci, hi)
+        xi = shear_limiter(divv(i), curlv(i), vs, hi)
         growth = hi * hi * xi * max(0.0_dp, -(divv(i) - divv_last(i)) / dtstep)
         if (growth > 0) then
-          aloc = alpha * growth / (ci * ci + growth)
+          aloc = alpha * growth / (vs * vs + growth)
         else
           aloc = 0
         end if
         if (aloc >= alphaav(i)) then
           alphaav(i) = aloc
-        else if (ci > 0) then
-          alphaav(i) = aloc + (alphaav(i) - aloc) * exp(-decay_sigma * ci * dtstep / hi)
+        else if (vs > 0) then
+          alphaav(i) = aloc + (alphaav(i) - aloc) * exp(-decay_sigma * vs * dtstep / hi)
         end if
       end do
     end if
     call keep_divv()
     have_divv_last = .true.
   end subroutine switch_update
+
+  !> vsig_i = the largest sound speed among particle i and its neighbours (both ways of every
+  !> list, then a max over the ranks): Cullen & Dehnen's signal speed of the switch (their eq.
+  !> 13 takes the neighbours' maximum), which does not vanish at a cold surface next to warm gas.
+  subroutine signal_speeds()
+    integer :: i, ii, k, j
+    if (allocated(vsig)) then
+      if (size(vsig) /= npart) deallocate(vsig)
+    end if
+    if (.not. allocated(vsig)) allocate(vsig(npart))
+    vsig(1:npart) = sound_speed(a(1:npart), rho(1:npart))
+    if (allocated(work)) then
+      if (size(work) < npart) deallocate(work)
+    end if
+    if (.not. allocated(work)) allocate(work(4 * npart))
+    work(1:npart) = vsig(1:npart)
+    do i = n_lower, n_upper
+      ii = i - n_lower + 1
+      do k = nbr_start(ii), nbr_end(ii)
+        j = nbr_list(k)
+        work(i) = max(work(i), vsig(j))
+        work(j) = max(work(j), vsig(i))
+      end do
+    end do
+    vsig(1:npart) = work(1:npart)
+    call max_reduce(vsig(1:npart))
+  end subroutine signal_speeds
 
   subroutine keep_divv()
     if (allocated(divv_last)) then

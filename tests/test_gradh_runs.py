@@ -29,7 +29,7 @@ def _sedov(d: Path, n: int, nranks: int = 1, **changes: float | int) -> np.recar
     """A Sedov blast of about n particles in folder d with the shipped inputs changed by
     `changes` (NGRADH = 1 unless given); returns its energy.sph."""
     run = dataclasses.replace(inputs.read_input(SEDOV_INPUT), **({"ngradh": 1} | changes))
-    p = initial.sedov(n, nnopt=run.nnopt, gam=run.gam)
+    p = initial.sedov(n, nnopt=run.nnopt, gam=run.gam, ngradh=run.ngradh, nkernel=run.nkernel)
     initial.write_run(d, *p.arrays(), run)
     proc = run_exe(d, nranks=nranks)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
