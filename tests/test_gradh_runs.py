@@ -11,12 +11,16 @@ integrator), which must fall as the square of the step.
 from __future__ import annotations
 
 import dataclasses
+import re
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import reference_file
 from corehelp import run_exe
 from starcrash import initial, inputs
 from starcrash import io as scio
@@ -95,3 +99,75 @@ def test_exact_restart(tmp_path: Path) -> None:
         assert len(outs) >= 2
         same = all((d / n).read_bytes() == (full / n).read_bytes() for n in outs)
         assert same == with_aux, (with_aux, outs)
+
+
+def _relaxed(d: Path, star: str, **changes: str) -> tuple[float, float, float]:
+    """Relax the reference `star` (1es or 1em) inputs with NGRADH = 1 and `changes` (sph.input
+    spellings); (W, virial ratio, (sum m r.g - W)/|W|) of the final state."""
+    d.mkdir()
+    text = reference_file(star, "sph.input").read_text()
+    for name, value in ({"SOL": "1000.0 ,\n NGRADH= 1"} | changes).items():
+        text, count = re.subn(rf"^ {name}= [^,]*", f" {name}= {value}", text, flags=re.M)
+        assert count == 1, name
+    (d / "sph.input").write_text(text)
+    shutil.copy(reference_file(star, "sph.init"), d / "sph.init")
+    proc = run_exe(d)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    en = scio.read_energy(d / "energy.sph")
+    dump = scio.read_dump(d / "restart.sph")
+    m = np.asarray(dump.am, dtype=float)
+    rg = float(np.sum(m[:, None] * np.asarray(dump.pos, dtype=float)
+                      * np.stack([dump.gx, dump.gy, dump.gz], axis=1)))
+    w, t, u = float(en.epot[-1]), float(en.ekin[-1]), float(en.eint[-1])
+    # (3(G-1)U + W + 2T)/|W|, the virial ratio of `starcrash run`; GAM = 2 (n = 1)
+    return w, (3.0 * u + w + 2.0 * t) / abs(w), (rg - w) / abs(w)
+
+
+# Validation V83 (README)
+def test_relaxed_polytropes(tmp_path: Path) -> None:
+    """The reference 1es inputs (7803 particles, NNOPT = 48) and 1em with 6000 particles and
+    NNOPT = 64, relaxed to t = 10 with NGRADH = 1. The grad-h pressure force obeys the virial
+    identity sum m r.a_P = 3 sum m P/rho exactly (tests/test_gradh.py), so what the virial ratio
+    keeps is the mesh gravity's sum m r.g - W (issue 20) and the relaxation not yet finished.
+    Measured: 1es W -0.751394 (0.19% from -0.75), virial 6.7e-4 (StarCrash 1.0: -5.6e-4 at t = 3,
+    the original's reference run 1.1e-3); 1em W -0.752108 (0.28%), virial -2.0e-3 with the mesh
+    term 3.2e-3 (StarCrash 1.0's formulation: W 0.95% off, virial 1.2e-2)."""
+    w, vir, mesh = _relaxed(tmp_path / "1es", "1es")
+    assert abs(w / -0.75 - 1) < 3e-3
+    assert abs(vir) < 1e-3
+    w, vir, mesh = _relaxed(tmp_path / "1em", "1em", N="6000", NNOPT="64")
+    assert abs(w / -0.75 - 1) < 3e-3
+    assert abs(vir) < 2.5e-3
+    assert abs(mesh) > abs(vir)   # what is left is the gravity's, not the hydrodynamics'
+
+
+_UNSOLVABLE = """
+import dataclasses, sys
+import numpy as np
+from starcrash import initial, inputs
+run = dataclasses.replace(inputs.read_input(sys.argv[1]), ngradh=1, tf=0.01)
+pos = initial.uniform_sphere_lattice(500, 1.0)
+pos = np.vstack([pos, [[1.0e5, 0.0, 0.0]]])
+n = len(pos)
+print(n, flush=True)
+m = np.full(n, 1.0 / n); h = np.full(n, 0.2); a = np.full(n, 1.0); z = np.zeros(n)
+initial.write_run('.', pos[:, 0], pos[:, 1], pos[:, 2], z, z, z, m, h, a, run)
+"""
+
+
+# Validation V84 (README)
+def test_unfindable_h_stops_with_crash_dump(tmp_path: Path) -> None:
+    """A particle 10^5 away from a 490-particle sphere (no HMAX): its grad-h h would have to grow
+    beyond 10^4 times its last value to find NNOPT weighted neighbours; the run stops (exit 3)
+    with one line naming it, and the state is in crash_000001.sph."""
+    proc = subprocess.run([sys.executable, "-c", _UNSOLVABLE, str(SEDOV_INPUT)], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+    far = int(proc.stdout.split()[0])
+    assert proc.returncode == 3, proc.stderr[-2000:]
+    lines = [ln for ln in proc.stderr.splitlines() if "GRADH" in ln]
+    assert len(lines) == 1
+    assert f"GRADH: particle {far}: h is beyond 10^4 times its last value" in lines[0]
+    assert "crash_000001.sph" in lines[0]
+    crash = scio.read_dump(tmp_path / "crash_000001.sph")
+    assert crash.n == far and crash.realsize == 8
+    assert not (tmp_path / "restart.sph").exists()
