@@ -192,7 +192,7 @@ def _error_line(text: str) -> str:
 
 
 @pytest.mark.parametrize("restart", [False, True])
-@pytest.mark.parametrize("nav", [-1, 4])
+@pytest.mark.parametrize("nav", [-1, 5])
 def test_illegal_nav_refused(tmp_path: Path, nav: int, restart: bool) -> None:
     d = _bad_nav_folder(tmp_path, nav, restart)
     before = sorted(p.name for p in d.iterdir())
