@@ -135,7 +135,7 @@ core_sources = files(
 # The generated includes of module params (below) are keyed the same way, by the hash of
 # the table they are made from: an edit of the table reconfigures and recompiles the core.
 fortran_includes = ['fortran/kernel_spline.inc', 'fortran/kernel_wendland.inc',
-                    'fortran/kernel_blocks.inc']
+                    'fortran/kernel_blocks.inc', 'fortran/av_pair.inc']
 generated_include_sources = ['python/starcrash/variables.py']
 include_stamps = []
 foreach inc : fortran_includes + generated_include_sources

@@ -8,7 +8,8 @@
 !> the fraction eps(NNOPT) of its self term that Dehnen & Aly (2012, eq. 18) found the
 !> kernels overestimate it by (kernel%self_bias_fraction). Then rho = max(rho, RHOTINY) and
 !> POR2 = A rho^(GAM-2).
-!> Run-time parameters: GAM, NKERNEL, NNOPT.
+!> NGRADH = 1 hands NENE and the density to module gradh (the joint h-density solve).
+!> Run-time parameters: GAM, NKERNEL, NNOPT, NGRADH.
 module density
   use kinds, only: dp, pi
   use params, only: gam, rhotiny, nkernel, nnopt, ngradh

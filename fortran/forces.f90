@@ -15,6 +15,12 @@
 !>   NAV=2 Monaghan (1989):  mu = w / (h_ij (r^2/h_ij^2 + eta2)), c_ij = sqrt((c_i^2+c_j^2)/2),
 !>                           Pi = (-alpha mu c_ij + beta mu^2) / ((rho_i+rho_j)/2)
 !>   NAV=3 Hernquist & Katz (1989): Pi = q_i/rho_i^2 + q_j/rho_j^2
+!>   NAV=4 Cullen & Dehnen (2010): NAV = 2's Pi with alpha_ij = (alpha_i + alpha_j)/2 and
+!>                           beta alpha_ij/ALPHA, alpha_i from module viscosity's switch
+!> (the lines of Pi_ij are av_pair.inc, INCLUDEd into both pair loops).
+!> NGRADH = 1 (module gradh) replaces the pressure part by the variational grad-h force
+!> (owner_gradh_pairs, owner_gradh_pressure_pairs: momenta summed, then divided by m) and sums
+!> dA/dt in the same pass as the accelerations (ADOTS adds nothing then).
 !> AV acts only in dynamical runs (NRELAX = 0), as in the original. After the
 !> hydrodynamic sums VDOTS adds self-gravity (QGRAV, NGR > 0) and, while relaxing,
 !> the drag of RELAX. UIJMAX_i feeds the beta term of TSTEP as a speed (spec §11 B5):
@@ -26,7 +32,7 @@
 !> Pairs of two particles without pressure (A = 0, c = 0) get no Balsara viscosity (the
 !> original's mu would be 0/0 there).
 !> Run-time parameters: NAV, ALPHA, BETA, ETA2, GAM, NGR, NRELAX, GRAVSELF, NKERNEL (the kernel
-!> of the pair loops, kernel_blocks.inc).
+!> of the pair loops, kernel_blocks.inc), NGRADH.
 module forces
   use kinds, only: dp, pi
   use params, only: nav, nkernel, ngradh, ngr, nrelax, ngravrad, gravself, quiet, gam, alpha, beta, eta2, &
@@ -235,29 +241,7 @@ contains
       if (with_av) then
         wij = dx*(pvx(i) - pvx(j)) + dy*(pvy(i) - pvy(j)) + dz*(pvz(i) - pvz(j))
         if (wij < 0) then
-          hij = 0.5_dp * (hi + ph(j))
-          select case (nav)
-          case (1)
-            if (pcs(i) + pcs(j) > 0) then
-              mu = hij * wij * (pfac(i) + pfac(j)) / ((pcs(i) + pcs(j)) * (r2 + eta2 * hij * hij))
-              pij = 0.5_dp * gam * (pp(i) + pp(j)) * (-alpha * mu + beta * mu * mu)
-              umax = max(umax, 0.5_dp * (pcs(i) + pcs(j)) * abs(mu))
-            end if
-          case (2)
-            mu = wij / (hij * (r2 / (hij * hij) + eta2))
-            ci2 = 0.5_dp * (pcs(i)**2 + pcs(j)**2)
-            pij = (-alpha * mu * sqrt(ci2) + beta * mu * mu) / (0.5_dp * (prho(i) + prho(j)))
-            umax = max(umax, abs(mu))
-          case (3)
-            pij = pfac(i) + pfac(j)
-          case (4)
-            ! Monaghan's Pi with alpha_ij = (alpha_i + alpha_j)/2, beta scaled with it
-            mu = wij / (hij * (r2 / (hij * hij) + eta2))
-            ci2 = 0.5_dp * (pcs(i)**2 + pcs(j)**2)
-            aij = 0.5_dp * (pfac(i) + pfac(j))
-            pij = aij * (-mu * sqrt(ci2) + beta_per_alpha * mu * mu) / (0.5_dp * (prho(i) + prho(j)))
-            umax = max(umax, abs(mu))
-          end select
+          include 'av_pair.inc'
           if (want_adot) then
             sij = 0.5_dp * (gam - 1.0_dp) * pij * dij * wij
             halfmj = 0.5_dp * pm(j)
@@ -327,29 +311,7 @@ contains
       wij = dx*(pvx(i) - pvx(j)) + dy*(pvy(i) - pvy(j)) + dz*(pvz(i) - pvz(j))
       if (wij < 0) then
         r2 = dx*dx + dy*dy + dz*dz
-        hij = 0.5_dp * (hi + ph(j))
-        select case (nav)
-        case (1)
-          if (pcs(i) + pcs(j) > 0) then
-            mu = hij * wij * (pfac(i) + pfac(j)) / ((pcs(i) + pcs(j)) * (r2 + eta2 * hij * hij))
-            pij = 0.5_dp * gam * (pp(i) + pp(j)) * (-alpha * mu + beta * mu * mu)
-            umax = max(umax, 0.5_dp * (pcs(i) + pcs(j)) * abs(mu))
-          end if
-        case (2)
-          mu = wij / (hij * (r2 / (hij * hij) + eta2))
-          ci2 = 0.5_dp * (pcs(i)**2 + pcs(j)**2)
-          pij = (-alpha * mu * sqrt(ci2) + beta * mu * mu) / (0.5_dp * (prho(i) + prho(j)))
-          umax = max(umax, abs(mu))
-        case (3)
-          pij = pfac(i) + pfac(j)
-        case (4)
-          ! Monaghan's Pi with alpha_ij = (alpha_i + alpha_j)/2, beta scaled with it
-          mu = wij / (hij * (r2 / (hij * hij) + eta2))
-          ci2 = 0.5_dp * (pcs(i)**2 + pcs(j)**2)
-          aij = 0.5_dp * (pfac(i) + pfac(j))
-          pij = aij * (-mu * sqrt(ci2) + beta_per_alpha * mu * mu) / (0.5_dp * (prho(i) + prho(j)))
-          umax = max(umax, abs(mu))
-        end select
+        include 'av_pair.inc'
         ! dA/dt of ADOTS (owner_pairs): S_ij = (G-1)/2 Pi_ij D_ij w_ij, halves to i and j
         sij = 0.5_dp * (gam - 1.0_dp) * pij * bw(k) * wij
         adi = adi + 0.5_dp * pm(j) * sij

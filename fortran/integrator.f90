@@ -12,7 +12,10 @@
 !> NAV = 3 the compression rate h max(0, -div v)), clipped so that T + DT does not pass TF.
 !> Timing (module timing): ADOTS is timed here as ph_hydro; NENE and RHOS (density%nene_rhos)
 !> and VDOTS (module forces) time their parts themselves.
-!> Run-time parameters: TF, NAV, NRELAX, CN (the Courant factor, default 0.6 as in StarCrash).
+!> NGRADH = 1 (module gradh) runs advance_kdk instead: kick-drift-kick with one force pass per
+!> step, the kick resynchronised by TSTEP where the step changes (resynchronise_kick).
+!> Run-time parameters: TF, NAV, NRELAX, CN (the Courant factor, default 0.6 as in StarCrash),
+!> NGRADH.
 module integrator
   use kinds, only: dp
   use params, only: tf, nav, nrelax, cn, tiny, alpha, beta, quiet, gam, ngradh
@@ -131,8 +134,17 @@ contains
     call drift(dth)
     if (nrelax >= 1) call cmadj()
     call nene_rhos(.not. quiet)
+    call forces_and_kick()
+    t = t + dt
+  end subroutine advance
+
+  !> VDOTS at the new positions, seen with the predicted v^{n+1} = v^{n+1/2} + dt/2 a^n (what
+  !> the velocity-dependent forces, drag and AV, see), then the kick v^{n+1/2} + dt a^{n+1} and
+  !> §7.4's u = v + (0.8/SOL^5) Q3 v once radiation reaction runs (INITGR = 3), else u = v.
+  subroutine forces_and_kick()
+    real(dp) :: dth
+    dth = 0.5_dp * dt
     vxo(1:npart) = vx(1:npart); vyo(1:npart) = vy(1:npart); vzo(1:npart) = vz(1:npart)
-    ! predicted v^{n+1}: what the velocity-dependent forces (drag, AV) see
     vx(1:npart) = vxo(1:npart) + dth * vxdot(1:npart)
     vy(1:npart) = vyo(1:npart) + dth * vydot(1:npart)
     vz(1:npart) = vzo(1:npart) + dth * vzdot(1:npart)
@@ -140,10 +152,8 @@ contains
     vx(1:npart) = vxo(1:npart) + dt * vxdot(1:npart)
     vy(1:npart) = vyo(1:npart) + dt * vydot(1:npart)
     vz(1:npart) = vzo(1:npart) + dt * vzdot(1:npart)
-    ! §7.4: u = v + (0.8/SOL^5) Q3 v once radiation reaction runs (INITGR = 3), else u = v
     call u_from_v()
-    t = t + dt
-  end subroutine advance
+  end subroutine forces_and_kick
 
   !> ADVANCE for NGRADH = 1: kick-drift-kick with one force evaluation per step (the
   !> velocity between iterations is v^n + dt_n/2 a^n, resynchronised by TSTEP). The entropy is
@@ -165,19 +175,11 @@ contains
     call drift(dt)
     if (nrelax >= 1) call cmadj()
     call nene_rhos(.not. quiet)
-    vxo(1:npart) = vx(1:npart); vyo(1:npart) = vy(1:npart); vzo(1:npart) = vz(1:npart)
-    vx(1:npart) = vxo(1:npart) + dth * vxdot(1:npart)
-    vy(1:npart) = vyo(1:npart) + dth * vydot(1:npart)
-    vz(1:npart) = vzo(1:npart) + dth * vzdot(1:npart)
-    call vdots()
+    call forces_and_kick()
     if (entropy) then
       a(1:npart) = ao(1:npart) + dth * adot(1:npart)
       call pressure_factors()
     end if
-    vx(1:npart) = vxo(1:npart) + dt * vxdot(1:npart)
-    vy(1:npart) = vyo(1:npart) + dt * vydot(1:npart)
-    vz(1:npart) = vzo(1:npart) + dt * vzdot(1:npart)
-    call u_from_v()
     t = t + dt
   end subroutine advance_kdk
 
