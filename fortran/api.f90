@@ -4,7 +4,8 @@
 !>
 !> Run control:  sc_set_input, sc_check_input, sc_start, sc_step, sc_finish, sc_energies,
 !>               sc_write_start_dump, sc_write_dump
-!> State access: sc_npart, sc_get_particles, sc_get_gravity, sc_load_particles
+!> State access: sc_npart, sc_get_particles, sc_get_gravity, sc_load_particles,
+!>               sc_set_accelerations
 !> Pieces for tests: sc_kernel, sc_tables, sc_nene, sc_rhos, sc_nene_rhos, sc_hydro, sc_adots,
 !>               sc_viscosity_fields, sc_av_switch, sc_gradh_tolerance, sc_adjust
 !> Timing:       sc_timers, sc_timers_config, sc_timers_reset, sc_timers_report
@@ -106,6 +107,16 @@ subroutine sc_npart(n, nleft)
   !f2py intent(out) n, nleft
   n = npart; nleft = s_nleft
 end subroutine sc_npart
+
+!> Set the accelerations of the state (VXDOT, VYDOT, VZDOT: what the next step starts from).
+subroutine sc_set_accelerations(n, ax, ay, az)
+  use kinds, only: dp
+  use state, only: vxdot, vydot, vzdot
+  implicit none
+  integer, intent(in) :: n
+  real(dp), intent(in), dimension(n) :: ax, ay, az
+  vxdot(1:n) = ax; vydot(1:n) = ay; vzdot(1:n) = az
+end subroutine sc_set_accelerations
 
 !> The self-gravity acceleration of the last QGRAV (GX, GY, GZ; zeros with NGR = 0).
 subroutine sc_get_gravity(n, gx, gy, gz)
@@ -248,21 +259,21 @@ subroutine sc_nene_rhos(n, hp, rho, nn, psi)
 end subroutine sc_nene_rhos
 
 !> The Cullen-Dehnen switch (NAV = 4, module viscosity) on the current lists and densities:
-!> start = 1 resets alpha_i to ALPHA and forgets the div v history (LFSTART); then CALCDIVV
-!> and one switch update for a step of length dtstep. Returns alpha_i and div v.
-subroutine sc_av_switch(n, start, dtstep, alpha_i, dv)
+!> start = 1 resets alpha_i to ALPHA (LFSTART); then the switch's velocity gradients and one
+!> switch update for a step of length dtstep. Returns alpha_i, div v, |curl v| and d(div v)/dt.
+subroutine sc_av_switch(n, start, dtstep, alpha_i, dv, cv, ddv)
   use kinds, only: dp
-  use state, only: alphaav, divv
-  use viscosity, only: calcdivv, switch_start, switch_update
+  use state, only: alphaav, divv, curlv
+  use viscosity, only: switch_gradients, switch_start, switch_update, ddivv
   implicit none
   integer, intent(in) :: n, start
   real(dp), intent(in) :: dtstep
-  real(dp), intent(out) :: alpha_i(n), dv(n)
-  !f2py intent(out) alpha_i, dv
+  real(dp), intent(out) :: alpha_i(n), dv(n), cv(n), ddv(n)
+  !f2py intent(out) alpha_i, dv, cv, ddv
   if (start /= 0) call switch_start()
-  call calcdivv()
+  call switch_gradients()
   call switch_update(dtstep)
-  alpha_i = alphaav(1:n); dv = divv(1:n)
+  alpha_i = alphaav(1:n); dv = divv(1:n); cv = curlv(1:n); ddv = ddivv(1:n)
 end subroutine sc_av_switch
 
 !> The relative tolerance of the NGRADH = 1 h-density solve on the neighbour number (module

@@ -41,7 +41,8 @@ module forces
        adot, gx, gy, gz, grpot, divv, curlv, uijmax, freacx, freacy, freacz, ensure_freac
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce, abort_run
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
-  use viscosity, only: calcdivv, sound_speed, balsara_factor, hk_pressure, switch_update
+  use viscosity, only: calcdivv, sound_speed, balsara_factor, hk_pressure, switch_update, &
+       switch_gradients
   use gradh, only: psi
   use gravity_fft, only: qgrav
   use radiation_reaction, only: doqgrav
@@ -99,8 +100,8 @@ contains
     ! uses it for NAV = 3); Monaghan needs neither
     if ((with_av .and. nav == 1) .or. nav == 3) call calcdivv()
     if (with_av .and. nav == 4) then
-      ! the Cullen-Dehnen switch at the new positions, from the step just taken (module viscosity)
-      call calcdivv()
+      ! the Cullen-Dehnen switch at the new positions (module viscosity)
+      call switch_gradients()
       call switch_update(dt)
     end if
     call pair_sums(with_av, .true., .false.)

@@ -8,7 +8,8 @@
 !> NAV = 4, the time-dependent viscosity of Cullen & Dehnen (2010, sect. 2.2-2.3) as in Phantom
 !> (Price et al. 2018, sect. 2.2.9), per particle (state%alphaav), updated once per force
 !> evaluation of a dynamical step at the new positions (switch_update):
-!>   A_i = xi_i max(0, -d(div v_i)/dt),  d(div v)/dt from the div v of two successive steps,
+!>   A_i = xi_i max(0, -d(div v_i)/dt),  d(div v)/dt = div a - G_ab G_ba (G_ab = d v_b/d x_a, the
+!>   accelerations of the last force evaluation: Cullen & Dehnen's eq. 9; switch_gradients),
 !>   xi_i = (div v)^2 / ((div v)^2 + |curl v|^2 + (1e-5 c_i/h_i)^2)   (shear limiter),
 !>   alpha_loc = ALPHA h_i^2 A_i / (vsig_i^2 + h_i^2 A_i),
 !>   alpha_i = alpha_loc where alpha_loc >= alpha_i, else alpha_i decays to alpha_loc on the
@@ -16,24 +17,26 @@
 !>   vsig_i the largest sound speed among i and its neighbours (signal_speeds).
 !> ALPHA is the maximum; the beta term scales with alpha_i/ALPHA (Cullen & Dehnen use
 !> beta = 2 alpha), so both terms switch off in shear flows. A new run starts from alpha_i =
-!> ALPHA; restart.aux keeps alpha_i and the last div v, so 8-byte restarts stay bit-exact.
+!> ALPHA; restart.aux keeps alpha_i (the accelerations are in the dump), so 8-byte restarts stay
+!> bit-exact.
 !> Run-time parameters: GAM, ALPHA, BETA, NKERNEL, NAV (module params).
 module viscosity
   use kinds, only: dp, pi
   use params, only: gam, alpha, beta, nkernel
-  use state, only: npart, x, y, z, vx, vy, vz, am, hp, a, rho, divv, curlv, alphaav, ensure_alphaav
+  use state, only: npart, x, y, z, vx, vy, vz, vxdot, vydot, vzdot, am, hp, a, rho, divv, curlv, &
+       alphaav, ensure_alphaav
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   implicit none
   private
   public :: calcdivv, sound_speed, balsara_factor, hk_pressure
-  public :: switch_start, switch_resume, switch_update, shear_limiter
+  public :: switch_start, switch_resume, switch_update, shear_limiter, switch_gradients
 
   !> Cullen & Dehnen's decay: tau = h/(decay_sigma c) (their 2 l = 0.1; Phantom's 0.1)
   real(dp), parameter, public :: decay_sigma = 0.1_dp
-  real(dp), allocatable :: divv_last(:)   !< div v of the last switch_update
   real(dp), allocatable :: vsig(:)        !< the switch's signal speeds (signal_speeds)
-  logical :: have_divv_last = .false.
+  real(dp), allocatable :: gwork(:)       !< the sums of switch_gradients (10 N)
+  real(dp), allocatable, public :: ddivv(:) !< d(div v)/dt along the flow (switch_gradients)
 
   real(dp), allocatable :: work(:)
   real(dp), allocatable :: bdw(:)   !< kernel gradients of one owner's list
@@ -107,51 +110,44 @@ contains
     end do
   end subroutine owner_divv
 
-  !> A new run (LFSTART): alpha_i = ALPHA, no div v history yet.
+  !> A new run (LFSTART): alpha_i = ALPHA.
   subroutine switch_start()
     call ensure_alphaav(alpha)
     alphaav(1:npart) = alpha
-    have_divv_last = .false.
   end subroutine switch_start
 
-  !> A restart: alpha_i and the last div v came from restart.aux (found), or alpha_i = ALPHA
-  !> and no history (not bit-exact then).
+  !> A restart: alpha_i came from restart.aux (found), or alpha_i = ALPHA (not bit-exact then).
   subroutine switch_resume(found)
     logical, intent(in) :: found
     call ensure_alphaav(alpha)
     if (.not. found) alphaav(1:npart) = alpha
-    have_divv_last = found
-    if (found) call keep_divv()
   end subroutine switch_resume
 
-  !> After CALCDIVV at the end of a step of length dtstep: the new alpha_i (module header);
-  !> dtstep = 0 (LFSTART) only records div v.
+  !> After switch_gradients at the end of a step of length dtstep: the new alpha_i (module
+  !> header); dtstep = 0 (LFSTART) changes nothing.
   subroutine switch_update(dtstep)
     real(dp), intent(in) :: dtstep
     integer :: i
     real(dp) :: vs, hi, growth, aloc, xi
     call ensure_alphaav(alpha)
-    if (dtstep > 0 .and. have_divv_last) then
-      call signal_speeds()
-      do i = 1, npart
-        vs = vsig(i)
-        hi = hp(i)
-        xi = shear_limiter(divv(i), curlv(i), vs, hi)
-        growth = hi * hi * xi * max(0.0_dp, -(divv(i) - divv_last(i)) / dtstep)
-        if (growth > 0) then
-          aloc = alpha * growth / (vs * vs + growth)
-        else
-          aloc = 0
-        end if
-        if (aloc >= alphaav(i)) then
-          alphaav(i) = aloc
-        else if (vs > 0) then
-          alphaav(i) = aloc + (alphaav(i) - aloc) * exp(-decay_sigma * vs * dtstep / hi)
-        end if
-      end do
-    end if
-    call keep_divv()
-    have_divv_last = .true.
+    if (dtstep <= 0) return
+    call signal_speeds()
+    do i = 1, npart
+      vs = vsig(i)
+      hi = hp(i)
+      xi = shear_limiter(divv(i), curlv(i), vs, hi)
+      growth = hi * hi * xi * max(0.0_dp, -ddivv(i))
+      if (growth > 0) then
+        aloc = alpha * growth / (vs * vs + growth)
+      else
+        aloc = 0
+      end if
+      if (aloc >= alphaav(i)) then
+        alphaav(i) = aloc
+      else if (vs > 0) then
+        alphaav(i) = aloc + (alphaav(i) - aloc) * exp(-decay_sigma * vs * dtstep / hi)
+      end if
+    end do
   end subroutine switch_update
 
   !> vsig_i = the largest sound speed among particle i and its neighbours (both ways of every
@@ -181,14 +177,6 @@ contains
     call max_reduce(vsig(1:npart))
   end subroutine signal_speeds
 
-  subroutine keep_divv()
-    if (allocated(divv_last)) then
-      if (size(divv_last) /= npart) deallocate(divv_last)
-    end if
-    if (.not. allocated(divv_last)) allocate(divv_last(npart))
-    divv_last(1:npart) = divv(1:npart)
-  end subroutine keep_divv
-
   !> Cullen & Dehnen's limiter in Balsara's form: 1 in pure compression, 0 in pure shear or
   !> rotation; 0 where the velocity field is uniform and the gas has no pressure.
   elemental real(dp) function shear_limiter(dv, cv, ci, hi)
@@ -201,6 +189,78 @@ contains
       shear_limiter = 0
     end if
   end function shear_limiter
+
+  !> The velocity gradient G_ab = d v_b/d x_a and div a of every particle by the SPH estimate on
+  !> the symmetrised kernel gradient (as CALCDIVV: G_ab = -(1/rho_i) sum_j m_j (v_ij)_b
+  !> (grad_a Wbar_ij), the accelerations those of the last force evaluation); then DIVV = tr G,
+  !> CURLV = |curl v| and ddivv_i = div a - G_ab G_ba, the rate of change of div v along the flow
+  !> (Cullen & Dehnen 2010, eq. 9; Price et al. 2018 do the same), for switch_update.
+  subroutine switch_gradients()
+    integer :: i, ii, n, nlist
+    n = npart
+    if (allocated(gwork)) then
+      if (size(gwork) /= 10 * n) deallocate(gwork)
+    end if
+    if (.not. allocated(gwork)) allocate(gwork(10 * n))
+    nlist = longest_list()
+    if (allocated(bdw)) then
+      if (size(bdw) < nlist) deallocate(bdw)
+    end if
+    if (.not. allocated(bdw)) allocate(bdw(nlist))
+    gwork = 0
+    do i = n_lower, n_upper
+      ii = i - n_lower + 1
+      call owner_gradients(i, nbr_start(ii), nbr_end(ii), nbr_list, n, bdw, gwork)
+    end do
+    call sum_reduce(gwork)
+    if (allocated(ddivv)) then
+      if (size(ddivv) /= n) deallocate(ddivv)
+    end if
+    if (.not. allocated(ddivv)) allocate(ddivv(n))
+    do i = 1, n
+      associate (g => gwork(i:9*n+i:n))
+        ! g(3(a-1)+b) = rho G_ab; g(10) = rho div a
+        divv(i) = (g(1) + g(5) + g(9)) / rho(i)
+        curlv(i) = sqrt((g(6) - g(8))**2 + (g(7) - g(3))**2 + (g(2) - g(4))**2) / rho(i)
+        ddivv(i) = g(10) / rho(i) - (g(1)*g(1) + g(5)*g(5) + g(9)*g(9) + &
+             2.0_dp * (g(2)*g(4) + g(3)*g(7) + g(6)*g(8))) / rho(i)**2
+      end associate
+    end do
+  end subroutine switch_gradients
+
+  !> The sums of switch_gradients over owner i's list (halves to i and j, as owner_divv).
+  subroutine owner_gradients(i, k1, k2, list, n, bw, g)
+    integer, intent(in) :: i, k1, k2, list(*), n
+    real(dp), intent(inout) :: bw(*), g(*)
+    integer :: k, j, c
+    real(dp) :: hi2inv, hi5inv, r(3), dv(3), da(3), halfmi, halfmj, dij, t(10)
+    hi2inv = 1.0_dp / (hp(i) * hp(i))
+    hi5inv = hi2inv * hi2inv / hp(i)
+    halfmi = 0.5_dp * am(i)
+    do k = 1, k2 - k1 + 1
+      j = list(k1 + k - 1)
+      bw(k) = (x(i) - x(j))**2 + (y(i) - y(j))**2 + (z(i) - z(j))**2
+    end do
+    call kernel_dw_block(nkernel, k2 - k1 + 1, hi2inv, hi5inv, bw)
+    do k = 1, k2 - k1 + 1
+      j = list(k1 + k - 1)
+      if (j == i) cycle
+      r = [x(i) - x(j), y(i) - y(j), z(i) - z(j)]
+      dv = [vx(i) - vx(j), vy(i) - vy(j), vz(i) - vz(j)]
+      da = [vxdot(i) - vxdot(j), vydot(i) - vydot(j), vzdot(i) - vzdot(j)]
+      dij = bw(k)
+      ! -(v_ij)_b r_a D and -(a_ij . r) D: rho_i G_ab and rho_i div a, before the masses
+      t(1:3) = -dv * r(1) * dij
+      t(4:6) = -dv * r(2) * dij
+      t(7:9) = -dv * r(3) * dij
+      t(10) = -(da(1) * r(1) + da(2) * r(2) + da(3) * r(3)) * dij
+      halfmj = 0.5_dp * am(j)
+      do c = 1, 10
+        g((c - 1) * n + i) = g((c - 1) * n + i) + halfmj * t(c)
+        g((c - 1) * n + j) = g((c - 1) * n + j) + halfmi * t(c)
+      end do
+    end do
+  end subroutine owner_gradients
 
   !> Adiabatic sound speed c = sqrt(GAM A rho^(GAM-1)).
   elemental real(dp) function sound_speed(ai, rhoi)

@@ -159,7 +159,7 @@ def test_cullen_dehnen_accelerations() -> None:
     h, *_ = _solve(p, nav=2, alpha=1.0, beta=2.0, eta2=0.01)
     acc2 = _hydro(n)
     _solve(p, nav=4, alpha=1.0, beta=2.0, eta2=0.01)
-    alpha_i, _ = core().sc_av_switch(n, 1, 0.0)
+    alpha_i, *_ = core().sc_av_switch(n, 1, 0.0)
     np.testing.assert_array_equal(alpha_i, 1.0)
     acc4 = _hydro(n)
     ref = GradhSums(Particles(p.x, p.v, p.m, h, p.a), GAM, 0, NNOPT)
@@ -171,3 +171,46 @@ def test_cullen_dehnen_accelerations() -> None:
     assert err < ROUND_OFF
     np.testing.assert_allclose(acc4, acc2, rtol=0, atol=1e-12 * np.max(np.abs(acc2)))
     assert isinstance(ref, SPHSums)
+
+
+# Validation V85 (README)
+def test_cullen_dehnen_switch() -> None:
+    """The switch's ingredients against numpy (the cloud; accelerations a = K x + noise): div v and
+    |curl v| as CALCDIVV's, d(div v)/dt = div a - G_ab G_ba with G_ab = d v_b/d x_a on the
+    symmetrised kernel gradient, to round-off; then one step of dt: alpha_i rises to alpha_loc =
+    ALPHA h^2 A/(vsig^2 + h^2 A) where compression grows, and decays as exp(-0.1 vsig dt/h)
+    elsewhere (vsig the largest sound speed among i and its neighbours)."""
+    p = _cloud()
+    n = len(p.m)
+    rng = np.random.default_rng(11)
+    acc = p.x @ rng.normal(size=(3, 3)).T + 0.3 * rng.normal(size=(n, 3))
+    h, rho, _, _ = _solve(p, nav=4, alpha=1.0, beta=2.0, eta2=0.01)
+    core().sc_set_accelerations(*acc.T)
+    dt = 1e-3
+    alpha0 = np.full(n, 1.0)
+    alpha_i, dv, cv, ddv = core().sc_av_switch(n, 1, dt)
+    ref = GradhSums(Particles(p.x, p.v, p.m, h, p.a), GAM, 0, NNOPT)
+    w = p.m[None, :] * ref.dbar
+    # G_ab(i) = -(1/rho_i) sum_j m_j Dbar_ij (r_ij)_a (v_ij)_b
+    g = -np.einsum("ij,ija,ijb->iab", w, ref.rij, ref.vij) / rho[:, None, None]
+    aij = acc[:, None, :] - acc[None, :, :]
+    diva = -np.einsum("ij,ija,ija->i", w, ref.rij, aij) / rho
+    mag = np.einsum("ij,ij->i", np.abs(w), np.sqrt(ref.r2)) / rho
+    vmag, amag = np.max(np.abs(p.v)) * 2, np.max(np.abs(acc)) * 2
+    np.testing.assert_allclose(dv, np.trace(g, axis1=1, axis2=2), rtol=0, atol=1e-12 * vmag * mag.max())
+    want = diva - np.einsum("iab,iba->i", g, g)
+    scale = amag * mag + (vmag * mag) ** 2
+    assert np.max(np.abs(ddv - want) / scale) < 1e-12
+    # the update of one step, from alpha_i = ALPHA
+    cs = np.sqrt(GAM * p.a * rho ** (GAM - 1.0))
+    vsig = cs.copy()
+    inside = ref.r2 < 4.0 * h[:, None] ** 2
+    for i in range(n):
+        vsig[i] = max(vsig[i], cs[inside[i]].max(), cs[inside[:, i]].max())
+    xi = dv**2 / (dv**2 + cv**2 + (1e-5 * vsig / h) ** 2)
+    growth = h**2 * xi * np.maximum(0.0, -ddv)
+    aloc = np.where(growth > 0, growth / (vsig**2 + growth), 0.0)
+    expect = np.where(aloc >= alpha0, aloc,
+                      aloc + (alpha0 - aloc) * np.exp(-0.1 * vsig * dt / h))
+    np.testing.assert_allclose(alpha_i, expect, rtol=1e-12, atol=1e-15)
+    assert np.all(alpha_i <= 1.0) and np.any(alpha_i < 1.0)
