@@ -197,7 +197,8 @@ def test_cullen_dehnen_switch() -> None:
     diva = -np.einsum("ij,ija,ija->i", w, ref.rij, aij) / rho
     mag = np.einsum("ij,ij->i", np.abs(w), np.sqrt(ref.r2)) / rho
     vmag, amag = np.max(np.abs(p.v)) * 2, np.max(np.abs(acc)) * 2
-    np.testing.assert_allclose(dv, np.trace(g, axis1=1, axis2=2), rtol=0, atol=1e-12 * vmag * mag.max())
+    np.testing.assert_allclose(dv, np.trace(g, axis1=1, axis2=2), rtol=0,
+                               atol=1e-12 * vmag * mag.max())
     want = diva - np.einsum("iab,iba->i", g, g)
     scale = amag * mag + (vmag * mag) ** 2
     assert np.max(np.abs(ddv - want) / scale) < 1e-12
