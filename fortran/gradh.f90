@@ -74,6 +74,7 @@ module gradh
   !> this rank's particles that widen their search in this round, and the first without a root
   !> (N + 1 - i, so that a max over the ranks finds the lowest i); solve_owner sets them
   integer :: nwide(1) = 0, key(1) = 0
+  logical :: rebuild_next = .false.   !< the last solve widened: the next NENE builds afresh
 
 contains
 
@@ -124,7 +125,10 @@ contains
       ! the solve of each block of owners runs inside NENE, right after its lists are filtered,
       ! on the squared separations the filter computed (solve_block)
       guard_total = .true.
-      call nene(verbose .and. round == 0, on_block=solve_block, fused=fused)
+      ! after a widening, the supersets were built for the widened radii and would be reused
+      ! (and filtered) at that size for as long as nothing moves far: build them afresh once
+      call nene(verbose .and. round == 0, rebuild=(round == 0 .and. rebuild_next), &
+           on_block=solve_block, fused=fused)
       guard_total = .false.
       call timer_pop()
       if (.not. fused) then
@@ -158,6 +162,7 @@ contains
     call timer_push(ph_rhos)
     ! a widening NENE rebuilt the lists of the particles solved before it: cut them again
     if (round > 0) call cut_lists(nlocal)
+    rebuild_next = (round > 0)
     call share_nn()
     call share_owner_values()
     hprev(1:npart) = hbase(1:npart)
