@@ -13,5 +13,5 @@ sed -i "$expr" "$file"
 git diff --quiet -- "$file" && { echo "plant_bug.sh: the expression changed nothing" >&2; exit 1; }
 git diff -U0 -- "$file" | grep '^[-+] '
 bash scripts/dev-build.sh > /dev/null
-.venv/bin/python -m pytest -q -p no:cacheprovider tests/test_sph_sums.py tests/test_kernel.py \
+.venv/bin/python -m pytest -q -p no:cacheprovider tests/test_sph_sums.py tests/test_kernel.py tests/test_gradh.py \
   tests/test_neighbours_hydro.py | grep -E '^FAILED|passed|failed' || true
