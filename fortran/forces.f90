@@ -35,10 +35,10 @@
 !> of the pair loops, kernel_blocks.inc), NGRADH.
 module forces
   use kinds, only: dp, pi
-  use params, only: nav, nkernel, ngradh, ngr, nrelax, ngravrad, gravself, quiet, gam, alpha, beta, eta2, &
-       xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim
-  use state, only: npart, t, dt, alphaav, x, y, z, vx, vy, vz, am, hp, a, rho, por2, vxdot, vydot, vzdot, &
-       adot, gx, gy, gz, grpot, divv, curlv, uijmax, freacx, freacy, freacz, ensure_freac
+  use params, only: nav, nkernel, ngradh, ngr, nrelax, ngravrad, gravself, quiet, gam, alpha, &
+       beta, eta2, xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim
+  use state, only: npart, t, dt, alphaav, x, y, z, vx, vy, vz, am, hp, a, rho, por2, vxdot, &
+       vydot, vzdot, adot, gx, gy, gz, grpot, divv, curlv, uijmax, freacx, freacy, freacz, ensure_freac
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce, abort_run
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   use viscosity, only: calcdivv, sound_speed, balsara_factor, hk_pressure, switch_update, &

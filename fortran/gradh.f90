@@ -19,10 +19,12 @@
 !> The solve, per owner: the guess extrapolates the h of the last two solves linearly in time
 !> (h + (h - hprev) DT/DT_last, within 20% of h: in a star near equilibrium the guess then meets
 !> the tolerance at once, and one kernel pass gives rho and psi), NENE builds the lists for
-!> max(h, guess)(1 + search_margin) + |guess - h|, then Newton-Raphson on f(h) = (4 pi/3)(2h)^3 n(h) - NNOPT, safeguarded by
-!> bisection inside the bracket that the iterates give (f is non-decreasing in h: each
-!> neighbour's h^3 W(r, h) = w(r/h) grows with h). A guess that already meets the tolerance
-!> is kept unchanged, so a restart from a dump with 8-byte reals continues bit for bit. An h
+!> max(h, guess)(1 + search_margin) + |guess - h| (at most HMAX), and inside NENE, block by
+!> block on the separations its filter computed (solve_block), Newton-Raphson on
+!> f(h) = (4 pi/3)(2h)^3 n(h) - NNOPT, safeguarded by bisection inside the bracket that the
+!> iterates give (f is non-decreasing in h: each neighbour's h^3 W(r, h) = w(r/h) grows with h).
+!> A guess that already meets the tolerance is kept; restart.aux keeps HPREV and DT, so a
+!> restart from a dump with 8-byte reals makes the same guesses and continues bit for bit. An h
 !> beyond the search radius widens that particle's search (NENE again, 26% more in radius
 !> each time); an h that still cannot be found stops the run with a message naming the
 !> particle, after the state is written to crash_NNNNNN.sph. The lists are then cut to
@@ -32,10 +34,10 @@
 !> HMIN, HMAX.
 module gradh
   use kinds, only: dp, pi
-  use params, only: nnopt, nkernel, hmin, hmax, quiet
+  use params, only: nnopt, nkernel, hmin, hmax
   use state, only: npart, nit, t, dt, x, y, z, am, hp, rho, nn, hprev
   use kernel, only: self_bias_fraction, kernel_w
-  use parallel, only: n_lower, n_upper, nprocs, comm, sum_reduce, sum_reduce_int, &
+  use parallel, only: n_lower, n_upper, nprocs, sum_reduce, sum_reduce_int, &
        max_reduce_int, is_root, stop_run
   use neighbours, only: nene, nbr_start, nbr_end, nbr_list, guard_total
   use dump_io, only: dump
@@ -52,8 +54,8 @@ module gradh
   !> 1e-6 of E per step). Tests tighten it (api sc_gradh_tolerance) to check the equations to
   !> round-off.
   real(dp), public :: h_tolerance = 1.0e-6_dp
-  !> the lists are searched to 2 h (1 + search_margin) around the last h: an h that grows by
-  !> less in one half step (all but violent shocks) is found in one NENE
+  !> the lists are searched to 2 h (1 + search_margin) around the guess: an h that the guess
+  !> misses by less (all but violent shocks) is found in one NENE
   real(dp), parameter :: search_margin = 0.04_dp
   !> the extrapolated guess stays within this factor of the last h
   real(dp), parameter :: max_extrapolation = 1.2_dp
@@ -203,7 +205,7 @@ contains
   !> squared separations in r2buf(1:m)) from the guess HOLD(i): HOLD(i) (the h of the run once
   !> NENE is done), RHO(i), psi(i), the cut list and NN(i); status(ii) = solved, held (at HMIN or
   !> HMAX), needs_wider (the root lies beyond the search: HSEARCH(i) widened) or no_root (the
-  !> first such particle goes to key_bad). Counts the widenings in nwide.
+  !> lowest such particle goes to key). Counts the widenings in nwide.
   subroutine solve_owner(ii, m)
     integer, intent(in) :: ii, m
     integer :: i, k1, it, st
@@ -300,9 +302,9 @@ contains
     nn(i) = kout - k1 + 1
   end subroutine cut_list
 
-  !> At h for owner i (r2buf(1:m) and mbuf(1:m): the squared separations and masses of its list): f = (4 pi/3)(2h)^3 n - NNOPT and
-  !> fp = df/dh, rho_i and d rho_i/dh (the Wendland self-correction included), and
-  !> dhfac = h/(3 n Omega) = h/(3 n + h dn/dh).
+  !> At h for owner i (r2buf(1:m), mbuf(1:m): the squared separations and masses of its list):
+  !> f = (4 pi/3)(2h)^3 n - NNOPT and fp = df/dh, rho_i and d rho_i/dh (the Wendland
+  !> self-correction included), and dhfac = h/(3 n Omega) = h/(3 n + h dn/dh).
   subroutine evaluate(i, m, h, f, fp, rhoi, drho, dhfac)
     integer, intent(in) :: i, m
     real(dp), intent(in) :: h
