@@ -215,24 +215,13 @@ contains
     real(dp), intent(inout) :: bx(*), by(*), bz(*), bw(*), acc(*)
     real(dp), intent(out) :: umax
     integer :: k, j, nlist
-    real(dp) :: hi, hi2inv, hi5inv, dx, dy, dz, r2, dij, wij, hij, mu, pij, cij, sij, &
-         axi, ayi, azi, adi, halfmi, halfmj, ci2, xi, yi, zi, aij
+    real(dp) :: hi, dx, dy, dz, r2, dij, wij, hij, mu, pij, cij, sij, axi, ayi, azi, adi, &
+         halfmi, halfmj, ci2, aij
     hi = ph(i)
-    hi2inv = 1.0_dp / (hi * hi)
-    hi5inv = hi2inv * hi2inv / hi
     halfmi = 0.5_dp * pm(i)
     axi = 0; ayi = 0; azi = 0; adi = 0; umax = 0
-    xi = px(i); yi = py(i); zi = pz(i)
     nlist = k2 - k1 + 1
-    ! two passes: separations and kernel gradients first (no stores to shared arrays:
-    ! the compiler vectorises it), then the sums
-    do k = 1, nlist
-      j = list(k1 + k - 1)
-      dx = xi - px(j); dy = yi - py(j); dz = zi - pz(j)
-      bx(k) = dx; by(k) = dy; bz(k) = dz
-      bw(k) = dx*dx + dy*dy + dz*dz
-    end do
-    call kernel_dw_block(nkernel, nlist, hi2inv, hi5inv, bw)
+    call owner_separations(i, k1, nlist, list, px, py, pz, ph(i), bx, by, bz, bw)
     do k = 1, nlist
       j = list(k1 + k - 1)
       dx = bx(k); dy = by(k); dz = bz(k)
@@ -287,24 +276,15 @@ contains
     real(dp), intent(inout) :: bx(*), by(*), bz(*), bw(*), acc(*), heat(*)
     real(dp), intent(out) :: umax
     integer :: k, j, nlist
-    real(dp) :: hi, hi2inv, hi5inv, dx, dy, dz, r2, wij, hij, mu, pij, ci2, fij, axi, ayi, azi, &
-         mi, mipi, psii, xi, yi, zi, sij, adi, aij
+    real(dp) :: hi, dx, dy, dz, r2, wij, hij, mu, pij, ci2, fij, axi, ayi, azi, mi, mipi, psii, &
+         sij, adi, aij
     hi = ph(i)
-    hi2inv = 1.0_dp / (hi * hi)
-    hi5inv = hi2inv * hi2inv / hi
     mi = pm(i)
     mipi = mi * pp(i)
     psii = ppsi(i)
     axi = 0; ayi = 0; azi = 0; adi = 0; umax = 0
-    xi = px(i); yi = py(i); zi = pz(i)
     nlist = k2 - k1 + 1
-    do k = 1, nlist
-      j = list(k1 + k - 1)
-      dx = xi - px(j); dy = yi - py(j); dz = zi - pz(j)
-      bx(k) = dx; by(k) = dy; bz(k) = dz
-      bw(k) = dx*dx + dy*dy + dz*dz
-    end do
-    call kernel_dw_block(nkernel, nlist, hi2inv, hi5inv, bw)
+    call owner_separations(i, k1, nlist, list, px, py, pz, ph(i), bx, by, bz, bw)
     do k = 1, nlist
       j = list(k1 + k - 1)
       dx = bx(k); dy = by(k); dz = bz(k)
@@ -340,39 +320,16 @@ contains
     real(dp), intent(in) :: px(*), py(*), pz(*), pm(*), ph(*), pp(*), ppsi(*)
     real(dp), intent(inout) :: bx(*), by(*), bz(*), bf(*), acc(*)
     integer :: k, j, nlist
-    real(dp) :: hi, hi2inv, hi5inv, dx, dy, dz, axi, ayi, azi, mipi, psii, xi, yi, zi
-    hi = ph(i)
-    hi2inv = 1.0_dp / (hi * hi)
-    hi5inv = hi2inv * hi2inv / hi
+    real(dp) :: mipi, psii
     mipi = pm(i) * pp(i)
     psii = ppsi(i)
-    axi = 0; ayi = 0; azi = 0
-    xi = px(i); yi = py(i); zi = pz(i)
     nlist = k2 - k1 + 1
-    do k = 1, nlist
-      j = list(k1 + k - 1)
-      dx = xi - px(j); dy = yi - py(j); dz = zi - pz(j)
-      bx(k) = dx; by(k) = dy; bz(k) = dz
-      bf(k) = dx*dx + dy*dy + dz*dz
-    end do
-    call kernel_dw_block(nkernel, nlist, hi2inv, hi5inv, bf)
+    call owner_separations(i, k1, nlist, list, px, py, pz, ph(i), bx, by, bz, bf)
     do k = 1, nlist
       j = list(k1 + k - 1)
       bf(k) = mipi * (pm(j) - psii) * bf(k)
     end do
-    do k = 1, nlist
-      j = list(k1 + k - 1)
-      dx = bx(k); dy = by(k); dz = bz(k)
-      axi = axi - bf(k) * dx
-      ayi = ayi - bf(k) * dy
-      azi = azi - bf(k) * dz
-      acc(j)       = acc(j)       + bf(k) * dx
-      acc(n + j)   = acc(n + j)   + bf(k) * dy
-      acc(2*n + j) = acc(2*n + j) + bf(k) * dz
-    end do
-    acc(i) = acc(i) + axi
-    acc(n + i) = acc(n + i) + ayi
-    acc(2*n + i) = acc(2*n + i) + azi
+    call scatter_pairs(i, k1, nlist, list, n, bx, by, bz, bf, bf, acc)
   end subroutine owner_gradh_pressure_pairs
 
   !> owner_pairs without AV and dA/dt (the same sums, the same bits): the factors
@@ -385,22 +342,11 @@ contains
     real(dp), intent(in) :: px(*), py(*), pz(*), pm(*), ph(*), pp(*)
     real(dp), intent(inout) :: bx(*), by(*), bz(*), bmj(*), bmi(*), acc(*)
     integer :: k, j, nlist
-    real(dp) :: hi, hi2inv, hi5inv, dx, dy, dz, cij, axi, ayi, azi, halfmi, xi, yi, zi, ppi
-    hi = ph(i)
-    hi2inv = 1.0_dp / (hi * hi)
-    hi5inv = hi2inv * hi2inv / hi
+    real(dp) :: cij, halfmi, ppi
     halfmi = 0.5_dp * pm(i)
     ppi = pp(i)
-    axi = 0; ayi = 0; azi = 0
-    xi = px(i); yi = py(i); zi = pz(i)
     nlist = k2 - k1 + 1
-    do k = 1, nlist
-      j = list(k1 + k - 1)
-      dx = xi - px(j); dy = yi - py(j); dz = zi - pz(j)
-      bx(k) = dx; by(k) = dy; bz(k) = dz
-      bmj(k) = dx*dx + dy*dy + dz*dz
-    end do
-    call kernel_dw_block(nkernel, nlist, hi2inv, hi5inv, bmj)
+    call owner_separations(i, k1, nlist, list, px, py, pz, ph(i), bx, by, bz, bmj)
     do k = 1, nlist
       j = list(k1 + k - 1)
       ! as owner_pairs: (POR2_i + POR2_j + Pi_ij) D_ij with Pi_ij = 0, then (m/2) c_ij
@@ -408,20 +354,54 @@ contains
       bmj(k) = (0.5_dp * pm(j)) * cij
       bmi(k) = halfmi * cij
     end do
-    do k = 1, nlist
+    call scatter_pairs(i, k1, nlist, list, n, bx, by, bz, bmj, bmi, acc)
+  end subroutine owner_pressure_pairs
+
+  !> The first pass of every pair loop: the separations r_i - r_j of owner i's list entries
+  !> k1..k1+m-1 into bx, by, bz and D_ij = DW(u_ij)/h_i^5 into bw (hi = h_i) (no stores to shared arrays:
+  !> the compiler vectorises it). The arrays are dummy arguments so that the loops run in
+  !> registers (module arrays are re-read through their descriptors after every store).
+  subroutine owner_separations(i, k1, m, list, px, py, pz, hi, bx, by, bz, bw)
+    integer, intent(in) :: i, k1, m, list(*)
+    real(dp), intent(in) :: px(*), py(*), pz(*), hi
+    real(dp), intent(out) :: bx(*), by(*), bz(*), bw(*)
+    integer :: k, j
+    real(dp) :: xi, yi, zi, dx, dy, dz, hi2inv, hi5inv
+    hi2inv = 1.0_dp / (hi * hi)
+    hi5inv = hi2inv * hi2inv / hi
+    xi = px(i); yi = py(i); zi = pz(i)
+    do k = 1, m
+      j = list(k1 + k - 1)
+      dx = xi - px(j); dy = yi - py(j); dz = zi - pz(j)
+      bx(k) = dx; by(k) = dy; bz(k) = dz
+      bw(k) = dx*dx + dy*dy + dz*dz
+    end do
+    call kernel_dw_block(nkernel, m, hi2inv, hi5inv, bw)
+  end subroutine owner_separations
+
+  !> The last pass of the pressure-only loops: owner i gets -sum_k fown(k) r_k, the neighbour j
+  !> of entry k gets +fnbr(k) r_k (acc(j), acc(n+j), acc(2n+j); r_k = (bx, by, bz)(k)).
+  subroutine scatter_pairs(i, k1, m, list, n, bx, by, bz, fown, fnbr, acc)
+    integer, intent(in) :: i, k1, m, list(*), n
+    real(dp), intent(in) :: bx(*), by(*), bz(*), fown(*), fnbr(*)
+    real(dp), intent(inout) :: acc(*)
+    integer :: k, j
+    real(dp) :: dx, dy, dz, axi, ayi, azi
+    axi = 0; ayi = 0; azi = 0
+    do k = 1, m
       j = list(k1 + k - 1)
       dx = bx(k); dy = by(k); dz = bz(k)
-      axi = axi - bmj(k) * dx
-      ayi = ayi - bmj(k) * dy
-      azi = azi - bmj(k) * dz
-      acc(j)       = acc(j)       + bmi(k) * dx
-      acc(n + j)   = acc(n + j)   + bmi(k) * dy
-      acc(2*n + j) = acc(2*n + j) + bmi(k) * dz
+      axi = axi - fown(k) * dx
+      ayi = ayi - fown(k) * dy
+      azi = azi - fown(k) * dz
+      acc(j)       = acc(j)       + fnbr(k) * dx
+      acc(n + j)   = acc(n + j)   + fnbr(k) * dy
+      acc(2*n + j) = acc(2*n + j) + fnbr(k) * dz
     end do
     acc(i) = acc(i) + axi
     acc(n + i) = acc(n + i) + ayi
     acc(2*n + i) = acc(2*n + i) + azi
-  end subroutine owner_pressure_pairs
+  end subroutine scatter_pairs
 
   subroutine ensure_work(n)
     integer, intent(in) :: n

@@ -44,7 +44,7 @@ module gradh
   use timing, only: timer_push, timer_pop, ph_nene, ph_rhos
   implicit none
   private
-  public :: gradh_nene_rhos, neighbour_number_of_self, gradh_start_run
+  public :: gradh_nene_rhos, gradh_start_run
 
   !> psi_i = (h_i/(3 n_i Omega_i)) d rho_i/d h_i [mass] of the last solve, every particle
   !> (0 where h is held at HMIN or HMAX); the pressure force of module forces uses it
@@ -79,14 +79,6 @@ module gradh
   logical :: rebuild_next = .false.   !< the last solve widened: the next NENE builds afresh
 
 contains
-
-  !> (4 pi/3) (2h)^3 W(0, h): what the particle itself adds to the neighbour number (10.7 for
-  !> the cubic spline, 28.4 Wendland C6, 20.6 C4). NNOPT must exceed it for the constraint
-  !> to have a root (a check of the input table).
-  real(dp) function neighbour_number_of_self(nk)
-    integer, intent(in) :: nk
-    neighbour_number_of_self = (32.0_dp * pi / 3.0_dp) * kernel_w(nk, 0.0_dp)
-  end function neighbour_number_of_self
 
   !> A new run (found = .false.) or a restart with restart.aux (found: state%hprev and DT, the
   !> step of the last solve, came from it): whether the first solve may extrapolate h.

@@ -209,7 +209,7 @@ contains
            call bad('TRELAX='//repr_real(trelax)//' must be > 0 when NRELAX='//istr(nrelax))
     case ('nnopt_above_self_count')
       ! NGRADH = 1 solves h for the kernel-weighted neighbour number (4 pi/3)(2h)^3 n, to which
-      ! the particle itself adds (32 pi/3) w(0) at any h (gradh%neighbour_number_of_self):
+      ! the particle itself adds (32 pi/3) w(0) at any h (GRADH_SELF_COUNT of the input table):
       ! a smaller NNOPT has no solution
       if (ngradh == 1 .and. nkernel >= lbound(gradh_self_count, 1) .and. &
            nkernel <= ubound(gradh_self_count, 1)) then

@@ -45,17 +45,10 @@ contains
 
   !> CALCDIVV and GETCURLV in one pass over the lists: DIVV and |curl v| (CURLV).
   subroutine calcdivv()
-    integer :: i, ii, n, nlist
+    integer :: i, ii, n
     n = npart
-    if (allocated(work)) then
-      if (size(work) /= 4 * n) deallocate(work)
-    end if
-    if (.not. allocated(work)) allocate(work(4 * n))
-    nlist = longest_list()
-    if (allocated(bdw)) then
-      if (size(bdw) < nlist) deallocate(bdw)
-    end if
-    if (.not. allocated(bdw)) allocate(bdw(nlist))
+    call sized_buffer(work, 4 * n, exact=.true.)
+    call sized_buffer(bdw, longest_list(), exact=.false.)
     work = 0
     do i = n_lower, n_upper
       ii = i - n_lower + 1
@@ -155,15 +148,9 @@ contains
   !> 13 takes the neighbours' maximum), which does not vanish at a cold surface next to warm gas.
   subroutine signal_speeds()
     integer :: i, ii, k, j
-    if (allocated(vsig)) then
-      if (size(vsig) /= npart) deallocate(vsig)
-    end if
-    if (.not. allocated(vsig)) allocate(vsig(npart))
+    call sized_buffer(vsig, npart, exact=.true.)
     vsig(1:npart) = sound_speed(a(1:npart), rho(1:npart))
-    if (allocated(work)) then
-      if (size(work) < npart) deallocate(work)
-    end if
-    if (.not. allocated(work)) allocate(work(4 * npart))
+    call sized_buffer(work, 4 * npart, exact=.true.)
     work(1:npart) = vsig(1:npart)
     do i = n_lower, n_upper
       ii = i - n_lower + 1
@@ -196,27 +183,17 @@ contains
   !> CURLV = |curl v| and ddivv_i = div a - G_ab G_ba, the rate of change of div v along the flow
   !> (Cullen & Dehnen 2010, eq. 9; Price et al. 2018 do the same), for switch_update.
   subroutine switch_gradients()
-    integer :: i, ii, n, nlist
+    integer :: i, ii, n
     n = npart
-    if (allocated(gwork)) then
-      if (size(gwork) /= 10 * n) deallocate(gwork)
-    end if
-    if (.not. allocated(gwork)) allocate(gwork(10 * n))
-    nlist = longest_list()
-    if (allocated(bdw)) then
-      if (size(bdw) < nlist) deallocate(bdw)
-    end if
-    if (.not. allocated(bdw)) allocate(bdw(nlist))
+    call sized_buffer(gwork, 10 * n, exact=.true.)
+    call sized_buffer(bdw, longest_list(), exact=.false.)
     gwork = 0
     do i = n_lower, n_upper
       ii = i - n_lower + 1
       call owner_gradients(i, nbr_start(ii), nbr_end(ii), nbr_list, n, bdw, gwork)
     end do
     call sum_reduce(gwork)
-    if (allocated(ddivv)) then
-      if (size(ddivv) /= n) deallocate(ddivv)
-    end if
-    if (.not. allocated(ddivv)) allocate(ddivv(n))
+    call sized_buffer(ddivv, n, exact=.true.)
     do i = 1, n
       associate (g => gwork(i:9*n+i:n))
         ! g(3(a-1)+b) = rho G_ab; g(10) = rho div a
@@ -261,6 +238,18 @@ contains
       end do
     end do
   end subroutine owner_gradients
+
+  !> buf allocated with exactly n entries (exact) or at least n (kept if larger).
+  subroutine sized_buffer(buf, n, exact)
+    real(dp), allocatable, intent(inout) :: buf(:)
+    integer, intent(in) :: n
+    logical, intent(in) :: exact
+    if (allocated(buf)) then
+      if (size(buf) == n .or. (size(buf) > n .and. .not. exact)) return
+      deallocate(buf)
+    end if
+    allocate(buf(n))
+  end subroutine sized_buffer
 
   !> Adiabatic sound speed c = sqrt(GAM A rho^(GAM-1)).
   elemental real(dp) function sound_speed(ai, rhoi)

@@ -257,9 +257,10 @@ NAV_NAMES: dict[int, str] = {0: "no AV", 1: "Balsara AV", 2: "Monaghan AV",
 #: NKERNEL: (32 pi/3) w(0) (dimensionless), what the particle itself adds to the kernel-weighted
 #: neighbour number (4 pi/3)(2h)^3 sum_j W(r_ij, h) that NGRADH = 1 solves h for, with
 #: W(r, h) = w(r/h)/h^3: the spline's w(0) = 1/pi gives 32/3; Wendland C6 1365/(512 pi) gives
-#: 1365/48; C4 495/(256 pi) gives 165/8 (Dehnen & Aly 2012, Table 1; fortran/kernel_wendland.inc,
-#: gradh.neighbour_number_of_self). Written as one exact division each, so that Python and
-#: Fortran hold the same double. NNOPT must exceed it (cross rule nnopt_above_self_count).
+#: 1365/48; C4 495/(256 pi) gives 165/8 (Dehnen & Aly 2012, Table 1; fortran/kernel_wendland.inc;
+#: tests/test_variables.py checks them against the core's kernels). Written as one exact
+#: division each, so that Python and Fortran hold the same double. NNOPT must exceed it (cross
+#: rule nnopt_above_self_count).
 GRADH_SELF_COUNT: dict[int, float] = {0: 32.0 / 3.0, 1: 1365.0 / 48.0, 2: 165.0 / 8.0}
 #: GRADH_SELF_COUNT as the messages show it: rounded half up to two decimals (no integer lies
 #: between a value and its text, so "NNOPT > text" is the rule for an integer NNOPT).
