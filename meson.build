@@ -105,6 +105,7 @@ core_sources = files(
   'fortran/viscosity.f90',
   'fortran/forces.f90',
   'fortran/gravity_fft.f90',
+  'fortran/gravity_short.f90',
   'fortran/radiation_reaction.f90',
   'fortran/relaxation.f90',
   'fortran/integrator.f90',

@@ -110,3 +110,46 @@ subroutine sc_gravity_finalize()
     call MPI_Finalize(ierr)
   end if
 end subroutine sc_gravity_finalize
+
+!> Self-gravity of the run (forces%gravity: QGRAV, or for NGRADH = 1 the kernel-softened
+!> gravity of module gravity_short) on the loaded particles, after sc_nene_rhos; planning the
+!> mesh on first use. rs: the split scale of NGRADH = 1 (0 otherwise). Collective.
+subroutine sc_self_gravity(fcomm, n, gx, gy, gz, grpot, npout, rs)
+  use kinds, only: dp
+  use params, only: ngrav, ngradh
+  use state, only: sgx => gx, sgy => gy, sgz => gz, spot => grpot
+  use gravity_fft, only: qgrav_setup, qgrav_is_setup
+  use forces, only: gravity, npout_grav
+  use gravity_short, only: rs_last
+  implicit none
+  integer, intent(in) :: fcomm, n
+  real(dp), intent(out) :: gx(n), gy(n), gz(n), grpot(n), rs
+  integer, intent(out) :: npout
+  !f2py intent(out) gx, gy, gz, grpot, npout, rs
+  if (.not. qgrav_is_setup(fcomm, ngrav)) call qgrav_setup(fcomm, ngrav)
+  call gravity()
+  gx = sgx(1:n); gy = sgy(1:n); gz = sgz(1:n); grpot = spot(1:n)
+  npout = npout_grav
+  rs = 0
+  if (ngradh == 1) rs = rs_last
+end subroutine sc_self_gravity
+
+!> The kernel-softened pair potential phi(r, h) and dphi/dr of NKERNEL = nk (module
+!> gravity_short's tables; G = 1, unit masses).
+subroutine sc_softened_pair(n, nk, r, h, phir, dphir)
+  use kinds, only: dp
+  use params, only: nkernel
+  use gravity_short, only: softened_pair
+  implicit none
+  integer, intent(in) :: n, nk
+  real(dp), intent(in) :: r(n), h
+  real(dp), intent(out) :: phir(n), dphir(n)
+  !f2py intent(out) phir, dphir
+  integer :: i, keep
+  keep = nkernel
+  nkernel = nk
+  do i = 1, n
+    call softened_pair(r(i), h, phir(i), dphir(i))
+  end do
+  nkernel = keep
+end subroutine sc_softened_pair

@@ -45,6 +45,7 @@ module forces
        switch_gradients
   use gradh, only: psi
   use gravity_fft, only: qgrav
+  use gravity_short, only: kernel_softened_gravity
   use radiation_reaction, only: doqgrav
   use relaxation, only: relax
   use timing, only: timer_push, timer_pop, ph_hydro, ph_grav
@@ -423,13 +424,19 @@ contains
     allocate(bdx(need), bdy(need), bdz(need), bdw(need), bdh(need))
   end subroutine ensure_pair_buffers
 
-  !> QGRAV on the current positions, with the box of the namelist (updated for NGR > 1).
+  !> QGRAV on the current positions, with the box of the namelist (updated for NGR > 1);
+  !> for NGRADH = 1 the kernel-softened gravity of module gravity_short.
   subroutine gravity()
     real(dp) :: box(9)
     box = [xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim]
-    call qgrav(npart, x(1:npart), y(1:npart), z(1:npart), am(1:npart), ngr, box, t, &
-         gx(1:npart), gy(1:npart), gz(1:npart), grpot(1:npart), npout_grav, &
-         gravself /= 0, .not. quiet)
+    if (ngradh == 1) then
+      ! gravity consistent with the particles (module gravity_short)
+      call kernel_softened_gravity(box, npout_grav)
+    else
+      call qgrav(npart, x(1:npart), y(1:npart), z(1:npart), am(1:npart), ngr, box, t, &
+           gx(1:npart), gy(1:npart), gz(1:npart), grpot(1:npart), npout_grav, &
+           gravself /= 0, .not. quiet)
+    end if
     xgrmin = box(1); xgrmax = box(2); ygrmin = box(3); ygrmax = box(4)
     zgrmin = box(5); zgrmax = box(6)
   end subroutine gravity

@@ -49,6 +49,10 @@ module gradh
   !> psi_i = (h_i/(3 n_i Omega_i)) d rho_i/d h_i [mass] of the last solve, every particle
   !> (0 where h is held at HMIN or HMAX); the pressure force of module forces uses it
   real(dp), allocatable, public :: psi(:)
+  !> dh_factor_i = h_i/(3 n_i Omega_i) of the last solve (0 where h is held): the h of the
+  !> constraint moves as d h_i = -dh_factor_i sum_j grad_i W_ij(h_i) . d r_ij; module
+  !> gravity_short uses it for the grad-h term of the kernel-softened gravity
+  real(dp), allocatable, public :: dh_factor(:)
   !> relative tolerance on the neighbour number: |f(h)| <= h_tolerance NNOPT, h to ~3e-7 (ten
   !> times tighter than Phantom's tolh in its Sedov test; the energy error it leaves is below
   !> 1e-6 of E per step). Tests tighten it (api sc_gradh_tolerance) to check the equations to
@@ -271,8 +275,10 @@ contains
     rho(i) = rhoi
     if (st == held) then
       psi(i) = 0
+      dh_factor(i) = 0
     else
       psi(i) = dhfac * drho
+      dh_factor(i) = dhfac
     end if
     call cut_list(i, k1, m, 4.0_dp * h * h)
   end subroutine solve_owner
@@ -371,20 +377,22 @@ contains
     end do
   end subroutine cut_lists
 
-  !> HP, RHO and psi of this rank's owners to every rank (zeros elsewhere, then one sum:
-  !> exact, so every rank holds the owners' bits).
+  !> HP, RHO, psi and dh_factor of this rank's owners to every rank (zeros elsewhere, then one
+  !> sum: exact, so every rank holds the owners' bits).
   subroutine share_owner_values()
     integer :: n
     if (nprocs <= 1) return
     n = npart
-    packed(1:3*n) = 0
+    packed(1:4*n) = 0
     packed(n_lower:n_upper) = hp(n_lower:n_upper)
     packed(n + n_lower:n + n_upper) = rho(n_lower:n_upper)
     packed(2*n + n_lower:2*n + n_upper) = psi(n_lower:n_upper)
-    call sum_reduce(packed(1:3*n))
+    packed(3*n + n_lower:3*n + n_upper) = dh_factor(n_lower:n_upper)
+    call sum_reduce(packed(1:4*n))
     hp(1:n) = packed(1:n)
     rho(1:n) = packed(n+1:2*n)
     psi(1:n) = packed(2*n+1:3*n)
+    dh_factor(1:n) = packed(3*n+1:4*n)
   end subroutine share_owner_values
 
   !> A particle whose h cannot be found: the state goes to crash_NNNNNN.sph (8-byte reals)
@@ -414,11 +422,12 @@ contains
     end if
     if (allocated(psi)) then
       if (size(psi) == npart) return
-      deallocate(psi, hsearch, hold, hbase, packed, status)
+      deallocate(psi, dh_factor, hsearch, hold, hbase, packed, status)
     end if
-    allocate(psi(npart), hsearch(npart), hold(npart), hbase(npart), packed(3 * npart), &
-         status(npart))
+    allocate(psi(npart), dh_factor(npart), hsearch(npart), hold(npart), hbase(npart), &
+         packed(4 * npart), status(npart))
     psi = 0
+    dh_factor = 0
   end subroutine ensure_arrays
 
   !> The list buffers hold at least `need` entries (grown by a quarter beyond, so rarely).

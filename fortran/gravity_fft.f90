@@ -83,7 +83,8 @@ module gravity_fft
   private
   include 'fftw3.f03'
 
-  public :: qgrav_setup, qgrav, qgrav_release, qgrav_is_setup, qgrav2, qgravrad
+  public :: qgrav_setup, qgrav, qgrav_release, qgrav_is_setup, qgrav2, qgravrad, qgrav_long, &
+       long_range_pair
 
   integer, parameter :: namx = 2000          !< bins of the NGR = 9x mass histograms (spec §6.1)
   real(dp), parameter :: tgr = 5.0_dp        !< NGR = 21 switch time (spec §6.1)
@@ -92,6 +93,10 @@ module gravity_fft
   logical :: ready = .false.           !< plans and buffers exist
   logical :: first_call = .true.       !< print 'INITIALIZING GT' at the first qgrav call
   logical :: green_ok = .false.        !< gred holds the spectrum for hcache
+  !> gred holds the long-range spectrum of qgrav_long (split at rs_cache), not QGRAV's
+  logical :: green_split = .false.
+  real(dp) :: rs_cache = -1.0_dp
+  logical :: told_off_mesh = .false.   !< qgrav_long said how it treats matter off the mesh
   integer :: user_comm = MPI_COMM_NULL !< the handle given to qgrav_setup
   integer :: gcomm = MPI_COMM_NULL     !< our duplicate of it
   integer :: grank = 0, gsize = 1
@@ -269,6 +274,8 @@ contains
     khi = min(int(z0 + local_nz), ng + 1)
 
     green_ok = .false.
+    green_split = .false.
+    told_off_mesh = .false.
     hcache = -1.0_dp
     first_call = .true.
     ready = .true.
@@ -375,13 +382,8 @@ contains
     logical,  intent(in)    :: verbose   !< rank 0 prints the messages of spec §10.11
     real(dp) :: h(3), gmin(3)
     logical :: to_fixed
-    character(len=80) :: msg
 
-    if (.not. ready) call abort_run('QGRAV: qgrav_setup was not called', 2)
-    if (ngr < 1) then
-      write(msg, '(a,i0,a)') 'QGRAV: NGR=', ngr, ' means no gravity; qgrav must not be called'
-      call abort_run(trim(msg), 2)
-    end if
+    call check_call(ngr)
     gx = 0.0_dp
     gy = 0.0_dp
     gz = 0.0_dp
@@ -389,6 +391,43 @@ contains
     npout = 0
     if (n < 1) return
 
+    call begin_call(n, x, y, z, am, ngr, box, t, verbose, h, gmin, to_fixed)
+    ! The spectrum depends on the spacing only: recompute when it changed (always for a
+    ! moving box, never for a fixed one).
+    if (.not. green_ok .or. green_split .or. any(abs(h - hcache) > 0.0_dp)) then
+      call announce_green(verbose)
+      call green_spectrum(h)
+    end if
+
+    call deposit(n, x, y, z, am, h, gmin)
+    call convolve()
+    call gather_mesh(phi)
+
+    call interpolate_shared(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout)
+    if (npout > 0) call off_grid(n, x, y, z, am, h, gmin, gx, gy, gz, grpot, npout, verbose)
+    call end_call(ngr, to_fixed, verbose)
+  end subroutine qgrav
+
+  !> Stop unless the plans exist and NGR asks for gravity.
+  subroutine check_call(ngr)
+    integer, intent(in) :: ngr
+    character(len=80) :: msg
+    if (.not. ready) call abort_run('QGRAV: qgrav_setup was not called', 2)
+    if (ngr < 1) then
+      write(msg, '(a,i0,a)') 'QGRAV: NGR=', ngr, ' means no gravity; qgrav must not be called'
+      call abort_run(trim(msg), 2)
+    end if
+  end subroutine check_call
+
+  !> The box of this call (select_box, with its messages of spec §10.11) and its geometry.
+  subroutine begin_call(n, x, y, z, am, ngr, box, t, verbose, h, gmin, to_fixed)
+    integer,  intent(in)    :: n
+    real(dp), intent(in)    :: x(n), y(n), z(n), am(n), t
+    integer,  intent(inout) :: ngr
+    real(dp), intent(inout) :: box(9)
+    logical,  intent(in)    :: verbose
+    real(dp), intent(out)   :: h(3), gmin(3)
+    logical,  intent(out)   :: to_fixed
     call select_box(n, x, y, z, am, ngr, box, t, verbose, to_fixed)
     if (ngr > 1 .and. verbose .and. grank == 0) then
       write(output_unit, '(a)') ' QGRAV: MESH HAS BEEN ADJUSTED:'
@@ -405,31 +444,27 @@ contains
       flush(output_unit)
     end if
     first_call = .false.
-    ! The spectrum depends on the spacing only: recompute when it changed (always for a
-    ! moving box, never for a fixed one).
-    if (.not. green_ok .or. any(abs(h - hcache) > 0.0_dp)) then
-      if (verbose .and. grank == 0) then
-        write(output_unit, '(a)') ' QGRAV: Calculating GREENT'
-        flush(output_unit)
-      end if
-      call green_spectrum(h)
+  end subroutine begin_call
+
+  subroutine announce_green(verbose)
+    logical, intent(in) :: verbose
+    if (verbose .and. grank == 0) then
+      write(output_unit, '(a)') ' QGRAV: Calculating GREENT'
+      flush(output_unit)
     end if
+  end subroutine announce_green
 
-    call deposit(n, x, y, z, am, h, gmin)
-    call convolve()
-    call gather_mesh(phi)
-
-    call interpolate_shared(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout)
-    if (npout > 0) call off_grid(n, x, y, z, am, h, gmin, gx, gy, gz, grpot, npout, verbose)
-
-    if (to_fixed) then
-      ngr = 1
-      if (verbose .and. grank == 0) then
-        write(output_unit, '(a,i0)') ' QGRAV: NGR HAS CHANGED TO ', ngr
-        flush(output_unit)
-      end if
+  !> NGR = 21 after TGR becomes NGR = 1 at the end of the call (spec §6.1).
+  subroutine end_call(ngr, to_fixed, verbose)
+    integer, intent(inout) :: ngr
+    logical, intent(in)    :: to_fixed, verbose
+    if (.not. to_fixed) return
+    ngr = 1
+    if (verbose .and. grank == 0) then
+      write(output_unit, '(a,i0)') ' QGRAV: NGR HAS CHANGED TO ', ngr
+      flush(output_unit)
     end if
-  end subroutine qgrav
+  end subroutine end_call
 
   !> §6.2 geometry of the box: spacing h = (max - min)/(NGRAV - 2.2) and node 1 at
   !> gmin = min - 1.1 h, per dimension (stops on an empty or non-finite box).
@@ -641,6 +676,7 @@ contains
     gnear(0, 0, 0) = -4.0_dp / rc
     hcache = h
     green_ok = .true.
+    green_split = .false.
   end subroutine green_spectrum
 
   !> In place, the 3-D DCT-I of g (FFTW's REDFT00 of size m in every dimension, unnormalised)
@@ -800,20 +836,27 @@ contains
   !> arithmetic on the same replicated phi whichever rank computes them, so the outputs are
   !> the same bits on every rank and for every P (2 ranks: QGRAV 13.3 -> 11.6 ms per call at 97.7k).
   !> Collective when P > 1.
-  subroutine interpolate_shared(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout)
+  !> rs present: the long-range mesh of qgrav_long (interpolate_long, selfcorr unused).
+  subroutine interpolate_shared(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout, rs)
     integer,  intent(in)    :: n
     real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3)
     logical,  intent(in)    :: selfcorr
     real(dp), intent(inout) :: gx(n), gy(n), gz(n), grpot(n)
     integer,  intent(inout) :: npout
+    real(dp), intent(in), optional :: rs
     integer :: share, r, ierr, counts(0:gsize - 1), displs(0:gsize - 1)
     share = (n - 1) / gsize + 1
     do r = 0, gsize - 1
       displs(r) = min(r * share, n)
       counts(r) = min(share, n - displs(r))
     end do
-    call interpolate(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout, &
-         displs(grank) + 1, displs(grank) + counts(grank))
+    if (present(rs)) then
+      call interpolate_long(n, x, y, z, am, h, gmin, rs, gx, gy, gz, grpot, npout, &
+           displs(grank) + 1, displs(grank) + counts(grank))
+    else
+      call interpolate(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout, &
+           displs(grank) + 1, displs(grank) + counts(grank))
+    end if
     if (gsize == 1) return
     call MPI_Allgatherv(MPI_IN_PLACE, 0, MPI_DATATYPE_NULL, gx, counts, displs, &
          MPI_DOUBLE_PRECISION, gcomm, ierr)
@@ -1000,6 +1043,311 @@ contains
     end do
   end subroutine off_grid
 
+  !> QGRAV's long-range part for NGRADH = 1 (module gravity_short adds the short range).
+  !> The same box logic (NGR, spec §6.1), geometry, pruned FFT and decomposition as QGRAV, with
+  !>   the Green's function of the Gaussian-filtered potential, -erf(r/(2 rs))/r (Hockney &
+  !>     Eastwood 1988; Springel 2005, sect. 3: the TreePM split), rs = rs_cells max(HX, HY, HZ);
+  !>   triangular-shaped-cloud (TSC) masses on 27 nodes, the TSC window deconvolved twice in
+  !>     the spectrum (assignment and interpolation), so the mesh pair force follows the
+  !>     filtered one down to ~rs;
+  !>   Phi_i = sum_c w_ic Phi_c and g_i = -sum_c grad w_ic Phi_c: the force is the exact gradient
+  !>     of W = (1/2) sum m_i Phi_i in a fixed box (energy conserving; the position-dependent
+  !>     self-interaction of a cloud leaves a small self force, so momentum is conserved to
+  !>     the mesh accuracy, not to round-off);
+  !>   the constant self term m_i/(sqrt(pi) rs) taken out of Phi_i;
+  !>   particles off the mesh (NGR = 1, 9x, 398 boxes): the inside mass as a monopole of the
+  !>     same filtered potential, with the reaction on the inside particles, and the filtered
+  !>     pair potential between every two outside particles (exact); said once in the log.
+  !> rs is returned for the short-range sum. Collective; outputs identical on every rank.
+  subroutine qgrav_long(n, x, y, z, am, ngr, box, t, rs_cells, gx, gy, gz, grpot, npout, rs, &
+       verbose)
+    integer,  intent(in)    :: n
+    real(dp), intent(in)    :: x(n), y(n), z(n), am(n)
+    integer,  intent(inout) :: ngr
+    real(dp), intent(inout) :: box(9)
+    real(dp), intent(in)    :: t
+    real(dp), intent(in)    :: rs_cells   !< the split scale in mesh cells
+    real(dp), intent(out)   :: gx(n), gy(n), gz(n), grpot(n)
+    integer,  intent(out)   :: npout
+    real(dp), intent(out)   :: rs         !< the split scale used
+    logical,  intent(in)    :: verbose
+    real(dp) :: h(3), gmin(3)
+    logical :: to_fixed
+
+    call check_call(ngr)
+    gx = 0.0_dp
+    gy = 0.0_dp
+    gz = 0.0_dp
+    grpot = 0.0_dp
+    npout = 0
+    rs = 0.0_dp
+    if (n < 1) return
+    call begin_call(n, x, y, z, am, ngr, box, t, verbose, h, gmin, to_fixed)
+    rs = rs_cells * maxval(h)
+    if (.not. green_ok .or. .not. green_split .or. any(abs(h - hcache) > 0.0_dp) .or. &
+         rs /= rs_cache) then
+      call announce_green(verbose)
+      call green_long_spectrum(h, rs)
+    end if
+    call deposit_tsc(n, x, y, z, am, h, gmin)
+    call convolve()
+    call gather_mesh(phi)
+    call interpolate_shared(n, x, y, z, am, h, gmin, .false., gx, gy, gz, grpot, npout, rs)
+    if (npout > 0) call off_grid_long(n, x, y, z, am, h, gmin, rs, gx, gy, gz, grpot, npout, &
+         verbose)
+    call end_call(ngr, to_fixed, verbose)
+  end subroutine qgrav_long
+
+  !> The filtered pair potential -erf(r/(2 rs))/r (per unit masses, G = 1) and its radial
+  !> derivative dphi/dr; r = 0 gives the limit -1/(sqrt(pi) rs) and 0.
+  elemental subroutine long_range_pair(r, rs, phil, dphil)
+    real(dp), intent(in)  :: r, rs
+    real(dp), intent(out) :: phil, dphil
+    real(dp) :: xr
+    if (r <= 0.0_dp) then
+      phil = -1.0_dp / (sqrt(pi) * rs)
+      dphil = 0.0_dp
+      return
+    end if
+    xr = r / (2.0_dp * rs)
+    phil = -erf(xr) / r
+    dphil = erf(xr) / (r * r) - exp(-xr * xr) / (sqrt(pi) * rs * r)
+  end subroutine long_range_pair
+
+  !> The long-range spectrum: the DCT-I of G = -erf(r/(2 rs))/(4 pi r) on the octant (as
+  !> green_spectrum), divided by the square of the TSC window prod_d sinc^3(pi k_d/NNGRAV),
+  !> scaled by 4 pi/NNGRAV^3. The filter exp(-k^2 rs^2) keeps the deconvolved spectrum
+  !> bounded (rs >= 1 cell: at the Nyquist corner 1/W^2 ~ 10^7 meets e^-46).
+  subroutine green_long_spectrum(h, rs)
+    real(dp), intent(in) :: h(3), rs
+    real(dp) :: dz2, dy2, dx, r, phil, dphil, deconv(m)
+    integer :: a, b, c
+    do c = 1, m
+      dz2 = (real(c - 1, dp) * h(3))**2
+      do b = 1, m
+        dy2 = (real(b - 1, dp) * h(2))**2
+        do a = 1, m
+          dx = real(a - 1, dp) * h(1)
+          r = sqrt(dx * dx + dy2 + dz2)
+          call long_range_pair(r, rs, phil, dphil)
+          gred(a, b, c) = phil / fourpi
+        end do
+      end do
+    end do
+    call dct1_3d(gred)
+    deconv(1) = 1.0_dp
+    do a = 2, m
+      r = pi * real(a - 1, dp) / real(nn, dp)
+      deconv(a) = (r / sin(r))**6
+    end do
+    do c = 1, m
+      do b = 1, m
+        gred(:, b, c) = gred(:, b, c) * deconv(:) * (deconv(b) * deconv(c) * &
+             (fourpi / real(nn, dp)**3))
+      end do
+    end do
+    hcache = h
+    rs_cache = rs
+    green_ok = .true.
+    green_split = .true.
+  end subroutine green_long_spectrum
+
+  !> TSC node and offset of one coordinate: node i = nint(xi) with its neighbours i-1, i+1,
+  !> d = xi - i in [-1/2, 1/2); inside when 2 <= i <= NGRAV (the 27 nodes lie in 1..NGRAV+1).
+  pure subroutine locate_tsc(c, cmin, h, i, d, inside)
+    real(dp), intent(in)  :: c, cmin, h
+    integer,  intent(out) :: i
+    real(dp), intent(out) :: d
+    logical,  intent(out) :: inside
+    real(dp) :: xi
+    xi = (c - cmin) / h + 1.0_dp
+    inside = xi >= 1.5_dp .and. xi < real(ng, dp) + 0.5_dp
+    if (inside) then
+      i = int(xi + 0.5_dp)
+      d = xi - real(i, dp)
+    else
+      i = 0
+      d = 0.0_dp
+    end if
+  end subroutine locate_tsc
+
+  pure subroutine locate3_tsc(xp, yp, zp, h, gmin, ijk, d, inside)
+    real(dp), intent(in)  :: xp, yp, zp, h(3), gmin(3)
+    integer,  intent(out) :: ijk(3)
+    real(dp), intent(out) :: d(3)
+    logical,  intent(out) :: inside
+    logical :: ok(3)
+    call locate_tsc(xp, gmin(1), h(1), ijk(1), d(1), ok(1))
+    call locate_tsc(yp, gmin(2), h(2), ijk(2), d(2), ok(2))
+    call locate_tsc(zp, gmin(3), h(3), ijk(3), d(3), ok(3))
+    inside = all(ok)
+  end subroutine locate3_tsc
+
+  !> TSC weights of the nodes i-1, i, i+1 at offset d, and their derivatives in node units.
+  pure subroutine tsc_weights(d, w, dw)
+    real(dp), intent(in)  :: d
+    real(dp), intent(out) :: w(-1:1), dw(-1:1)
+    w = [0.5_dp * (0.5_dp - d)**2, 0.75_dp - d * d, 0.5_dp * (0.5_dp + d)**2]
+    dw = [d - 0.5_dp, -2.0_dp * d, d + 0.5_dp]
+  end subroutine tsc_weights
+
+  !> TSC masses into the owned z-planes (all particles visited in order, as deposit).
+  subroutine deposit_tsc(n, x, y, z, am, h, gmin)
+    integer,  intent(in) :: n
+    real(dp), intent(in) :: x(n), y(n), z(n), am(n), h(3), gmin(3)
+    integer :: ip, ijk(3), p, q, r, kl
+    real(dp) :: d(3), wx(-1:1), wy(-1:1), wz(-1:1), dw(-1:1), wzm
+    logical :: inside
+    rmesh(:, 1:m, :) = 0.0_dp
+    do ip = 1, n
+      call locate_tsc(z(ip), gmin(3), h(3), ijk(3), d(3), inside)
+      if (.not. inside) cycle
+      if (ijk(3) + 1 <= z0 .or. ijk(3) - 1 > z0 + local_nz) cycle
+      call locate_tsc(x(ip), gmin(1), h(1), ijk(1), d(1), inside)
+      if (.not. inside) cycle
+      call locate_tsc(y(ip), gmin(2), h(2), ijk(2), d(2), inside)
+      if (.not. inside) cycle
+      call tsc_weights(d(1), wx, dw)
+      call tsc_weights(d(2), wy, dw)
+      call tsc_weights(d(3), wz, dw)
+      do r = -1, 1
+        kl = ijk(3) + r - int(z0)
+        if (kl < 1 .or. kl > local_nz) cycle
+        wzm = am(ip) * wz(r)
+        do q = -1, 1
+          do p = -1, 1
+            rmesh(ijk(1) + p, ijk(2) + q, kl) = rmesh(ijk(1) + p, ijk(2) + q, kl) &
+                 + wx(p) * wy(q) * wzm
+          end do
+        end do
+      end do
+    end do
+  end subroutine deposit_tsc
+
+  !> TSC potential and its exact gradient at particles i1..i2 (the self term taken out).
+  subroutine interpolate_long(n, x, y, z, am, h, gmin, rs, gx, gy, gz, grpot, npout, i1, i2)
+    integer,  intent(in)    :: n, i1, i2
+    real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3), rs
+    real(dp), intent(inout) :: gx(n), gy(n), gz(n), grpot(n)
+    integer,  intent(inout) :: npout
+    integer :: ip, ijk(3), p, q, r, a, b, c
+    real(dp) :: d(3), wx(-1:1), wy(-1:1), wz(-1:1), dwx(-1:1), dwy(-1:1), dwz(-1:1), &
+         sp, sx, sy, sz, v, self
+    logical :: inside
+    self = 1.0_dp / (sqrt(pi) * rs)
+    do ip = i1, i2
+      call locate3_tsc(x(ip), y(ip), z(ip), h, gmin, ijk, d, inside)
+      if (.not. inside) then
+        npout = npout + 1
+        cycle
+      end if
+      call tsc_weights(d(1), wx, dwx)
+      call tsc_weights(d(2), wy, dwy)
+      call tsc_weights(d(3), wz, dwz)
+      sp = 0; sx = 0; sy = 0; sz = 0
+      do r = -1, 1
+        c = ijk(3) + r
+        do q = -1, 1
+          b = ijk(2) + q
+          do p = -1, 1
+            a = ijk(1) + p
+            v = phi(a, b, c)
+            sp = sp + wx(p) * wy(q) * wz(r) * v
+            sx = sx + dwx(p) * wy(q) * wz(r) * v
+            sy = sy + wx(p) * dwy(q) * wz(r) * v
+            sz = sz + wx(p) * wy(q) * dwz(r) * v
+          end do
+        end do
+      end do
+      grpot(ip) = sp + am(ip) * self
+      gx(ip) = -sx / h(1)
+      gy(ip) = -sy / h(2)
+      gz(ip) = -sz / h(3)
+    end do
+  end subroutine interpolate_long
+
+  !> Off the mesh in qgrav_long: the inside mass M as a monopole at its centre of mass of the
+  !> filtered potential (M phi_l(|r - R|) for each outside particle, the reaction on the inside
+  !> ones, as off_grid), and phi_l between every two outside particles (summed in index order).
+  subroutine off_grid_long(n, x, y, z, am, h, gmin, rs, gx, gy, gz, grpot, npout, verbose)
+    integer,  intent(in)    :: n, npout
+    real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3), rs
+    real(dp), intent(inout) :: gx(n), gy(n), gz(n), grpot(n)
+    logical,  intent(in)    :: verbose
+    real(dp) :: amin, cm(3), d(3), r, phil, dphil, dpot, dg(3), f(3)
+    integer :: ip, jp, k, ijk(3)
+    integer, allocatable :: outside(:)
+    logical :: inside
+    allocate(outside(npout))
+    amin = 0.0_dp
+    cm = 0.0_dp
+    k = 0
+    do ip = 1, n
+      call locate3_tsc(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
+      if (inside) then
+        amin = amin + am(ip)
+        cm = cm + am(ip) * [x(ip), y(ip), z(ip)]
+      else
+        k = k + 1
+        outside(k) = ip
+      end if
+    end do
+    if (amin > 0.0_dp) cm = cm / amin
+    if (verbose .and. grank == 0) then
+      write(output_unit, '(a,i0,a,es14.6)') ' QGRAV: NPOUT= ', npout, '  AMIN= ', amin
+      if (.not. told_off_mesh) write(output_unit, '(a)') ' QGRAV: particles off the mesh ' // &
+           'feel the mesh mass as a monopole (long range) and each other exactly'
+      flush(output_unit)
+    end if
+    told_off_mesh = .true.
+    dpot = 0.0_dp
+    dg = 0.0_dp
+    do k = 1, npout
+      ip = outside(k)
+      grpot(ip) = 0.0_dp
+      gx(ip) = 0.0_dp
+      gy(ip) = 0.0_dp
+      gz(ip) = 0.0_dp
+      if (amin > 0.0_dp) then
+        d = [x(ip), y(ip), z(ip)] - cm
+        r = sqrt(d(1)**2 + d(2)**2 + d(3)**2)
+        call long_range_pair(r, rs, phil, dphil)
+        grpot(ip) = amin * phil
+        if (r > 0.0_dp) then
+          gx(ip) = -amin * dphil * d(1) / r
+          gy(ip) = -amin * dphil * d(2) / r
+          gz(ip) = -amin * dphil * d(3) / r
+          dg = dg + am(ip) * dphil * d / r
+        end if
+        dpot = dpot + am(ip) * phil
+      end if
+    end do
+    do k = 1, npout
+      ip = outside(k)
+      do jp = 1, npout
+        if (jp == k) cycle
+        d = [x(ip) - x(outside(jp)), y(ip) - y(outside(jp)), z(ip) - z(outside(jp))]
+        r = sqrt(d(1)**2 + d(2)**2 + d(3)**2)
+        call long_range_pair(r, rs, phil, dphil)
+        grpot(ip) = grpot(ip) + am(outside(jp)) * phil
+        if (r > 0.0_dp) then
+          gx(ip) = gx(ip) - am(outside(jp)) * dphil * d(1) / r
+          gy(ip) = gy(ip) - am(outside(jp)) * dphil * d(2) / r
+          gz(ip) = gz(ip) - am(outside(jp)) * dphil * d(3) / r
+        end if
+      end do
+    end do
+    if (.not. (amin > 0.0_dp)) return
+    do ip = 1, n
+      call locate3_tsc(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
+      if (.not. inside) cycle
+      grpot(ip) = grpot(ip) + dpot
+      gx(ip) = gx(ip) + dg(1)
+      gy(ip) = gy(ip) + dg(2)
+      gz(ip) = gz(ip) + dg(3)
+    end do
+  end subroutine off_grid_long
+
   !> QGRAV2 (spec §7.1): everything QGRAV does (same box logic, outputs and mesh potential),
   !> plus the tidal tensor tid(:, i) = (g_xx, g_xy, g_xz, g_yy, g_yz, g_zz) at every
   !> particle, g_ab = -d2 Phi/dx_a dx_b (code sign: Phi < 0, g = -grad Phi).
@@ -1128,7 +1476,8 @@ contains
     dpz = 0.0_dp
     if (n < 1) return
     call geometry(box, h, gmin)
-    if (.not. green_ok .or. any(abs(h - hcache) > 0.0_dp)) call green_spectrum(h)
+    if (.not. green_ok .or. green_split .or. any(abs(h - hcache) > 0.0_dp)) &
+         call green_spectrum(h)
     if (.not. allocated(rho1)) allocate(rho1(0:ng + 2, 0:ng + 2, 0:ng + 2))
     if (.not. allocated(rrad)) allocate(rrad(ng + 1, ng + 1, ng + 1))
     inv2h = 0.5_dp / h

@@ -20,12 +20,13 @@
 module radiation_reaction
   use, intrinsic :: iso_fortran_env, only: output_unit
   use kinds, only: dp
-  use params, only: ngr, sol, quiet, gravself, &
+  use params, only: ngr, ngradh, sol, quiet, gravself, &
        xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim
   use state, only: npart, nleft, t, dt, initgr, q2, q3, x, y, z, vx, vy, vz, ux, uy, uz, &
        am, gx, gy, gz, grpot, freacx, freacy, freacz, ensure_freac
   use parallel, only: is_root
   use gravity_fft, only: qgrav2, qgravrad
+  use gravity_short, only: kernel_softened_gravity
   implicit none
   private
 
@@ -84,6 +85,9 @@ contains
     box = [xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim]
     call qgrav2(n, x(1:n), y(1:n), z(1:n), am(1:n), ngr, box, t, gx(1:n), gy(1:n), gz(1:n), &
          grpot(1:n), tid, npout_rr, gravself /= 0, .not. quiet)
+    ! NGRADH = 1: the forces of the kernel-softened gravity (module gravity_short); the tidal
+    ! tensor and the radiation-reaction potential stay those of the CIC mesh
+    if (ngradh == 1) call kernel_softened_gravity(box, npout_rr)
     xgrmin = box(1); xgrmax = box(2); ygrmin = box(3); ygrmax = box(4)
     zgrmin = box(5); zgrmax = box(6)
 
