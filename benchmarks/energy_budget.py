@@ -12,7 +12,9 @@ hydrodynamics and the time integration.
 
 Each RUNDIR holds sph.input and restart.sph (e.g. built by inputs/evrard/make_evrard.py) or
 sph.input + sph.init (+ pos.sph); it is run in a temporary copy. Prints, per run, the max |dE/E|,
-the gravity part max |(W - W0 + int P_g)/E0| and the rest.
+the gravity part max |(W - W0 + int P_g)/E0| and the rest, and the peaks of the kinetic and
+thermal energies with their times (Evrard: the 1D reference gives 0.451 at t = 0.88 and 1.761 at
+t = 1.07).
 """
 
 from __future__ import annotations
@@ -49,11 +51,11 @@ def budget(rundir: Path) -> dict[str, float]:
         if ierr != 0:
             raise SystemExit(f"energy_budget: {msg.decode(errors='replace').strip()}")
         n, _ = _core.sc_npart()
-        times, etot, epot, power = [], [], [], []
+        times, etot, epot, power, ekin, eint = [], [], [], [], [], []
         done = False
         while not done:
             done, t, dt, _nit = _core.sc_step()
-            w, _k, _u, e, _vir = _core.sc_energies()
+            w, k, u, e, _vir = _core.sc_energies()
             x, y, z, vx, vy, vz, m, *_r, ax, ay, az, _pot, _nn = _core.sc_get_particles(n)
             gx, gy, gz = _core.sc_get_gravity(n)
             # the synchronised velocity of ENOUT (history_io): v^n = v - dt/2 a
@@ -61,6 +63,8 @@ def budget(rundir: Path) -> dict[str, float]:
             times.append(t)
             etot.append(e)
             epot.append(w)
+            ekin.append(k)
+            eint.append(u)
             power.append(float(np.sum(m * (vsx * gx + vsy * gy + vsz * gz))))
         _core.sc_finish()
     finally:
@@ -71,9 +75,12 @@ def budget(rundir: Path) -> dict[str, float]:
     e0 = abs(e[0])
     grav = (w - w[0] + work_g) / e0
     total = (e - e[0]) / e0
+    kin, th = np.asarray(ekin), np.asarray(eint)
     return {"steps": len(t), "total": float(np.max(np.abs(total))),
             "gravity": float(np.max(np.abs(grav))), "rest": float(np.max(np.abs(total - grav))),
-            "total_end": float(total[-1]), "gravity_end": float(grav[-1])}
+            "total_end": float(total[-1]), "gravity_end": float(grav[-1]),
+            "tmax": float(kin.max()), "t_tmax": float(t[kin.argmax()]),
+            "umax": float(th.max()), "t_umax": float(t[th.argmax()])}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -81,11 +88,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("rundirs", nargs="+", type=Path)
     a = ap.parse_args(argv)
     print(f"{'run':40s} {'steps':>6s} {'max|dE/E|':>10s} {'gravity':>10s} {'rest':>10s} "
-          f"{'E end':>10s} {'grav end':>10s}")
+          f"{'E end':>10s} {'grav end':>10s}  T_max (t)  U_max (t)")
     for d in a.rundirs:
         r = budget(d)
         print(f"{str(d):40s} {r['steps']:6d} {r['total']:10.2e} {r['gravity']:10.2e} "
-              f"{r['rest']:10.2e} {r['total_end']:+10.2e} {r['gravity_end']:+10.2e}")
+              f"{r['rest']:10.2e} {r['total_end']:+10.2e} {r['gravity_end']:+10.2e}  "
+              f"{r['tmax']:.3f} ({r['t_tmax']:.2f})  {r['umax']:.3f} ({r['t_umax']:.2f})")
     return 0
 
 

@@ -7,8 +7,8 @@
 !>   phi(r, h) = Phi(r/h)/h, Phi(q) = -M(q)/q - 4 pi int_q^2 w(s) s ds,  M(q) = 4 pi int_0^q w s^2 ds,
 !> (phi = -1/r beyond 2h), with w the run's kernel (NKERNEL). It is split exactly as
 !>   -1/r = phi_l(r) + phi_s(r),  phi_l = -erf(r/(2 rs))/r (the mesh, gravity_fft%qgrav_long),
-!>   phi_s = -erfc(r/(2 rs))/r, summed over the pairs r < r_cut = cut_in_rs rs (shifted by its
-!>   value at r_cut, so that the pair potential is continuous),
+!>   phi_s = -erfc(r/(2 rs))/r, summed over the pairs r < r_cut = cut_in_rs rs (shifted by a
+!>   linear function of r so that the pair potential and force both vanish at r_cut),
 !>   dphi(r, h) = phi(r, h) + 1/r, nonzero for r < 2h: summed over the grad-h lists of module
 !>   gradh (j in L(i) <=> r_ij < 2 h_i), each owner's term with its own h_i.
 !> The forces are minus the gradient of this W, including the change of h_i with the positions
@@ -40,21 +40,27 @@ module gravity_short
   implicit none
   private
 
-  !> the split scale in mesh cells (GADGET's ASMTH = 1.25: the TSC mesh force follows the
-  !> filtered one to ~1e-3 beyond r ~ 2 rs)
-  real(dp), public :: rs_cells = 1.25_dp
-  !> the pair cut in units of rs: erfc(2.5) = 4.1e-4 of the Newtonian pair potential at r_cut
-  real(dp), public :: cut_in_rs = 5.0_dp
+  !> the split scale in mesh cells and the pair cut in units of rs (erfc(2.25) = 1.5e-3 of the
+  !> Newtonian pair potential at r_cut). Measured against direct summation (README): rms force
+  !> error 1.0e-3 (relaxed 1es) and 2.7e-3 (hy1 collision at t = 3), W to 1.7e-4 and 6.8e-4;
+  !> GADGET's 1.25 and 4.5 give 0.9e-3 and 3.1e-3 for twice the pairs, 0.6 and 4 give 3.6e-3.
+  real(dp), parameter, public :: rs_cells = 0.8_dp
+  real(dp), parameter, public :: cut_in_rs = 4.5_dp
   integer, parameter :: nt = 4096        !< table intervals on 0 <= q <= 2
   !> the largest cell grid of the pair search per dimension (far ejecta make cells larger)
   integer, parameter :: max_cells = 128
 
-  real(dp), public :: zeta_on = 1
   real(dp), public :: rs_last = 0        !< the split scale of the last call
   integer :: table_kernel = -1           !< NKERNEL of the tables
   real(dp) :: ptab(0:nt), dptab(0:nt)    !< Phi(q_k), Phi'(q_k), q_k = 2k/nt
   real(dp), allocatable :: zeta(:), sums(:), bx(:), by(:), bz(:), bw(:)
-  integer, allocatable :: cell_start(:), cell_order(:), cell_of(:)
+  integer, allocatable :: cell_start(:), cell_order(:), cell_of(:), found(:), sorted_position(:)
+  real(dp), allocatable :: sorted_sums(:, :)   !< (potential, acceleration) by cell-order position
+  !> the particles in cell order (short_range_pairs) and the squared separations of one run
+  real(dp), allocatable :: xs(:), ys(:), zs(:), ms(:), sr2(:)
+  integer, parameter :: nst = 8192        !< table intervals of the short-range pair in r^2
+  real(dp) :: gtab(0:nst), dgtab(0:nst)  !< short_range_table
+  real(dp) :: table_rs = -1, table_rcut = -1
 
   public :: kernel_softened_gravity, softened_pair, softened_table
 
@@ -123,7 +129,7 @@ contains
       mi = am(i)
       hi2inv = 1.0_dp / (hi * hi)
       hi5inv = hi2inv * hi2inv / hi
-      ci = 0.5_dp * mi * zeta(i) * dh_factor(i) * zeta_on
+      ci = 0.5_dp * mi * zeta(i) * dh_factor(i)
       do k = 1, m
         j = nbr_list(k1 + k - 1)
         bx(k) = x(i) - x(j)
@@ -163,56 +169,129 @@ contains
     end do
   end subroutine list_terms
 
-  !> phi_s = -erfc(r/(2 rs))/r + erfc(r_cut/(2 rs))/r_cut over the pairs r < rcut, gathered by
-  !> each owner from the 27 cells around it on a grid of cells >= rcut (every rank builds the
-  !> same grid from all particles, and visits a cell's particles in index order): the
-  !> potential into sums(3n+1:4n), the accelerations into sums(4n+1:7n).
+  !> phi_s = -erfc(r/(2 rs))/r, shifted to zero force and potential at rcut, over the pairs
+  !> r < rcut: the potential into sums(3n+1:4n), the accelerations into sums(4n+1:7n).
+  !> Every rank bins all particles on the same grid of cells >= rcut and copies them in cell
+  !> order (x fastest), so that the three cells a-1..a+1 of a row are one contiguous run. Each
+  !> pair is taken once, by the owner of the one earlier in that order: its own row from itself
+  !> on, and the rows (b+1, c), (b-1..b+1, c+1) (the rows before come before it). A vectorised
+  !> pass filters a run to r < rcut, then the pairs found are summed into the owner and, by
+  !> position in cell order (contiguous, cache friendly), into the partner.
+  !> phi_s + 1/r is smooth in s = r^2/rc^2 and comes from a cubic Hermite table in s
+  !> (short_range_table); the force is the derivative of that polynomial, so potential and
+  !> force stay consistent to round-off.
   subroutine short_range_pairs(n, rs, rcut)
     integer, intent(in) :: n
     real(dp), intent(in) :: rs, rcut
-    real(dp) :: lo(3), hi(3), csize, shift, rc2, dx, dy, dz, r2, r, xr, e, phis, dphis, &
-         ax, ay, az, pot, inv2rs, c_exp
-    integer :: nc(3), i, j, c, ci(3), a, b, cc, kk
+    real(dp) :: lo(3), hi(3), csize, rc2, r2, rinv, phis, dphis, ax, ay, az, pot, xi, yi, zi, &
+         mi, fx, fy, fz, s_scale, sk, tt, t2, t3
+    integer :: nc(3), i, ip, c, ci(3), b, k1, k2, k, kk, nfound, row, kt
+    integer, parameter :: rows(2, 5) = reshape([0, 0, 1, 0, -1, 1, 0, 1, 1, 1], [2, 5])
     rc2 = rcut * rcut
     lo = [minval(x(1:n)), minval(y(1:n)), minval(z(1:n))]
     hi = [maxval(x(1:n)), maxval(y(1:n)), maxval(z(1:n))]
     csize = max(rcut, maxval(hi - lo) / real(max_cells, dp))
     nc = min(int((hi - lo) / csize) + 1, max_cells)
     call bin_particles(n, lo, csize, nc)
-    inv2rs = 0.5_dp / rs
-    c_exp = 1.0_dp / (sqrt(pi) * rs)
-    shift = erfc(rcut * inv2rs) / rcut
+    call short_range_table(rs, rcut)
+    s_scale = real(nst, dp) / rc2
+    sorted_sums(:, 1:n) = 0
     do i = n_lower, n_upper
+      ip = sorted_position(i)
       ci = cell_coords(x(i), y(i), z(i), lo, csize, nc)
-      ax = 0; ay = 0; az = 0; pot = 0
-      do c = max(ci(3) - 1, 0), min(ci(3) + 1, nc(3) - 1)
-        do b = max(ci(2) - 1, 0), min(ci(2) + 1, nc(2) - 1)
-          do a = max(ci(1) - 1, 0), min(ci(1) + 1, nc(1) - 1)
-            cc = 1 + a + nc(1) * (b + nc(2) * c)
-            do kk = cell_start(cc), cell_start(cc + 1) - 1
-              j = cell_order(kk)
-              dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
-              r2 = dx*dx + dy*dy + dz*dz
-              if (r2 >= rc2 .or. j == i .or. r2 <= 0.0_dp) cycle
-              r = sqrt(r2)
-              xr = r * inv2rs
-              e = erfc(xr) / r
-              phis = shift - e
-              dphis = (e + c_exp * exp(-xr * xr)) / r
-              pot = pot + am(j) * phis
-              ax = ax - am(j) * dphis * dx / r
-              ay = ay - am(j) * dphis * dy / r
-              az = az - am(j) * dphis * dz / r
-            end do
-          end do
+      xi = x(i); yi = y(i); zi = z(i)
+      mi = am(i)
+      nfound = 0
+      do row = 1, 5
+        b = ci(2) + rows(1, row)
+        c = ci(3) + rows(2, row)
+        if (b < 0 .or. b >= nc(2) .or. c >= nc(3)) cycle
+        if (row == 1) then
+          k1 = ip + 1
+        else
+          k1 = cell_start(1 + max(ci(1) - 1, 0) + nc(1) * (b + nc(2) * c))
+        end if
+        k2 = cell_start(2 + min(ci(1) + 1, nc(1) - 1) + nc(1) * (b + nc(2) * c)) - 1
+        do k = k1, k2
+          sr2(k - k1 + 1) = (xi - xs(k))**2 + (yi - ys(k))**2 + (zi - zs(k))**2
+        end do
+        do k = k1, k2
+          if (sr2(k - k1 + 1) < rc2) then
+            nfound = nfound + 1
+            found(nfound) = k
+          end if
         end do
       end do
+      ax = 0; ay = 0; az = 0; pot = 0
+      do kk = 1, nfound
+        k = found(kk)
+        r2 = (xi - xs(k))**2 + (yi - ys(k))**2 + (zi - zs(k))**2
+        if (.not. (r2 > 0.0_dp)) cycle
+        rinv = 1.0_dp / sqrt(r2)
+        ! phi_s = G(s) - 1/r and (d phi_s/dr)/r = 2 G'(s)/rc^2 + 1/r^3, G cubic Hermite in s
+        sk = r2 * s_scale
+        kt = min(int(sk), nst - 1)
+        tt = sk - real(kt, dp)
+        t2 = tt * tt
+        t3 = t2 * tt
+        phis = (2*t3 - 3*t2 + 1) * gtab(kt) + (t3 - 2*t2 + tt) * dgtab(kt) + &
+             (3*t2 - 2*t3) * gtab(kt + 1) + (t3 - t2) * dgtab(kt + 1) - rinv
+        dphis = 2.0_dp * s_scale * ((6*t2 - 6*tt) * (gtab(kt) - gtab(kt + 1)) + &
+             (3*t2 - 4*tt + 1) * dgtab(kt) + (3*t2 - 2*tt) * dgtab(kt + 1)) + rinv**3
+        fx = dphis * (xi - xs(k))
+        fy = dphis * (yi - ys(k))
+        fz = dphis * (zi - zs(k))
+        pot = pot + ms(k) * phis
+        ax = ax - ms(k) * fx
+        ay = ay - ms(k) * fy
+        az = az - ms(k) * fz
+        sorted_sums(1, k) = sorted_sums(1, k) + mi * phis
+        sorted_sums(2, k) = sorted_sums(2, k) + mi * fx
+        sorted_sums(3, k) = sorted_sums(3, k) + mi * fy
+        sorted_sums(4, k) = sorted_sums(4, k) + mi * fz
+      end do
       sums(3*n + i) = sums(3*n + i) + pot
-      sums(4*n + i) = ax
-      sums(5*n + i) = ay
-      sums(6*n + i) = az
+      sums(4*n + i) = sums(4*n + i) + ax
+      sums(5*n + i) = sums(5*n + i) + ay
+      sums(6*n + i) = sums(6*n + i) + az
+    end do
+    do k = 1, n
+      i = cell_order(k)
+      sums(3*n + i) = sums(3*n + i) + sorted_sums(1, k)
+      sums(4*n + i) = sums(4*n + i) + sorted_sums(2, k)
+      sums(5*n + i) = sums(5*n + i) + sorted_sums(3, k)
+      sums(6*n + i) = sums(6*n + i) + sorted_sums(4, k)
     end do
   end subroutine short_range_pairs
+
+  !> The table of G(s) = phi_s(r) + 1/r, s = r^2/rc^2, at s_k = k/nst, in the scaled form of
+  !> short_range_pairs (gtab = G, dgtab = dG/ds / nst). The pair potential phi_s is shifted by
+  !> A + B r^2 so that it and its force vanish at rc (a pair crossing rc makes no jump), and the
+  !> shift is a polynomial in s: G = erf(r/(2 rs))/r - A - B r^2, an even analytic function
+  !> of r (erf(x)/x = (2/sqrt(pi))(1 - x^2/3 + ...)). Recomputed when rs changes.
+  subroutine short_range_table(rs, rcut)
+    real(dp), intent(in) :: rs, rcut
+    real(dp) :: xc, phic, dphic, bq, aq, r, xr, dgdr
+    integer :: k
+    if (rs == table_rs .and. rcut == table_rcut) return
+    xc = rcut / (2.0_dp * rs)
+    phic = -erfc(xc) / rcut
+    dphic = erfc(xc) / rcut**2 + exp(-xc * xc) / (sqrt(pi) * rs * rcut)
+    bq = dphic / (2.0_dp * rcut)
+    aq = phic - bq * rcut**2
+    gtab(0) = 1.0_dp / (sqrt(pi) * rs) - aq
+    ! dG/d(r^2) at 0: -1/(12 sqrt(pi) rs^3) - B; dG/ds = rc^2 dG/d(r^2)
+    dgtab(0) = rcut**2 * (-1.0_dp / (12.0_dp * sqrt(pi) * rs**3) - bq) / real(nst, dp)
+    do k = 1, nst
+      r = rcut * sqrt(real(k, dp) / real(nst, dp))
+      xr = r / (2.0_dp * rs)
+      gtab(k) = erf(xr) / r - aq - bq * r * r
+      dgdr = -erf(xr) / r**2 + exp(-xr * xr) / (sqrt(pi) * rs * r) - 2.0_dp * bq * r
+      dgtab(k) = dgdr * rcut**2 / (2.0_dp * r) / real(nst, dp)
+    end do
+    table_rs = rs
+    table_rcut = rcut
+  end subroutine short_range_table
 
   !> The cell (0-based, clamped) of a position.
   pure function cell_coords(xp, yp, zp, lo, csize, nc) result(ci)
@@ -252,6 +331,11 @@ contains
       cell_order(fill(c)) = i
       fill(c) = fill(c) + 1
     end do
+    sorted_position(cell_order(1:n)) = [(i, i = 1, n)]
+    xs(1:n) = x(cell_order(1:n))
+    ys(1:n) = y(cell_order(1:n))
+    zs(1:n) = z(cell_order(1:n))
+    ms(1:n) = am(cell_order(1:n))
   end subroutine bin_particles
 
   !> Phi(q) and Phi'(q) of the run's kernel, 0 <= q <= 2 (the cubic Hermite interpolant of the
@@ -299,14 +383,6 @@ contains
     real(dp) :: del, mass(0:nt), outer(0:nt), s, wv, q0, dm, di
     integer :: k, g
     character(len=120) :: msg
-    character(len=32) :: ev
-    integer :: lev, st
-    call get_environment_variable('SC_RSCELLS', ev, lev, st)
-    if (st == 0) read(ev, *) rs_cells
-    call get_environment_variable('SC_CUT', ev, lev, st)
-    if (st == 0) read(ev, *) cut_in_rs
-    call get_environment_variable('SC_ZETA', ev, lev, st)
-    if (st == 0) read(ev, *) zeta_on
     if (table_kernel == nkernel) return
     del = 2.0_dp / real(nt, dp)
     mass(0) = 0
@@ -349,9 +425,11 @@ contains
     integer, intent(in) :: n
     if (allocated(zeta)) then
       if (size(zeta) == n) return
-      deallocate(zeta, sums, cell_order, cell_of)
+      deallocate(zeta, sums, cell_order, cell_of, found, sorted_position, sorted_sums, xs, ys, &
+           zs, ms, sr2)
     end if
-    allocate(zeta(n), sums(7 * n), cell_order(n), cell_of(n))
+    allocate(zeta(n), sums(7 * n), cell_order(n), cell_of(n), found(n), sorted_position(n), &
+         sorted_sums(4, n), xs(n), ys(n), zs(n), ms(n), sr2(n))
   end subroutine ensure_work
 
   subroutine ensure_list_buffers()

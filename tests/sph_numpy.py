@@ -212,3 +212,86 @@ class GradhSums(SPHSums):
         aij = 0.5 * (alpha_i[:, None] + alpha_i[None, :])
         pi = aij * (-mu * cij + beta / alpha * mu**2) / rhoij
         return np.where(self.w < 0, pi, 0.0)
+
+
+def softened_potential_table(nkernel: int = 0, nq: int = 4001) -> tuple[np.ndarray, ...]:
+    """The dimensionless potential of the kernel mass distribution, by adaptive quadrature
+    (scipy), on nq points of 0 <= q <= 2: Phi(q) = -M(q)/q - 4 pi int_q^2 w(s) s ds and
+    Phi'(q) = M(q)/q^2, M(q) = 4 pi int_0^q w(s) s^2 ds; phi(r, h) = Phi(r/h)/h (-1/r beyond 2h)."""
+    from scipy.integrate import quad
+
+    def w(s: float) -> float:
+        return float(kernel_w(np.array([s]), nkernel)[0])
+
+    qs = np.linspace(0.0, 2.0, nq)
+    mass = np.array([quad(lambda s: 4 * np.pi * w(s) * s * s, 0, q,
+                          points=[1.0] if q > 1 else None, epsabs=1e-14)[0] for q in qs])
+    outer = np.array([quad(lambda s: 4 * np.pi * w(s) * s, q, 2,
+                           points=[1.0] if q < 1 else None, epsabs=1e-14)[0] for q in qs])
+    safe = np.where(qs > 0, qs, 1.0)
+    phi = np.where(qs > 0, -mass / safe - outer, -outer[0])
+    dphi = np.where(qs > 0, mass / safe**2, 0.0)
+    return qs, phi, dphi
+
+
+def _interp_cubic(q: np.ndarray, qs: np.ndarray, f: np.ndarray, df: np.ndarray) -> np.ndarray:
+    """Cubic Hermite interpolation of f (derivative df) on the uniform grid qs."""
+    dq = qs[1] - qs[0]
+    k = np.clip((q / dq).astype(int), 0, len(qs) - 2)
+    t = q / dq - k
+    return ((2 * t**3 - 3 * t**2 + 1) * f[k] + (t**3 - 2 * t**2 + t) * dq * df[k]
+            + (3 * t**2 - 2 * t**3) * f[k + 1] + (t**3 - t**2) * dq * df[k + 1])
+
+
+def kernel_softened_gravity(x: np.ndarray, m: np.ndarray, h: np.ndarray, nkernel: int,
+                            table: tuple[np.ndarray, ...], rows: int = 400
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """Direct summation of the gravity of NGRADH = 1 (README "Gravity of NGRADH = 1") for the
+    solved h: pot_i = sum_{j != i} m_j (phi(r_ij, h_i) + phi(r_ij, h_j))/2 and
+    g_i = -(1/m_i) dW/dx_i with W = (1/2) sum m pot, h_i following the number-density
+    constraint: the pair force plus the grad-h term (Price & Monaghan 2007)
+    (1/m_k) sum_j [C_k D_kj(h_k) + C_j D_jk(h_j)] r_kj, C_i = (m_i/2) zeta_i h_i/(3 n_i Omega_i),
+    zeta_i = sum_j m_j dphi(r_ij, h_i)/dh_i. In blocks of `rows` (O(n^2) work, O(rows n) memory)."""
+    qs, phi_t, dphi_t = table
+    n = len(m)
+
+    def pair(r: np.ndarray, hh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        q = np.minimum(r / hh, 2.0)
+        inside = r < 2.0 * hh
+        safe = np.where(r > 0, r, 1.0)
+        p = np.where(inside, _interp_cubic(q, qs, phi_t, dphi_t) / hh, -1.0 / safe)
+        dp = np.where(inside, np.interp(q, qs, dphi_t) / hh**2, 1.0 / safe**2)
+        dph = np.where(inside, -(_interp_cubic(q, qs, phi_t, dphi_t)
+                                 + q * np.interp(q, qs, dphi_t)) / hh**2, 0.0)
+        return p, dp, dph
+
+    pot = np.zeros(n)
+    g = np.zeros((n, 3))
+    zeta = np.zeros(n)
+    nd = np.zeros(n)
+    dndh = np.zeros(n)
+    blocks = [np.arange(s, min(s + rows, n)) for s in range(0, n, rows)]
+    for b in blocks:
+        rij = x[b, None, :] - x[None, :, :]
+        r = np.sqrt(np.sum(rij**2, axis=2))
+        notself = np.ones_like(r, dtype=bool)
+        notself[np.arange(len(b)), b] = False
+        pi_, dpi, dhi = pair(r, h[b, None])
+        pj, dpj, _ = pair(r, h[None, :])
+        pot[b] = np.sum(np.where(notself, m * 0.5 * (pi_ + pj), 0.0), axis=1)
+        fr = np.where(notself, m * 0.5 * (dpi + dpj) / np.where(r > 0, r, 1.0), 0.0)
+        g[b] = -np.einsum("ij,ijk->ik", fr, rij)
+        zeta[b] = np.sum(np.where(notself, m * dhi, 0.0), axis=1)
+        u = r / h[b, None]
+        nd[b] = np.sum(kernel_w(u, nkernel), axis=1) / h[b] ** 3
+        dndh[b] = -np.sum(kernel_g(u, nkernel), axis=1) / h[b] ** 4
+    omega = 1.0 + h * dndh / (3.0 * nd)
+    c = 0.5 * m * zeta * h / (3.0 * nd * omega)
+    for b in blocks:
+        rij = x[b, None, :] - x[None, :, :]
+        r = np.sqrt(np.sum(rij**2, axis=2))
+        d_own = kernel_dw(r / h[b, None], nkernel) / h[b, None] ** 5
+        d_nbr = kernel_dw(r / h[None, :], nkernel) / h[None, :] ** 5
+        coef = c[b, None] * d_own + c[None, :] * d_nbr
+        g[b] += np.einsum("ij,ijk->ik", coef, rij) / m[b, None]
+    return pot, g
