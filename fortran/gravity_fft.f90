@@ -95,7 +95,7 @@ module gravity_fft
   logical :: green_ok = .false.        !< gred holds the spectrum for hcache
   !> gred holds the long-range spectrum of qgrav_long (split at rs_cache), not QGRAV's
   logical :: green_split = .false.
-  real(dp) :: rs_cache = -1.0_dp
+  real(dp) :: rs_cache = -1.0_dp, rc_cache = -1.0_dp
   logical :: told_off_mesh = .false.   !< qgrav_long said how it treats matter off the mesh
   integer :: user_comm = MPI_COMM_NULL !< the handle given to qgrav_setup
   integer :: gcomm = MPI_COMM_NULL     !< our duplicate of it
@@ -837,13 +837,14 @@ contains
   !> the same bits on every rank and for every P (2 ranks: QGRAV 13.3 -> 11.6 ms per call at 97.7k).
   !> Collective when P > 1.
   !> rs present: the long-range mesh of qgrav_long (interpolate_long, selfcorr unused).
-  subroutine interpolate_shared(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout, rs)
+  subroutine interpolate_shared(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout, rs, &
+       rc)
     integer,  intent(in)    :: n
     real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3)
     logical,  intent(in)    :: selfcorr
     real(dp), intent(inout) :: gx(n), gy(n), gz(n), grpot(n)
     integer,  intent(inout) :: npout
-    real(dp), intent(in), optional :: rs
+    real(dp), intent(in), optional :: rs, rc
     integer :: share, r, ierr, counts(0:gsize - 1), displs(0:gsize - 1)
     share = (n - 1) / gsize + 1
     do r = 0, gsize - 1
@@ -851,7 +852,7 @@ contains
       counts(r) = min(share, n - displs(r))
     end do
     if (present(rs)) then
-      call interpolate_long(n, x, y, z, am, h, gmin, rs, gx, gy, gz, grpot, npout, &
+      call interpolate_long(n, x, y, z, am, h, gmin, rs, rc, gx, gy, gz, grpot, npout, &
            displs(grank) + 1, displs(grank) + counts(grank))
     else
       call interpolate(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout, &
@@ -1046,7 +1047,8 @@ contains
   !> QGRAV's long-range part for NGRADH = 1 (module gravity_short adds the short range).
   !> The same box logic (NGR, spec §6.1), geometry, pruned FFT and decomposition as QGRAV, with
   !>   the Green's function of the Gaussian-filtered potential, -erf(r/(2 rs))/r (Hockney &
-  !>     Eastwood 1988; Springel 2005, sect. 3: the TreePM split), rs = rs_cells max(HX, HY, HZ);
+  !>     Eastwood 1988; Springel 2005, sect. 3: the TreePM split), rs = rs_cells max(HX, HY, HZ),
+  !>     made exactly -1/r beyond rc = cut_in_rs rs (long_range_pair);
   !>   triangular-shaped-cloud (TSC) masses on 27 nodes, the TSC window deconvolved twice in
   !>     the spectrum (assignment and interpolation), so the mesh pair force follows the
   !>     filtered one down to ~rs;
@@ -1054,24 +1056,25 @@ contains
   !>     of W = (1/2) sum m_i Phi_i in a fixed box (energy conserving; the position-dependent
   !>     self-interaction of a cloud leaves a small self force, so momentum is conserved to
   !>     the mesh accuracy, not to round-off);
-  !>   the constant self term m_i/(sqrt(pi) rs) taken out of Phi_i;
+  !>   the constant self term -m_i phi_l(0) taken out of Phi_i;
   !>   particles off the mesh (NGR = 1, 9x, 398 boxes): the inside mass as a monopole of the
   !>     same filtered potential, with the reaction on the inside particles, and the filtered
   !>     pair potential between every two outside particles (exact); said once in the log.
   !> rs is returned for the short-range sum. Collective; outputs identical on every rank.
-  subroutine qgrav_long(n, x, y, z, am, ngr, box, t, rs_cells, gx, gy, gz, grpot, npout, rs, &
-       verbose)
+  subroutine qgrav_long(n, x, y, z, am, ngr, box, t, rs_cells, cut_in_rs, gx, gy, gz, grpot, &
+       npout, rs, verbose)
     integer,  intent(in)    :: n
     real(dp), intent(in)    :: x(n), y(n), z(n), am(n)
     integer,  intent(inout) :: ngr
     real(dp), intent(inout) :: box(9)
     real(dp), intent(in)    :: t
     real(dp), intent(in)    :: rs_cells   !< the split scale in mesh cells
+    real(dp), intent(in)    :: cut_in_rs  !< the pair cut rc in units of rs (long_range_pair)
     real(dp), intent(out)   :: gx(n), gy(n), gz(n), grpot(n)
     integer,  intent(out)   :: npout
     real(dp), intent(out)   :: rs         !< the split scale used
     logical,  intent(in)    :: verbose
-    real(dp) :: h(3), gmin(3)
+    real(dp) :: h(3), gmin(3), rc
     logical :: to_fixed
 
     call check_call(ngr)
@@ -1084,42 +1087,57 @@ contains
     if (n < 1) return
     call begin_call(n, x, y, z, am, ngr, box, t, verbose, h, gmin, to_fixed)
     rs = rs_cells * maxval(h)
+    rc = cut_in_rs * rs
     if (.not. green_ok .or. .not. green_split .or. any(abs(h - hcache) > 0.0_dp) .or. &
-         rs /= rs_cache) then
+         rs /= rs_cache .or. rc /= rc_cache) then
       call announce_green(verbose)
-      call green_long_spectrum(h, rs)
+      call green_long_spectrum(h, rs, rc)
     end if
     call deposit_tsc(n, x, y, z, am, h, gmin)
     call convolve()
     call gather_mesh(phi)
-    call interpolate_shared(n, x, y, z, am, h, gmin, .false., gx, gy, gz, grpot, npout, rs)
-    if (npout > 0) call off_grid_long(n, x, y, z, am, h, gmin, rs, gx, gy, gz, grpot, npout, &
-         verbose)
+    call interpolate_shared(n, x, y, z, am, h, gmin, .false., gx, gy, gz, grpot, npout, rs, rc)
+    if (npout > 0) call off_grid_long(n, x, y, z, am, h, gmin, rs, rc, gx, gy, gz, grpot, &
+         npout, verbose)
     call end_call(ngr, to_fixed, verbose)
   end subroutine qgrav_long
 
-  !> The filtered pair potential -erf(r/(2 rs))/r (per unit masses, G = 1) and its radial
-  !> derivative dphi/dr; r = 0 gives the limit -1/(sqrt(pi) rs) and 0.
-  elemental subroutine long_range_pair(r, rs, phil, dphil)
-    real(dp), intent(in)  :: r, rs
+  !> The long-range pair potential of qgrav_long (per unit masses, G = 1) and d phi_l/dr:
+  !>   phi_l = -erf(r/(2 rs))/r + A + B r^2  (r < rc),   -1/r  (r >= rc),
+  !> A, B such that phi_l and its derivative are continuous at rc. The short-range pair of
+  !> module gravity_short is then -1/r - phi_l: -erfc(r/(2 rs))/r shifted to zero potential
+  !> and force at rc, and the two add up to -1/r exactly at every r (no truncation bias).
+  !> r = 0 gives the limit -1/(sqrt(pi) rs) + A.
+  elemental subroutine long_range_pair(r, rs, rc, phil, dphil)
+    real(dp), intent(in)  :: r, rs, rc
     real(dp), intent(out) :: phil, dphil
-    real(dp) :: xr
+    real(dp) :: xr, xc, phis_c, dphis_c, bq, aq
+    if (r >= rc) then
+      phil = -1.0_dp / r
+      dphil = 1.0_dp / (r * r)
+      return
+    end if
+    xc = rc / (2.0_dp * rs)
+    phis_c = -erfc(xc) / rc
+    dphis_c = erfc(xc) / rc**2 + exp(-xc * xc) / (sqrt(pi) * rs * rc)
+    bq = dphis_c / (2.0_dp * rc)
+    aq = phis_c - bq * rc**2
     if (r <= 0.0_dp) then
-      phil = -1.0_dp / (sqrt(pi) * rs)
+      phil = -1.0_dp / (sqrt(pi) * rs) + aq
       dphil = 0.0_dp
       return
     end if
     xr = r / (2.0_dp * rs)
-    phil = -erf(xr) / r
-    dphil = erf(xr) / (r * r) - exp(-xr * xr) / (sqrt(pi) * rs * r)
+    phil = -erf(xr) / r + aq + bq * r * r
+    dphil = erf(xr) / (r * r) - exp(-xr * xr) / (sqrt(pi) * rs * r) + 2.0_dp * bq * r
   end subroutine long_range_pair
 
-  !> The long-range spectrum: the DCT-I of G = -erf(r/(2 rs))/(4 pi r) on the octant (as
+  !> The long-range spectrum: the DCT-I of G = phi_l(r)/(4 pi) (long_range_pair) on the octant (as
   !> green_spectrum), divided by the square of the TSC window prod_d sinc^3(pi k_d/NNGRAV),
   !> scaled by 4 pi/NNGRAV^3. The filter exp(-k^2 rs^2) keeps the deconvolved spectrum
   !> bounded (rs >= 1 cell: at the Nyquist corner 1/W^2 ~ 10^7 meets e^-46).
-  subroutine green_long_spectrum(h, rs)
-    real(dp), intent(in) :: h(3), rs
+  subroutine green_long_spectrum(h, rs, rc)
+    real(dp), intent(in) :: h(3), rs, rc
     real(dp) :: dz2, dy2, dx, r, phil, dphil, deconv(m)
     integer :: a, b, c
     do c = 1, m
@@ -1129,7 +1147,7 @@ contains
         do a = 1, m
           dx = real(a - 1, dp) * h(1)
           r = sqrt(dx * dx + dy2 + dz2)
-          call long_range_pair(r, rs, phil, dphil)
+          call long_range_pair(r, rs, rc, phil, dphil)
           gred(a, b, c) = phil / fourpi
         end do
       end do
@@ -1148,6 +1166,7 @@ contains
     end do
     hcache = h
     rs_cache = rs
+    rc_cache = rc
     green_ok = .true.
     green_split = .true.
   end subroutine green_long_spectrum
@@ -1225,16 +1244,18 @@ contains
   end subroutine deposit_tsc
 
   !> TSC potential and its exact gradient at particles i1..i2 (the self term taken out).
-  subroutine interpolate_long(n, x, y, z, am, h, gmin, rs, gx, gy, gz, grpot, npout, i1, i2)
+  subroutine interpolate_long(n, x, y, z, am, h, gmin, rs, rc, gx, gy, gz, grpot, npout, i1, &
+       i2)
     integer,  intent(in)    :: n, i1, i2
-    real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3), rs
+    real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3), rs, rc
     real(dp), intent(inout) :: gx(n), gy(n), gz(n), grpot(n)
     integer,  intent(inout) :: npout
     integer :: ip, ijk(3), p, q, r, a, b, c
     real(dp) :: d(3), wx(-1:1), wy(-1:1), wz(-1:1), dwx(-1:1), dwy(-1:1), dwz(-1:1), &
-         sp, sx, sy, sz, v, self
+         sp, sx, sy, sz, v, self, dself
     logical :: inside
-    self = 1.0_dp / (sqrt(pi) * rs)
+    call long_range_pair(0.0_dp, rs, rc, self, dself)
+    self = -self
     do ip = i1, i2
       call locate3_tsc(x(ip), y(ip), z(ip), h, gmin, ijk, d, inside)
       if (.not. inside) then
@@ -1269,9 +1290,9 @@ contains
   !> Off the mesh in qgrav_long: the inside mass M as a monopole at its centre of mass of the
   !> filtered potential (M phi_l(|r - R|) for each outside particle, the reaction on the inside
   !> ones, as off_grid), and phi_l between every two outside particles (summed in index order).
-  subroutine off_grid_long(n, x, y, z, am, h, gmin, rs, gx, gy, gz, grpot, npout, verbose)
+  subroutine off_grid_long(n, x, y, z, am, h, gmin, rs, rc, gx, gy, gz, grpot, npout, verbose)
     integer,  intent(in)    :: n, npout
-    real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3), rs
+    real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3), rs, rc
     real(dp), intent(inout) :: gx(n), gy(n), gz(n), grpot(n)
     logical,  intent(in)    :: verbose
     real(dp) :: amin, cm(3), d(3), r, phil, dphil, dpot, dg(3), f(3)
@@ -1311,7 +1332,7 @@ contains
       if (amin > 0.0_dp) then
         d = [x(ip), y(ip), z(ip)] - cm
         r = sqrt(d(1)**2 + d(2)**2 + d(3)**2)
-        call long_range_pair(r, rs, phil, dphil)
+        call long_range_pair(r, rs, rc, phil, dphil)
         grpot(ip) = amin * phil
         if (r > 0.0_dp) then
           gx(ip) = -amin * dphil * d(1) / r
@@ -1328,7 +1349,7 @@ contains
         if (jp == k) cycle
         d = [x(ip) - x(outside(jp)), y(ip) - y(outside(jp)), z(ip) - z(outside(jp))]
         r = sqrt(d(1)**2 + d(2)**2 + d(3)**2)
-        call long_range_pair(r, rs, phil, dphil)
+        call long_range_pair(r, rs, rc, phil, dphil)
         grpot(ip) = grpot(ip) + am(outside(jp)) * phil
         if (r > 0.0_dp) then
           gx(ip) = gx(ip) - am(outside(jp)) * dphil * d(1) / r

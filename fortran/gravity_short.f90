@@ -35,7 +35,7 @@ module gravity_short
   use parallel, only: n_lower, n_upper, sum_reduce, abort_run
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   use gradh, only: dh_factor
-  use gravity_fft, only: qgrav_long
+  use gravity_fft, only: qgrav_long, long_range_pair
   use kernel, only: kernel_w
   implicit none
   private
@@ -76,8 +76,8 @@ contains
     n = npart
     call ensure_tables()
     call ensure_work(n)
-    call qgrav_long(n, x(1:n), y(1:n), z(1:n), am(1:n), ngr, box, t, rs_cells, gx(1:n), &
-         gy(1:n), gz(1:n), grpot(1:n), npout, rs_last, .not. quiet)
+    call qgrav_long(n, x(1:n), y(1:n), z(1:n), am(1:n), ngr, box, t, rs_cells, cut_in_rs, &
+         gx(1:n), gy(1:n), gz(1:n), grpot(1:n), npout, rs_last, .not. quiet)
     call owner_zeta(n)
     sums(1:7*n) = 0
     call list_terms(n)
@@ -264,30 +264,27 @@ contains
     end do
   end subroutine short_range_pairs
 
-  !> The table of G(s) = phi_s(r) + 1/r, s = r^2/rc^2, at s_k = k/nst, in the scaled form of
-  !> short_range_pairs (gtab = G, dgtab = dG/ds / nst). The pair potential phi_s is shifted by
-  !> A + B r^2 so that it and its force vanish at rc (a pair crossing rc makes no jump), and the
-  !> shift is a polynomial in s: G = erf(r/(2 rs))/r - A - B r^2, an even analytic function
-  !> of r (erf(x)/x = (2/sqrt(pi))(1 - x^2/3 + ...)). Recomputed when rs changes.
+  !> The table of G(s) = phi_s(r) + 1/r = -phi_l(r) (gravity_fft%long_range_pair: the
+  !> short-range pair is exactly -1/r - phi_l, shifted to zero potential and force at rc),
+  !> s = r^2/rc^2, at s_k = k/nst in the scaled form of short_range_pairs (gtab = G, dgtab =
+  !> dG/ds / nst). G is an even analytic function of r (erf(x)/x = (2/sqrt(pi))(1 - x^2/3 ...),
+  !> plus A + B r^2), hence smooth in s. Recomputed when rs changes.
   subroutine short_range_table(rs, rcut)
     real(dp), intent(in) :: rs, rcut
-    real(dp) :: xc, phic, dphic, bq, aq, r, xr, dgdr
+    real(dp) :: phil, dphil, r, bq, xc
     integer :: k
     if (rs == table_rs .and. rcut == table_rcut) return
+    call long_range_pair(0.0_dp, rs, rcut, phil, dphil)
+    gtab(0) = -phil
+    ! dG/d(r^2) at 0: -1/(12 sqrt(pi) rs^3) - B, B = phi_s'(rc)/(2 rc); dG/ds = rc^2 dG/d(r^2)
     xc = rcut / (2.0_dp * rs)
-    phic = -erfc(xc) / rcut
-    dphic = erfc(xc) / rcut**2 + exp(-xc * xc) / (sqrt(pi) * rs * rcut)
-    bq = dphic / (2.0_dp * rcut)
-    aq = phic - bq * rcut**2
-    gtab(0) = 1.0_dp / (sqrt(pi) * rs) - aq
-    ! dG/d(r^2) at 0: -1/(12 sqrt(pi) rs^3) - B; dG/ds = rc^2 dG/d(r^2)
+    bq = (erfc(xc) / rcut**2 + exp(-xc * xc) / (sqrt(pi) * rs * rcut)) / (2.0_dp * rcut)
     dgtab(0) = rcut**2 * (-1.0_dp / (12.0_dp * sqrt(pi) * rs**3) - bq) / real(nst, dp)
     do k = 1, nst
       r = rcut * sqrt(real(k, dp) / real(nst, dp))
-      xr = r / (2.0_dp * rs)
-      gtab(k) = erf(xr) / r - aq - bq * r * r
-      dgdr = -erf(xr) / r**2 + exp(-xr * xr) / (sqrt(pi) * rs * r) - 2.0_dp * bq * r
-      dgtab(k) = dgdr * rcut**2 / (2.0_dp * r) / real(nst, dp)
+      call long_range_pair(r * (1.0_dp - epsilon(1.0_dp)), rs, rcut, phil, dphil)
+      gtab(k) = -phil
+      dgtab(k) = -dphil * rcut**2 / (2.0_dp * r) / real(nst, dp)
     end do
     table_rs = rs
     table_rcut = rcut
