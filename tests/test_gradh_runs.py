@@ -127,18 +127,20 @@ def _relaxed(d: Path, star: str, **changes: str) -> tuple[float, float, float]:
 def test_relaxed_polytropes(tmp_path: Path) -> None:
     """The reference 1es inputs (7803 particles, NNOPT = 48) and 1em with 6000 particles and
     NNOPT = 64, relaxed to t = 10 with NGRADH = 1. The grad-h pressure force obeys the virial
-    identity sum m r.a_P = 3 sum m P/rho exactly (tests/test_gradh.py), so what the virial ratio
-    keeps is the mesh gravity's sum m r.g - W (issue 20) and the relaxation not yet finished.
-    Measured: 1es W -0.751394 (0.19% from -0.75), virial 6.7e-4 (StarCrash 1.0: -5.6e-4 at t = 3,
-    the original's reference run 1.1e-3); 1em W -0.752108 (0.28%), virial -2.0e-3 with the mesh
-    term 3.2e-3 (StarCrash 1.0's formulation: W 0.95% off, virial 1.2e-2)."""
-    w, vir, mesh = _relaxed(tmp_path / "1es", "1es")
-    assert abs(w / -0.75 - 1) < 3e-3
-    assert abs(vir) < 1e-3
-    w, vir, mesh = _relaxed(tmp_path / "1em", "1em", N="6000", NNOPT="64")
-    assert abs(w / -0.75 - 1) < 3e-3
+    identity sum m r.a_P = 3 sum m P/rho exactly (tests/test_gradh.py), and the gravity of
+    NGRADH = 1 nearly so (sum m r.g - W is what the softening leaves: measured -1.8e-5 and
+    -3.5e-5 of W; StarCrash's CIC mesh left 3.2e-3), so what the virial ratio keeps is the
+    relaxation not yet finished. Measured: 1es W -0.749827 (0.023% from -0.75), virial -1.4e-4
+    (StarCrash 1.0: -5.6e-4 at t = 3, the original's reference run 1.1e-3); 1em W -0.749935
+    (0.009%), virial 1.3e-3 (StarCrash 1.0's formulation: W 0.95% off, virial 1.2e-2)."""
+    w, vir, grav = _relaxed(tmp_path / "1es", "1es")
+    assert abs(w / -0.75 - 1) < 1e-3
+    assert abs(vir) < 5e-4
+    assert abs(grav) < 1e-4
+    w, vir, grav = _relaxed(tmp_path / "1em", "1em", N="6000", NNOPT="64")
+    assert abs(w / -0.75 - 1) < 1e-3
     assert abs(vir) < 2.5e-3
-    assert abs(mesh) > abs(vir)   # what is left is the gravity's, not the hydrodynamics'
+    assert abs(grav) < 1e-4
 
 
 _UNSOLVABLE = """

@@ -8,14 +8,15 @@ direct summation with the same kernel softening and against its own energy.
 * Forces and potentials against direct O(N^2) summation (tests/sph_numpy.kernel_softened_gravity:
   the pair force of the symmetrised kernel potential plus the grad-h term of Price & Monaghan
   2007): the issue's target is an rms relative force error <= 1% for the relaxed 1es star and
-  the potential energy within 1e-3. Measured: 1.0e-3 rms and 1.7e-4 for the star, 3.3e-4 in W
-  for the cloud (the CIC mesh of NGRADH = 0: 3.1e-2 and 1.3e-3 for the star). The force bound
-  here is 5e-3, tight enough that losing the grad-h term (2% at the star's surface) or the
-  short-range pairs fails it; W is held to the issue's 1e-3.
+  the potential energy within 1e-3. Measured: 0.93e-3 rms and 2.6e-6 for the star (the CIC mesh
+  of NGRADH = 0: 3.1e-2 and 1.3e-3). The bounds here are 5e-3 and 1e-4: losing the grad-h term
+  (2% at the star's surface), the short-range pairs or the exact split (a truncation bias of
+  3e-4 in W) fails them.
 * Energy consistency, the point of the method: in a fixed box the force is minus the gradient
   of the reported W = (1/2) sum m Phi. dW/de along a random displacement, with h re-solved at
-  every position (central differences), equals -sum m g . delta to 1e-6 (measured 1.3e-7;
-  without the grad-h term the two differ by 7%), also with particles off the mesh (monopole).
+  every position (central differences), equals -sum m g . delta to 1e-6 (measured 2e-10 at
+  e = 1e-6; without the grad-h term the two differ by 7%), also with particles off the mesh
+  (monopole).
 * Momentum: the pair parts are antisymmetric, so sum m g comes from the mesh's self force only:
   below 1e-4 of sum m |g|.
 """
@@ -63,6 +64,7 @@ def _gravity(x: np.ndarray, m: np.ndarray, h: np.ndarray, nkernel: int = 0, ngr:
     return np.stack([gx, gy, gz], axis=1), pot, hs, npout
 
 
+# Validation V86 (README)
 @pytest.mark.parametrize("nkernel", KERNELS)
 def test_softened_pair_potential(nkernel: int) -> None:
     qs, phi, dphi = softened_potential_table(nkernel)
@@ -91,7 +93,7 @@ def test_forces_against_direct_summation_cloud(nkernel: int) -> None:
     err = np.linalg.norm(g - g_d, axis=1) / np.linalg.norm(g_d, axis=1)
     assert np.sqrt(np.mean(err**2)) < 5e-3
     w, w_d = 0.5 * np.sum(m * pot), 0.5 * np.sum(m * pot_d)
-    assert abs(w / w_d - 1.0) < 1e-3
+    assert abs(w / w_d - 1.0) < 1e-4
     momentum = np.linalg.norm(np.sum(m[:, None] * g, axis=0))
     assert momentum < 1e-4 * np.sum(m * np.linalg.norm(g, axis=1))
 
@@ -109,7 +111,7 @@ def test_forces_against_direct_summation_relaxed_star() -> None:
     pot_d, g_d = kernel_softened_gravity(x, m, hs, 0, softened_potential_table(0))
     err = np.linalg.norm(g - g_d, axis=1) / np.linalg.norm(g_d, axis=1)
     assert np.sqrt(np.mean(err**2)) < 5e-3
-    assert abs(np.sum(m * pot) / np.sum(m * pot_d) - 1.0) < 1e-3
+    assert abs(np.sum(m * pot) / np.sum(m * pot_d) - 1.0) < 1e-4
 
 
 def _energy_gradient_mismatch(x: np.ndarray, m: np.ndarray, h: np.ndarray, eps: float,

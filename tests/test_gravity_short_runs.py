@@ -11,10 +11,12 @@ energy in the Evrard collapse (gravity 5.0e-2 of it), NGRADH = 1 with the CIC me
 from __future__ import annotations
 
 import dataclasses
+import shutil
 from pathlib import Path
 
 import numpy as np
 
+from conftest import reference_file
 from corehelp import run_exe
 from starcrash import initial, inputs
 from starcrash import io as scio
@@ -36,15 +38,34 @@ def _evrard(d: Path, n: int, nranks: int = 1, **changes: float | int) -> np.reca
 
 # Validation V88 (README)
 def test_evrard_energy(tmp_path: Path) -> None:
-    """2000 particles, CN = 0.3, to t = 1.5 (the collapse, the bounce and the shock moving out:
-    the whole energy exchange of the problem). Measured max |dE/E| MEASURED_EVRARD; the bound
-    leaves 50% for the machine's round-off and the lattice."""
-    en = _evrard(tmp_path, 2000, tf=1.5, cn=0.3)
+    """2000 particles, NGR = 2, CN = 0.3, to t = 3 (collapse, bounce, the shock moving out).
+    Measured max |dE/E| 5.9e-4; the issue's target, for 4-5k particles, is 2e-3 (5000 particles
+    reach 7.4e-4, benchmarks/energy_budget.py); the bound here is 1e-3."""
+    en = _evrard(tmp_path, 2000, tf=3.0, cn=0.3)
     e = np.asarray(en.etot, dtype=float)
     drift = float(np.max(np.abs(e - e[0])) / abs(e[0]))
-    assert drift < BOUND_EVRARD
+    assert drift < 1e-3
     # the collapse happened: the thermal energy rose more than tenfold from u0 M = 0.05
     assert float(np.max(np.asarray(en.eint, dtype=float))) > 0.5
+
+
+# Validation V88 (README)
+def test_relaxed_star_energy(tmp_path: Path) -> None:
+    """The reference dyn1es restart (the original's relaxed 1es star, NGR = 1, no AV) with
+    NGRADH = 1, t = 10 .. 15: the issue's target |dE/E| <= 1e-5, measured 6.0e-6 (StarCrash
+    1.0's formulation and mesh: 9.7e-5 in the original, 7.3e-5 here)."""
+    d = tmp_path / "dyn"
+    d.mkdir()
+    run = dataclasses.replace(inputs.read_input(reference_file("dyn1es", "sph.input")), ngradh=1)
+    inputs.write_input(d / "sph.input", run)
+    shutil.copy(reference_file("dyn1es", "restart_input_from_1es_out010.sph"), d / "restart.sph")
+    proc = run_exe(d)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    en = scio.read_energy(d / "energy.sph")
+    t = np.asarray(en.t, dtype=float)
+    e = np.asarray(en.etot, dtype=float)
+    assert t[0] < 10.1 and t[-1] > 14.99
+    assert float(np.max(np.abs(e - e[0])) / abs(e[0])) < 1e-5
 
 
 # Validation V89 (README)
