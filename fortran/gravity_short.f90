@@ -58,9 +58,13 @@ module gravity_short
   real(dp), allocatable :: sorted_sums(:, :)   !< (potential, acceleration) by cell-order position
   !> the particles in cell order (short_range_pairs) and the squared separations of one run
   real(dp), allocatable :: xs(:), ys(:), zs(:), ms(:), sr2(:)
-  integer, parameter :: nst = 8192        !< table intervals of the short-range pair in r^2
-  real(dp) :: gtab(0:nst), dgtab(0:nst)  !< short_range_table
-  real(dp) :: table_rs = -1, table_rcut = -1
+  integer, parameter :: ncheb = 16        !< degree of the short-range series in r^2 (|c_16| ~ 5e-16)
+  real(dp) :: cheb(0:ncheb), dcheb(0:ncheb)   !< short_range_series
+  logical :: series_ready = .false.
+  !> the pairs of one owner in short_range_pairs: separations, 1/r, t = 2 r^2/rc^2 - 1 and the
+  !> Clenshaw recurrences of G and dG/dt
+  real(dp), allocatable :: pdx(:), pdy(:), pdz(:), prinv(:), pt(:), pb1(:), pb2(:), pd1(:), &
+       pd2(:)
 
   public :: kernel_softened_gravity, softened_pair, softened_table
 
@@ -171,30 +175,32 @@ contains
 
   !> phi_s = -erfc(r/(2 rs))/r, shifted to zero force and potential at rcut, over the pairs
   !> r < rcut: the potential into sums(3n+1:4n), the accelerations into sums(4n+1:7n).
-  !> Every rank bins all particles on the same grid of cells >= rcut and copies them in cell
-  !> order (x fastest), so that the three cells a-1..a+1 of a row are one contiguous run. Each
-  !> pair is taken once, by the owner of the one earlier in that order: its own row from itself
-  !> on, and the rows (b+1, c), (b-1..b+1, c+1) (the rows before come before it). A vectorised
-  !> pass filters a run to r < rcut, then the pairs found are summed into the owner and, by
-  !> position in cell order (contiguous, cache friendly), into the partner.
-  !> phi_s + 1/r is smooth in s = r^2/rc^2 and comes from a cubic Hermite table in s
-  !> (short_range_table); the force is the derivative of that polynomial, so potential and
-  !> force stay consistent to round-off.
+  !> Every rank bins all particles on the same grid of cells >= rcut/2 and copies them in cell
+  !> order (x fastest), so that the cells a-2..a+2 of a row are one contiguous run. Each pair
+  !> is taken once, by the owner of the one earlier in that order: its own row from itself on,
+  !> and the later rows (b, c) within reach whose (y, z) gap is below rcut (the rows before come
+  !> before it). A vectorised pass filters a run to r < rcut, then the pairs found are summed
+  !> into the owner and, by position in cell order (contiguous, cache friendly), into the
+  !> partner.
+  !> phi_s + 1/r = G(s)/rs is smooth in s = r^2/rc^2 and comes from a Chebyshev series in s
+  !> (short_range_series); the force is the derivative of that series, so potential and force
+  !> stay consistent to round-off.
   subroutine short_range_pairs(n, rs, rcut)
     integer, intent(in) :: n
     real(dp), intent(in) :: rs, rcut
-    real(dp) :: lo(3), hi(3), csize, rc2, r2, rinv, phis, dphis, ax, ay, az, pot, xi, yi, zi, &
-         mi, fx, fy, fz, s_scale, sk, tt, t2, t3
-    integer :: nc(3), i, ip, c, ci(3), b, k1, k2, k, kk, nfound, row, kt
-    integer, parameter :: rows(2, 5) = reshape([0, 0, 1, 0, -1, 1, 0, 1, 1, 1], [2, 5])
+    real(dp) :: lo(3), hi(3), csize, rc2, r2, phis, dphis, ax, ay, az, pot, xi, yi, zi, &
+         mi, fx, fy, fz, inv_rc2, inv_rs, gy, gz, cj, dj, bnew
+    integer :: nc(3), i, ip, c, ci(3), b, k1, k2, k, kk, nfound, reach, jc
     rc2 = rcut * rcut
     lo = [minval(x(1:n)), minval(y(1:n)), minval(z(1:n))]
     hi = [maxval(x(1:n)), maxval(y(1:n)), maxval(z(1:n))]
-    csize = max(rcut, maxval(hi - lo) / real(max_cells, dp))
+    csize = max(0.5_dp * rcut, maxval(hi - lo) / real(max_cells, dp))
     nc = min(int((hi - lo) / csize) + 1, max_cells)
+    reach = ceiling(rcut / csize)
     call bin_particles(n, lo, csize, nc)
-    call short_range_table(rs, rcut)
-    s_scale = real(nst, dp) / rc2
+    call short_range_series()
+    inv_rc2 = 1.0_dp / rc2
+    inv_rs = 1.0_dp / rs
     sorted_sums(:, 1:n) = 0
     do i = n_lower, n_upper
       ip = sorted_position(i)
@@ -202,45 +208,67 @@ contains
       xi = x(i); yi = y(i); zi = z(i)
       mi = am(i)
       nfound = 0
-      do row = 1, 5
-        b = ci(2) + rows(1, row)
-        c = ci(3) + rows(2, row)
-        if (b < 0 .or. b >= nc(2) .or. c >= nc(3)) cycle
-        if (row == 1) then
-          k1 = ip + 1
-        else
-          k1 = cell_start(1 + max(ci(1) - 1, 0) + nc(1) * (b + nc(2) * c))
-        end if
-        k2 = cell_start(2 + min(ci(1) + 1, nc(1) - 1) + nc(1) * (b + nc(2) * c)) - 1
-        do k = k1, k2
-          sr2(k - k1 + 1) = (xi - xs(k))**2 + (yi - ys(k))**2 + (zi - zs(k))**2
-        end do
-        do k = k1, k2
-          if (sr2(k - k1 + 1) < rc2) then
-            nfound = nfound + 1
-            found(nfound) = k
+      ! the rows (b, c) at or after the owner's own in cell order, within rcut in (y, z)
+      do c = ci(3), min(ci(3) + reach, nc(3) - 1)
+        gz = max(0.0_dp, lo(3) + real(c, dp) * csize - zi)
+        do b = max(ci(2) - reach, 0), min(ci(2) + reach, nc(2) - 1)
+          if (c == ci(3) .and. b < ci(2)) cycle
+          gy = max(0.0_dp, lo(2) + real(b, dp) * csize - yi, yi - lo(2) - real(b + 1, dp) * csize)
+          if (gy * gy + gz * gz >= rc2) cycle
+          if (c == ci(3) .and. b == ci(2)) then
+            k1 = ip + 1
+          else
+            k1 = cell_start(1 + max(ci(1) - reach, 0) + nc(1) * (b + nc(2) * c))
           end if
+          k2 = cell_start(2 + min(ci(1) + reach, nc(1) - 1) + nc(1) * (b + nc(2) * c)) - 1
+          do k = k1, k2
+            sr2(k - k1 + 1) = (xi - xs(k))**2 + (yi - ys(k))**2 + (zi - zs(k))**2
+          end do
+          do k = k1, k2
+            if (sr2(k - k1 + 1) < rc2) then
+              nfound = nfound + 1
+              found(nfound) = k
+            end if
+          end do
+        end do
+      end do
+      ! the pairs found: separations, then G(s) and G'(s) by Clenshaw's recurrence over the
+      ! Chebyshev coefficients, each step one vectorised loop over the pairs
+      do kk = 1, nfound
+        k = found(kk)
+        pdx(kk) = xi - xs(k)
+        pdy(kk) = yi - ys(k)
+        pdz(kk) = zi - zs(k)
+      end do
+      do kk = 1, nfound
+        r2 = pdx(kk)**2 + pdy(kk)**2 + pdz(kk)**2
+        prinv(kk) = 1.0_dp / sqrt(max(r2, tiny(1.0_dp)))
+        pt(kk) = 2.0_dp * r2 * inv_rc2 - 1.0_dp
+        pb1(kk) = 0; pb2(kk) = 0; pd1(kk) = 0; pd2(kk) = 0
+      end do
+      do jc = ncheb, 1, -1
+        cj = cheb(jc)
+        dj = dcheb(jc)
+        do kk = 1, nfound
+          bnew = cj + 2.0_dp * pt(kk) * pb1(kk) - pb2(kk)
+          pb2(kk) = pb1(kk)
+          pb1(kk) = bnew
+          bnew = dj + 2.0_dp * pt(kk) * pd1(kk) - pd2(kk)
+          pd2(kk) = pd1(kk)
+          pd1(kk) = bnew
         end do
       end do
       ax = 0; ay = 0; az = 0; pot = 0
       do kk = 1, nfound
         k = found(kk)
-        r2 = (xi - xs(k))**2 + (yi - ys(k))**2 + (zi - zs(k))**2
-        if (.not. (r2 > 0.0_dp)) cycle
-        rinv = 1.0_dp / sqrt(r2)
-        ! phi_s = G(s) - 1/r and (d phi_s/dr)/r = 2 G'(s)/rc^2 + 1/r^3, G cubic Hermite in s
-        sk = r2 * s_scale
-        kt = min(int(sk), nst - 1)
-        tt = sk - real(kt, dp)
-        t2 = tt * tt
-        t3 = t2 * tt
-        phis = (2*t3 - 3*t2 + 1) * gtab(kt) + (t3 - 2*t2 + tt) * dgtab(kt) + &
-             (3*t2 - 2*t3) * gtab(kt + 1) + (t3 - t2) * dgtab(kt + 1) - rinv
-        dphis = 2.0_dp * s_scale * ((6*t2 - 6*tt) * (gtab(kt) - gtab(kt + 1)) + &
-             (3*t2 - 4*tt + 1) * dgtab(kt) + (3*t2 - 2*tt) * dgtab(kt + 1)) + rinv**3
-        fx = dphis * (xi - xs(k))
-        fy = dphis * (yi - ys(k))
-        fz = dphis * (zi - zs(k))
+        ! the last step of Clenshaw: G = c_0 + t b_1 - b_2 (c_0 stored halved), likewise dG/dt
+        phis = (cheb(0) + pt(kk) * pb1(kk) - pb2(kk)) * inv_rs - prinv(kk)
+        ! (d phi_s/dr)/r = 2 dG/d(r^2) + 1/r^3, dG/d(r^2) = (2/rc^2) dG/dt
+        dphis = 4.0_dp * inv_rc2 * inv_rs * (0.5_dp * dcheb(0) + pt(kk) * pd1(kk) - pd2(kk)) &
+             + prinv(kk)**3
+        fx = dphis * pdx(kk)
+        fy = dphis * pdy(kk)
+        fz = dphis * pdz(kk)
         pot = pot + ms(k) * phis
         ax = ax - ms(k) * fx
         ay = ay - ms(k) * fy
@@ -264,31 +292,73 @@ contains
     end do
   end subroutine short_range_pairs
 
-  !> The table of G(s) = phi_s(r) + 1/r = -phi_l(r) (gravity_fft%long_range_pair: the
-  !> short-range pair is exactly -1/r - phi_l, shifted to zero potential and force at rc),
-  !> s = r^2/rc^2, at s_k = k/nst in the scaled form of short_range_pairs (gtab = G, dgtab =
-  !> dG/ds / nst). G is an even analytic function of r (erf(x)/x = (2/sqrt(pi))(1 - x^2/3 ...),
-  !> plus A + B r^2), hence smooth in s. Recomputed when rs changes.
-  subroutine short_range_table(rs, rcut)
-    real(dp), intent(in) :: rs, rcut
-    real(dp) :: phil, dphil, r, bq, xc
-    integer :: k
-    if (rs == table_rs .and. rcut == table_rcut) return
-    call long_range_pair(0.0_dp, rs, rcut, phil, dphil)
-    gtab(0) = -phil
-    ! dG/d(r^2) at 0: -1/(12 sqrt(pi) rs^3) - B, B = phi_s'(rc)/(2 rc); dG/ds = rc^2 dG/d(r^2)
-    xc = rcut / (2.0_dp * rs)
-    bq = (erfc(xc) / rcut**2 + exp(-xc * xc) / (sqrt(pi) * rs * rcut)) / (2.0_dp * rcut)
-    dgtab(0) = rcut**2 * (-1.0_dp / (12.0_dp * sqrt(pi) * rs**3) - bq) / real(nst, dp)
-    do k = 1, nst
-      r = rcut * sqrt(real(k, dp) / real(nst, dp))
-      call long_range_pair(r * (1.0_dp - epsilon(1.0_dp)), rs, rcut, phil, dphil)
-      gtab(k) = -phil
-      dgtab(k) = -dphil * rcut**2 / (2.0_dp * r) / real(nst, dp)
+  !> The Chebyshev series of G(s) = rs (phi_s(r) + 1/r) = -rs phi_l(r) (gravity_fft%
+  !> long_range_pair: the short-range pair is exactly -1/r - phi_l, shifted to zero potential and
+  !> force at rc), s = r^2/rc^2 in [0, 1], t = 2s - 1: G = sum_j cheb(j) T_j(t) and
+  !> dG/dt = sum_j dcheb(j) T_j(t) (dcheb(0) counted half). With rc = cut_in_rs rs, G depends on
+  !> s alone (phi_l scales as 1/length), and it is an even analytic function of r (erf(x)/x =
+  !> (2/sqrt(pi))(1 - x^2/3 + ...), plus A + B r^2), so the series converges fast: interpolation
+  !> at ncheb+1 Chebyshev nodes, checked against phi_l at 2001 points (to 1e-12 of G(0); an
+  !> error stops the run).
+  subroutine short_range_series()
+    real(dp) :: fk(0:ncheb), sk, tk, phil, dphil, g0, err, gval, tt, b1, b2, bn
+    integer :: j, k
+    character(len=100) :: msg
+    if (series_ready) return
+    do k = 0, ncheb
+      tk = cos(pi * (real(k, dp) + 0.5_dp) / real(ncheb + 1, dp))
+      sk = 0.5_dp * (tk + 1.0_dp)
+      call long_range_pair(cut_in_rs * sqrt(sk), 1.0_dp, cut_in_rs * (1.0_dp + epsilon(1.0_dp)), &
+           phil, dphil)
+      fk(k) = -phil
     end do
-    table_rs = rs
-    table_rcut = rcut
-  end subroutine short_range_table
+    do j = 0, ncheb
+      cheb(j) = 0
+      do k = 0, ncheb
+        cheb(j) = cheb(j) + fk(k) * cos(pi * real(j, dp) * (real(k, dp) + 0.5_dp) / &
+             real(ncheb + 1, dp))
+      end do
+      cheb(j) = cheb(j) * 2.0_dp / real(ncheb + 1, dp)
+    end do
+    cheb(0) = 0.5_dp * cheb(0)
+    ! derivative coefficients: d_{j-1} = d_{j+1} + 2 j c_j (c_0 stored halved, d_0 doubled)
+    dcheb(ncheb) = 0
+    dcheb(ncheb - 1) = 2.0_dp * real(ncheb, dp) * cheb(ncheb)
+    do j = ncheb - 1, 1, -1
+      dcheb(j - 1) = dcheb(j + 1) + 2.0_dp * real(j, dp) * cheb(j)
+    end do
+    call long_range_pair(0.0_dp, 1.0_dp, cut_in_rs, phil, dphil)
+    g0 = -phil
+    err = 0
+    do k = 0, 2000
+      sk = real(k, dp) / 2000.0_dp
+      tt = 2.0_dp * sk - 1.0_dp
+      b1 = 0; b2 = 0
+      do j = ncheb, 1, -1
+        bn = cheb(j) + 2.0_dp * tt * b1 - b2
+        b2 = b1
+        b1 = bn
+      end do
+      gval = cheb(0) + tt * b1 - b2
+      call long_range_pair(cut_in_rs * sqrt(sk) * (1.0_dp - epsilon(1.0_dp)), 1.0_dp, &
+           cut_in_rs, phil, dphil)
+      err = max(err, abs(gval + phil))
+      ! dG/dt = -(rc^2/(4 r)) dphi_l/dr
+      b1 = 0; b2 = 0
+      do j = ncheb, 1, -1
+        bn = dcheb(j) + 2.0_dp * tt * b1 - b2
+        b2 = b1
+        b1 = bn
+      end do
+      gval = 0.5_dp * dcheb(0) + tt * b1 - b2
+      if (k > 0) err = max(err, abs(gval + cut_in_rs * dphil / (4.0_dp * sqrt(sk))))
+    end do
+    if (err > 1.0e-12_dp * g0) then
+      write(msg, '(a,es10.2)') 'GRAVITY: the short-range series misses phi_l by ', err / g0
+      call abort_run(trim(msg), 2)
+    end if
+    series_ready = .true.
+  end subroutine short_range_series
 
   !> The cell (0-based, clamped) of a position.
   pure function cell_coords(xp, yp, zp, lo, csize, nc) result(ci)
@@ -423,10 +493,11 @@ contains
     if (allocated(zeta)) then
       if (size(zeta) == n) return
       deallocate(zeta, sums, cell_order, cell_of, found, sorted_position, sorted_sums, xs, ys, &
-           zs, ms, sr2)
+           zs, ms, sr2, pdx, pdy, pdz, prinv, pt, pb1, pb2, pd1, pd2)
     end if
     allocate(zeta(n), sums(7 * n), cell_order(n), cell_of(n), found(n), sorted_position(n), &
-         sorted_sums(4, n), xs(n), ys(n), zs(n), ms(n), sr2(n))
+         sorted_sums(4, n), xs(n), ys(n), zs(n), ms(n), sr2(n), pdx(n), pdy(n), pdz(n), &
+         prinv(n), pt(n), pb1(n), pb2(n), pd1(n), pd2(n))
   end subroutine ensure_work
 
   subroutine ensure_list_buffers()
