@@ -153,3 +153,4 @@ subroutine sc_softened_pair(n, nk, r, h, phir, dphir)
   end do
   nkernel = keep
 end subroutine sc_softened_pair
+

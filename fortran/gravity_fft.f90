@@ -84,7 +84,7 @@ module gravity_fft
   include 'fftw3.f03'
 
   public :: qgrav_setup, qgrav, qgrav_release, qgrav_is_setup, qgrav2, qgravrad, qgrav_long, &
-       long_range_pair
+       qgrav_band, long_range_pair
 
   integer, parameter :: namx = 2000          !< bins of the NGR = 9x mass histograms (spec §6.1)
   real(dp), parameter :: tgr = 5.0_dp        !< NGR = 21 switch time (spec §6.1)
@@ -97,6 +97,9 @@ module gravity_fft
   logical :: green_split = .false.
   real(dp) :: rs_cache = -1.0_dp, rc_cache = -1.0_dp
   logical :: told_off_mesh = .false.   !< qgrav_long said how it treats matter off the mesh
+  !> the band spectrum of qgrav_band (the fine level), for band_key = (HX, HY, HZ, rs, rc, rs0, rc0)
+  real(C_DOUBLE), allocatable, target :: gband(:, :, :)
+  real(dp) :: band_key(7) = -1.0_dp
   integer :: user_comm = MPI_COMM_NULL !< the handle given to qgrav_setup
   integer :: gcomm = MPI_COMM_NULL     !< our duplicate of it
   integer :: grank = 0, gsize = 1
@@ -317,6 +320,8 @@ contains
     end if
     if (allocated(rrad)) deallocate(rrad)
     if (allocated(rho1)) deallocate(rho1)
+    if (allocated(gband)) deallocate(gband)
+    band_key = -1.0_dp
     call MPI_Comm_free(gcomm, ierr)
     gcomm = MPI_COMM_NULL
     user_comm = MPI_COMM_NULL
@@ -768,8 +773,12 @@ contains
   !> by the pruned transform of the header. In: the source on rmesh(1:m, 1:m, :) of the owned
   !> planes, zero in rmesh(m+1:nn, 1:m, :). Out: the result in rmesh(1:m, 1:m, :); the rest of
   !> the buffer is garbage. Collective when P > 1 (the two transposes).
-  subroutine convolve()
+  subroutine convolve(spectrum)
+    real(C_DOUBLE), intent(in), optional, target :: spectrum(m, m, m)  !< instead of gred
+    real(C_DOUBLE), pointer, contiguous :: g(:, :, :)
     integer :: kl, jl, ierr, k
+    g => gred
+    if (present(spectrum)) g => spectrum
 
     ! x then y, plane by plane (in cache); rows y > m are zero before the y transform.
     ! (Zeroing and copies go through the real views: plain contiguous double loops.)
@@ -785,7 +794,7 @@ contains
     ! order zorder (cache reuse of the Green's octant)
     do k = 1, int(local_ny)
       jl = zorder(k)
-      call z_block(m * int(local_ny), m * (jl - 1), slab, zbuf, gred, kfold(int(y0) + jl))
+      call z_block(m * int(local_ny), m * (jl - 1), slab, zbuf, g, kfold(int(y0) + jl))
     end do
 
     if (gsize > 1) call MPI_Alltoallw(slab, scnt, zdsp, stype, cmesh, pcnt, zdsp, ptype, &
@@ -836,23 +845,23 @@ contains
   !> arithmetic on the same replicated phi whichever rank computes them, so the outputs are
   !> the same bits on every rank and for every P (2 ranks: QGRAV 13.3 -> 11.6 ms per call at 97.7k).
   !> Collective when P > 1.
-  !> rs present: the long-range mesh of qgrav_long (interpolate_long, selfcorr unused).
-  subroutine interpolate_shared(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout, rs, &
-       rc)
+  !> self_long present: the long-range mesh of qgrav_long (interpolate_long, selfcorr unused).
+  subroutine interpolate_shared(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout, &
+       self_long)
     integer,  intent(in)    :: n
     real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3)
     logical,  intent(in)    :: selfcorr
     real(dp), intent(inout) :: gx(n), gy(n), gz(n), grpot(n)
     integer,  intent(inout) :: npout
-    real(dp), intent(in), optional :: rs, rc
+    real(dp), intent(in), optional :: self_long  !< qgrav_long's mesh: its self potential
     integer :: share, r, ierr, counts(0:gsize - 1), displs(0:gsize - 1)
     share = (n - 1) / gsize + 1
     do r = 0, gsize - 1
       displs(r) = min(r * share, n)
       counts(r) = min(share, n - displs(r))
     end do
-    if (present(rs)) then
-      call interpolate_long(n, x, y, z, am, h, gmin, rs, rc, gx, gy, gz, grpot, npout, &
+    if (present(self_long)) then
+      call interpolate_long(n, x, y, z, am, h, gmin, self_long, gx, gy, gz, grpot, npout, &
            displs(grank) + 1, displs(grank) + counts(grank))
     else
       call interpolate(n, x, y, z, am, h, gmin, selfcorr, gx, gy, gz, grpot, npout, &
@@ -1074,7 +1083,7 @@ contains
     integer,  intent(out)   :: npout
     real(dp), intent(out)   :: rs         !< the split scale used
     logical,  intent(in)    :: verbose
-    real(dp) :: h(3), gmin(3), rc
+    real(dp) :: h(3), gmin(3), rc, self, dself
     logical :: to_fixed
 
     call check_call(ngr)
@@ -1091,16 +1100,61 @@ contains
     if (.not. green_ok .or. .not. green_split .or. any(abs(h - hcache) > 0.0_dp) .or. &
          rs /= rs_cache .or. rc /= rc_cache) then
       call announce_green(verbose)
-      call green_long_spectrum(h, rs, rc)
+      call green_long_spectrum(h, rs, rc, gred)
+      hcache = h
+      rs_cache = rs
+      rc_cache = rc
+      green_ok = .true.
+      green_split = .true.
     end if
     call deposit_tsc(n, x, y, z, am, h, gmin)
     call convolve()
     call gather_mesh(phi)
-    call interpolate_shared(n, x, y, z, am, h, gmin, .false., gx, gy, gz, grpot, npout, rs, rc)
+    call long_range_pair(0.0_dp, rs, rc, self, dself)
+    call interpolate_shared(n, x, y, z, am, h, gmin, .false., gx, gy, gz, grpot, npout, -self)
     if (npout > 0) call off_grid_long(n, x, y, z, am, h, gmin, rs, rc, gx, gy, gz, grpot, &
          npout, verbose)
     call end_call(ngr, to_fixed, verbose)
   end subroutine qgrav_long
+
+  !> The fine level of the two-level mesh of module gravity_short: on the box `fine` (xmin,
+  !> xmax, ymin, ymax, zmin, zmax; the same NGRAV, plans and geometry rules as QGRAV), the band
+  !> kernel phi_l(rs, rc) - phi_l(rs0, rc0) (long_range_pair: the fine and the coarse long-range
+  !> parts) between the particles inside it (TSC, deconvolved, exact gradient, the self term
+  !> taken out, as qgrav_long). inside(i): particle i is on this mesh; the others get zeros
+  !> (their band pairs are summed directly). Collective; the outputs are identical on every rank.
+  subroutine qgrav_band(n, x, y, z, am, fine, rs, rc, rs0, rc0, gx, gy, gz, grpot, inside)
+    integer,  intent(in)  :: n
+    real(dp), intent(in)  :: x(n), y(n), z(n), am(n), fine(6), rs, rc, rs0, rc0
+    real(dp), intent(out) :: gx(n), gy(n), gz(n), grpot(n)
+    logical,  intent(out) :: inside(n)
+    real(dp) :: h(3), gmin(3), key(7), phif, phic, dphi, d(3)
+    integer :: npout, ip, ijk(3)
+    gx = 0.0_dp
+    gy = 0.0_dp
+    gz = 0.0_dp
+    grpot = 0.0_dp
+    inside = .false.
+    if (n < 1) return
+    call geometry([fine, 0.0_dp, 0.0_dp, 0.0_dp], h, gmin)
+    key = [h, rs, rc, rs0, rc0]
+    if (.not. allocated(gband)) allocate(gband(m, m, m))
+    if (any(key /= band_key)) then
+      call green_long_spectrum(h, rs, rc, gband, [rs0, rc0])
+      band_key = key
+    end if
+    call deposit_tsc(n, x, y, z, am, h, gmin)
+    call convolve(gband)
+    call gather_mesh(phi)
+    call long_range_pair(0.0_dp, rs, rc, phif, dphi)
+    call long_range_pair(0.0_dp, rs0, rc0, phic, dphi)
+    npout = 0
+    call interpolate_shared(n, x, y, z, am, h, gmin, .false., gx, gy, gz, grpot, npout, &
+         phic - phif)
+    do ip = 1, n
+      call locate3_tsc(x(ip), y(ip), z(ip), h, gmin, ijk, d, inside(ip))
+    end do
+  end subroutine qgrav_band
 
   !> The long-range pair potential of qgrav_long (per unit masses, G = 1) and d phi_l/dr:
   !>   phi_l = -erf(r/(2 rs))/r + A + B r^2  (r < rc),   -1/r  (r >= rc),
@@ -1136,9 +1190,13 @@ contains
   !> green_spectrum), divided by the square of the TSC window prod_d sinc^3(pi k_d/NNGRAV),
   !> scaled by 4 pi/NNGRAV^3. The filter exp(-k^2 rs^2) keeps the deconvolved spectrum
   !> bounded (rs >= 1 cell: at the Nyquist corner 1/W^2 ~ 10^7 meets e^-46).
-  subroutine green_long_spectrum(h, rs, rc)
+  !> band present (rs0, rc0): the band kernel phi_l(rs, rc) - phi_l(rs0, rc0) of the fine level
+  !> of the two-level mesh, into gspec.
+  subroutine green_long_spectrum(h, rs, rc, gspec, band)
     real(dp), intent(in) :: h(3), rs, rc
-    real(dp) :: dz2, dy2, dx, r, phil, dphil, deconv(m)
+    real(C_DOUBLE), intent(out) :: gspec(m, m, m)
+    real(dp), intent(in), optional :: band(2)
+    real(dp) :: dz2, dy2, dx, r, phil, dphil, phic, dphic, deconv(m)
     integer :: a, b, c
     do c = 1, m
       dz2 = (real(c - 1, dp) * h(3))**2
@@ -1148,11 +1206,15 @@ contains
           dx = real(a - 1, dp) * h(1)
           r = sqrt(dx * dx + dy2 + dz2)
           call long_range_pair(r, rs, rc, phil, dphil)
-          gred(a, b, c) = phil / fourpi
+          if (present(band)) then
+            call long_range_pair(r, band(1), band(2), phic, dphic)
+            phil = phil - phic
+          end if
+          gspec(a, b, c) = phil / fourpi
         end do
       end do
     end do
-    call dct1_3d(gred)
+    call dct1_3d(gspec)
     deconv(1) = 1.0_dp
     do a = 2, m
       r = pi * real(a - 1, dp) / real(nn, dp)
@@ -1160,15 +1222,10 @@ contains
     end do
     do c = 1, m
       do b = 1, m
-        gred(:, b, c) = gred(:, b, c) * deconv(:) * (deconv(b) * deconv(c) * &
+        gspec(:, b, c) = gspec(:, b, c) * deconv(:) * (deconv(b) * deconv(c) * &
              (fourpi / real(nn, dp)**3))
       end do
     end do
-    hcache = h
-    rs_cache = rs
-    rc_cache = rc
-    green_ok = .true.
-    green_split = .true.
   end subroutine green_long_spectrum
 
   !> TSC node and offset of one coordinate: node i = nint(xi) with its neighbours i-1, i+1,
@@ -1244,18 +1301,16 @@ contains
   end subroutine deposit_tsc
 
   !> TSC potential and its exact gradient at particles i1..i2 (the self term taken out).
-  subroutine interpolate_long(n, x, y, z, am, h, gmin, rs, rc, gx, gy, gz, grpot, npout, i1, &
-       i2)
+  subroutine interpolate_long(n, x, y, z, am, h, gmin, self, gx, gy, gz, grpot, npout, i1, i2)
     integer,  intent(in)    :: n, i1, i2
-    real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3), rs, rc
+    real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3)
+    real(dp), intent(in)    :: self  !< -phi(0) of the mesh's kernel: the self term taken out
     real(dp), intent(inout) :: gx(n), gy(n), gz(n), grpot(n)
     integer,  intent(inout) :: npout
     integer :: ip, ijk(3), p, q, r, a, b, c
     real(dp) :: d(3), wx(-1:1), wy(-1:1), wz(-1:1), dwx(-1:1), dwy(-1:1), dwz(-1:1), &
-         sp, sx, sy, sz, v, self, dself
+         sp, sx, sy, sz, v
     logical :: inside
-    call long_range_pair(0.0_dp, rs, rc, self, dself)
-    self = -self
     do ip = i1, i2
       call locate3_tsc(x(ip), y(ip), z(ip), h, gmin, ijk, d, inside)
       if (.not. inside) then

@@ -21,6 +21,12 @@
 !> conserve the energy E = T + U + W exactly in a fixed box and momentum to the mesh accuracy
 !> (the pair parts conserve it to round-off). A moving box (NGR = 2) changes the mesh part by
 !> its error only.
+!> Two-level mesh: when ejecta stretch the NGR box so that its cell is more than fine_gain times
+!> the cell of a box around the bulk of the mass (choose_fine_box), a fine mesh on that box adds
+!> the band phi_l(fine) - phi_l(coarse) between the particles on it (gravity_fft%qgrav_band), the
+!> band of the other pairs r < r_cut(coarse) is summed directly (band_pairs), and the short-range
+!> pairs use the fine split: -1/r is still split exactly, the pairs stay as few as without the
+!> ejecta (the split of GADGET's two-level TreePM, Springel 2005 sect. 3).
 !> Phi and Phi' are tabulated at startup on nt intervals of q by Gauss-Legendre quadrature and
 !> interpolated as one cubic Hermite polynomial per interval; the force is the derivative of
 !> that polynomial, so potential and force agree to round-off.
@@ -30,12 +36,13 @@
 !> (through qgrav_long). Constants: rs_cells, cut_in_rs, nt.
 module gravity_short
   use kinds, only: dp, pi
-  use params, only: nkernel, ngr, quiet
+  use, intrinsic :: iso_fortran_env, only: output_unit
+  use params, only: nkernel, ngr, ngrav, quiet
   use state, only: npart, t, x, y, z, am, hp, gx, gy, gz, grpot
-  use parallel, only: n_lower, n_upper, sum_reduce, abort_run
+  use parallel, only: n_lower, n_upper, sum_reduce, abort_run, is_root
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   use gradh, only: dh_factor
-  use gravity_fft, only: qgrav_long, long_range_pair
+  use gravity_fft, only: qgrav_long, qgrav_band, long_range_pair
   use kernel, only: kernel_w
   implicit none
   private
@@ -50,6 +57,13 @@ module gravity_short
   !> the largest cell grid of the pair search per dimension (far ejecta make cells larger)
   integer, parameter :: max_cells = 128
 
+  !> the two-level mesh: the fine box leaves bulk_quantile of the mass out at each side of each
+  !> axis and adds bulk_margin of its width; it is used when the coarse cell is more than
+  !> fine_gain times the fine one (ejecta stretching an NGR = 2 box)
+  real(dp), parameter :: bulk_quantile = 0.005_dp, bulk_margin = 0.1_dp, fine_gain = 2.5_dp
+  logical :: told_two_level = .false.
+  real(dp), allocatable :: bgx(:), bgy(:), bgz(:), bpot(:)
+  logical, allocatable :: on_fine(:)
   real(dp), public :: rs_last = 0        !< the split scale of the last call
   integer :: table_kernel = -1           !< NKERNEL of the tables
   real(dp) :: ptab(0:nt), dptab(0:nt)    !< Phi(q_k), Phi'(q_k), q_k = 2k/nt
@@ -77,21 +91,155 @@ contains
     real(dp), intent(inout) :: box(9)
     integer,  intent(out)   :: npout
     integer :: n
+    real(dp) :: rs_coarse, rs_fine, fine(6)
+    logical :: two_level
     n = npart
     call ensure_tables()
     call ensure_work(n)
     call qgrav_long(n, x(1:n), y(1:n), z(1:n), am(1:n), ngr, box, t, rs_cells, cut_in_rs, &
-         gx(1:n), gy(1:n), gz(1:n), grpot(1:n), npout, rs_last, .not. quiet)
+         gx(1:n), gy(1:n), gz(1:n), grpot(1:n), npout, rs_coarse, .not. quiet)
+    call choose_fine_box(n, rs_coarse / rs_cells, fine, rs_fine, two_level)
+    rs_last = rs_coarse
+    if (two_level) then
+      call qgrav_band(n, x(1:n), y(1:n), z(1:n), am(1:n), fine, rs_fine, cut_in_rs * rs_fine, &
+           rs_coarse, cut_in_rs * rs_coarse, bgx, bgy, bgz, bpot, on_fine)
+      gx(1:n) = gx(1:n) + bgx(1:n)
+      gy(1:n) = gy(1:n) + bgy(1:n)
+      gz(1:n) = gz(1:n) + bgz(1:n)
+      grpot(1:n) = grpot(1:n) + bpot(1:n)
+      rs_last = rs_fine
+      if (.not. told_two_level .and. .not. quiet .and. is_root()) then
+        write(output_unit, '(a,6es11.3)') ' GRAVITY: two-level mesh, the fine box ', fine
+        told_two_level = .true.
+      end if
+    end if
     call owner_zeta(n)
     sums(1:7*n) = 0
     call list_terms(n)
     call short_range_pairs(n, rs_last, cut_in_rs * rs_last)
+    if (two_level) call band_pairs(n, rs_fine, cut_in_rs * rs_fine, rs_coarse, &
+         cut_in_rs * rs_coarse)
     call sum_reduce(sums(1:7*n))
     gx(1:n) = gx(1:n) + sums(1:n) / am(1:n) + sums(4*n+1:5*n)
     gy(1:n) = gy(1:n) + sums(n+1:2*n) / am(1:n) + sums(5*n+1:6*n)
     gz(1:n) = gz(1:n) + sums(2*n+1:3*n) / am(1:n) + sums(6*n+1:7*n)
     grpot(1:n) = grpot(1:n) + sums(3*n+1:4*n)
   end subroutine kernel_softened_gravity
+
+  !> The fine box of the two-level mesh: per axis, the interval between the mass quantiles
+  !> bulk_quantile and 1 - bulk_quantile (a histogram of 1000 bins over the particles' extent),
+  !> widened by bulk_margin of its width on each side and kept inside the extent. two_level
+  !> when the coarse cell (the NGR box's, hcoarse) is more than fine_gain times the fine one;
+  !> rs_fine = rs_cells times the fine cell. The same on every rank (replicated positions).
+  subroutine choose_fine_box(n, hcoarse, fine, rs_fine, two_level)
+    integer, intent(in) :: n
+    real(dp), intent(in) :: hcoarse
+    real(dp), intent(out) :: fine(6), rs_fine
+    logical, intent(out) :: two_level
+    integer, parameter :: nbins = 1000
+    real(dp) :: hist(nbins), lo, hi, width, mtot, cum, qlo, qhi, w, hfine
+    integer :: d, i, k
+    mtot = sum(am(1:n))
+    do d = 1, 3
+      select case (d)
+      case (1)
+        lo = minval(x(1:n)); hi = maxval(x(1:n))
+      case (2)
+        lo = minval(y(1:n)); hi = maxval(y(1:n))
+      case default
+        lo = minval(z(1:n)); hi = maxval(z(1:n))
+      end select
+      width = max(hi - lo, tiny(1.0_dp))
+      hist = 0
+      do i = 1, n
+        select case (d)
+        case (1)
+          k = int((x(i) - lo) / width * nbins) + 1
+        case (2)
+          k = int((y(i) - lo) / width * nbins) + 1
+        case default
+          k = int((z(i) - lo) / width * nbins) + 1
+        end select
+        k = min(max(k, 1), nbins)
+        hist(k) = hist(k) + am(i)
+      end do
+      cum = 0
+      qlo = lo
+      do k = 1, nbins
+        if (cum + hist(k) > bulk_quantile * mtot) exit
+        cum = cum + hist(k)
+        qlo = lo + real(k, dp) * width / nbins
+      end do
+      cum = 0
+      qhi = hi
+      do k = nbins, 1, -1
+        if (cum + hist(k) > bulk_quantile * mtot) exit
+        cum = cum + hist(k)
+        qhi = lo + real(k - 1, dp) * width / nbins
+      end do
+      w = qhi - qlo
+      fine(2 * d - 1) = max(lo, qlo - bulk_margin * w)
+      fine(2 * d) = min(hi, qhi + bulk_margin * w)
+    end do
+    hfine = maxval([fine(2) - fine(1), fine(4) - fine(3), fine(6) - fine(5)]) / &
+         (real(ngrav, dp) - 2.2_dp)
+    rs_fine = rs_cells * hfine
+    two_level = hcoarse > fine_gain * hfine .and. hfine > 0
+  end subroutine choose_fine_box
+
+  !> The band pairs of the two-level mesh: phi_band = phi_l(rs_f, rc_f) - phi_l(rs_c, rc_c)
+  !> (gravity_fft%long_range_pair; zero beyond rc_c) for the pairs r < rc_c that are not both on
+  !> the fine mesh (on_fine), gathered by each owner: from the particles off the fine mesh
+  !> (every owner), then from those on it (the owners off it). So every such pair is summed
+  !> once from each side. Potential into sums(3n+1:4n), accelerations into sums(4n+1:7n).
+  subroutine band_pairs(n, rsf, rcf, rsc, rcc)
+    integer, intent(in) :: n
+    real(dp), intent(in) :: rsf, rcf, rsc, rcc
+    real(dp) :: lo(3), hi(3), csize, rc2, dx, dy, dz, r, pf, dpf, pc, dpc, pot, ax, ay, az
+    integer :: nc(3), pass, i, ci(3), a, b, c, cc, kk, j, reach
+    logical :: partners(n)
+    rc2 = rcc * rcc
+    lo = [minval(x(1:n)), minval(y(1:n)), minval(z(1:n))]
+    hi = [maxval(x(1:n)), maxval(y(1:n)), maxval(z(1:n))]
+    csize = max(0.5_dp * rcc, maxval(hi - lo) / real(max_cells, dp))
+    nc = min(int((hi - lo) / csize) + 1, max_cells)
+    reach = ceiling(rcc / csize)
+    do pass = 1, 2
+      partners(1:n) = (pass == 1) .neqv. on_fine(1:n)
+      call bin_particles(n, lo, csize, nc, partners)
+      do i = n_lower, n_upper
+        if (pass == 2 .and. on_fine(i)) cycle
+        ci = cell_coords(x(i), y(i), z(i), lo, csize, nc)
+        pot = 0; ax = 0; ay = 0; az = 0
+        do c = max(ci(3) - reach, 0), min(ci(3) + reach, nc(3) - 1)
+          do b = max(ci(2) - reach, 0), min(ci(2) + reach, nc(2) - 1)
+            do a = max(ci(1) - reach, 0), min(ci(1) + reach, nc(1) - 1)
+              cc = 1 + a + nc(1) * (b + nc(2) * c)
+              do kk = cell_start(cc), cell_start(cc + 1) - 1
+                j = cell_order(kk)
+                if (j == i) cycle
+                dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
+                r = dx*dx + dy*dy + dz*dz
+                if (r >= rc2 .or. r <= 0.0_dp) cycle
+                r = sqrt(r)
+                call long_range_pair(r, rsf, rcf, pf, dpf)
+                call long_range_pair(r, rsc, rcc, pc, dpc)
+                pot = pot + am(j) * (pf - pc)
+                dpf = am(j) * (dpf - dpc) / r
+                ax = ax - dpf * dx
+                ay = ay - dpf * dy
+                az = az - dpf * dz
+              end do
+            end do
+          end do
+        end do
+        sums(3*n + i) = sums(3*n + i) + pot
+        sums(4*n + i) = sums(4*n + i) + ax
+        sums(5*n + i) = sums(5*n + i) + ay
+        sums(6*n + i) = sums(6*n + i) + az
+      end do
+    end do
+  end subroutine band_pairs
 
   !> zeta_i of the owners (gather over their lists), then on every rank (exact sum of zeros).
   subroutine owner_zeta(n)
@@ -370,10 +518,11 @@ contains
 
   !> Counting sort of all particles into the cells: cell_order(cell_start(c):cell_start(c+1)-1)
   !> are the particles of cell c in increasing index.
-  subroutine bin_particles(n, lo, csize, nc)
+  subroutine bin_particles(n, lo, csize, nc, mask)
     integer, intent(in) :: n, nc(3)
     real(dp), intent(in) :: lo(3), csize
-    integer :: i, ncell, c, ci(3)
+    logical, intent(in), optional :: mask(n)   !< bin only these (no sorted copies then)
+    integer :: i, ncell, c, ci(3), nsub
     integer, allocatable :: fill(:)
     ncell = nc(1) * nc(2) * nc(3)
     if (allocated(cell_start)) then
@@ -382,7 +531,13 @@ contains
     if (.not. allocated(cell_start)) allocate(cell_start(ncell + 1))
     allocate(fill(ncell))
     fill = 0
+    nsub = 0
     do i = 1, n
+      cell_of(i) = 0
+      if (present(mask)) then
+        if (.not. mask(i)) cycle
+      end if
+      nsub = nsub + 1
       ci = cell_coords(x(i), y(i), z(i), lo, csize, nc)
       c = 1 + ci(1) + nc(1) * (ci(2) + nc(2) * ci(3))
       cell_of(i) = c
@@ -395,9 +550,11 @@ contains
     fill = cell_start(1:ncell)
     do i = 1, n
       c = cell_of(i)
+      if (c == 0) cycle
       cell_order(fill(c)) = i
       fill(c) = fill(c) + 1
     end do
+    if (present(mask)) return
     sorted_position(cell_order(1:n)) = [(i, i = 1, n)]
     xs(1:n) = x(cell_order(1:n))
     ys(1:n) = y(cell_order(1:n))
@@ -493,11 +650,13 @@ contains
     if (allocated(zeta)) then
       if (size(zeta) == n) return
       deallocate(zeta, sums, cell_order, cell_of, found, sorted_position, sorted_sums, xs, ys, &
-           zs, ms, sr2, pdx, pdy, pdz, prinv, pt, pb1, pb2, pd1, pd2)
+           zs, ms, sr2, pdx, pdy, pdz, prinv, pt, pb1, pb2, pd1, pd2, bgx, bgy, bgz, bpot, &
+           on_fine)
     end if
     allocate(zeta(n), sums(7 * n), cell_order(n), cell_of(n), found(n), sorted_position(n), &
          sorted_sums(4, n), xs(n), ys(n), zs(n), ms(n), sr2(n), pdx(n), pdy(n), pdz(n), &
-         prinv(n), pt(n), pb1(n), pb2(n), pd1(n), pd2(n))
+         prinv(n), pt(n), pb1(n), pb2(n), pd1(n), pd2(n), bgx(n), bgy(n), bgz(n), bpot(n), &
+         on_fine(n))
   end subroutine ensure_work
 
   subroutine ensure_list_buffers()

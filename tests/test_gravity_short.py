@@ -19,6 +19,10 @@ direct summation with the same kernel softening and against its own energy.
   (monopole).
 * Momentum: the pair parts are antisymmetric, so sum m g comes from the mesh's self force only:
   below 1e-4 of sum m |g|.
+* The two-level mesh (a few particles far out stretch the NGR = 2 box, so a fine mesh covers the
+  bulk): forces against direct summation (measured 6.2e-3 rms, W 7.5e-6; bound 1.5e-2, the
+  issue's 2% for a collision with ejecta) and the energy gradient (6e-8; the interior particles
+  move, so that the fine box stays where it is).
 """
 
 from __future__ import annotations
@@ -142,3 +146,51 @@ def test_force_is_the_gradient_off_the_mesh() -> None:
     mismatch, npout = _energy_gradient_mismatch(x, m, h, 1e-6, **box)
     assert npout > 50
     assert mismatch < 1e-6
+
+
+def _cloud_with_far_group() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cloud and five particles (0.3% of the mass) at x ~ 4: the NGR = 2 box is five times
+    wider than the bulk that the fine mesh covers."""
+    rng = np.random.default_rng(5)
+    x = np.vstack([rng.normal(size=(1500, 3)) * 0.3,
+                   rng.normal(size=(5, 3)) * 0.2 + [4.0, 0.0, 0.0]])
+    h = 0.08 + 0.1 * rng.random(len(x))
+    m = rng.uniform(0.5, 1.5, len(x)) / len(x)
+    return x, m, h
+
+
+def _two_level_gravity(x: np.ndarray, m: np.ndarray, h: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    n = len(m)
+    set_input(n=n, nnopt=48, nnmax=2000, gam=5.0 / 3.0, nrelax=0, ngr=2, hmax=-1.0, ngradh=1,
+              nkernel=0, ngrav=64)
+    load_particles(*x.T, m, h.copy(), np.ones(n))
+    hs, _rho, _nn, _psi = core().sc_nene_rhos(n)
+    gx, gy, gz, pot, _npout, rs = core().sc_self_gravity(comm_handle(), n)
+    return np.stack([gx, gy, gz], axis=1), pot, hs, rs
+
+
+# Validation V86 (README)
+def test_two_level_mesh_against_direct_summation() -> None:
+    x, m, h = _cloud_with_far_group()
+    g, pot, hs, rs = _two_level_gravity(x, m, h)
+    coarse_rs = 0.8 * np.max(np.ptp(x, axis=0)) / (64 - 2.2)
+    assert rs < 0.5 * coarse_rs   # the fine level is in use
+    pot_d, g_d = kernel_softened_gravity(x, m, hs, 0, softened_potential_table(0))
+    err = np.linalg.norm(g - g_d, axis=1) / np.linalg.norm(g_d, axis=1)
+    assert np.sqrt(np.mean(err**2)) < 1.5e-2
+    assert abs(np.sum(m * pot) / np.sum(m * pot_d) - 1.0) < 1e-4
+
+
+# Validation V87 (README)
+def test_two_level_force_is_the_gradient() -> None:
+    x, m, h = _cloud_with_far_group()
+    rng = np.random.default_rng(11)
+    delta = rng.normal(size=x.shape)
+    delta[np.linalg.norm(x, axis=1) > 0.5] = 0
+    eps = 1e-6
+    g, _pot, _hs, _rs = _two_level_gravity(x, m, h)
+    analytic = -np.sum(m[:, None] * g * delta)
+    wp = 0.5 * np.sum(m * _two_level_gravity(x + eps * delta, m, h)[1])
+    wm = 0.5 * np.sum(m * _two_level_gravity(x - eps * delta, m, h)[1])
+    assert abs((wp - wm) / (2 * eps) - analytic) / abs(analytic) < 1e-6
