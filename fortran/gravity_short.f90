@@ -6,9 +6,10 @@
 !>   W = (1/2) sum_i sum_j m_i m_j phibar_ij,  phibar_ij = (phi(r_ij, h_i) + phi(r_ij, h_j))/2,
 !>   phi(r, h) = Phi(r/h)/h, Phi(q) = -M(q)/q - 4 pi int_q^2 w(s) s ds,  M(q) = 4 pi int_0^q w s^2 ds,
 !> (phi = -1/r beyond 2h), with w the run's kernel (NKERNEL). It is split exactly as
-!>   -1/r = phi_l(r) + phi_s(r),  phi_l = -erf(r/(2 rs))/r (the mesh, gravity_fft%qgrav_long),
-!>   phi_s = -erfc(r/(2 rs))/r, summed over the pairs r < r_cut = cut_in_rs rs (shifted by a
-!>   linear function of r so that the pair potential and force both vanish at r_cut),
+!>   -1/r = phi_l(r) + phi_s(r) at every r, phi_l = -erf(r/(2 rs))/r + A + B r^2 inside
+!>   r_cut = cut_in_rs rs and -1/r beyond (gravity_fft%long_range_pair; on the mesh,
+!>   gravity_fft%qgrav_long), phi_s = -1/r - phi_l (-erfc(r/(2 rs))/r shifted so that its
+!>   potential and force vanish at r_cut), summed over the pairs r < r_cut,
 !>   dphi(r, h) = phi(r, h) + 1/r, nonzero for r < 2h: summed over the grad-h lists of module
 !>   gradh (j in L(i) <=> r_ij < 2 h_i), each owner's term with its own h_i.
 !> The forces are minus the gradient of this W, including the change of h_i with the positions
@@ -30,10 +31,11 @@
 !> Phi and Phi' are tabulated at startup on nt intervals of q by Gauss-Legendre quadrature and
 !> interpolated as one cubic Hermite polynomial per interval; the force is the derivative of
 !> that polynomial, so potential and force agree to round-off.
-!> Parallel: the owners' pair sums (scatter for the list terms, gather for the phi_s pairs in
-!> index order of a fixed cell grid) into one buffer, one sum over the ranks.
+!> Parallel: the owners' pair sums (the list terms and the phi_s pairs each once, to both
+!> particles; the band pairs gathered by each side) into one buffer, one sum over the ranks.
 !> Run-time parameters: NGRADH (= 1 selects this module), NKERNEL, NGRAV and the box variables
-!> (through qgrav_long). Constants: rs_cells, cut_in_rs, nt.
+!> (through qgrav_long). Constants: rs_cells, cut_in_rs, nt, ncheb, bulk_quantile, bulk_margin,
+!> fine_gain.
 module gravity_short
   use kinds, only: dp, pi
   use, intrinsic :: iso_fortran_env, only: output_unit
@@ -49,8 +51,8 @@ module gravity_short
 
   !> the split scale in mesh cells and the pair cut in units of rs (erfc(2.25) = 1.5e-3 of the
   !> Newtonian pair potential at r_cut). Measured against direct summation (README): rms force
-  !> error 1.0e-3 (relaxed 1es) and 2.7e-3 (hy1 collision at t = 3), W to 1.7e-4 and 6.8e-4;
-  !> GADGET's 1.25 and 4.5 give 0.9e-3 and 3.1e-3 for twice the pairs, 0.6 and 4 give 3.6e-3.
+  !> error 0.93e-3 (relaxed 1es) and 1.7e-3 (hy1 collision at t = 3), W to 2.6e-6 and 7.7e-7;
+  !> rs_cells = 0.6 (2.4 times fewer pairs) gives 3.6e-3 for the star, 0.5 gives 8.3e-3.
   real(dp), parameter, public :: rs_cells = 0.8_dp
   real(dp), parameter, public :: cut_in_rs = 4.5_dp
   integer, parameter :: nt = 4096        !< table intervals on 0 <= q <= 2
@@ -195,15 +197,11 @@ contains
   subroutine band_pairs(n, rsf, rcf, rsc, rcc)
     integer, intent(in) :: n
     real(dp), intent(in) :: rsf, rcf, rsc, rcc
-    real(dp) :: lo(3), hi(3), csize, rc2, dx, dy, dz, r, pf, dpf, pc, dpc, pot, ax, ay, az
+    real(dp) :: lo(3), csize, rc2, dx, dy, dz, r, pf, dpf, pc, dpc, pot, ax, ay, az
     integer :: nc(3), pass, i, ci(3), a, b, c, cc, kk, j, reach
     logical :: partners(n)
     rc2 = rcc * rcc
-    lo = [minval(x(1:n)), minval(y(1:n)), minval(z(1:n))]
-    hi = [maxval(x(1:n)), maxval(y(1:n)), maxval(z(1:n))]
-    csize = max(0.5_dp * rcc, maxval(hi - lo) / real(max_cells, dp))
-    nc = min(int((hi - lo) / csize) + 1, max_cells)
-    reach = ceiling(rcc / csize)
+    call pair_grid(n, rcc, lo, csize, nc, reach)
     do pass = 1, 2
       partners(1:n) = (pass == 1) .neqv. on_fine(1:n)
       call bin_particles(n, lo, csize, nc, partners)
@@ -336,15 +334,11 @@ contains
   subroutine short_range_pairs(n, rs, rcut)
     integer, intent(in) :: n
     real(dp), intent(in) :: rs, rcut
-    real(dp) :: lo(3), hi(3), csize, rc2, r2, phis, dphis, ax, ay, az, pot, xi, yi, zi, &
+    real(dp) :: lo(3), csize, rc2, r2, phis, dphis, ax, ay, az, pot, xi, yi, zi, &
          mi, fx, fy, fz, inv_rc2, inv_rs, gy, gz, cj, dj, bnew
     integer :: nc(3), i, ip, c, ci(3), b, k1, k2, k, kk, nfound, reach, jc
     rc2 = rcut * rcut
-    lo = [minval(x(1:n)), minval(y(1:n)), minval(z(1:n))]
-    hi = [maxval(x(1:n)), maxval(y(1:n)), maxval(z(1:n))]
-    csize = max(0.5_dp * rcut, maxval(hi - lo) / real(max_cells, dp))
-    nc = min(int((hi - lo) / csize) + 1, max_cells)
-    reach = ceiling(rcut / csize)
+    call pair_grid(n, rcut, lo, csize, nc, reach)
     call bin_particles(n, lo, csize, nc)
     call short_range_series()
     inv_rc2 = 1.0_dp / rc2
@@ -507,6 +501,22 @@ contains
     end if
     series_ready = .true.
   end subroutine short_range_series
+
+  !> The cell grid of a pair search to rcut over all particles: cells of at least rcut/2 (at
+  !> most max_cells per dimension, so far ejecta make them larger), its lower corner lo, nc cells
+  !> per dimension and the reach in cells that covers rcut.
+  subroutine pair_grid(n, rcut, lo, csize, nc, reach)
+    integer, intent(in) :: n
+    real(dp), intent(in) :: rcut
+    real(dp), intent(out) :: lo(3), csize
+    integer, intent(out) :: nc(3), reach
+    real(dp) :: hi(3)
+    lo = [minval(x(1:n)), minval(y(1:n)), minval(z(1:n))]
+    hi = [maxval(x(1:n)), maxval(y(1:n)), maxval(z(1:n))]
+    csize = max(0.5_dp * rcut, maxval(hi - lo) / real(max_cells, dp))
+    nc = min(int((hi - lo) / csize) + 1, max_cells)
+    reach = ceiling(rcut / csize)
+  end subroutine pair_grid
 
   !> The cell (0-based, clamped) of a position.
   pure function cell_coords(xp, yp, zp, lo, csize, nc) result(ci)
