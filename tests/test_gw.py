@@ -275,3 +275,28 @@ def test_same_answer_on_any_number_of_ranks(tmp_path):
         for k in range(2):
             assert hist[nr][k].shape == hist[1][k].shape
             np.testing.assert_allclose(hist[nr][k], hist[1][k], rtol=2e-6, atol=1e-9)
+
+
+# Validation V42 (README)
+def test_inspiral_with_the_gravity_of_ngradh1(tmp_path):
+    """The same inspiral and twin with NGRADH = 1 (grad-h SPH and its kernel-softened gravity;
+    the reaction force still comes from the CIC mesh's tidal tensor and BDS potential): the
+    separation shrinks at the Peters rate as well (measured 0.987 for the mean over the orbit)."""
+    runs = {"rr": _example_copy(tmp_path / "rr", dtout="0.0"),
+            "twin": _example_copy(tmp_path / "twin", dtout="0.0", ngravrad="0")}
+    for name, folder in runs.items():
+        text = (folder / "sph.input").read_text()
+        (folder / "sph.input").write_text(text.replace(" &END", " NGRADH= 1 ,\n &END"))
+        res = run_exe(folder, nranks=2, timeout=900)
+        assert res.returncode == 0, f"{name}: {res.stdout[-3000:]}\n{res.stderr[-3000:]}"
+    b_rr = scio.read_biout(runs["rr"] / "biout.sph")
+    b_tw = scio.read_biout(runs["twin"] / "biout.sph")
+    t = b_rr.t
+    da = b_rr.r12 - _twin_on(t, b_tw.t, b_tw.r12)
+    first = _whole_periods(b_tw.t, _gw_period(b_tw.r12[0]), last=False)
+    a0 = np.mean(b_tw.r12[first])
+    sol = _sol()
+    ap = (a0**4 - 256 / 5 * M1 * M2 * (M1 + M2) * (t - t[0]) / sol**5) ** 0.25 - a0
+    assert t[-1] - t[0] >= 2 * _gw_period(a0)
+    assert abs(np.mean(da) / np.mean(ap) - 1) < 0.10
+    assert da[-1] < -0.2
