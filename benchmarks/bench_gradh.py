@@ -8,7 +8,7 @@ the core's phase timers (NENE, RHOS = the h-density solve, VDOTS hydro, QGRAV). 
 formulations alternate (A B A B ...), so that a slow spell of a shared machine hits both; the
 median of each is reported with their ratio (issue 18's target: at most 1.3).
 
-    python benchmarks/bench_gradh.py [--n 200000] [--iters 10] [--repeat 2] [--nav 0]
+    python benchmarks/bench_gradh.py [--n 200000] [--iters 10] [--repeat 2] [--nav 0] [--ngrav 64]
 
 Option --nav 4 (with --alpha 1 --beta 2) times the dynamical phase with AV instead (NRELAX = 0
 from the relaxed-looking setup state): StarCrash 1.0 needs two density passes per step there,
@@ -33,7 +33,7 @@ PHASES = ["NENE", "RHOS", "VDOTS hydro", "QGRAV", "I/O", "comm", "other"]
 
 
 def worker(n_request: int, iters: int, ngradh: int, nav: int, alpha: float, beta: float,
-           out: Path) -> None:
+           out: Path, ngrav: int = 0) -> None:
     """One configuration; writes {cpu: [...], phases: {...}, npart} as JSON to `out`."""
     from mpi4py import MPI
 
@@ -47,6 +47,8 @@ def worker(n_request: int, iters: int, ngradh: int, nav: int, alpha: float, beta
     os.chdir(work)
     try:
         args = core_arguments(n_request, 1) | {"ngradh": ngradh}
+        if ngrav:
+            args["ngrav"] = ngrav
         if nav:
             args |= {"nav": nav, "alpha": alpha, "beta": beta, "eta2": 0.01, "nrelax": 0}
         _core.sc_set_input(**args)
@@ -72,12 +74,13 @@ def worker(n_request: int, iters: int, ngradh: int, nav: int, alpha: float, beta
     out.write_text(json.dumps({"cpu": cpu, "phases": phases, "npart": int(npart)}))
 
 
-def run_one(n: int, iters: int, ngradh: int, nav: int, alpha: float, beta: float) -> dict:
+def run_one(n: int, iters: int, ngradh: int, nav: int, alpha: float, beta: float,
+            ngrav: int = 0) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "r.json"
         cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--n", str(n),
                "--iters", str(iters), "--ngradh", str(ngradh), "--nav", str(nav),
-               "--alpha", str(alpha), "--beta", str(beta), "--out", str(out)]
+               "--alpha", str(alpha), "--beta", str(beta), "--ngrav", str(ngrav), "--out", str(out)]
         env = dict(os.environ, OMP_NUM_THREADS="1")
         subprocess.run(cmd, check=True, env=env)
         return json.loads(out.read_text())
@@ -95,16 +98,17 @@ def main(argv: list[str] | None = None) -> int:
                    "dynamical with that AV")
     p.add_argument("--alpha", type=float, default=1.0)
     p.add_argument("--beta", type=float, default=2.0)
+    p.add_argument("--ngrav", type=int, default=0, help="NGRAV of both runs (0: 64)")
     a = p.parse_args(argv)
     if a.worker:
-        worker(a.n, a.iters, a.ngradh, a.nav, a.alpha, a.beta, a.out)
+        worker(a.n, a.iters, a.ngradh, a.nav, a.alpha, a.beta, a.out, a.ngrav)
         return 0
     results: dict[int, list[dict]] = {0: [], 1: []}
     for _ in range(a.repeat):
         for g in (0, 1):
-            results[g].append(run_one(a.n, a.iters, g, a.nav, a.alpha, a.beta))
+            results[g].append(run_one(a.n, a.iters, g, a.nav, a.alpha, a.beta, a.ngrav))
     npart = results[0][0]["npart"]
-    print(f"1es, N = {npart}, 1 rank, NAV = {a.nav}: CPU s per iteration "
+    print(f"1es, N = {npart}, 1 rank, NAV = {a.nav}, NGRAV = {a.ngrav or 64}: CPU s per iteration "
           f"(median of {a.repeat} x {a.iters}), and the phases (mean s/it of the last run)")
     med = {}
     for g in (0, 1):
