@@ -83,3 +83,26 @@ def test_rank_independence(tmp_path: Path) -> None:
         np.testing.assert_allclose(e, e1, rtol=1e-10)
         dn = scio.read_dump(sorted((tmp_path / f"r{nr}").glob("out*.sph"))[-1])
         np.testing.assert_allclose(np.asarray(dn.pos), np.asarray(d1.pos), rtol=0, atol=1e-10)
+
+
+# Validation V89 (README)
+def test_exact_restart_with_gravity(tmp_path: Path) -> None:
+    """DUMPBYTES = 8: the collapse resumed from a mid-way checkpoint with its restart.aux writes
+    the same dumps, bit for bit, as the uninterrupted run (the gravity of NGRADH = 1 keeps no
+    state between steps: its boxes, splits and pairs come from the positions and h alone)."""
+    changes = dict(cn=0.3, dumpbytes=8, nitch=3, dtout=0.05)
+    full = tmp_path / "full"
+    _evrard(full, 1000, tf=0.3, **changes)
+    part = tmp_path / "part"
+    _evrard(part, 1000, tf=0.17, **changes)   # its last checkpoint lies before t = 0.17
+    assert 0 < scio.read_dump(part / "restart.sph").t < 0.17
+    d = tmp_path / "resumed"
+    d.mkdir()
+    shutil.copy(full / "sph.input", d / "sph.input")
+    shutil.copy(part / "restart.sph", d / "restart.sph")
+    shutil.copy(part / "restart.aux", d / "restart.aux")
+    proc = run_exe(d)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    outs = sorted(f.name for f in d.glob("out*.sph"))
+    assert len(outs) >= 2
+    assert all((d / name).read_bytes() == (full / name).read_bytes() for name in outs)
