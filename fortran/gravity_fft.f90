@@ -18,6 +18,10 @@
 !> QGRAVRAD (spec §7.3): the BDS radiation-reaction potential, lap R = 4 pi (Q3_ab x_b) d_a rho,
 !>   solved with the same plans and Green's spectrum; returns -grad R at the particles.
 !>   B11 fixed: the 4 pi lives in the Green's spectrum, so every source node is scaled.
+!> QGRAV_LONG and QGRAV_BAND (NGRADH = 1, module gravity_short): the long-range part of the
+!>   kernel-softened gravity on the same plans, and the band of its fine level; TSC masses, the
+!>   window deconvolved, the potential and its exact gradient (the routines' comments). QGRAV's
+!>   spectrum and theirs are cached apart (gred, gband), so NGRADH = 0 runs compute as before.
 !>
 !> Parallel layout (replicated particles, spec §11 B3). Only the planes z = 1..NGRAV+1 of
 !> the real mesh are ever non-zero or read (below), and only those are stored: they are split
