@@ -20,8 +20,9 @@
 !>   B11 fixed: the 4 pi lives in the Green's spectrum, so every source node is scaled.
 !> QGRAV_LONG and QGRAV_BAND (NGRADH = 1, module gravity_short): the long-range part of the
 !>   kernel-softened gravity on the same plans, and the band of its fine level; TSC masses, the
-!>   window deconvolved, the potential and its exact gradient (the routines' comments). QGRAV's
-!>   spectrum and theirs are cached apart (gred, gband), so NGRADH = 0 runs compute as before.
+!>   window deconvolved, the potential and its exact gradient (the routines' comments).
+!>   QGRAV_LONG shares QGRAV's spectrum buffer gred (green_split says whose spectrum it holds),
+!>   QGRAV_BAND has its own (gband); NGRADH = 0 runs compute exactly as before.
 !>
 !> Parallel layout (replicated particles, spec §11 B3). Only the planes z = 1..NGRAV+1 of
 !> the real mesh are ever non-zero or read (below), and only those are stored: they are split
