@@ -89,7 +89,7 @@ module gravity_fft
   include 'fftw3.f03'
 
   public :: qgrav_setup, qgrav, qgrav_release, qgrav_is_setup, qgrav2, qgravrad, qgrav_long, &
-       qgrav_band, long_range_pair
+       qgrav_band, long_range_pair, split_shift, long_range_shifted
 
   integer, parameter :: namx = 2000          !< bins of the NGR = 9x mass histograms (spec §6.1)
   real(dp), parameter :: tgr = 5.0_dp        !< NGR = 21 switch time (spec §6.1)
@@ -1170,17 +1170,35 @@ contains
   elemental subroutine long_range_pair(r, rs, rc, phil, dphil)
     real(dp), intent(in)  :: r, rs, rc
     real(dp), intent(out) :: phil, dphil
-    real(dp) :: xr, xc, phis_c, dphis_c, bq, aq
-    if (r >= rc) then
-      phil = -1.0_dp / r
-      dphil = 1.0_dp / (r * r)
-      return
-    end if
+    real(dp) :: aq, bq
+    call split_shift(rs, rc, aq, bq)
+    call long_range_shifted(r, rs, rc, aq, bq, phil, dphil)
+  end subroutine long_range_pair
+
+  !> A and B of long_range_pair for the split (rs, rc): the values of the shifted short-range
+  !> pair -erfc(r/(2 rs))/r - A - B r^2 and of its derivative vanish at rc.
+  elemental subroutine split_shift(rs, rc, aq, bq)
+    real(dp), intent(in)  :: rs, rc
+    real(dp), intent(out) :: aq, bq
+    real(dp) :: xc, phis_c, dphis_c
     xc = rc / (2.0_dp * rs)
     phis_c = -erfc(xc) / rc
     dphis_c = erfc(xc) / rc**2 + exp(-xc * xc) / (sqrt(pi) * rs * rc)
     bq = dphis_c / (2.0_dp * rc)
     aq = phis_c - bq * rc**2
+  end subroutine split_shift
+
+  !> long_range_pair with A, B of split_shift given: for the loops that evaluate one split at
+  !> many r (the spectrum, the band pairs, the particles off the mesh).
+  elemental subroutine long_range_shifted(r, rs, rc, aq, bq, phil, dphil)
+    real(dp), intent(in)  :: r, rs, rc, aq, bq
+    real(dp), intent(out) :: phil, dphil
+    real(dp) :: xr
+    if (r >= rc) then
+      phil = -1.0_dp / r
+      dphil = 1.0_dp / (r * r)
+      return
+    end if
     if (r <= 0.0_dp) then
       phil = -1.0_dp / (sqrt(pi) * rs) + aq
       dphil = 0.0_dp
@@ -1189,7 +1207,7 @@ contains
     xr = r / (2.0_dp * rs)
     phil = -erf(xr) / r + aq + bq * r * r
     dphil = erf(xr) / (r * r) - exp(-xr * xr) / (sqrt(pi) * rs * r) + 2.0_dp * bq * r
-  end subroutine long_range_pair
+  end subroutine long_range_shifted
 
   !> The long-range spectrum: the DCT-I of G = phi_l(r)/(4 pi) (long_range_pair) on the octant (as
   !> green_spectrum), divided by the square of the TSC window prod_d sinc^3(pi k_d/NNGRAV),
@@ -1201,8 +1219,10 @@ contains
     real(dp), intent(in) :: h(3), rs, rc
     real(C_DOUBLE), intent(out) :: gspec(m, m, m)
     real(dp), intent(in), optional :: band(2)
-    real(dp) :: dz2, dy2, dx, r, phil, dphil, phic, dphic, deconv(m)
+    real(dp) :: dz2, dy2, dx, r, phil, dphil, phic, dphic, deconv(m), aq, bq, aq0, bq0
     integer :: a, b, c
+    call split_shift(rs, rc, aq, bq)
+    if (present(band)) call split_shift(band(1), band(2), aq0, bq0)
     do c = 1, m
       dz2 = (real(c - 1, dp) * h(3))**2
       do b = 1, m
@@ -1210,9 +1230,9 @@ contains
         do a = 1, m
           dx = real(a - 1, dp) * h(1)
           r = sqrt(dx * dx + dy2 + dz2)
-          call long_range_pair(r, rs, rc, phil, dphil)
+          call long_range_shifted(r, rs, rc, aq, bq, phil, dphil)
           if (present(band)) then
-            call long_range_pair(r, band(1), band(2), phic, dphic)
+            call long_range_shifted(r, band(1), band(2), aq0, bq0, phic, dphic)
             phil = phil - phic
           end if
           gspec(a, b, c) = phil / fourpi
@@ -1355,11 +1375,12 @@ contains
     real(dp), intent(in)    :: x(n), y(n), z(n), am(n), h(3), gmin(3), rs, rc
     real(dp), intent(inout) :: gx(n), gy(n), gz(n), grpot(n)
     logical,  intent(in)    :: verbose
-    real(dp) :: amin, cm(3), d(3), r, phil, dphil, dpot, dg(3), f(3)
+    real(dp) :: amin, cm(3), d(3), r, phil, dphil, dpot, dg(3), f(3), aq, bq
     integer :: ip, jp, k, ijk(3)
     integer, allocatable :: outside(:)
     logical :: inside
     allocate(outside(npout))
+    call split_shift(rs, rc, aq, bq)
     amin = 0.0_dp
     cm = 0.0_dp
     k = 0
@@ -1392,7 +1413,7 @@ contains
       if (amin > 0.0_dp) then
         d = [x(ip), y(ip), z(ip)] - cm
         r = sqrt(d(1)**2 + d(2)**2 + d(3)**2)
-        call long_range_pair(r, rs, rc, phil, dphil)
+        call long_range_shifted(r, rs, rc, aq, bq, phil, dphil)
         grpot(ip) = amin * phil
         if (r > 0.0_dp) then
           gx(ip) = -amin * dphil * d(1) / r
@@ -1409,7 +1430,7 @@ contains
         if (jp == k) cycle
         d = [x(ip) - x(outside(jp)), y(ip) - y(outside(jp)), z(ip) - z(outside(jp))]
         r = sqrt(d(1)**2 + d(2)**2 + d(3)**2)
-        call long_range_pair(r, rs, rc, phil, dphil)
+        call long_range_shifted(r, rs, rc, aq, bq, phil, dphil)
         grpot(ip) = grpot(ip) + am(outside(jp)) * phil
         if (r > 0.0_dp) then
           gx(ip) = gx(ip) - am(outside(jp)) * dphil * d(1) / r

@@ -44,7 +44,8 @@ module gravity_short
   use parallel, only: n_lower, n_upper, sum_reduce, abort_run, is_root
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   use gradh, only: dh_factor
-  use gravity_fft, only: qgrav_long, qgrav_band, long_range_pair
+  use gravity_fft, only: qgrav_long, qgrav_band, long_range_pair, split_shift, &
+       long_range_shifted
   use kernel, only: kernel_w
   implicit none
   private
@@ -197,10 +198,13 @@ contains
   subroutine band_pairs(n, rsf, rcf, rsc, rcc)
     integer, intent(in) :: n
     real(dp), intent(in) :: rsf, rcf, rsc, rcc
-    real(dp) :: lo(3), csize, rc2, dx, dy, dz, r, pf, dpf, pc, dpc, pot, ax, ay, az
+    real(dp) :: lo(3), csize, rc2, dx, dy, dz, r, pf, dpf, pc, dpc, pot, ax, ay, az, aqf, bqf, &
+         aqc, bqc
     integer :: nc(3), pass, i, ci(3), a, b, c, cc, kk, j, reach
     logical :: partners(n)
     rc2 = rcc * rcc
+    call split_shift(rsf, rcf, aqf, bqf)
+    call split_shift(rsc, rcc, aqc, bqc)
     call pair_grid(n, rcc, lo, csize, nc, reach)
     do pass = 1, 2
       partners(1:n) = (pass == 1) .neqv. on_fine(1:n)
@@ -220,8 +224,8 @@ contains
                 r = dx*dx + dy*dy + dz*dz
                 if (r >= rc2 .or. r <= 0.0_dp) cycle
                 r = sqrt(r)
-                call long_range_pair(r, rsf, rcf, pf, dpf)
-                call long_range_pair(r, rsc, rcc, pc, dpc)
+                call long_range_shifted(r, rsf, rcf, aqf, bqf, pf, dpf)
+                call long_range_shifted(r, rsc, rcc, aqc, bqc, pc, dpc)
                 pot = pot + am(j) * (pf - pc)
                 dpf = am(j) * (dpf - dpc) / r
                 ax = ax - dpf * dx
