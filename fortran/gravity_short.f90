@@ -44,6 +44,7 @@ module gravity_short
   use parallel, only: n_lower, n_upper, sum_reduce, abort_run, is_root
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   use gradh, only: dh_factor
+  use buffers, only: sized_buffer
   use gravity_fft, only: qgrav_long, qgrav_band, long_range_pair, split_shift, &
        long_range_shifted
   use kernel, only: kernel_w
@@ -67,6 +68,7 @@ module gravity_short
   logical :: told_two_level = .false.
   real(dp), allocatable :: bgx(:), bgy(:), bgz(:), bpot(:)
   logical, allocatable :: on_fine(:)
+  logical, allocatable :: band_partner(:)   !< the particles binned in a pass of band_pairs
   real(dp), public :: rs_last = 0        !< the split scale of the last call
   integer :: table_kernel = -1           !< NKERNEL of the tables
   real(dp) :: ptab(0:nt), dptab(0:nt)    !< Phi(q_k), Phi'(q_k), q_k = 2k/nt
@@ -201,14 +203,13 @@ contains
     real(dp) :: lo(3), csize, rc2, dx, dy, dz, r, pf, dpf, pc, dpc, pot, ax, ay, az, aqf, bqf, &
          aqc, bqc
     integer :: nc(3), pass, i, ci(3), a, b, c, cc, kk, j, reach
-    logical :: partners(n)
     rc2 = rcc * rcc
     call split_shift(rsf, rcf, aqf, bqf)
     call split_shift(rsc, rcc, aqc, bqc)
     call pair_grid(n, rcc, lo, csize, nc, reach)
     do pass = 1, 2
-      partners(1:n) = (pass == 1) .neqv. on_fine(1:n)
-      call bin_particles(n, lo, csize, nc, partners)
+      band_partner(1:n) = (pass == 1) .neqv. on_fine(1:n)
+      call bin_particles(n, lo, csize, nc, band_partner)
       do i = n_lower, n_upper
         if (pass == 2 .and. on_fine(i)) cycle
         ci = cell_coords(x(i), y(i), z(i), lo, csize, nc)
@@ -235,10 +236,7 @@ contains
             end do
           end do
         end do
-        sums(3*n + i) = sums(3*n + i) + pot
-        sums(4*n + i) = sums(4*n + i) + ax
-        sums(5*n + i) = sums(5*n + i) + ay
-        sums(6*n + i) = sums(6*n + i) + az
+        call add_pair_sums(n, i, pot, ax, ay, az)
       end do
     end do
   end subroutine band_pairs
@@ -273,7 +271,10 @@ contains
     integer, intent(in) :: n
     integer :: i, ii, k, j, m, k1
     real(dp) :: hi, hi2inv, hi5inv, ci, r2, r, q, p, dp_, dphi, ddphi, gij, mi, ax, ay, az, pot
-    call ensure_list_buffers()
+    call sized_buffer(bx, longest_list(), exact=.false.)
+    call sized_buffer(by, longest_list(), exact=.false.)
+    call sized_buffer(bz, longest_list(), exact=.false.)
+    call sized_buffer(bw, longest_list(), exact=.false.)
     do i = n_lower, n_upper
       ii = i - n_lower + 1
       k1 = nbr_start(ii)
@@ -424,17 +425,12 @@ contains
         sorted_sums(3, k) = sorted_sums(3, k) + mi * fy
         sorted_sums(4, k) = sorted_sums(4, k) + mi * fz
       end do
-      sums(3*n + i) = sums(3*n + i) + pot
-      sums(4*n + i) = sums(4*n + i) + ax
-      sums(5*n + i) = sums(5*n + i) + ay
-      sums(6*n + i) = sums(6*n + i) + az
+      call add_pair_sums(n, i, pot, ax, ay, az)
     end do
     do k = 1, n
       i = cell_order(k)
-      sums(3*n + i) = sums(3*n + i) + sorted_sums(1, k)
-      sums(4*n + i) = sums(4*n + i) + sorted_sums(2, k)
-      sums(5*n + i) = sums(5*n + i) + sorted_sums(3, k)
-      sums(6*n + i) = sums(6*n + i) + sorted_sums(4, k)
+      call add_pair_sums(n, i, sorted_sums(1, k), sorted_sums(2, k), sorted_sums(3, k), &
+           sorted_sums(4, k))
     end do
   end subroutine short_range_pairs
 
@@ -506,6 +502,17 @@ contains
     series_ready = .true.
   end subroutine short_range_series
 
+  !> Particle i's potential pot and acceleration (ax, ay, az) from pairs, into the
+  !> accelerations part of sums (sums(3n+i), sums(4n+i..6n+i)).
+  subroutine add_pair_sums(n, i, pot, ax, ay, az)
+    integer, intent(in) :: n, i
+    real(dp), intent(in) :: pot, ax, ay, az
+    sums(3*n + i) = sums(3*n + i) + pot
+    sums(4*n + i) = sums(4*n + i) + ax
+    sums(5*n + i) = sums(5*n + i) + ay
+    sums(6*n + i) = sums(6*n + i) + az
+  end subroutine add_pair_sums
+
   !> The cell grid of a pair search to rcut over all particles: cells of at least rcut/2 (at
   !> most max_cells per dimension, so far ejecta make them larger), its lower corner lo, nc cells
   !> per dimension and the reach in cells that covers rcut.
@@ -536,7 +543,7 @@ contains
     integer, intent(in) :: n, nc(3)
     real(dp), intent(in) :: lo(3), csize
     logical, intent(in), optional :: mask(n)   !< bin only these (no sorted copies then)
-    integer :: i, ncell, c, ci(3), nsub
+    integer :: i, ncell, c, ci(3)
     integer, allocatable :: fill(:)
     ncell = nc(1) * nc(2) * nc(3)
     if (allocated(cell_start)) then
@@ -545,13 +552,11 @@ contains
     if (.not. allocated(cell_start)) allocate(cell_start(ncell + 1))
     allocate(fill(ncell))
     fill = 0
-    nsub = 0
     do i = 1, n
       cell_of(i) = 0
       if (present(mask)) then
         if (.not. mask(i)) cycle
       end if
-      nsub = nsub + 1
       ci = cell_coords(x(i), y(i), z(i), lo, csize, nc)
       c = 1 + ci(1) + nc(1) * (ci(2) + nc(2) * ci(3))
       cell_of(i) = c
@@ -665,23 +670,14 @@ contains
       if (size(zeta) == n) return
       deallocate(zeta, sums, cell_order, cell_of, found, sorted_position, sorted_sums, xs, ys, &
            zs, ms, sr2, pdx, pdy, pdz, prinv, pt, pb1, pb2, pd1, pd2, bgx, bgy, bgz, bpot, &
-           on_fine)
+           on_fine, band_partner)
     end if
     allocate(zeta(n), sums(7 * n), cell_order(n), cell_of(n), found(n), sorted_position(n), &
          sorted_sums(4, n), xs(n), ys(n), zs(n), ms(n), sr2(n), pdx(n), pdy(n), pdz(n), &
          prinv(n), pt(n), pb1(n), pb2(n), pd1(n), pd2(n), bgx(n), bgy(n), bgz(n), bpot(n), &
-         on_fine(n))
+         on_fine(n), band_partner(n))
   end subroutine ensure_work
 
-  subroutine ensure_list_buffers()
-    integer :: need
-    need = longest_list()
-    if (allocated(bx)) then
-      if (size(bx) >= need) return
-      deallocate(bx, by, bz, bw)
-    end if
-    allocate(bx(need), by(need), bz(need), bw(need))
-  end subroutine ensure_list_buffers
 
   include 'kernel_spline.inc'
   include 'kernel_wendland.inc'

@@ -27,6 +27,7 @@ module viscosity
        alphaav, ensure_alphaav
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
+  use buffers, only: sized_buffer
   implicit none
   private
   public :: calcdivv, sound_speed, balsara_factor, hk_pressure
@@ -238,18 +239,6 @@ contains
       end do
     end do
   end subroutine owner_gradients
-
-  !> buf allocated with exactly n entries (exact) or at least n (kept if larger).
-  subroutine sized_buffer(buf, n, exact)
-    real(dp), allocatable, intent(inout) :: buf(:)
-    integer, intent(in) :: n
-    logical, intent(in) :: exact
-    if (allocated(buf)) then
-      if (size(buf) == n .or. (size(buf) > n .and. .not. exact)) return
-      deallocate(buf)
-    end if
-    allocate(buf(n))
-  end subroutine sized_buffer
 
   !> Adiabatic sound speed c = sqrt(GAM A rho^(GAM-1)).
   elemental real(dp) function sound_speed(ai, rhoi)
