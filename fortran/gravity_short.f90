@@ -131,9 +131,7 @@ contains
     grpot(1:n) = grpot(1:n) + sums(3*n+1:4*n)
   end subroutine kernel_softened_gravity
 
-  !> The fine box of the two-level mesh: per axis, the interval between the mass quantiles
-  !> bulk_quantile and 1 - bulk_quantile (a histogram of 1000 bins over the particles' extent),
-  !> widened by bulk_margin of its width on each side and kept inside the extent. two_level
+  !> The fine box of the two-level mesh: per axis the bulk of the mass (bulk_interval). two_level
   !> when the coarse cell (the NGR box's, hcoarse) is more than fine_gain times the fine one;
   !> rs_fine = rs_cells times the fine cell. The same on every rank (replicated positions).
   subroutine choose_fine_box(n, hcoarse, fine, rs_fine, two_level)
@@ -141,56 +139,53 @@ contains
     real(dp), intent(in) :: hcoarse
     real(dp), intent(out) :: fine(6), rs_fine
     logical, intent(out) :: two_level
-    integer, parameter :: nbins = 1000
-    real(dp) :: hist(nbins), lo, hi, width, mtot, cum, qlo, qhi, w, hfine
-    integer :: d, i, k
-    mtot = sum(am(1:n))
-    do d = 1, 3
-      select case (d)
-      case (1)
-        lo = minval(x(1:n)); hi = maxval(x(1:n))
-      case (2)
-        lo = minval(y(1:n)); hi = maxval(y(1:n))
-      case default
-        lo = minval(z(1:n)); hi = maxval(z(1:n))
-      end select
-      width = max(hi - lo, tiny(1.0_dp))
-      hist = 0
-      do i = 1, n
-        select case (d)
-        case (1)
-          k = int((x(i) - lo) / width * nbins) + 1
-        case (2)
-          k = int((y(i) - lo) / width * nbins) + 1
-        case default
-          k = int((z(i) - lo) / width * nbins) + 1
-        end select
-        k = min(max(k, 1), nbins)
-        hist(k) = hist(k) + am(i)
-      end do
-      cum = 0
-      qlo = lo
-      do k = 1, nbins
-        if (cum + hist(k) > bulk_quantile * mtot) exit
-        cum = cum + hist(k)
-        qlo = lo + real(k, dp) * width / nbins
-      end do
-      cum = 0
-      qhi = hi
-      do k = nbins, 1, -1
-        if (cum + hist(k) > bulk_quantile * mtot) exit
-        cum = cum + hist(k)
-        qhi = lo + real(k - 1, dp) * width / nbins
-      end do
-      w = qhi - qlo
-      fine(2 * d - 1) = max(lo, qlo - bulk_margin * w)
-      fine(2 * d) = min(hi, qhi + bulk_margin * w)
-    end do
+    real(dp) :: hfine
+    call bulk_interval(n, x(1:n), fine(1), fine(2))
+    call bulk_interval(n, y(1:n), fine(3), fine(4))
+    call bulk_interval(n, z(1:n), fine(5), fine(6))
     hfine = maxval([fine(2) - fine(1), fine(4) - fine(3), fine(6) - fine(5)]) / &
          (real(ngrav, dp) - 2.2_dp)
     rs_fine = rs_cells * hfine
     two_level = hcoarse > fine_gain * hfine .and. hfine > 0
   end subroutine choose_fine_box
+
+  !> One axis of choose_fine_box: the coordinates c of the particles, the interval [flo, fhi]
+  !> between the mass quantiles bulk_quantile and 1 - bulk_quantile (a histogram of 1000 bins
+  !> over the extent), widened by bulk_margin of its width and kept inside the extent.
+  subroutine bulk_interval(n, c, flo, fhi)
+    integer, intent(in) :: n
+    real(dp), intent(in) :: c(n)
+    real(dp), intent(out) :: flo, fhi
+    integer, parameter :: nbins = 1000
+    real(dp) :: hist(nbins), lo, hi, width, mtot, cum, qlo, qhi, w
+    integer :: i, k
+    mtot = sum(am(1:n))
+    lo = minval(c)
+    hi = maxval(c)
+    width = max(hi - lo, tiny(1.0_dp))
+    hist = 0
+    do i = 1, n
+      k = min(max(int((c(i) - lo) / width * nbins) + 1, 1), nbins)
+      hist(k) = hist(k) + am(i)
+    end do
+    cum = 0
+    qlo = lo
+    do k = 1, nbins
+      if (cum + hist(k) > bulk_quantile * mtot) exit
+      cum = cum + hist(k)
+      qlo = lo + real(k, dp) * width / nbins
+    end do
+    cum = 0
+    qhi = hi
+    do k = nbins, 1, -1
+      if (cum + hist(k) > bulk_quantile * mtot) exit
+      cum = cum + hist(k)
+      qhi = lo + real(k - 1, dp) * width / nbins
+    end do
+    w = qhi - qlo
+    flo = max(lo, qlo - bulk_margin * w)
+    fhi = min(hi, qhi + bulk_margin * w)
+  end subroutine bulk_interval
 
   !> The band pairs of the two-level mesh: phi_band = phi_l(rs_f, rc_f) - phi_l(rs_c, rc_c)
   !> (gravity_fft%long_range_pair; zero beyond rc_c) for the pairs r < rc_c that are not both on
