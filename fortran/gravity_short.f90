@@ -438,7 +438,7 @@ contains
   !> at ncheb+1 Chebyshev nodes, checked against phi_l at 2001 points (to 1e-12 of G(0); an
   !> error stops the run).
   subroutine short_range_series()
-    real(dp) :: fk(0:ncheb), sk, tk, phil, dphil, g0, err, gval, tt, b1, b2, bn
+    real(dp) :: fk(0:ncheb), sk, tk, phil, dphil, g0, err, gval, tt
     integer :: j, k
     character(len=100) :: msg
     if (series_ready) return
@@ -470,24 +470,12 @@ contains
     do k = 0, 2000
       sk = real(k, dp) / 2000.0_dp
       tt = 2.0_dp * sk - 1.0_dp
-      b1 = 0; b2 = 0
-      do j = ncheb, 1, -1
-        bn = cheb(j) + 2.0_dp * tt * b1 - b2
-        b2 = b1
-        b1 = bn
-      end do
-      gval = cheb(0) + tt * b1 - b2
+      gval = clenshaw(cheb, cheb(0), tt)
       call long_range_pair(cut_in_rs * sqrt(sk) * (1.0_dp - epsilon(1.0_dp)), 1.0_dp, &
            cut_in_rs, phil, dphil)
       err = max(err, abs(gval + phil))
       ! dG/dt = -(rc^2/(4 r)) dphi_l/dr
-      b1 = 0; b2 = 0
-      do j = ncheb, 1, -1
-        bn = dcheb(j) + 2.0_dp * tt * b1 - b2
-        b2 = b1
-        b1 = bn
-      end do
-      gval = 0.5_dp * dcheb(0) + tt * b1 - b2
+      gval = clenshaw(dcheb, 0.5_dp * dcheb(0), tt)
       if (k > 0) err = max(err, abs(gval + cut_in_rs * dphil / (4.0_dp * sqrt(sk))))
     end do
     if (err > 1.0e-12_dp * g0) then
@@ -507,6 +495,22 @@ contains
     sums(5*n + i) = sums(5*n + i) + ay
     sums(6*n + i) = sums(6*n + i) + az
   end subroutine add_pair_sums
+
+  !> sum_j coef(j) T_j(tt) by Clenshaw's recurrence, with first standing for the j = 0 term
+  !> (short_range_series' check; short_range_pairs runs the same recurrence over many pairs).
+  pure real(dp) function clenshaw(coef, first, tt)
+    real(dp), intent(in) :: coef(0:ncheb), first, tt
+    real(dp) :: b1, b2, bn
+    integer :: j
+    b1 = 0
+    b2 = 0
+    do j = ncheb, 1, -1
+      bn = coef(j) + 2.0_dp * tt * b1 - b2
+      b2 = b1
+      b1 = bn
+    end do
+    clenshaw = first + tt * b1 - b2
+  end function clenshaw
 
   !> The cell grid of a pair search to rcut over all particles: cells of at least rcut/2 (at
   !> most max_cells per dimension, so far ejecta make them larger), its lower corner lo, nc cells
