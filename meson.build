@@ -101,6 +101,7 @@ core_sources = files(
   'fortran/kernel.f90',
   'fortran/neighbours.f90',
   'fortran/buffers.f90',
+  'fortran/eos.f90',
   'fortran/gradh.f90',
   'fortran/density.f90',
   'fortran/viscosity.f90',

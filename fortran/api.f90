@@ -15,7 +15,8 @@
 subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
      xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, &
      nrelax, trelax, sep0, qdar, amns, rns, rp, vpeak, treloff, ngravrad, sol, &
-     ngrav, nnmax, nitch, dumpbytes, gravself, checkmin, ndensplot, nkernel, cn, ngradh, quiet)
+     ngrav, nnmax, nitch, dumpbytes, gravself, checkmin, ndensplot, nkernel, cn, ngradh, neos, &
+     nintvar, meanmu, munit, runit, quiet)
   use kinds, only: dp
   use params, only: p_tf => tf, p_dtout => dtout, p_gam => gam, p_n => n_input, p_nnopt => nnopt, &
        p_nav => nav, p_alpha => alpha, p_beta => beta, p_eta2 => eta2, p_ngr => ngr, &
@@ -26,13 +27,14 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
        p_treloff => treloff, p_ngravrad => ngravrad, p_sol => sol, p_ngrav => ngrav, &
        p_nnmax => nnmax, p_nitch => nitch, p_dumpbytes => dumpbytes, p_gravself => gravself, &
        p_quiet => quiet, p_checkmin => checkmin, p_ndensplot => ndensplot, p_nkernel => nkernel, &
-       p_cn => cn, p_ngradh => ngradh
+       p_cn => cn, p_ngradh => ngradh, p_neos => neos, p_nintvar => nintvar, p_munit => munit, &
+       p_runit => runit, p_meanmu => meanmu
   implicit none
   real(dp), intent(in) :: tf, dtout, gam, alpha, beta, eta2, xgrmin, xgrmax, ygrmin, ygrmax, &
        zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, trelax, sep0, qdar, amns, rns, rp, &
-       vpeak, treloff, sol, checkmin, cn
+       vpeak, treloff, sol, checkmin, cn, meanmu, munit, runit
   integer, intent(in) :: n, nnopt, nav, ngr, nrelax, ngravrad, ngrav, nnmax, nitch, dumpbytes, &
-       gravself, ndensplot, nkernel, ngradh, quiet
+       gravself, ndensplot, nkernel, ngradh, neos, nintvar, quiet
   p_tf = tf; p_dtout = dtout; p_gam = gam; p_n = n; p_nnopt = nnopt; p_nav = nav
   p_alpha = alpha; p_beta = beta; p_eta2 = eta2; p_ngr = ngr
   p_xgrmin = xgrmin; p_xgrmax = xgrmax; p_ygrmin = ygrmin; p_ygrmax = ygrmax
@@ -42,7 +44,8 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
   p_ngravrad = ngravrad; p_sol = sol; p_ngrav = ngrav; p_nnmax = nnmax; p_nitch = nitch
   p_dumpbytes = dumpbytes; p_gravself = gravself; p_quiet = (quiet /= 0)
   p_checkmin = checkmin; p_ndensplot = ndensplot; p_nkernel = nkernel; p_cn = cn
-  p_ngradh = ngradh
+  p_ngradh = ngradh; p_neos = neos; p_nintvar = nintvar; p_munit = munit; p_runit = runit
+  p_meanmu = meanmu
 end subroutine sc_set_input
 
 !> The core's own check of the parameters (the same as starcrash.x applies).
@@ -145,10 +148,12 @@ subroutine sc_get_particles(n, x, y, z, vx, vy, vz, am, hp, a, rho, vxdot, vydot
   vxdot = sax(1:n); vydot = say(1:n); vzdot = saz(1:n); grpot = spot(1:n); nn = snn(1:n)
 end subroutine sc_get_particles
 
-!> Put n particles into the state (for tests and Python-built initial conditions).
+!> Put n particles into the state (for tests and Python-built initial conditions). With
+!> NEOS = 1 every particle gets the mean molecular weight MEANMU.
 subroutine sc_load_particles(fcomm, n, x, y, z, vx, vy, vz, am, hp, a)
   use kinds, only: dp
-  use state, only: allocate_state, sx => x, sy => y, sz => z, svx => vx, svy => vy, svz => vz, &
+  use params, only: neos, meanmu
+  use state, only: ensure_molweight, allocate_state, sx => x, sy => y, sz => z, svx => vx, svy => vy, svz => vz, &
        sam => am, shp => hp, sa => a, sux => ux, suy => uy, suz => uz, nleft, st => t, sdt => dt
   use parallel, only: parallel_init, gravquant
   use kernel, only: tabulinit
@@ -162,6 +167,7 @@ subroutine sc_load_particles(fcomm, n, x, y, z, vx, vy, vz, am, hp, a)
   sam = am; shp = hp; sa = a
   nleft = n
   st = 0; sdt = 0   ! no step taken yet (the NAV = 4 switch and the KDK resync read DT)
+  if (neos == 1) call ensure_molweight(meanmu)
   call gravquant(n)
 end subroutine sc_load_particles
 
@@ -352,14 +358,15 @@ end subroutine sc_adots
 subroutine sc_viscosity_fields(n, dv, cv, cs, fbal, qhk)
   use kinds, only: dp
   use state, only: divv, curlv, a, rho, hp
-  use viscosity, only: calcdivv, sound_speed, balsara_factor, hk_pressure
+  use viscosity, only: calcdivv, balsara_factor, hk_pressure
+  use eos, only: sound_speeds
   implicit none
   integer, intent(in) :: n
   real(dp), intent(out) :: dv(n), cv(n), cs(n), fbal(n), qhk(n)
   !f2py intent(out) dv, cv, cs, fbal, qhk
   call calcdivv()
   dv = divv(1:n); cv = curlv(1:n)
-  cs = sound_speed(a(1:n), rho(1:n))
+  call sound_speeds(n, a, rho, cs)
   fbal = balsara_factor(dv, cv, cs, hp(1:n))
   qhk = hk_pressure(dv, cs, hp(1:n), rho(1:n))
 end subroutine sc_viscosity_fields
@@ -478,3 +485,27 @@ subroutine sc_build_info(version, options)
   version = compiler_version()
   options = compiler_options()
 end subroutine sc_build_info
+
+!> Gas + radiation (module eos, NEOS = 1) at the MUNIT, RUNIT of the last sc_set_input, for
+!> checks from Python: for each (rho, T, mu) [code density, K, -] the pressure p and specific
+!> energy u [code units], Gamma_1, the entropy s, and the temperatures the inversions find from
+!> (rho, u), (rho, p) and (rho, s) [K; -1 where they fail].
+subroutine sc_gas_rad(n, rho, tk, mu, p, u, g1, s, t_u, t_p, t_s)
+  use kinds, only: dp
+  use eos, only: gas_constant, radiation_constant, gas_rad_pressure, gas_rad_energy, gamma1, &
+       gas_rad_entropy, temperature_from_u, temperature_from_p, temperature_from_s
+  implicit none
+  integer, intent(in) :: n
+  real(dp), intent(in) :: rho(n), tk(n), mu(n)
+  real(dp), intent(out) :: p(n), u(n), g1(n), s(n), t_u(n), t_p(n), t_s(n)
+  !f2py intent(out) p, u, g1, s, t_u, t_p, t_s
+  real(dp) :: rg, ar
+  rg = gas_constant(); ar = radiation_constant()
+  p = gas_rad_pressure(rho, tk, mu, rg, ar)
+  u = gas_rad_energy(rho, tk, mu, rg, ar)
+  g1 = gamma1(rho, tk, mu, rg, ar)
+  s = gas_rad_entropy(rho, tk, mu, rg, ar)
+  t_u = temperature_from_u(rho, u, mu, rg, ar)
+  t_p = temperature_from_p(rho, p, mu, rg, ar)
+  t_s = temperature_from_s(rho, s, mu, rg, ar)
+end subroutine sc_gas_rad

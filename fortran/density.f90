@@ -7,15 +7,16 @@
 !> sums are all-reduced. With a Wendland kernel (NKERNEL = 1, 2) the density then loses
 !> the fraction eps(NNOPT) of its self term that Dehnen & Aly (2012, eq. 18) found the
 !> kernels overestimate it by (kernel%self_bias_fraction). Then rho = max(rho, RHOTINY) and
-!> POR2 = A rho^(GAM-2).
+!> POR2 = A rho^(GAM-2), or for NINTVAR = 2 (A holds u) P/rho^2 of module eos.
 !> NGRADH = 1 hands NENE and the density to module gradh (the joint h-density solve).
 !> Run-time parameters: GAM, NKERNEL, NNOPT, NGRADH.
 module density
   use kinds, only: dp, pi
-  use params, only: gam, rhotiny, nkernel, nnopt, ngradh
+  use params, only: gam, rhotiny, nkernel, nnopt, ngradh, nintvar, neos
   use kernel, only: kernel_w, self_bias_fraction
-  use state, only: npart, x, y, z, am, hp, a, rho, por2
-  use parallel, only: n_lower, n_upper, sum_reduce
+  use state, only: npart, x, y, z, am, hp, a, rho, por2, molweight
+  use parallel, only: n_lower, n_upper, sum_reduce, abort_run, repr_real
+  use eos, only: thermal_factors
   use neighbours, only: nene, nbr_start, nbr_end, nbr_list, longest_list
   use timing, only: timer_push, timer_pop, ph_nene, ph_rhos
   use gradh, only: gradh_nene_rhos
@@ -100,10 +101,25 @@ contains
     call pressure_factors()
   end subroutine finish_densities
 
-  !> The floor RHOTINY and POR2 = A rho^(GAM-2).
+  !> The floor RHOTINY and POR2 = A rho^(GAM-2) (NINTVAR = 2: P/rho^2 and c from module eos;
+  !> a particle with u <= 0, or whose temperature cannot be found, stops the run naming it).
   subroutine pressure_factors()
+    integer :: ibad
+    character(len=16) :: num
     rho(1:npart) = max(rho(1:npart), rhotiny)
-    if (gam == 2.0_dp) then
+    if (nintvar == 2) then
+      if (neos == 1) then
+        call thermal_factors(npart, rho, a, molweight, por2, ibad)
+      else
+        call thermal_factors(npart, rho, a, rho, por2, ibad)   ! mu is not used by NEOS = 0
+      end if
+      if (ibad /= 0) then
+        write(num, '(i0)') ibad
+        call abort_run('EOS: particle '//trim(num)//' has u='//repr_real(a(ibad))//' rho='// &
+             repr_real(rho(ibad))//': no temperature (u must be > 0; NEOS='// &
+             trim(merge('1', '0', neos == 1))//')', 3)
+      end if
+    else if (gam == 2.0_dp) then
       ! rho^0 = 1 exactly: the same bits without N calls of pow (the n = 1 polytropes)
       por2(1:npart) = a(1:npart)
     else

@@ -37,12 +37,14 @@ module driver
   use kinds, only: dp
   use params, only: tf, dtout, gam, nnopt, nav, alpha, beta, eta2, ngr, xgrmin, xgrmax, ygrmin, &
        ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, nrelax, trelax, sep0, &
-       ngravrad, sol, ngrav, treloff, quiet, checkmin, nitch, ngradh
+       ngravrad, sol, ngrav, treloff, quiet, checkmin, nitch, ngradh, nintvar
   use state, only: npart, t, dt, nit, nout, omega2, initgr, x, y, z, vx, vy, vz, hp, rho, a, &
        vxdot, vydot, vzdot
   use parallel, only: parallel_init, gravquant, is_root, comm, nprocs, n_lower, n_upper, &
        max_reduce_int, stop_run, repr_real
   use kernel, only: tabulinit
+  use eos, only: csound
+  use density, only: pressure_factors
   use neighbours, only: nene, adjust, reset_neighbour_warning
   use integrator, only: tstep, advance
   use viscosity, only: switch_resume
@@ -114,6 +116,8 @@ contains
       ! the Cullen-Dehnen alpha_i and div v history (restart.aux), else alpha_i = ALPHA
       if (nav == 4) call switch_resume(found_aux)
       if (ngradh == 1) call gradh_start_run(found_aux)
+      ! NINTVAR = 2: the sound speeds of the first TSTEP come from u and the dump's rho
+      if (nintvar == 2) call pressure_factors()
       omega2 = 0
       call gravquant(npart)
       ! Sane B22: the dump was written in the dynamical phase (its NRELAX is 0 and it
@@ -302,7 +306,11 @@ contains
     real(dp) :: c2
     key = 0
     do i = n_lower, n_upper
-      c2 = gam * a(i) * rho(i)**(gam - 1.0_dp)
+      if (nintvar == 2) then
+        c2 = csound(i)**2
+      else
+        c2 = gam * a(i) * rho(i)**(gam - 1.0_dp)
+      end if
       if (.not. (ieee_is_finite(c2) .and. c2 >= 0 .and. ieee_is_finite(hp(i)) .and. &
            ieee_is_finite(vxdot(i)) .and. ieee_is_finite(vydot(i)) .and. &
            ieee_is_finite(vzdot(i)))) then

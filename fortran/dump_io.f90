@@ -33,6 +33,16 @@
 !> failed write stops every rank cleanly with one line (parallel.stop_run, exit
 !> code 3). read_restart is collective over `comm` (rank 0 reads and broadcasts).
 !>
+!> The physics record: runs with NINTVAR = 2 or NEOS = 1 (module eos) append one more record
+!> after the (N, NLEFT) trailer, so that the N+2 records of §10.4 keep their layout (a legacy
+!> reader that reads them stops before it) and runs that use neither write exactly the legacy
+!> bytes. Its payload: the 8-byte magic 'SCPHYS01', NEOS and NINTVAR (int32), MUNIT and RUNIT
+!> (reals of the dump's size), then for NEOS = 1 the mean molecular weights MOLWEIGHT(N)
+!> (reals). With NINTVAR = 2 the particle field A holds u and ADOT du/dt. read_restart refuses
+!> a dump whose NEOS, NINTVAR, MUNIT or RUNIT differ from sph.input's, and turns the A of a
+!> dump without the record into u (P = A rho^GAM at the dump's rho; NEOS = 1: mean molecular
+!> weight MEANMU) when sph.input asks for NINTVAR = 2, so that an old relaxed star continues
+!> with the energy equation.
 !> restart.aux (DUMPBYTES = 8 only): the legacy layout has no room for the state of
 !> the last iteration that the first TSTEP of a restart needs with artificial viscosity
 !> (UIJMAX for NAV = 1, 2; DIVV for NAV = 3, §8.1, not restored by the original, §9.13).
@@ -57,13 +67,15 @@ module dump_io
   use kinds, only: dp, sp, i4
   use params, only: tf, dtout, gam, nnopt, nav, alpha, beta, eta2, ngr, &
        xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, &
-       hmin, hmax, nrelax, trelax, sep0, ngravrad, sol, nitch, dumpbytes, ngrav, quiet, ngradh
+       hmin, hmax, nrelax, trelax, sep0, ngravrad, sol, nitch, dumpbytes, ngrav, quiet, ngradh, &
+       neos, nintvar, munit, runit, meanmu
   use state, only: npart, nleft, nit, nout, initgr, t, dt, omega2, q2, q3, allocate_state, &
        x, y, z, am, hp, rho, vx, vy, vz, vxdot, vydot, vzdot, a, adot, gx, gy, gz, grpot, &
-       ux, uy, uz, uijmax, divv, alphaav, ensure_alphaav, hprev
+       ux, uy, uz, uijmax, divv, alphaav, ensure_alphaav, hprev, molweight, ensure_molweight
   use parallel, only: comm, nprocs, is_root, abort_run, stop_run, mem_available_bytes, &
        run_memory_bytes, format_gbytes, repr_real
   use timing, only: timer_push, timer_pop, ph_io
+  use eos, only: energy_from_entropic_a
   use checksum, only: sha256_state, sha256_of, sha256_init, sha256_update, sha256_hex, checksum_prepare, &
        checksum_complete, checksum_verify, fsync_path, rename_path, delete_file, verified, &
        no_checksum
@@ -87,6 +99,7 @@ module dump_io
   integer,  public, protected :: dump_hdr_i(10) = 0
   real(dp), public, protected :: dump_hdr_r(27) = 0
   integer,  public, protected :: dump_realsize = 0  !< 4 or 8: REALSIZE of the last dump read
+  character(len=8), parameter :: phys_magic = 'SCPHYS01'   !< the physics record (module header)
 
   integer, parameter :: nhdr = 37       !< header items
   integer, parameter :: nfield = 21     !< reals per particle record
@@ -378,6 +391,7 @@ contains
     call build_header(realsize, hbuf)
     call build_particles(realsize, pbuf)
     tbuf = transfer([int(8, i4), int(npart, i4), int(nleft, i4), int(8, i4)], mold)
+    if (nintvar == 2 .or. neos == 1) call append_physics_record(realsize, tbuf)
     ! the checksum of the bytes written (module checksum), beside the file
     call sha256_init(sha)
     call sha256_update(sha, hbuf)
@@ -509,6 +523,33 @@ contains
     end do
   end subroutine build_particles
 
+  !> The physics record (module header), markers included, appended to buf.
+  subroutine append_physics_record(realsize, buf)
+    integer, intent(in) :: realsize
+    integer(int8), allocatable, intent(inout) :: buf(:)
+    integer(int8), allocatable :: rec(:)
+    real(dp), allocatable :: vals(:)
+    integer(int8) :: mold(1)
+    integer :: plen, nv
+    nv = 2
+    if (neos == 1) nv = 2 + npart
+    allocate(vals(nv))
+    vals(1:2) = [munit, runit]
+    if (neos == 1) vals(3:nv) = molweight(1:npart)
+    plen = 8 + 8 + nv * realsize
+    allocate(rec(plen + 8))
+    rec(1:4) = transfer(int(plen, i4), mold, 4)
+    rec(5:12) = transfer(phys_magic, mold, 8)
+    rec(13:20) = transfer([int(neos, i4), int(nintvar, i4)], mold, 8)
+    if (realsize == 4) then
+      rec(21:20+nv*4) = transfer(real(vals, sp), mold, nv * 4)
+    else
+      rec(21:20+nv*8) = transfer(vals, mold, nv * 8)
+    end if
+    rec(plen+5:plen+8) = transfer(int(plen, i4), mold, 4)
+    buf = [buf, rec]
+  end subroutine append_physics_record
+
   ! ------------------------------------------------------------------------------------------
   ! Reading
   ! ------------------------------------------------------------------------------------------
@@ -532,17 +573,20 @@ contains
     integer, intent(out) :: ierr
     character(len=*), intent(out) :: errmsg
     character(len=512) :: msg
-    real(dp), allocatable :: pdata(:,:)
-    integer :: hi(10), rs, mpierr, checked
-    real(dp) :: hr(27)
+    real(dp), allocatable :: pdata(:,:), molw(:)
+    integer :: hi(10), rs, mpierr, checked, phys_i(3)
+    real(dp) :: hr(27), phys_r(2)
 
     ierr = 0
     msg = ''
     hi = 0
     hr = 0
     rs = 0
+    phys_i = 0
+    phys_r = 0
     if (is_root()) then
-      call read_dump_file(filename, hi, hr, rs, pdata, ierr, msg, checked)
+      call read_dump_file(filename, hi, hr, rs, pdata, ierr, msg, checked, phys_i, phys_r, molw)
+      if (ierr == 0) call check_physics(filename, rs, phys_i, phys_r, ierr, msg)
       if (ierr == 0 .and. checked == no_checksum .and. .not. quiet) write(output_unit, '(a)') &
            ' INIT: '//filename//': no checksum file '//filename//'.sha256 (a legacy dump): '// &
            'not verified'
@@ -559,6 +603,11 @@ contains
       call MPI_Bcast(rs, 1, MPI_INTEGER, 0, comm, mpierr)
       if (.not. is_root()) allocate(pdata(hi(1), nfield))
       call MPI_Bcast(pdata, size(pdata), MPI_DOUBLE_PRECISION, 0, comm, mpierr)
+      call MPI_Bcast(phys_i, 3, MPI_INTEGER, 0, comm, mpierr)
+      if (phys_i(2) == 1) then
+        if (.not. is_root()) allocate(molw(hi(1)))
+        call MPI_Bcast(molw, hi(1), MPI_DOUBLE_PRECISION, 0, comm, mpierr)
+      end if
     end if
 
     dump_hdr_i = hi
@@ -586,10 +635,74 @@ contains
     gx = pdata(:, 15);    gy = pdata(:, 16);    gz = pdata(:, 17)
     grpot = pdata(:, 18)
     ux = pdata(:, 19);    uy = pdata(:, 20);    uz = pdata(:, 21)
+    if (neos == 1) then
+      call ensure_molweight(meanmu)
+      if (phys_i(2) == 1) molweight = molw
+    end if
+    if (nintvar == 2 .and. phys_i(1) == 0) then
+      ! a dump of A (no physics record): u at the same pressure and the dump's density
+      call energy_from_entropic_a(npart, rho, a, molweight_or_rho(), ierr)
+      if (ierr /= 0) then
+        write(msg, '(a,i0,a)') trim(filename)//': particle ', ierr, ': its A and RHO give no '// &
+             'gas + radiation state (NEOS=1)'
+        errmsg = msg
+        ierr = 12
+        return
+      end if
+      adot = 0
+      if (is_root() .and. .not. quiet) write(output_unit, '(a)') ' INIT: '//trim(filename)// &
+           ': A of the dump turned into u (NINTVAR=2) at the same pressure'
+    end if
+
+  contains
+
+    function molweight_or_rho() result(mw)
+      real(dp), allocatable :: mw(:)
+      if (neos == 1) then
+        mw = molweight
+      else
+        mw = rho   ! not used by NEOS = 0
+      end if
+    end function molweight_or_rho
+
   end subroutine read_restart
 
+  !> A dump's physics record against sph.input (module header); ierr 12 and one line if they
+  !> disagree.
+  subroutine check_physics(filename, rs, phys_i, phys_r, ierr, msg)
+    use text_case, only: istr
+    character(len=*), intent(in) :: filename
+    integer, intent(in) :: rs, phys_i(3)
+    real(dp), intent(in) :: phys_r(2)
+    integer, intent(inout) :: ierr
+    character(len=*), intent(inout) :: msg
+    if (phys_i(1) == 0) return   ! a dump of A: read_restart turns it into u if asked
+    if (phys_i(2) /= neos .or. phys_i(3) /= nintvar) then
+      ierr = 12
+      msg = trim(filename)//' was written with NEOS='//istr(phys_i(2))//', NINTVAR='// &
+           istr(phys_i(3))//'; sph.input has NEOS='//istr(neos)//', NINTVAR='//istr(nintvar)// &
+           ': they must agree'
+    else if (neos == 1 .and. (phys_r(1) /= as_stored(munit) .or. &
+         phys_r(2) /= as_stored(runit))) then
+      ierr = 12
+      msg = trim(filename)//' was written with MUNIT='//repr_real(phys_r(1))//', RUNIT='// &
+           repr_real(phys_r(2))//'; sph.input has MUNIT='//repr_real(munit)//', RUNIT='// &
+           repr_real(runit)//': they must agree for NEOS=1'
+    end if
+  contains
+    !> v as a dump of REALSIZE rs stores it
+    real(dp) function as_stored(v)
+      real(dp), intent(in) :: v
+      as_stored = v
+      if (rs == 4) as_stored = real(real(v, sp), dp)
+    end function as_stored
+  end subroutine check_physics
+
   !> Read and validate a dump; pdata(N, 21) in the order of §10.4.
-  subroutine read_dump_file(filename, hi, hr, rs, pdata, ierr, msg, checked)
+  !> The physics record (module header) gives phys_i = [1, NEOS, NINTVAR], phys_r = [MUNIT,
+  !> RUNIT] and for NEOS = 1 molw(N); phys_i(1) = 0 when the dump has none.
+  subroutine read_dump_file(filename, hi, hr, rs, pdata, ierr, msg, checked, phys_i, phys_r, &
+       molw)
     character(len=*), intent(in) :: filename
     integer, intent(out) :: hi(10), rs
     real(dp), intent(out) :: hr(27)
@@ -597,7 +710,10 @@ contains
     integer, intent(out) :: ierr
     character(len=*), intent(out) :: msg
     integer, intent(out) :: checked   !< checksum_verify's status (verified, no_checksum)
-    integer(int64) :: fsize, expected, o, body, avail, need
+    integer, intent(out) :: phys_i(3)
+    real(dp), intent(out) :: phys_r(2)
+    real(dp), allocatable, intent(out) :: molw(:)
+    integer(int64) :: fsize, expected, o, body, avail, need, extra
     integer(int8), allocatable :: hbuf(:), buf(:)
     integer(int8) :: b4(4)
     integer :: unit, ios, m, plen, rlen, n, i, k, ki, kr, hoff
@@ -611,6 +727,8 @@ contains
     hi = 0
     hr = 0
     rs = 0
+    phys_i = 0
+    phys_r = 0
     checked = no_checksum
     open(newunit=unit, file=filename, access='stream', form='unformatted', status='old', &
          action='read', iostat=ios, iomsg=iom)
@@ -705,7 +823,10 @@ contains
     rlen = plen + 8
     body = int(rlen, int64) * n + 16
     expected = m + 8 + body
-    if (fsize /= expected) then
+    extra = 0
+    ! more bytes than the N+2 records: the physics record, if it parses (below)
+    if (fsize > expected .and. fsize - expected >= 24 + 2 * rs) extra = fsize - expected
+    if (fsize /= expected + extra) then
       if (fsize < expected) then
         write(iom, '(a,i0,a,i0,a,i0)') ': truncated: expected ', expected, ' bytes for N=', n, &
              ', found ', fsize
@@ -729,7 +850,7 @@ contains
       return
     end if
 
-    allocate(buf(body))
+    allocate(buf(body + extra))
     read(unit, pos=m + 9, iostat=ios, iomsg=iom) buf
     close(unit)
     if (ios /= 0) then
@@ -789,6 +910,13 @@ contains
       deallocate(pdata)
       return
     end if
+    if (extra > 0) then
+      call parse_physics_record(buf(body+1:body+extra))
+      if (ierr /= 0) then
+        deallocate(pdata)
+        return
+      end if
+    end if
     ! ADJUST could never reach NNOPT neighbours (the rule of the Python driver, too)
     if (nnopt >= n) then
       write(iom, '(a,i0,a,i0,a)') 'sph.input: NNOPT=', nnopt, ' must be below the N=', n, &
@@ -826,6 +954,58 @@ contains
       ierr = code
       msg = text
     end subroutine fail
+
+    !> The record after the trailer: the physics record or, if it is not one, trailing data.
+    subroutine parse_physics_record(eb)
+      integer(int8), intent(inout) :: eb(:)
+      integer :: elen, nv, kv
+      elen = marker(eb(1:4), swap)
+      if (elen + 8 /= size(eb) .or. transfer(eb(5:12), phys_magic) /= phys_magic) then
+        write(iom, '(a,i0,a,i0,a,i0)') ': trailing data: expected ', expected, ' bytes for N=', &
+             n, ', found ', fsize
+        call fail(4, trim(filename)//trim(iom))
+        return
+      end if
+      if (marker(eb(elen+5:elen+8), swap) /= elen) then
+        write(iom, '(a,i0,a)') ': record ', n + 3, ': bad record marker (the physics record)'
+        call fail(5, trim(filename)//trim(iom))
+        return
+      end if
+      phys_i = [1, marker(eb(13:16), swap), marker(eb(17:20), swap)]
+      nv = (elen - 16) / rs
+      if (.not. (phys_i(2) == 0 .or. phys_i(2) == 1) .or. &
+           .not. (phys_i(3) == 1 .or. phys_i(3) == 2) .or. &
+           nv * rs + 16 /= elen .or. nv /= merge(2 + n, 2, phys_i(2) == 1)) then
+        write(iom, '(a,i0,a,i0,a,i0,a,i0)') ': record ', n + 3, ': bad physics record (NEOS=', &
+             phys_i(2), ', NINTVAR=', phys_i(3), ', ', nv, ' values for N=', n
+        call fail(5, trim(filename)//trim(iom)//')')
+        return
+      end if
+      do kv = 1, 2
+        phys_r(kv) = real_at(eb(21+(kv-1)*rs:20+kv*rs), rs, swap)
+      end do
+      if (phys_i(2) == 1) then
+        allocate(molw(n))
+        do kv = 1, n
+          molw(kv) = real_at(eb(21+(kv+1)*rs:20+(kv+2)*rs), rs, swap)
+        end do
+      end if
+      if (.not. (all(ieee_is_finite(phys_r)) .and. all(phys_r > 0))) then
+        call fail(9, trim(filename)//': physics record: MUNIT='//repr_real(phys_r(1))// &
+             ' RUNIT='//repr_real(phys_r(2))//' must be finite and > 0')
+        return
+      end if
+      if (allocated(molw)) then
+        do kv = 1, n
+          if (.not. (ieee_is_finite(molw(kv)) .and. molw(kv) > 0)) then
+            write(iom, '(a,i0,a)') ': particle ', kv, ': MOLWEIGHT='//repr_real(molw(kv))// &
+                 ' must be finite and > 0'
+            call fail(9, trim(filename)//trim(iom))
+            return
+          end if
+        end do
+      end if
+    end subroutine parse_physics_record
 
   end subroutine read_dump_file
 

@@ -35,14 +35,14 @@
 !> of the pair loops, kernel_blocks.inc), NGRADH.
 module forces
   use kinds, only: dp, pi
-  use params, only: nav, nkernel, ngradh, ngr, nrelax, ngravrad, gravself, quiet, gam, alpha, &
+  use params, only: nav, nkernel, ngradh, nintvar, ngr, nrelax, ngravrad, gravself, quiet, gam, alpha, &
        beta, eta2, xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim
   use state, only: npart, t, dt, alphaav, x, y, z, vx, vy, vz, am, hp, a, rho, por2, vxdot, &
        vydot, vzdot, adot, gx, gy, gz, grpot, divv, curlv, uijmax, freacx, freacy, freacz, ensure_freac
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce, abort_run
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
-  use viscosity, only: calcdivv, sound_speed, balsara_factor, hk_pressure, switch_update, &
-       switch_gradients
+  use viscosity, only: calcdivv, balsara_factor, hk_pressure, switch_update, switch_gradients
+  use eos, only: sound_speeds
   use gradh, only: psi
   use gravity_fft, only: qgrav
   use gravity_short, only: kernel_softened_gravity
@@ -54,6 +54,8 @@ module forces
 
   integer, public :: npout_grav = 0   !< particles off the gravity grid at the last QGRAV
   real(dp) :: beta_per_alpha = 0      !< BETA/ALPHA of the Cullen-Dehnen switch (NAV = 4)
+  !> the factor of the AV heating S_ij: GAM - 1 for dA/dt (NINTVAR = 1), 1 for du/dt (NINTVAR = 2)
+  real(dp) :: heat_factor = 0
   real(dp), allocatable :: acc(:), cs(:), fac(:), rgm1(:), heat(:)
   !> one owner's list (pair_sums): separations bdx..bdz, kernel gradients bdw (owner_pairs)
   !> or the pair factors (m_j/2) c_ij in bdw and (m_i/2) c_ij in bdh (owner_pressure_pairs)
@@ -65,14 +67,22 @@ contains
 
   !> VDOTS: total acceleration into VXDOT, VYDOT, VZDOT. Timed (module timing): the
   !> hydro sums as ph_hydro, QGRAV/DOQGRAV as ph_grav; the rest counts to the caller's phase.
-  subroutine vdots()
+  !> again = .true.: the corrector pass of NINTVAR = 2 (module integrator) at the same positions:
+  !> the hydrodynamic sums with the corrected v and u, the gravity of the last call (it does not
+  !> depend on them) and no second update of the Cullen-Dehnen switch.
+  subroutine vdots(again)
+    logical, intent(in), optional :: again
+    logical :: repeat
+    repeat = present_true(again)
     call timer_push(ph_hydro)
-    call hydro_accelerations()
+    call hydro_accelerations(repeat)
     call timer_pop()
     if (ngr > 0) then
       call timer_push(ph_grav)
       ! spec §5 "After the hydro sums": BDS radiation reaction in dynamical runs (§7.2)
-      if (ngravrad == 1 .and. nrelax == 0) then
+      if (repeat) then
+        continue
+      else if (ngravrad == 1 .and. nrelax == 0) then
         call doqgrav()
       else
         call gravity()
@@ -93,14 +103,16 @@ contains
   end subroutine vdots
 
   !> Hydrodynamic (pressure + AV) accelerations, the BALVDOTS/CLAVDOTS/NEWVDOTS dispatch.
-  subroutine hydro_accelerations()
+  !> again: the switch of NAV = 4 is not advanced (vdots).
+  subroutine hydro_accelerations(again)
+    logical, intent(in), optional :: again
     logical :: with_av
     if (nav < 0 .or. nav > 4) call abort_run('VDOTS: ILLEGAL VALUE OF NAV', 2)
     with_av = (nav /= 0 .and. nrelax == 0)
     ! Balsara needs div v and curl v; NEWVDOTS computes div v even while relaxing (TSTEP
     ! uses it for NAV = 3); Monaghan needs neither
     if ((with_av .and. nav == 1) .or. nav == 3) call calcdivv()
-    if (with_av .and. nav == 4) then
+    if (with_av .and. nav == 4 .and. .not. present_true(again)) then
       ! the Cullen-Dehnen switch at the new positions (module viscosity)
       call switch_gradients()
       call switch_update(dt)
@@ -132,9 +144,16 @@ contains
     call ensure_work(n)
     call ensure_pair_buffers()
     acc = 0
+    if (nintvar == 2) then
+      ! du/dt = rho^(GAM-1)/(GAM-1) dA/dt: the heating of the same Pi_ij without the conversion
+      heat_factor = 1
+      rgm1(1:n) = 1
+    else
+      heat_factor = gam - 1.0_dp
+    end if
     if (with_av) then
-      cs(1:n) = sound_speed(a(1:n), rho(1:n))
-      rgm1(1:n) = rho(1:n)**(gam - 1.0_dp)
+      call sound_speeds(n, a, rho, cs)
+      if (nintvar /= 2) rgm1(1:n) = rho(1:n)**(gam - 1.0_dp)
       select case (nav)
       case (1)
         fac(1:n) = balsara_factor(divv(1:n), curlv(1:n), cs(1:n), hp(1:n))
@@ -154,16 +173,17 @@ contains
       heat = 0
       do i = n_lower, n_upper
         ii = i - n_lower + 1
-        if (with_av) then
-          call owner_gradh_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, x, y, z, vx, vy, &
-               vz, am, hp, por2, rho, cs, fac, rgm1, psi, bdx, bdy, bdz, bdw, acc, heat, umax)
-          if (nav == 1 .or. nav == 2 .or. nav == 4) uijmax(i) = umax
+        if (with_av .or. nintvar == 2) then
+          call owner_gradh_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, with_av, &
+               nintvar == 2, x, y, z, vx, vy, vz, am, hp, por2, rho, cs, fac, rgm1, psi, bdx, &
+               bdy, bdz, bdw, acc, heat, umax)
+          if (with_av .and. (nav == 1 .or. nav == 2 .or. nav == 4)) uijmax(i) = umax
         else
           call owner_gradh_pressure_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, x, y, z, &
                am, hp, por2, psi, bdx, bdy, bdz, bdw, acc)
         end if
       end do
-      if (with_av) then
+      if (with_av .or. nintvar == 2) then
         call sum_reduce(heat)
         adot(1:n) = heat(1:n)
       end if
@@ -234,7 +254,7 @@ contains
         if (wij < 0) then
           include 'av_pair.inc'
           if (want_adot) then
-            sij = 0.5_dp * (gam - 1.0_dp) * pij * dij * wij
+            sij = 0.5_dp * heat_factor * pij * dij * wij
             halfmj = 0.5_dp * pm(j)
             adi = adi + halfmj * sij
             acc(j) = acc(j) + halfmi * sij / prgm1(j)
@@ -268,22 +288,29 @@ contains
   !> owner j's list), the second the AV of StarCrash on the symmetrised kernel gradient (each
   !> owner's half, as in owner_pairs). heat gets dA/dt of the same Pi_ij and D_ij
   !> (the sums of ADOTS), so the AV work and heating cancel exactly at each evaluation.
-  !> umax as in owner_pairs.
-  subroutine owner_gradh_pairs(i, k1, k2, list, n, px, py, pz, pvx, pvy, pvz, pm, ph, &
-       pp, prho, pcs, pfac, prgm1, ppsi, bx, by, bz, bw, acc, heat, umax)
+  !> umax as in owner_pairs. with_av = .false.: no Pi_ij (relaxation, NAV = 0).
+  !> energy (NINTVAR = 2): heat is du/dt and gets the work of the pressure term too,
+  !>   du_i/dt = POR2_i sum_j (m_j - psi_i) D_ij w_ij  (+ the AV heating),
+  !> i.e. m_i du_i/dt = sum_j F_ij w_ij of the pressure part of F_ij: the power -F_ij w_ij
+  !> that the pair's forces do is returned to particle i exactly, so the total energy is
+  !> conserved by the semi-discrete equations (this is P/rho^2 drho_i/dt of the same
+  !> Lagrangian; Price 2012, J. Comput. Phys. 231, 759, sect. 3.3).
+  subroutine owner_gradh_pairs(i, k1, k2, list, n, with_av, energy, px, py, pz, pvx, pvy, &
+       pvz, pm, ph, pp, prho, pcs, pfac, prgm1, ppsi, bx, by, bz, bw, acc, heat, umax)
     integer, intent(in) :: i, k1, k2, list(*), n
+    logical, intent(in) :: with_av, energy
     real(dp), intent(in) :: px(*), py(*), pz(*), pvx(*), pvy(*), pvz(*), pm(*), ph(*), pp(*), &
          prho(*), pcs(*), pfac(*), prgm1(*), ppsi(*)
     real(dp), intent(inout) :: bx(*), by(*), bz(*), bw(*), acc(*), heat(*)
     real(dp), intent(out) :: umax
     integer :: k, j, nlist
     real(dp) :: hi, dx, dy, dz, r2, wij, hij, mu, pij, ci2, fij, axi, ayi, azi, mi, mipi, psii, &
-         sij, adi, aij
+         sij, adi, aij, pdv
     hi = ph(i)
     mi = pm(i)
     mipi = mi * pp(i)
     psii = ppsi(i)
-    axi = 0; ayi = 0; azi = 0; adi = 0; umax = 0
+    axi = 0; ayi = 0; azi = 0; adi = 0; umax = 0; pdv = 0
     nlist = k2 - k1 + 1
     call owner_separations(i, k1, nlist, list, px, py, pz, ph(i), bx, by, bz, bw)
     do k = 1, nlist
@@ -291,14 +318,16 @@ contains
       dx = bx(k); dy = by(k); dz = bz(k)
       pij = 0
       wij = dx*(pvx(i) - pvx(j)) + dy*(pvy(i) - pvy(j)) + dz*(pvz(i) - pvz(j))
-      if (wij < 0) then
+      if (with_av .and. wij < 0) then
         r2 = dx*dx + dy*dy + dz*dz
         include 'av_pair.inc'
         ! dA/dt of ADOTS (owner_pairs): S_ij = (G-1)/2 Pi_ij D_ij w_ij, halves to i and j
-        sij = 0.5_dp * (gam - 1.0_dp) * pij * bw(k) * wij
+        ! (du/dt for NINTVAR = 2: heat_factor 1, prgm1 1)
+        sij = 0.5_dp * heat_factor * pij * bw(k) * wij
         adi = adi + 0.5_dp * pm(j) * sij
         heat(j) = heat(j) + 0.5_dp * mi * sij / prgm1(j)
       end if
+      if (energy) pdv = pdv + (pm(j) - psii) * bw(k) * wij
       fij = (mipi * (pm(j) - psii) + 0.5_dp * mi * pm(j) * pij) * bw(k)
       axi = axi - fij * dx
       ayi = ayi - fij * dy
@@ -310,7 +339,11 @@ contains
     acc(i) = acc(i) + axi
     acc(n + i) = acc(n + i) + ayi
     acc(2*n + i) = acc(2*n + i) + azi
-    heat(i) = heat(i) + adi / prgm1(i)
+    if (energy) then
+      heat(i) = heat(i) + adi + pp(i) * pdv
+    else
+      heat(i) = heat(i) + adi / prgm1(i)
+    end if
   end subroutine owner_gradh_pairs
 
   !> owner_gradh_pairs without AV (relaxation, NAV = 0): the pair factors F_ij = m_i (m_j -
@@ -403,6 +436,12 @@ contains
     acc(n + i) = acc(n + i) + ayi
     acc(2*n + i) = acc(2*n + i) + azi
   end subroutine scatter_pairs
+
+  pure logical function present_true(flag)
+    logical, intent(in), optional :: flag
+    present_true = .false.
+    if (present(flag)) present_true = flag
+  end function present_true
 
   subroutine ensure_work(n)
     integer, intent(in) :: n

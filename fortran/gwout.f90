@@ -16,8 +16,8 @@
 module gw_output
   use, intrinsic :: iso_fortran_env, only: output_unit
   use kinds, only: dp
-  use params, only: gam, quiet
-  use state, only: npart, t, am, a, rho, nn, vxs, vys, vzs, xm2, ym2, zm2, gx, gy, gz
+  use params, only: gam, quiet, nintvar
+  use state, only: npart, t, am, a, rho, por2, nn, vxs, vys, vzs, xm2, ym2, zm2, gx, gy, gz
   use parallel, only: is_root
   use history_row, only: write_row
   implicit none
@@ -35,7 +35,11 @@ contains
     do i = 1, npart
       if (nn(i) == 0) cycle
       m = am(i)
-      p2 = 2.0_dp * a(i) * rho(i)**(gam - 1.0_dp)
+      if (nintvar == 2) then
+        p2 = 2.0_dp * por2(i) * rho(i)   ! 2 P/rho
+      else
+        p2 = 2.0_dp * a(i) * rho(i)**(gam - 1.0_dp)
+      end if
       ixx = ixx + m * (2 * vxs(i)**2 + p2 + 2 * xm2(i) * gx(i))
       iyy = iyy + m * (2 * vys(i)**2 + p2 + 2 * ym2(i) * gy(i))
       izz = izz + m * (2 * vzs(i)**2 + p2 + 2 * zm2(i) * gz(i))

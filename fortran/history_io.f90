@@ -31,7 +31,7 @@
 module history_io
   use, intrinsic :: iso_fortran_env, only: output_unit, int64
   use kinds, only: dp, sp
-  use params, only: gam, ngr, nrelax, dtout, tf, quiet
+  use params, only: gam, ngr, nrelax, dtout, tf, quiet, nintvar, neos
   use state, only: npart, nleft, nit, nout, t, dt, omega2, x, y, z, vx, vy, vz, &
        vxdot, vydot, vzdot, am, hp, a, rho, grpot, nn, vxs, vys, vzs, xm2, ym2, zm2
   use parallel, only: is_root, abort_run
@@ -361,7 +361,9 @@ contains
     gm1 = gam - 1.0_dp
     eint = 0
     stot = 0
-    if (abs(gm1) > epsilon(1.0_dp)) then
+    if (nintvar == 2) then
+      call energy_and_entropy(eint, stot)
+    else if (abs(gm1) > epsilon(1.0_dp)) then
       do i = 1, npart
         if (nn(i) == 0) cycle
         if (gm1 == 1.0_dp) then
@@ -490,6 +492,31 @@ contains
     end subroutine extreme_line
 
   end subroutine enout
+
+  !> NINTVAR = 2 (A holds u): E_int = sum m u and the entropy column sum m s over the particles
+  !> on the neighbour grid, s = ln(A/(GAM-1))/(GAM-1) with A = (GAM-1) u rho^(1-GAM) as for
+  !> NINTVAR = 1 (NEOS = 0), or the specific entropy of gas + radiation (NEOS = 1, module eos:
+  !> (k/(mu m_u)) ln(T^(3/2)/rho) + (4/3) a T^3/rho, code units per kelvin).
+  subroutine energy_and_entropy(eint, stot)
+    use state, only: molweight
+    use eos, only: temperature, gas_rad_entropy, gas_constant, radiation_constant
+    real(dp), intent(out) :: eint, stot
+    integer :: i
+    real(dp) :: gm1, rg, ar
+    gm1 = gam - 1.0_dp
+    eint = 0
+    stot = 0
+    rg = gas_constant(); ar = radiation_constant()
+    do i = 1, npart
+      if (nn(i) == 0) cycle
+      eint = eint + am(i) * a(i)
+      if (neos == 1) then
+        stot = stot + am(i) * gas_rad_entropy(rho(i), temperature(i), molweight(i), rg, ar)
+      else
+        stot = stot + am(i) * log(gm1 * a(i) * rho(i)**(-gm1) / gm1) / gm1
+      end if
+    end do
+  end subroutine energy_and_entropy
 
   !> Values written to the ASCII history files: |x| < 1e-99 becomes 0 so that the
   !> Ew.d field keeps its 'E' (see the module header).

@@ -18,10 +18,12 @@
 !> NGRADH.
 module integrator
   use kinds, only: dp
-  use params, only: tf, nav, nrelax, cn, tiny, alpha, beta, quiet, gam, ngradh
+  use params, only: tf, nav, nrelax, cn, tiny, alpha, beta, quiet, gam, ngradh, nintvar, neos, &
+       meanmu
   use state, only: npart, t, dt, initgr, x, y, z, vx, vy, vz, ux, uy, uz, hp, a, rho, nn, &
-       vxdot, vydot, vzdot, adot, uijmax, divv, alphaav
-  use parallel, only: gravquant, is_root
+       vxdot, vydot, vzdot, adot, uijmax, divv, alphaav, molweight, ensure_molweight
+  use parallel, only: gravquant, is_root, abort_run
+  use eos, only: csound, energy_from_entropic_a
   use density, only: nene_rhos, pressure_factors
   use forces, only: vdots, adots
   use relaxation, only: cmadj
@@ -48,8 +50,10 @@ contains
     dtmin = 1.5e6_dp
     do i0 = 1, npart, chunk
       nk = min(chunk, npart - i0 + 1)
-      ! the sound speed of viscosity%sound_speed, inline (a call would keep the loop scalar)
-      if (gam == 2.0_dp) then
+      ! the sound speed of eos%entropic_sound_speed, inline (a call would keep the loop scalar)
+      if (nintvar == 2) then
+        cs(1:nk) = csound(i0:i0+nk-1)
+      else if (gam == 2.0_dp) then
         cs(1:nk) = sqrt(gam * a(i0:i0+nk-1) * rho(i0:i0+nk-1))
       else
         cs(1:nk) = sqrt(gam * a(i0:i0+nk-1) * rho(i0:i0+nk-1)**(gam - 1.0_dp))
@@ -73,6 +77,12 @@ contains
       case default
         dtv(1:nk) = 0   ! an illegal NAV (VDOTS stops the run on it)
       end select
+      if (nintvar == 2) then
+        ! the energy equation cools expanding gas explicitly: u must not fall by more than
+        ! CN of itself in a step (u/|du/dt|, for du/dt < 0), or it could pass zero
+        dtv(1:nk) = min(dtv(1:nk), a(i0:i0+nk-1) / max(abs(adot(i0:i0+nk-1)), &
+             tiny * a(i0:i0+nk-1)))
+      end if
       do k = 1, nk
         i = i0 + k - 1
         amag = sqrt(vxdot(i)**2 + vydot(i)**2 + vzdot(i)**2)
@@ -149,11 +159,29 @@ contains
     vy(1:npart) = vyo(1:npart) + dth * vydot(1:npart)
     vz(1:npart) = vzo(1:npart) + dth * vzdot(1:npart)
     call vdots()
+    if (nintvar == 2) call correct_energy_rates(dth)
     vx(1:npart) = vxo(1:npart) + dt * vxdot(1:npart)
     vy(1:npart) = vyo(1:npart) + dt * vydot(1:npart)
     vz(1:npart) = vzo(1:npart) + dt * vzdot(1:npart)
     call u_from_v()
   end subroutine forces_and_kick
+
+  !> NINTVAR = 2: the force pass saw the predicted v^{n+1} = v^{n+1/2} + dt/2 a^n and
+  !> u^{n+1} = u^n + dt du/dt^n. u is not a function of the positions as A is, so these
+  !> first-order predictions leave an energy error that accumulates: 7e-3 over t = 10..15 in
+  !> the relaxed dyn1es star at CN = 0.6 (the entropy form: 6e-6). The hydrodynamic sums are
+  !> therefore evaluated once more at the same positions with v and u corrected by the new
+  !> rates (a trapezoidal corrector, gravity kept): 4.9e-5 there. It costs one hydro pass, no
+  !> density solve and no gravity.
+  subroutine correct_energy_rates(dth)
+    real(dp), intent(in) :: dth
+    vx(1:npart) = vxo(1:npart) + dth * vxdot(1:npart)
+    vy(1:npart) = vyo(1:npart) + dth * vydot(1:npart)
+    vz(1:npart) = vzo(1:npart) + dth * vzdot(1:npart)
+    a(1:npart) = ao(1:npart) + dth * adot(1:npart)
+    call pressure_factors()
+    call vdots(again=.true.)
+  end subroutine correct_energy_rates
 
   !> ADVANCE for NGRADH = 1: kick-drift-kick with one force evaluation per step (the
   !> velocity between iterations is v^n + dt_n/2 a^n, resynchronised by TSTEP). The entropy is
@@ -162,12 +190,14 @@ contains
   !> one pass (module forces), and A^{n+1} = A^{n+1/2} + dt/2 dA/dt^{n+1}. The AV work and
   !> its heating then come from the same Pi_ij at the same time level. One density solve per
   !> step instead of StarCrash's two (its half-step RHOS for ADOTS).
+  !> NINTVAR = 2: u is advanced the same way at every step (its du/dt has the P dV work,
+  !> also while relaxing and without AV, where it keeps each particle on its adiabat).
   subroutine advance_kdk()
     real(dp) :: dth
     logical :: entropy
     call ensure_scratch()
     dth = 0.5_dp * dt
-    entropy = (nav >= 1 .and. nrelax == 0)
+    entropy = (nintvar == 2 .or. (nav >= 1 .and. nrelax == 0))
     if (entropy) then
       ao(1:npart) = a(1:npart) + dth * adot(1:npart)
       a(1:npart) = a(1:npart) + dt * adot(1:npart)
@@ -209,14 +239,34 @@ contains
   !> LFSTART (spec §8.3): forces at t = 0 and the first half kick.
   !> T is set to 0 first: every setup starts at T = 0, and in a process that ran the core
   !> before (Python) the T of that run would otherwise clip this first step at TF.
-  subroutine lfstart()
+  !> NINTVAR = 2: the polytropic setups give the entropic variable A; `a_is_entropic` (the
+  !> default) turns it into u at the SPH density of the start (module eos,
+  !> energy_from_entropic_a: the same pressure). Setups that give u pass .false.
+  subroutine lfstart(a_is_entropic)
+    logical, intent(in), optional :: a_is_entropic
+    integer :: ibad
+    logical :: convert
     if (is_root() .and. .not. quiet) write(*, '(a)') ' LFSTART: starting'
     t = 0
     dt = 0   ! no step before this one (the KDK resynchronisation of NGRADH = 1 adds nothing)
     adot(1:npart) = 0
     if (nav == 4) call switch_start()
     call gravquant(npart)
+    if (neos == 1) call ensure_molweight(meanmu)   ! the setups without a composition
+    convert = (nintvar == 2)
+    if (present(a_is_entropic)) convert = convert .and. a_is_entropic
     call nene_rhos(.not. quiet)
+    if (convert) then
+      ! the POR2 of that density read A as u (A > 0 is a valid u): recomputed from the new u
+      if (neos == 1) then
+        call energy_from_entropic_a(npart, rho, a, molweight, ibad)
+      else
+        call energy_from_entropic_a(npart, rho, a, rho, ibad)
+      end if
+      if (ibad /= 0) call abort_run('LFSTART: no gas + radiation state of the pressure A '// &
+           'rho^GAM of the setup for a particle (NEOS=1)', 3)
+      call pressure_factors()
+    end if
     call vdots()
     call tstep()
     vx(1:npart) = vx(1:npart) + 0.5_dp * dt * vxdot(1:npart)

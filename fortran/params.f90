@@ -219,6 +219,14 @@ contains
              '): the particle alone adds (32 pi/3) w(0) = '//trim(gradh_self_text(nkernel))// &
              ' to the neighbour number (4 pi/3)(2h)^3 n that h is solved for')
       end if
+    case ('nintvar_needs_gradh')
+      if (nintvar == 2 .and. ngradh /= 1) call bad('NINTVAR='//istr(nintvar)// &
+           ' needs NGRADH=1 (the energy equation of the variational formulation); NGRADH='// &
+           istr(ngradh))
+    case ('neos_needs_nintvar')
+      if (neos == 1 .and. nintvar /= 2) call bad('NEOS='//istr(neos)//' needs NINTVAR=2 '// &
+           '(gas + radiation has no entropic variable A with P = A rho^GAM); NINTVAR='// &
+           istr(nintvar))
     case ('memory')
       ! every rank holds all particles: a new run has at least N/4 of them
       avail = mem_available_bytes()

@@ -29,11 +29,12 @@ module state
   real(dp), allocatable, public :: freacx(:), freacy(:), freacz(:) !< NGRAVRAD = 1 only (ensure_freac)
   real(dp), allocatable, public :: alphaav(:)  !< per-particle AV alpha, NAV = 4 only (ensure_alphaav)
   real(dp), allocatable, public :: hprev(:)    !< h of the solve before the last, NGRADH = 1 (module gradh)
+  real(dp), allocatable, public :: molweight(:)   !< mean molecular weight, NEOS = 1 only (ensure_molweight)
   real(dp), allocatable, public :: vxs(:), vys(:), vzs(:)     !< output scratch (ENOUT)
   real(dp), allocatable, public :: xm2(:), ym2(:), zm2(:)     !< output scratch (ENOUT, GWOUT)
   integer,  allocatable, public :: nn(:)                      !< neighbours incl. self; 0 = off the cell grid
 
-  public :: allocate_state, free_state, ensure_freac, ensure_alphaav
+  public :: allocate_state, free_state, ensure_freac, ensure_alphaav, ensure_molweight
 
 contains
 
@@ -60,6 +61,7 @@ contains
     if (allocated(freacx)) deallocate(freacx, freacy, freacz)
     if (allocated(alphaav)) deallocate(alphaav)
     if (allocated(hprev)) deallocate(hprev)
+    if (allocated(molweight)) deallocate(molweight)
     npart = 0
   end subroutine free_state
 
@@ -85,5 +87,17 @@ contains
     allocate(alphaav(npart))
     alphaav = initial
   end subroutine ensure_alphaav
+
+  !> The mean molecular weight of each particle exists only in runs with NEOS = 1; `initial`
+  !> where first made (the setups and the restart read then set it).
+  subroutine ensure_molweight(initial)
+    real(dp), intent(in) :: initial
+    if (allocated(molweight)) then
+      if (size(molweight) == npart) return
+      deallocate(molweight)
+    end if
+    allocate(molweight(npart))
+    molweight = initial
+  end subroutine ensure_molweight
 
 end module state

@@ -22,15 +22,16 @@
 !> Run-time parameters: GAM, ALPHA, BETA, NKERNEL, NAV (module params).
 module viscosity
   use kinds, only: dp, pi
-  use params, only: gam, alpha, beta, nkernel
+  use params, only: alpha, beta, nkernel
   use state, only: npart, x, y, z, vx, vy, vz, vxdot, vydot, vzdot, am, hp, a, rho, divv, curlv, &
        alphaav, ensure_alphaav
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   use buffers, only: sized_buffer
+  use eos, only: sound_speeds
   implicit none
   private
-  public :: calcdivv, sound_speed, balsara_factor, hk_pressure
+  public :: calcdivv, balsara_factor, hk_pressure
   public :: switch_start, switch_resume, switch_update, shear_limiter, switch_gradients
 
   !> Cullen & Dehnen's decay: tau = h/(decay_sigma c) (their 2 l = 0.1; Phantom's 0.1)
@@ -150,7 +151,7 @@ contains
   subroutine signal_speeds()
     integer :: i, ii, k, j
     call sized_buffer(vsig, npart, exact=.true.)
-    vsig(1:npart) = sound_speed(a(1:npart), rho(1:npart))
+    call sound_speeds(npart, a, rho, vsig)
     call sized_buffer(work, 4 * npart, exact=.true.)
     work(1:npart) = vsig(1:npart)
     do i = n_lower, n_upper
@@ -240,15 +241,6 @@ contains
     end do
   end subroutine owner_gradients
 
-  !> Adiabatic sound speed c = sqrt(GAM A rho^(GAM-1)).
-  elemental real(dp) function sound_speed(ai, rhoi)
-    real(dp), intent(in) :: ai, rhoi
-    if (gam == 2.0_dp) then
-      sound_speed = sqrt(gam * ai * rhoi)   ! rho^1 = rho exactly: the same bits, no pow
-    else
-      sound_speed = sqrt(gam * ai * rhoi**(gam - 1.0_dp))
-    end if
-  end function sound_speed
 
   !> Balsara's switch f_i (spec §5.3); 0 where the velocity field is locally uniform and
   !> the gas has no pressure (the formula would give 0/0).

@@ -30,6 +30,8 @@ RULE_CASES: dict[str, list[str]] = {
     "trelax_when_relaxing": ["input_trelax_zero"],
     "nnopt_above_self_count": ["input_gradh_nnopt_20_c4", "input_gradh_nnopt_28_c6",
                                "input_gradh_nnopt_10_spline"],
+    "nintvar_needs_gradh": ["input_nintvar_without_gradh"],
+    "neos_needs_nintvar": ["input_neos_without_nintvar"],
     "memory": ["input_memory_particles", "input_memory_gravity_grid"],
     "nnopt_below_restart_n": ["dump_nnopt_above_n"],
 }

@@ -618,6 +618,12 @@ _CROSS_CHECKS: dict[str, Callable[[RunInput, bool], str | None]] = {
         f"TRELAX={_show(r.trelax)} must be > 0 when NRELAX={r.nrelax}"
         if r.nrelax >= 1 and not r.trelax > 0 else None),
     "nnopt_above_self_count": _nnopt_above_self_count,
+    "nintvar_needs_gradh": lambda r, _: (
+        f"NINTVAR={r.nintvar} needs NGRADH=1 (the energy equation of the variational "
+        f"formulation); NGRADH={r.ngradh}" if r.nintvar == 2 and r.ngradh != 1 else None),
+    "neos_needs_nintvar": lambda r, _: (
+        f"NEOS={r.neos} needs NINTVAR=2 (gas + radiation has no entropic variable A with "
+        f"P = A rho^GAM); NINTVAR={r.nintvar}" if r.neos == 1 and r.nintvar != 2 else None),
     "memory": _memory,
 }
 

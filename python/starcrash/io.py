@@ -259,6 +259,8 @@ PARTICLE_FIELDS: tuple[str, ...] = (
 _HEADER_INTS = 10
 _HEADER_REALS = 27
 _MARKER = 4
+#: the magic of the physics record (fortran/dump_io.f90 header)
+PHYSICS_MAGIC = b"SCPHYS01"
 
 
 def _header_payload(realsize: int) -> int:
@@ -324,6 +326,13 @@ class Dump:
     * ``gx, gy, gz`` gravitational accelerations [length/time^2]; ``grpot`` potential
       [length^2/time^2]; ``ux, uy, uz`` coordinate velocities [length/time].
 
+    Runs with NINTVAR = 2 or NEOS = 1 add the physics record after the trailer (read and
+    written here): ``neos``, ``nintvar`` (2: ``a`` holds the specific internal energy u
+    [length^2/time^2] and ``adot`` du/dt), ``munit`` [g] and ``runit`` [cm], and for NEOS = 1
+    ``molweight``, the mean molecular weight of each particle. A dump without it has
+    ``neos`` 0, ``nintvar`` 1 (``a`` is A) and empty ``molweight``; :attr:`has_physics_record`
+    says which.
+
     ``q2`` is the (6,) float64 array Q2XX, Q2XY, Q2XZ, Q2YY, Q2YZ, Q2ZZ. ``realsize`` (4 or 8)
     and ``byteorder`` ('<' or '>') describe the layout the dump was read with; they are the
     defaults of :func:`write_dump`.
@@ -382,8 +391,29 @@ class Dump:
     ux: np.ndarray = field(default_factory=_empty_array)
     uy: np.ndarray = field(default_factory=_empty_array)
     uz: np.ndarray = field(default_factory=_empty_array)
+    neos: int = 0
+    nintvar: int = 1
+    munit: float = 1.9891e33
+    runit: float = 6.9599e10
+    molweight: np.ndarray = field(default_factory=_empty_array)
     realsize: int = 4
     byteorder: str = "<"
+
+    @property
+    def has_physics_record(self) -> bool:
+        """True when the dump carries the physics record (NINTVAR = 2 or NEOS = 1)."""
+        return self.nintvar == 2 or self.neos == 1
+
+    @property
+    def u(self) -> np.ndarray:
+        """Specific internal energy [length^2/time^2]: ``a`` for NINTVAR = 2, else
+        A rho^(GAM-1)/(GAM-1) (undefined for GAM = 1: ValueError)."""
+        if self.nintvar == 2:
+            return np.array(self.a, dtype=np.float64)
+        if self.gam == 1.0:
+            raise ValueError("GAM = 1 (isothermal): no specific internal energy A rho^(GAM-1)/"
+                             "(GAM-1)")
+        return self.a * self.rho ** (self.gam - 1.0) / (self.gam - 1.0)
 
     # -- convenience views (copies, shape (n, 3)) --
     @property
@@ -492,7 +522,7 @@ def _parse_dump(p: str, data: bytes, verify: bool) -> Dump:
     expected = dump_nbytes(n, realsize)
     if size < expected:
         raise _fail(p, f"truncated: expected {expected} bytes for N={n}, found {size}")
-    if size > expected:
+    if size > expected and not _is_physics_record(data[expected:], bo):
         raise _fail(p, f"trailing data: expected {expected} bytes for N={n}, found {size}")
     if verify:
         verify_checksum(p, data)  # where starcrash.x checks it: before the records are read
@@ -525,7 +555,60 @@ def _parse_dump(p: str, data: bytes, verify: bool) -> Dump:
     table = recs["v"]
     for j, name in enumerate(PARTICLE_FIELDS):
         kwargs[name] = table[:, j].astype(np.float64)
+    if size > expected:
+        kwargs.update(_parse_physics_record(p, data[expected:], bo, realsize, n))
     return Dump(**kwargs, realsize=realsize, byteorder=bo)
+
+
+def _is_physics_record(extra: bytes, bo: str) -> bool:
+    """The bytes after the trailer frame one record that starts with :data:`PHYSICS_MAGIC`."""
+    if len(extra) < 4 + 8:
+        return False
+    plen = int.from_bytes(extra[:4], "little" if bo == "<" else "big", signed=True)
+    return plen + 8 == len(extra) and extra[4:12] == PHYSICS_MAGIC
+
+
+def _parse_physics_record(p: str, extra: bytes, bo: str, realsize: int, n: int) -> dict:
+    """The fields of the physics record (see :class:`Dump`), checked as starcrash.x does."""
+    order = "little" if bo == "<" else "big"
+    plen = int.from_bytes(extra[:4], order, signed=True)
+    if int.from_bytes(extra[plen + 4:plen + 8], order, signed=True) != plen:
+        raise _fail(p, f"record {n + 3}: bad record marker (the physics record)")
+    neos = int.from_bytes(extra[12:16], order, signed=True)
+    nintvar = int.from_bytes(extra[16:20], order, signed=True)
+    nv = (plen - 16) // realsize
+    if (neos not in (0, 1) or nintvar not in (1, 2) or nv * realsize + 16 != plen
+            or nv != (2 + n if neos == 1 else 2)):
+        raise _fail(p, f"record {n + 3}: bad physics record (NEOS={neos}, NINTVAR={nintvar}, "
+                       f"{nv} values for N={n})")
+    vals = np.frombuffer(extra, dtype=f"{bo}f{realsize}", count=nv, offset=20).astype(np.float64)
+    if not (np.all(np.isfinite(vals[:2])) and np.all(vals[:2] > 0)):
+        raise _fail(p, f"physics record: MUNIT={vals[0]!r} RUNIT={vals[1]!r} must be finite "
+                       f"and > 0")
+    molweight = vals[2:].copy()
+    bad = ~(np.isfinite(molweight) & (molweight > 0))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise _fail(p, f"particle {k + 1}: MOLWEIGHT={molweight[k]!r} must be finite and > 0")
+    return dict(neos=neos, nintvar=nintvar, munit=float(vals[0]), runit=float(vals[1]),
+                molweight=molweight)
+
+
+def _physics_record_bytes(p: str, dump: Dump, realsize: int, bo: str) -> bytes:
+    """The physics record of ``dump`` (empty for a dump without one)."""
+    if not dump.has_physics_record:
+        return b""
+    vals = [float(dump.munit), float(dump.runit)]
+    mw = np.asarray(dump.molweight, dtype=np.float64)
+    if dump.neos == 1:
+        if mw.shape != (int(dump.n),):
+            raise ValueError(f"{p}: molweight has shape {mw.shape}, expected ({dump.n},)")
+    else:
+        mw = _empty_array()
+    payload = (PHYSICS_MAGIC + np.array([dump.neos, dump.nintvar], dtype=f"{bo}i4").tobytes()
+               + np.concatenate([np.array(vals), mw]).astype(f"{bo}f{realsize}").tobytes())
+    mark = np.array([len(payload)], dtype=f"{bo}i4").tobytes()
+    return mark + payload + mark
 
 
 def _dump_bytes(path: PathLike, dump: Dump, realsize: int, byteorder: str) -> bytes:
@@ -572,7 +655,8 @@ def _dump_bytes(path: PathLike, dump: Dump, realsize: int, byteorder: str) -> by
     trl["m1"] = trl["m2"] = 8
     trl["n"] = n
     trl["nleft"] = int(dump.nleft)
-    return hdr.tobytes() + recs.tobytes() + trl.tobytes()
+    return (hdr.tobytes() + recs.tobytes() + trl.tobytes()
+            + _physics_record_bytes(p, dump, realsize, bo))
 
 
 def write_dump(path: PathLike, dump: Dump, realsize: int | None = None,

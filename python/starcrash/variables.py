@@ -210,6 +210,19 @@ VARIABLES: tuple[Variable, ...] = (
     _V("ngradh", "int", 0, "hydrodynamics: 0 StarCrash 1.0 (h by ADJUST, no grad-h terms), "
        "1 variational grad-h SPH (h and rho solved together, Omega terms)", rule="in 0,1",
        origin=_S),
+    _V("neos", "int", 0, "equation of state, StarSmasher's numbering: 0 the polytropic/entropy EOS "
+       "P = A rho^GAM (StarCrash), 1 ideal gas + radiation pressure (needs NINTVAR = 2)",
+       rule="in 0,1", origin=_S),
+    _V("nintvar", "int", 1, "evolved thermal variable, StarSmasher's numbering: 1 the entropic "
+       "variable A, 2 the specific internal energy u (needs NGRADH = 1)", rule="in 1,2",
+       origin=_S),
+    _V("meanmu", "real", 0.62, "NEOS = 1: mean molecular weight of the stars of the polytropic "
+       "setups and of Python-built particles (0.62: ionised gas of X = 0.7, Z = 0.02)",
+       rule="> 0", origin=_S),
+    _V("munit", "real", 1.9891e33, "the code's mass unit [g] (G = 1): used by NEOS = 1 and the "
+       "physical values of the reports", rule="> 0", origin=_S),
+    _V("runit", "real", 6.9599e10, "the code's length unit [cm] (G = 1): used by NEOS = 1 and "
+       "the physical values of the reports", rule="> 0", origin=_S),
     _V("iname", "str", None, "the setup, a three-letter code (spec §9.13)", rule="one of KNOWN",
        group="initt", length=3),
 )
@@ -224,6 +237,10 @@ CROSS_RULES: dict[str, str] = {
     "nnopt_above_self_count": "NGRADH = 1: NNOPT > (32 pi/3) w(0), what the particle itself adds "
                               "to the kernel-weighted neighbour number (4 pi/3)(2h)^3 n that h is "
                               "solved for: 10.67 cubic spline, 28.44 Wendland C6, 20.63 C4",
+    "nintvar_needs_gradh": "NINTVAR = 2: NGRADH = 1 (the energy equation of the variational "
+                           "formulation)",
+    "neos_needs_nintvar": "NEOS = 1: NINTVAR = 2 (gas + radiation has no entropic variable A "
+                          "with P = A rho^GAM)",
     "memory": "the particles (a new run: N/4 at least) and the gravity grid fit MemAvailable",
     "nnopt_below_restart_n": "a restart: NNOPT < the N of restart.sph (checked where the dump "
                              "is read: driver.prepare, dump_io's restart read)",
@@ -237,7 +254,8 @@ CHECK_ORDER: tuple[str, ...] = (
     "ngr", "grid_box_ordered", "grid_limits_positive", "hmax_not_below_hmin", "nrelax",
     "trelax_when_relaxing", "sep0", "rp", "vpeak", "amns", "rns", "ngravrad", "sol", "ngrav",
     "nitch", "dumpbytes", "gravself", "checkmin", "ndensplot", "nkernel", "cn", "ngradh",
-    "nnopt_above_self_count", "memory",
+    "nnopt_above_self_count", "neos", "nintvar", "meanmu", "munit", "runit", "nintvar_needs_gradh",
+    "neos_needs_nintvar", "memory",
     "sep0@setup", "qdar@setup", "gam@setup", "rp@setup", "vpeak@setup", "nrelax@setup",
 )
 

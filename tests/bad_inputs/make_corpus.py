@@ -184,6 +184,17 @@ def cases() -> dict[str, tuple[dict[str, str | bytes], list[str]]]:
     inp("input_gradh_nnopt_10_spline",
         "sph.input: NNOPT=10 must be > 10.67 for NGRADH=1 with NKERNEL=0 (cubic spline): the "
         "particle alone adds (32 pi/3) w(0) = 10.67 " + why, nnopt="10", ngradh="1")
+    inp("input_neos_2", "sph.input: NEOS=2 not one of 0,1", neos="2")
+    inp("input_nintvar_0", "sph.input: NINTVAR=0 not one of 1,2", nintvar="0")
+    inp("input_meanmu_zero", "sph.input: MEANMU=0.0 must be > 0", meanmu="0.0")
+    inp("input_munit_negative", "sph.input: MUNIT=-1.0 must be > 0", munit="-1.0")
+    inp("input_runit_zero", "sph.input: RUNIT=0.0 must be > 0", runit="0.0")
+    inp("input_nintvar_without_gradh",
+        "sph.input: NINTVAR=2 needs NGRADH=1 (the energy equation of the variational "
+        "formulation); NGRADH=0", nintvar="2")
+    inp("input_neos_without_nintvar",
+        "sph.input: NEOS=1 needs NINTVAR=2 (gas + radiation has no entropic variable A with "
+        "P = A rho^GAM); NINTVAR=1", neos="1", ngradh="1")
     inp("input_memory_particles", "sph.input: N=2000000000 needs at least",
         "of memory per MPI rank", n="2000000000")
     inp("input_memory_gravity_grid", "sph.input: NGRAV=2048 needs at least",
