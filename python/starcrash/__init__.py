@@ -16,6 +16,7 @@ are imported explicitly by the user, or lazily on first attribute access
 * ``starcrash.driver``   -- runs through the compiled core, with the communicator from mpi4py
 * ``starcrash.cli``      -- the ``starcrash`` command
 * ``starcrash.analysis`` -- energies, profiles and other diagnostics of runs
+* ``starcrash.mesa``     -- MESA stellar-structure profiles (profileN.data) in cgs
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ __version__ = "0.1.0"
 
 # Submodules reachable as attributes of the package, imported on first access
 # (PEP 562) so that `import starcrash` never pulls in mpi4py or the core.
-_LAZY_SUBMODULES = frozenset({"io", "inputs", "driver", "cli", "analysis", "hdf5", "plot"})
+_LAZY_SUBMODULES = frozenset({"io", "inputs", "driver", "cli", "analysis", "hdf5", "plot",
+                               "mesa"})
 
 __all__ = ["__version__"]
 
