@@ -11,6 +11,11 @@ and times in the units of the run's AMNS and RNS).
   index 0 <= n < 5 and the density profile of a polytrope of given mass and radius.
 * :func:`radial_profile` -- the SPH density of the particles binned in radius.
 * :func:`read_densplot` -- the densNNNN.dat grids of DENSPLOT (spec §10.8).
+* :func:`specific_internal_energy`, :func:`dump_velocities` -- u and the synchronous velocities
+  of a dump.
+* :func:`bound_mass_split`, :func:`remnant_state` -- bound and unbound (ejected) mass, iterated
+  in the rest frame of the remnant, and the remnant's centre of mass, R90, spin and Omega(R).
+* :func:`remnant_history` -- the same for every outNNN.sph of a run folder.
 """
 
 from __future__ import annotations
@@ -25,21 +30,33 @@ import numpy as np
 PathLike = Union[str, "os.PathLike[str]"]
 
 __all__ = [
+    "BOUND_MAX_ITER",
     "DENSPLOT_HALF",
     "DENSPLOT_SHAPE",
+    "PTMASS_COLUMNS",
     "LaneEmden",
     "RadialProfile",
+    "RemnantError",
+    "RemnantHistory",
+    "RemnantState",
+    "RotationProfile",
     "SphMap",
+    "bound_mass_split",
     "centre_of_mass",
     "column_kernel",
     "densplot_coordinates",
     "densplot_grid",
+    "dump_velocities",
     "kernel_w",
     "lane_emden",
     "polytrope_density",
+    "ptmass_potential",
     "radial_profile",
     "read_densplot",
+    "remnant_history",
+    "remnant_state",
     "ring_asymmetry",
+    "specific_internal_energy",
     "sph_map",
 ]
 
@@ -482,3 +499,446 @@ def densplot_grid(pos: np.ndarray, m: np.ndarray, h: np.ndarray,
         return rho, np.zeros(rho.shape, dtype=np.int32)
     scaled = np.clip(rho * (254.9 / rmax), 0.0, 254.0).astype(np.int32)
     return rho, scaled
+
+
+# ---------------------------------------------------------------------------------------------
+# Bound and unbound mass, the merger remnant
+# ---------------------------------------------------------------------------------------------
+
+#: Default cap on the iterations of the bound set in :func:`bound_mass_split`.
+BOUND_MAX_ITER = 100
+#: Columns of a dump's point-mass table ``ptmass`` (k, 8).
+PTMASS_COLUMNS: tuple[str, ...] = ("m", "x", "y", "z", "vx", "vy", "vz", "h")
+
+
+class RemnantError(ValueError):
+    """A run folder with no dumps to analyse (or a bad argument); the message names it."""
+
+
+@dataclass
+class RotationProfile:
+    """Angular velocity of the bound material in cylindrical shells about the spin axis.
+
+    ``edges`` (nbins + 1) and ``r`` (bin centres) are cylindrical radii R_perp, the distance
+    from the spin axis through the remnant centre of mass [length]; ``omega`` is
+    sum m (r x v).n / sum m R_perp^2 in each shell [1/time] (NaN where a shell holds no
+    mass); ``mass`` the bound mass of each shell [mass]; ``axis`` the unit vector n.
+    """
+
+    edges: np.ndarray
+    r: np.ndarray
+    omega: np.ndarray
+    mass: np.ndarray
+    axis: np.ndarray
+
+
+@dataclass
+class RemnantState:
+    """The bound/unbound split of one particle set and the remnant it leaves (code units).
+
+    Attributes
+    ----------
+    bound : ndarray of bool
+        Gas particles bound to the remnant, (n,).
+    ptmass_bound : ndarray of bool
+        Point masses bound to the remnant, (k,) (k may be 0).
+    bound_mass, unbound_mass : float
+        Gas mass bound to the remnant, and unbound (the ejecta) [mass]; they sum to
+        ``gas_mass``.
+    gas_mass : float
+        Total gas mass [mass].
+    ptmass_bound_mass, ptmass_unbound_mass : float
+        Point mass bound to the remnant, and unbound [mass].
+    remnant_mass : float
+        Mass of the remnant: the bound gas and the bound point masses [mass].
+    com, vcom : ndarray
+        Centre-of-mass position [length] and velocity [length/time] (3,) of the remnant
+        (bound gas and bound point masses); NaN when nothing is bound.
+    r90 : float
+        Radius about ``com`` that contains 90% of ``remnant_mass`` [length] (NaN when
+        nothing is bound).
+    spin : ndarray
+        Spin angular momentum (3,) of the remnant about ``com``, in its rest frame
+        [mass length^2/time].
+    rotation : RotationProfile
+        Omega(R_perp) of the remnant in cylindrical shells about the spin axis.
+    iterations : int
+        Passes of the bound-set iteration made.
+    converged : bool
+        True when the bound set stopped changing within the iteration cap.
+    """
+
+    bound: np.ndarray
+    ptmass_bound: np.ndarray
+    bound_mass: float
+    unbound_mass: float
+    gas_mass: float
+    ptmass_bound_mass: float
+    ptmass_unbound_mass: float
+    remnant_mass: float
+    com: np.ndarray
+    vcom: np.ndarray
+    r90: float
+    spin: np.ndarray
+    rotation: RotationProfile
+    iterations: int
+    converged: bool
+
+    @property
+    def spin_magnitude(self) -> float:
+        """|J| of the remnant [mass length^2/time]."""
+        return float(np.sqrt(np.sum(self.spin**2)))
+
+
+def specific_internal_energy(dump: object) -> np.ndarray:
+    """Specific internal energy u of every particle of a dump [length^2/time^2].
+
+    With NINTVAR = 1 (the default of StarCrash 1.0, and of dumps that do not record NINTVAR)
+    the dump's ``a`` is the entropic variable A of P = A rho^GAM, so u = P/((GAM - 1) rho) =
+    A rho^(GAM - 1)/(GAM - 1). With NINTVAR = 2 ``a`` is u itself.
+
+    Parameters
+    ----------
+    dump : starcrash.io.Dump
+        Needs ``a``, ``rho``, ``gam`` and (optionally) ``nintvar``.
+
+    Returns
+    -------
+    ndarray
+        u, (n,) float64 [length^2/time^2].
+
+    Raises
+    ------
+    ValueError
+        For NINTVAR = 1 with GAM = 1 (A rho^GAM is then an isothermal P and u is not
+        defined by it), or an unknown NINTVAR.
+    """
+    nintvar = int(getattr(dump, "nintvar", 1))
+    a = np.asarray(dump.a, dtype=np.float64)
+    if nintvar == 2:
+        return a.copy()
+    if nintvar != 1:
+        raise ValueError(f"NINTVAR={nintvar}: unknown internal variable (1 = entropic "
+                         f"variable A, 2 = specific internal energy u)")
+    gm1 = float(dump.gam) - 1.0
+    if gm1 == 0.0:
+        raise ValueError("GAM = 1 with NINTVAR = 1: P = A rho is isothermal and "
+                         "A rho^(GAM-1)/(GAM-1) is undefined; no internal energy")
+    return a * np.asarray(dump.rho, dtype=np.float64) ** gm1 / gm1
+
+
+def dump_velocities(dump: object) -> np.ndarray:
+    """Velocities at the dump's positions (n, 3) [length/time].
+
+    The coordinate velocities ``ux, uy, uz`` when any is nonzero (they are synchronous with
+    the positions); otherwise the leapfrog ``vx, vy, vz`` (half a step ahead), all a dump of
+    StarCrash 1.0 that never stored u may have.
+    """
+    uvel = np.column_stack([np.asarray(getattr(dump, c), dtype=np.float64)
+                            for c in ("ux", "uy", "uz")])
+    if np.any(uvel != 0.0):
+        return uvel
+    return np.column_stack([np.asarray(getattr(dump, c), dtype=np.float64)
+                            for c in ("vx", "vy", "vz")])
+
+
+def _ptmass_table(ptmass: np.ndarray | None) -> np.ndarray:
+    if ptmass is None:
+        return np.zeros((0, len(PTMASS_COLUMNS)))
+    pt = np.asarray(ptmass, dtype=np.float64)
+    if pt.size == 0:
+        return np.zeros((0, len(PTMASS_COLUMNS)))
+    pt = np.atleast_2d(pt)
+    if pt.ndim != 2 or pt.shape[1] != len(PTMASS_COLUMNS):
+        raise ValueError(f"ptmass has shape {pt.shape}, expected (k, {len(PTMASS_COLUMNS)}): "
+                         f"columns {', '.join(PTMASS_COLUMNS)}")
+    return pt
+
+
+def ptmass_potential(ptmass: np.ndarray, pos: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """Gravitational potential at each point mass from the gas and the other point masses.
+
+    Direct summation with Plummer softening by the point mass's softening length h:
+    phi_j = -sum_i m_i/sqrt(d_ij^2 + h_j^2) (G = 1). A dump does not store the potential of
+    its point masses; this is an estimate of it (the core's softening kernel may differ
+    within h, which matters little for a point mass deep in the remnant).
+
+    Parameters
+    ----------
+    ptmass : ndarray
+        (k, 8) point masses: m, x, y, z, vx, vy, vz, h.
+    pos : ndarray
+        (n, 3) gas positions [length].
+    m : ndarray
+        (n,) gas masses [mass].
+
+    Returns
+    -------
+    ndarray
+        (k,) potential [length^2/time^2].
+    """
+    pt = _ptmass_table(ptmass)
+    pos = np.asarray(pos, dtype=np.float64)
+    m = np.asarray(m, dtype=np.float64)
+    phi = np.zeros(pt.shape[0])
+    for j in range(pt.shape[0]):
+        h2 = pt[j, 7] ** 2
+        d2 = ((pos - pt[j, 1:4]) ** 2).sum(axis=1)
+        phi[j] = -float(np.sum(m / np.sqrt(d2 + h2))) if m.size else 0.0
+        others = np.arange(pt.shape[0]) != j
+        if np.any(others):
+            d2p = ((pt[others, 1:4] - pt[j, 1:4]) ** 2).sum(axis=1)
+            phi[j] -= float(np.sum(pt[others, 0] / np.sqrt(d2p + h2)))
+    return phi
+
+
+def _rotation_profile(rel: np.ndarray, vrel: np.ndarray, m: np.ndarray, spin: np.ndarray,
+                      nbins: int, rmax: float | None) -> RotationProfile:
+    jmag = float(np.sqrt(np.sum(spin**2)))
+    # a remnant without spin has no axis of its own: measure about z
+    axis = spin / jmag if jmag > 0 else np.array([0.0, 0.0, 1.0])
+    along = rel @ axis
+    perp = rel - along[:, None] * axis[None, :]
+    rperp2 = (perp**2).sum(axis=1)
+    rperp = np.sqrt(rperp2)
+    lz = np.cross(rel, vrel) @ axis
+    top = float(rperp.max()) if rmax is None and rperp.size else float(rmax or 0.0)
+    if not top > 0:
+        top = 1.0   # a remnant on its axis (one particle, or none): any scale will do
+    edges = np.linspace(0.0, top, nbins + 1)
+    which = np.clip(np.digitize(rperp, edges) - 1, 0, nbins - 1)
+    inside = rperp <= top
+    num = np.bincount(which[inside], weights=(m * lz)[inside], minlength=nbins)
+    den = np.bincount(which[inside], weights=(m * rperp2)[inside], minlength=nbins)
+    mass = np.bincount(which[inside], weights=m[inside], minlength=nbins)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        omega = np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
+    return RotationProfile(edges=edges, r=0.5 * (edges[1:] + edges[:-1]), omega=omega,
+                           mass=mass, axis=axis)
+
+
+def bound_mass_split(pos: np.ndarray, vel: np.ndarray, m: np.ndarray, phi: np.ndarray,
+                     u: np.ndarray, *, ptmass: np.ndarray | None = None,
+                     ptmass_phi: np.ndarray | None = None, max_iter: int = BOUND_MAX_ITER,
+                     nbins: int = 20, rmax: float | None = None) -> RemnantState:
+    """Split a particle set into the material bound to the remnant and the ejecta.
+
+    A particle is unbound when its energy per unit mass in the rest frame of the remnant,
+    0.5 |v - v_cm|^2 + phi + u, is >= 0. The remnant's centre-of-mass velocity v_cm depends
+    on which particles are bound, so the split is iterated: start with everything bound,
+    compute the centre of mass of the bound material (gas and point masses), classify every
+    particle, and repeat until the bound set stops changing (at most ``max_iter`` passes;
+    ``converged`` says whether it did). Point masses take part with u = 0 and their given
+    potential.
+
+    Parameters
+    ----------
+    pos, vel : ndarray
+        (n, 3) gas positions [length] and velocities [length/time] (synchronous with pos).
+    m : ndarray
+        (n,) gas masses [mass].
+    phi : ndarray
+        (n,) gravitational potential per unit mass [length^2/time^2] (G = 1), that of all
+        the material (gas and point masses).
+    u : ndarray
+        (n,) specific internal energy [length^2/time^2].
+    ptmass : ndarray, optional
+        (k, 8) point masses: m, x, y, z, vx, vy, vz, softening h.
+    ptmass_phi : ndarray, optional
+        (k,) potential at the point masses [length^2/time^2]; required when k > 0 (see
+        :func:`ptmass_potential` for an estimate).
+    max_iter : int
+        Cap on the passes of the iteration.
+    nbins : int
+        Shells of the rotation profile.
+    rmax : float, optional
+        Outer cylindrical radius of the rotation profile [length] (default: the largest
+        distance of bound material from the spin axis).
+
+    Returns
+    -------
+    RemnantState
+        Membership, masses, remnant centre of mass, R90, spin and Omega(R_perp).
+
+    Raises
+    ------
+    ValueError
+        For arrays of mismatched shapes, point masses without their potential, or
+        ``max_iter`` < 1 or ``nbins`` < 1.
+    """
+    pos = np.asarray(pos, dtype=np.float64)
+    vel = np.asarray(vel, dtype=np.float64)
+    m = np.asarray(m, dtype=np.float64)
+    phi = np.asarray(phi, dtype=np.float64)
+    u = np.asarray(u, dtype=np.float64)
+    n = m.size
+    if pos.shape != (n, 3) or vel.shape != (n, 3) or phi.shape != (n,) or u.shape != (n,):
+        raise ValueError(f"shapes: pos {pos.shape}, vel {vel.shape}, m {m.shape}, phi "
+                         f"{phi.shape}, u {u.shape}; expected (n, 3) (n, 3) (n,) (n,) (n,)")
+    if max_iter < 1 or nbins < 1:
+        raise ValueError(f"max_iter={max_iter} and nbins={nbins} must be >= 1")
+    pt = _ptmass_table(ptmass)
+    k = pt.shape[0]
+    if k and ptmass_phi is None:
+        raise ValueError(f"{k} point masses but no ptmass_phi: their potential must be given "
+                         f"(ptmass_potential estimates it)")
+    pphi = np.zeros(k) if k == 0 else np.asarray(ptmass_phi, dtype=np.float64).reshape(-1)
+    if pphi.shape != (k,):
+        raise ValueError(f"ptmass_phi has shape {pphi.shape}, expected ({k},)")
+
+    # all the material in one set: gas first, then the point masses (u = 0)
+    allpos = np.concatenate([pos, pt[:, 1:4]])
+    allvel = np.concatenate([vel, pt[:, 4:7]])
+    allm = np.concatenate([m, pt[:, 0]])
+    bind = np.concatenate([phi + u, pphi])   # energy per mass apart from the kinetic term
+    bound = np.ones(n + k, dtype=bool)
+    converged = False
+    iterations = 0
+    com = vcom = np.full(3, np.nan)
+    while iterations < max_iter:
+        iterations += 1
+        mb = float(allm[bound].sum())
+        if not mb > 0:
+            # nothing left bound: no remnant, and no frame to iterate in
+            bound[:] = False
+            com = vcom = np.full(3, np.nan)
+            converged = True
+            break
+        com = (allpos[bound] * allm[bound, None]).sum(axis=0) / mb
+        vcom = (allvel[bound] * allm[bound, None]).sum(axis=0) / mb
+        energy = 0.5 * ((allvel - vcom) ** 2).sum(axis=1) + bind
+        new = energy < 0.0
+        if np.array_equal(new, bound):
+            converged = True
+            break
+        bound = new
+    else:
+        # the cap was reached: the last set is reported with the centre of mass of its own
+        mb = float(allm[bound].sum())
+        if mb > 0:
+            com = (allpos[bound] * allm[bound, None]).sum(axis=0) / mb
+            vcom = (allvel[bound] * allm[bound, None]).sum(axis=0) / mb
+
+    gas_bound = bound[:n].copy()
+    pt_bound = bound[n:].copy()
+    gas_mass = float(m.sum())
+    bm = float(m[gas_bound].sum())
+    # the ejecta summed over the complement: bound + unbound is the gas mass to round-off
+    um = float(m[~gas_bound].sum())
+    pbm = float(pt[pt_bound, 0].sum())
+    pum = float(pt[~pt_bound, 0].sum())
+    remnant = bm + pbm
+
+    rel = allpos[bound] - com
+    vrel = allvel[bound] - vcom
+    mrem = allm[bound]
+    if mrem.size and remnant > 0:
+        r = np.sqrt((rel**2).sum(axis=1))
+        order = np.argsort(r)
+        cum = np.cumsum(mrem[order])
+        # the smallest radius whose sphere holds 90% of the remnant
+        i90 = int(np.searchsorted(cum, 0.9 * cum[-1], side="left"))
+        r90 = float(r[order][min(i90, r.size - 1)])
+        spin = (mrem[:, None] * np.cross(rel, vrel)).sum(axis=0)
+    else:
+        r90 = float("nan")
+        spin = np.zeros(3)
+    rotation = _rotation_profile(rel, vrel, mrem, spin, nbins, rmax)
+    return RemnantState(bound=gas_bound, ptmass_bound=pt_bound, bound_mass=bm, unbound_mass=um,
+                        gas_mass=gas_mass, ptmass_bound_mass=pbm, ptmass_unbound_mass=pum,
+                        remnant_mass=remnant, com=com, vcom=vcom, r90=r90, spin=spin,
+                        rotation=rotation, iterations=iterations, converged=converged)
+
+
+def remnant_state(dump: object, *, ptmass_phi: np.ndarray | None = None,
+                  max_iter: int = BOUND_MAX_ITER, nbins: int = 20,
+                  rmax: float | None = None) -> RemnantState:
+    """:func:`bound_mass_split` of a dump (``starcrash.io.Dump``), in code units.
+
+    Velocities from :func:`dump_velocities`, u from :func:`specific_internal_energy`, phi the
+    dump's ``grpot``; the point masses of ``dump.ptmass`` (when the dump has any) with the
+    potential ``ptmass_phi``, by default estimated with :func:`ptmass_potential`.
+    """
+    pos = np.column_stack([np.asarray(getattr(dump, c), dtype=np.float64) for c in "xyz"])
+    m = np.asarray(dump.am, dtype=np.float64)
+    pt = _ptmass_table(getattr(dump, "ptmass", None))
+    if pt.shape[0] and ptmass_phi is None:
+        ptmass_phi = ptmass_potential(pt, pos, m)
+    return bound_mass_split(pos, dump_velocities(dump), m, np.asarray(dump.grpot),
+                            specific_internal_energy(dump), ptmass=pt, ptmass_phi=ptmass_phi,
+                            max_iter=max_iter, nbins=nbins, rmax=rmax)
+
+
+@dataclass
+class RemnantHistory:
+    """:func:`remnant_state` of every outNNN.sph of a run folder, in time order (code units).
+
+    ``files`` the dump paths; ``t`` times; ``bound_mass``, ``unbound_mass`` bound gas and
+    ejecta [mass] (summing to the gas mass); ``remnant_mass`` bound gas + bound point masses
+    [mass]; ``r90`` radius holding 90% of the remnant [length]; ``spin`` |J| of the remnant
+    [mass length^2/time]; ``converged``, ``iterations`` of each split; ``munit`` [g] and
+    ``runit`` [cm] of the last dump (0 when it does not record them).
+    """
+
+    files: list[str]
+    t: np.ndarray
+    bound_mass: np.ndarray
+    unbound_mass: np.ndarray
+    remnant_mass: np.ndarray
+    r90: np.ndarray
+    spin: np.ndarray
+    converged: np.ndarray
+    iterations: np.ndarray
+    munit: float = 0.0
+    runit: float = 0.0
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain lists and floats for JSON; a NaN (no remnant: R90 undefined) becomes None."""
+        def clean(a: np.ndarray) -> list:
+            return [None if isinstance(v, float) and not math.isfinite(v) else v
+                    for v in a.tolist()]
+
+        return {"files": list(self.files), "t": clean(self.t),
+                "bound_mass": clean(self.bound_mass), "unbound_mass": clean(self.unbound_mass),
+                "remnant_mass": clean(self.remnant_mass), "r90": clean(self.r90),
+                "spin": clean(self.spin), "converged": self.converged.tolist(),
+                "iterations": self.iterations.tolist(), "munit": self.munit,
+                "runit": self.runit}
+
+
+def remnant_history(folder: PathLike, *, max_iter: int = BOUND_MAX_ITER) -> RemnantHistory:
+    """Bound, unbound and remnant mass, R90 and |J| for each outNNN.sph of a run folder.
+
+    Raises
+    ------
+    RemnantError
+        When ``folder`` is not a directory or holds no outNNN.sph (the message names it).
+    starcrash.io.DumpError
+        For a dump that cannot be read.
+    """
+    from pathlib import Path
+
+    from . import io as scio
+
+    d = Path(os.fspath(folder))
+    if not d.is_dir():
+        raise RemnantError(f"{d}: not a directory")
+    paths = scio.iter_dumps(d)
+    if not paths:
+        raise RemnantError(f"{d}: no outNNN.sph dumps")
+    rows = []
+    munit = runit = 0.0
+    for p in paths:
+        dump = scio.read_dump(p)
+        s = remnant_state(dump, max_iter=max_iter)
+        rows.append((float(dump.t), s.bound_mass, s.unbound_mass, s.remnant_mass, s.r90,
+                     s.spin_magnitude, s.converged, s.iterations))
+        munit = float(getattr(dump, "munit", 0.0) or 0.0)
+        runit = float(getattr(dump, "runit", 0.0) or 0.0)
+    cols = list(zip(*rows, strict=True))
+    return RemnantHistory(files=[str(p) for p in paths], t=np.array(cols[0]),
+                          bound_mass=np.array(cols[1]), unbound_mass=np.array(cols[2]),
+                          remnant_mass=np.array(cols[3]), r90=np.array(cols[4]),
+                          spin=np.array(cols[5]), converged=np.array(cols[6], dtype=bool),
+                          iterations=np.array(cols[7], dtype=np.int64), munit=munit,
+                          runit=runit)

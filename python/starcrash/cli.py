@@ -7,6 +7,7 @@
     starcrash plot DIR                                       PNG pictures of the run
     starcrash b2pos FILE [-o pos.sph]                        relaxed dump -> pos.sph
     starcrash gw DIR [--axis z]                              GW waveforms and luminosity (PNG)
+    starcrash remnant DIR [--plot OUT.png] [--json]          bound/ejected mass, remnant per dump
 
 Errors in the inputs are reported as one line naming the file and the field, with exit code
 2, before any file is written. A run stopped by Ctrl-C (or SIGTERM / SIGUSR1) writes
@@ -339,6 +340,55 @@ def _cmd_gw(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------------------------
+# remnant
+# ---------------------------------------------------------------------------------------------
+
+
+def _remnant_table(h) -> list[str]:
+    """The per-dump table of ``starcrash remnant`` (code units)."""
+    lines = [f"{'dump':<14}{'t':>12}{'M_bound':>14}{'M_unbound':>14}{'M_remnant':>14}"
+             f"{'R90':>12}{'|J|':>13}"]
+    for i, f in enumerate(h.files):
+        note = "" if h.converged[i] else f"  (not converged in {h.iterations[i]} passes)"
+        lines.append(f"{Path(f).name:<14}{h.t[i]:>12.6g}{h.bound_mass[i]:>14.7g}"
+                     f"{h.unbound_mass[i]:>14.7g}{h.remnant_mass[i]:>14.7g}{h.r90[i]:>12.5g}"
+                     f"{h.spin[i]:>13.5g}{note}")
+    return lines
+
+
+def _cmd_remnant(args: argparse.Namespace) -> int:
+    import json
+
+    from . import analysis
+
+    if args.max_iter < 1:
+        raise CliError(f"--max-iter {args.max_iter} must be >= 1")
+    try:
+        h = analysis.remnant_history(args.directory, max_iter=args.max_iter)
+    except analysis.RemnantError as exc:
+        raise CliError(str(exc)) from None
+    if args.json:
+        print(json.dumps(h.as_dict(), indent=1, allow_nan=False))
+    else:
+        print(f"{args.directory}: {len(h.files)} dumps; bound/unbound = gas bound to the "
+              f"remnant / ejected, M_remnant = bound gas + bound point masses (code units, "
+              f"G = 1)")
+        if h.munit > 0 and h.runit > 0:
+            print(f"  units: mass {h.munit:.6g} g, length {h.runit:.6g} cm")
+        print("\n".join(_remnant_table(h)))
+    if args.plot is not None:
+        from . import plot
+
+        out = plot.plot_remnant(args.directory, args.plot, history=h)
+        # with --json stdout is the JSON document alone
+        print(f"wrote {out}", file=sys.stderr if args.json else sys.stdout)
+    if not np.all(h.converged):
+        _warn(f"the bound set of {int(np.sum(~h.converged))} dump(s) did not converge in "
+              f"--max-iter {args.max_iter} passes")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
 # init
 # ---------------------------------------------------------------------------------------------
 
@@ -536,6 +586,21 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--mass", type=float, help="total mass M (default: from the newest dump)")
     g.add_argument("--sol", type=float, help="speed of light c (default: SOL of sph.input)")
     g.set_defaults(func=_cmd_gw)
+
+    rm = sub.add_parser("remnant", help="bound and unbound (ejected) mass, the remnant per dump",
+                        description="For every outNNN.sph of DIR: the gas bound to the remnant "
+                        "and the ejecta (energy 0.5|v - v_cm|^2 + phi + u >= 0 in the rest "
+                        "frame of the bound material, iterated until the bound set stops "
+                        "changing), the remnant mass (bound gas + bound point masses), the "
+                        "radius R90 holding 90% of it and its spin |J|, as a table (code "
+                        "units). Writes no file unless --plot.")
+    rm.add_argument("directory", metavar="DIR", help="run folder with outNNN.sph dumps")
+    rm.add_argument("--plot", metavar="OUT.png", help="also draw bound and unbound mass against "
+                    "time into this PNG")
+    rm.add_argument("--json", action="store_true", help="print the table as JSON instead")
+    rm.add_argument("--max-iter", type=int, default=100, metavar="K",
+                    help="cap on the passes of the bound-set iteration (default 100)")
+    rm.set_defaults(func=_cmd_remnant)
     return p
 
 

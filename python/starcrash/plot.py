@@ -7,6 +7,8 @@
   polytrope of the same GAM, mass and radius.
 * :func:`plot_separation` -- biout.sph: binary separation r12 and orbital angle against time.
 * :func:`plot_densplot` -- a DENSPLOT grid densNNNN.dat (spec §10.8): slices z = 0 and y = 0.
+* :func:`plot_remnant` -- bound and unbound (ejected) mass of the outNNN.sph dumps against
+  time (``starcrash remnant DIR --plot OUT.png``).
 * :func:`plot_directory` -- all of these for a run folder (``starcrash plot DIR``).
 
 Every picture has a fixed size in pixels (:data:`FIGURE_PIXELS`), whatever its content. Code
@@ -38,6 +40,7 @@ __all__ = [
     "plot_directory",
     "plot_energy",
     "plot_profile",
+    "plot_remnant",
     "plot_separation",
 ]
 
@@ -50,6 +53,7 @@ FIGURE_PIXELS: dict[str, tuple[int, int]] = {
     "profile": (800, 600),
     "separation": (900, 700),
     "densplot": (1200, 560),
+    "remnant": (900, 600),
 }
 
 
@@ -258,6 +262,42 @@ def plot_densplot(dens_path: PathLike, out: PathLike,
         fig.colorbar(im, ax=ax, shrink=0.85, label="INT(254.9 rho/rho_max)")
     m = re.search(r"(\d+)", p.stem)
     fig.suptitle(f"{p.name}" + (f"  (iteration {int(m.group(1))})" if m else ""))
+    return _save(fig, out)
+
+
+def plot_remnant(folder: PathLike, out: PathLike,
+                 history: analysis.RemnantHistory | None = None) -> Path:
+    """Bound and unbound mass of a run's outNNN.sph dumps against time.
+
+    Bound gas, unbound gas (the ejecta) and, when the run has point masses, the remnant mass
+    (bound gas + bound point masses), from :func:`analysis.remnant_history` (or ``history``
+    when given, already computed for ``folder``). Dumps whose bound-set iteration did not
+    converge are marked with open circles. Raises :class:`PlotError` naming the folder when
+    it has no dumps.
+    """
+    d = Path(os.fspath(folder))
+    if history is None:
+        try:
+            history = analysis.remnant_history(d)
+        except analysis.RemnantError as exc:
+            raise PlotError(str(exc)) from None
+    h = history
+    fig = _figure("remnant")
+    ax = fig.subplots()
+    ax.plot(h.t, h.bound_mass, "o-", ms=3, color="C0", label="bound gas")
+    ax.plot(h.t, h.unbound_mass, "s-", ms=3, color="C3", label="unbound gas (ejecta)")
+    if np.any(h.remnant_mass != h.bound_mass):
+        ax.plot(h.t, h.remnant_mass, "--", color="k", label="remnant (bound gas + point masses)")
+    bad = ~h.converged
+    if np.any(bad):
+        ax.plot(h.t[bad], h.bound_mass[bad], "o", ms=9, mfc="none", color="C1",
+                label="bound set not converged")
+    ax.set_xlabel("t [code units]")
+    ax.set_ylabel("mass [code units]")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=9)
+    ax.set_title(f"Bound and unbound mass ({d.name or d}, {len(h.t)} dumps)")
     return _save(fig, out)
 
 
