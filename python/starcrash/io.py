@@ -406,14 +406,11 @@ class Dump:
 
     @property
     def u(self) -> np.ndarray:
-        """Specific internal energy [length^2/time^2]: ``a`` for NINTVAR = 2, else
-        A rho^(GAM-1)/(GAM-1) (undefined for GAM = 1: ValueError)."""
-        if self.nintvar == 2:
-            return np.array(self.a, dtype=np.float64)
-        if self.gam == 1.0:
-            raise ValueError("GAM = 1 (isothermal): no specific internal energy A rho^(GAM-1)/"
-                             "(GAM-1)")
-        return self.a * self.rho ** (self.gam - 1.0) / (self.gam - 1.0)
+        """Specific internal energy [length^2/time^2] (:func:`starcrash.analysis.
+        specific_internal_energy`: ``a`` for NINTVAR = 2, else A rho^(GAM-1)/(GAM-1))."""
+        from .analysis import specific_internal_energy
+
+        return specific_internal_energy(self)
 
     # -- convenience views (copies, shape (n, 3)) --
     @property
