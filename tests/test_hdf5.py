@@ -180,3 +180,23 @@ def test_fletcher32_detects_a_damaged_chunk(tmp_path: Path) -> None:
     path.write_bytes(bytes(b))
     with pytest.raises(hdf5.HDF5Error, match=rf"^{path}: /PartType0/Coordinates cannot be read"):
         hdf5.hdf5_to_dump(path)
+
+
+def test_physics_record_round_trip(tmp_path: Path) -> None:
+    """A NEOS = 1 dump (u in A, per-particle mu): dump -> HDF5 -> dump is bit-identical, and
+    InternalEnergy is u itself."""
+    n = 5
+    rng = np.random.default_rng(3)
+    d = scio.Dump(n=n, nleft=n, gam=5.0 / 3.0, neos=1, nintvar=2, munit=2e33, runit=7e10,
+                  molweight=rng.uniform(0.5, 1.3, n), realsize=8,
+                  **{f: rng.normal(size=n) for f in scio.PARTICLE_FIELDS})
+    src = tmp_path / "out001.sph"
+    scio.write_dump(src, d)
+    h5 = tmp_path / "snap.hdf5"
+    hdf5.dump_to_hdf5(scio.read_dump(src), h5)
+    back = hdf5.hdf5_to_dump(h5)
+    assert back.neos == 1 and back.nintvar == 2 and back.munit == 2e33
+    scio.write_dump(tmp_path / "back.sph", back)
+    assert (tmp_path / "back.sph").read_bytes() == src.read_bytes()
+    with h5py.File(h5, "r") as f:
+        np.testing.assert_array_equal(f["PartType0/InternalEnergy"][...], d.a)

@@ -40,6 +40,7 @@ README = {
 }
 
 
+# Validation V102 (README)
 @pytest.mark.parametrize("name", [SUN, MS2])
 def test_readme_values(name: str) -> None:
     """Star mass, radius, centre density, temperature and X equal the README's values to the
@@ -71,6 +72,7 @@ def test_solar_constants() -> None:
     assert new.header["version_number"] == "r22.05.1"
 
 
+# Validation V102 (README)
 @pytest.mark.parametrize("name", [SUN, MS2])
 def test_mass_integral(name: str) -> None:
     """sum 4 pi/3 (r_k^3 - r_{k-1}^3) rho_k (the integral of 4 pi r^2 rho dr with MESA's zone
@@ -86,6 +88,7 @@ def test_mass_integral(name: str) -> None:
     assert np.max(np.abs(enclosed / p.mass_g - 1.0)) < 1e-7
 
 
+# Validation V102 (README)
 @pytest.mark.parametrize("name", [SUN, MS2])
 def test_hydrostatic_equilibrium(name: str) -> None:
     """dP/dr = -G m rho/r^2 across every face inside the star, written with dm = 4 pi r^2 rho dr
@@ -194,6 +197,7 @@ def test_rows_missing(tmp_path: Path) -> None:
     (MS2, ("logP",), "pressure"),
     (SUN, ("pressure",), "pressure"),
 ])
+# Validation V102 (README)
 def test_missing_column(tmp_path: Path, name: str, columns: tuple[str, ...], what: str) -> None:
     lines = _lines(name)
     for c in columns:
@@ -224,6 +228,7 @@ def test_q_instead_of_mass(tmp_path: Path) -> None:
     (MS2, 400, "logR", "0.5", ("not monotonic",)),
     (MS2, 500, "mass", "2.5", ("not monotonic",)),
 ])
+# Validation V102 (README)
 def test_bad_value(tmp_path: Path, name: str, lineno: int, column: str, value: str,
                    words: tuple[str, ...]) -> None:
     """One bad value: the message names the file, its line and its column."""

@@ -43,6 +43,7 @@ def _random_dirs(n: int, rng: np.random.Generator) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 
+# Validation V101 (README)
 def test_plummer_with_escapers() -> None:
     """A Plummer cluster with u = 0.2|phi| and speeds below 0.8 of the escape speed of
     0.5 v^2 + phi + u = 0 stays bound; 30 particles above 1.3 times it and 5 at rest but hotter
@@ -104,6 +105,7 @@ def _symmetric_ball(n: int, rng: np.random.Generator, centre: np.ndarray,
     return centre + np.concatenate(copies)
 
 
+# Validation V101 (README)
 def test_rotation_profile_and_spin() -> None:
     """A moving sphere rotating about the tilted axis n = (1, 2, 2)/3: Omega1 = 0.3 inside the
     cylinder R_perp < 0.5, Omega2 = 0.1 outside. The mirrored sample makes the frame of the
@@ -147,6 +149,7 @@ def test_rotation_profile_and_spin() -> None:
     assert s.r90 == pytest.approx(0.9 ** (1.0 / 3.0), rel=0.01)
 
 
+# Validation V101 (README)
 def test_moving_remnant_frame_iteration() -> None:
     """A Plummer remnant moving at (3, 0, 0) with ejecta (0.3 of its mass, far away, moving at
     -3) and one particle at rest in the lab inside the remnant. In the lab frame every remnant
@@ -342,6 +345,7 @@ def _table_rows(stdout: str) -> dict[str, list[float]]:
     return rows
 
 
+# Validation V101 (README)
 def test_cli_table_json_plot(run_folder: Path, tmp_path: Path) -> None:
     """`starcrash remnant DIR` prints one row per dump (the values to its 7 printed digits,
     hence 1e-6 relative) and writes nothing; --json gives the history exactly; --plot writes
@@ -376,6 +380,7 @@ def test_cli_table_json_plot(run_folder: Path, tmp_path: Path) -> None:
     assert sorted(p.name for p in run_folder.iterdir()) == before
 
 
+# Validation V101 (README)
 @pytest.mark.parametrize("kind", ["missing", "empty"])
 def test_cli_bad_folder(tmp_path: Path, kind: str) -> None:
     """A missing folder or one without outNNN.sph: exit 2, one error line naming it."""

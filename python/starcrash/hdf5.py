@@ -22,6 +22,10 @@ their GADGET-HDF5 readers, no custom code needed:
 * ``/StarCrash`` group: every header field of the legacy dump as an attribute (N, NNOPT, ...,
   Q2), plus RealSize and ByteOrder, so that :func:`hdf5_to_dump` rebuilds the dump exactly:
   an 8-byte (or 4-byte) dump -> HDF5 -> dump round trip is bit-identical.
+* Dumps with the physics record (NINTVAR = 2, NEOS = 1; :class:`starcrash.io.Dump`) add the
+  /StarCrash attributes NEOS, NINTVAR, MUNIT, RUNIT and, for NEOS = 1, the dataset
+  /PartType0/MeanMolecularWeight; EntropicFunction then holds the dump's A field, which is u
+  for NINTVAR = 2 (InternalEnergy is u in both cases).
 
 Units are StarCrash code units (G = 1). The files carry no unit metadata; yt and pynbody then
 label lengths, masses and velocities with GADGET's default units (kpc, 1e10 Msun, km/s), so
@@ -89,11 +93,10 @@ def hdf5_name_for(dump_path: PathLike) -> Path:
 
 
 def _internal_energy(dump: scio.Dump) -> np.ndarray:
-    gm1 = float(dump.gam) - 1.0
-    if gm1 == 0.0:
+    if dump.nintvar != 2 and float(dump.gam) == 1.0:
         return np.zeros(dump.n)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        return np.asarray(dump.a) * np.asarray(dump.rho) ** gm1 / gm1
+        return dump.u
 
 
 def dump_to_hdf5(dump: scio.Dump, path: PathLike) -> None:
@@ -135,6 +138,9 @@ def dump_to_hdf5(dump: scio.Dump, path: PathLike) -> None:
                                fletcher32=True)
             gas.create_dataset("ParticleIDs", data=np.arange(1, n + 1, dtype=np.uint64),
                                fletcher32=True)
+            if dump.neos == 1:
+                gas.create_dataset("MeanMolecularWeight", data=dump.molweight.astype(real),
+                                   fletcher32=True)
 
             sc = f.create_group("StarCrash")
             for name, kind in scio.HEADER_FIELDS:
@@ -146,6 +152,11 @@ def dump_to_hdf5(dump: scio.Dump, path: PathLike) -> None:
                     sc.attrs[key] = real(value)
                 else:
                     sc.attrs[key] = np.asarray(value, dtype=np.float64).astype(real)
+            if dump.has_physics_record:
+                sc.attrs["NEOS"] = np.int32(dump.neos)
+                sc.attrs["NINTVAR"] = np.int32(dump.nintvar)
+                sc.attrs["MUNIT"] = real(dump.munit)
+                sc.attrs["RUNIT"] = real(dump.runit)
             sc.attrs["RealSize"] = np.int32(dump.realsize)
             sc.attrs["ByteOrder"] = np.bytes_(dump.byteorder.encode("ascii"))
             sc.attrs["Units"] = np.bytes_(b"StarCrash code units, G = 1")
@@ -216,6 +227,14 @@ def hdf5_to_dump(path: PathLike) -> scio.Dump:
             else:
                 for j, c in enumerate(cols):
                     kwargs[c] = arr[:, j].copy()
+        if "NINTVAR" in sc:
+            kwargs.update(neos=int(sc["NEOS"]), nintvar=int(sc["NINTVAR"]),
+                          munit=float(sc["MUNIT"]), runit=float(sc["RUNIT"]))
+            if kwargs["neos"] == 1:
+                if "MeanMolecularWeight" not in gas:
+                    raise HDF5Error(f"{p}: /PartType0/MeanMolecularWeight missing (NEOS=1)")
+                kwargs["molweight"] = np.asarray(gas["MeanMolecularWeight"][...],
+                                                 dtype=np.float64)
         realsize = int(sc.get("RealSize", 8))
         bo = sc.get("ByteOrder", b"<")
         bo = bo.decode("ascii") if isinstance(bo, bytes) else str(bo)
