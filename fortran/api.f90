@@ -16,7 +16,8 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
      xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, &
      nrelax, trelax, sep0, qdar, amns, rns, rp, vpeak, treloff, ngravrad, sol, &
      ngrav, nnmax, nitch, dumpbytes, gravself, checkmin, ndensplot, nkernel, cn, ngradh, neos, &
-     nintvar, meanmu, munit, runit, quiet)
+     nintvar, meanmu, munit, runit, profilefile, stellarevolutioncodetype, densityexponent, &
+     mco, hco, quiet)
   use kinds, only: dp
   use params, only: p_tf => tf, p_dtout => dtout, p_gam => gam, p_n => n_input, p_nnopt => nnopt, &
        p_nav => nav, p_alpha => alpha, p_beta => beta, p_eta2 => eta2, p_ngr => ngr, &
@@ -28,13 +29,16 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
        p_nnmax => nnmax, p_nitch => nitch, p_dumpbytes => dumpbytes, p_gravself => gravself, &
        p_quiet => quiet, p_checkmin => checkmin, p_ndensplot => ndensplot, p_nkernel => nkernel, &
        p_cn => cn, p_ngradh => ngradh, p_neos => neos, p_nintvar => nintvar, p_munit => munit, &
-       p_runit => runit, p_meanmu => meanmu
+       p_runit => runit, p_meanmu => meanmu, p_profilefile => profilefile, &
+       p_secode => stellarevolutioncodetype, p_densityexponent => densityexponent, &
+       p_mco => mco, p_hco => hco
   implicit none
   real(dp), intent(in) :: tf, dtout, gam, alpha, beta, eta2, xgrmin, xgrmax, ygrmin, ygrmax, &
        zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, trelax, sep0, qdar, amns, rns, rp, &
-       vpeak, treloff, sol, checkmin, cn, meanmu, munit, runit
+       vpeak, treloff, sol, checkmin, cn, meanmu, munit, runit, densityexponent, mco, hco
   integer, intent(in) :: n, nnopt, nav, ngr, nrelax, ngravrad, ngrav, nnmax, nitch, dumpbytes, &
-       gravself, ndensplot, nkernel, ngradh, neos, nintvar, quiet
+       gravself, ndensplot, nkernel, ngradh, neos, nintvar, stellarevolutioncodetype, quiet
+  character(len=*), intent(in) :: profilefile
   p_tf = tf; p_dtout = dtout; p_gam = gam; p_n = n; p_nnopt = nnopt; p_nav = nav
   p_alpha = alpha; p_beta = beta; p_eta2 = eta2; p_ngr = ngr
   p_xgrmin = xgrmin; p_xgrmax = xgrmax; p_ygrmin = ygrmin; p_ygrmax = ygrmax
@@ -45,7 +49,8 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
   p_dumpbytes = dumpbytes; p_gravself = gravself; p_quiet = (quiet /= 0)
   p_checkmin = checkmin; p_ndensplot = ndensplot; p_nkernel = nkernel; p_cn = cn
   p_ngradh = ngradh; p_neos = neos; p_nintvar = nintvar; p_munit = munit; p_runit = runit
-  p_meanmu = meanmu
+  p_meanmu = meanmu; p_profilefile = profilefile; p_secode = stellarevolutioncodetype
+  p_densityexponent = densityexponent; p_mco = mco; p_hco = hco
 end subroutine sc_set_input
 
 !> The core's own check of the parameters (the same as starcrash.x applies).

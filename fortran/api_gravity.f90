@@ -154,3 +154,23 @@ subroutine sc_softened_pair(n, nk, r, h, phir, dphir)
   nkernel = keep
 end subroutine sc_softened_pair
 
+
+!> The gravity of point masses alone (module point_masses) on the loaded particles: pm(11, k)
+!> in the dump record's order (m, x, y, z, vx, vy, vz, h, ax, ay, az) replaces the point masses;
+!> returns the particles' accelerations and potentials from them, and the point masses'
+!> accelerations and potentials (gas and each other).
+subroutine sc_point_mass_gravity(n, k, pm, gxo, gyo, gzo, poto, pax, pay, paz, ppot)
+  use kinds, only: dp
+  use state, only: gx, gy, gz, grpot, set_point_masses, ptm_ax, ptm_ay, ptm_az, ptm_pot
+  use point_masses, only: point_mass_gravity
+  implicit none
+  integer, intent(in) :: n, k
+  real(dp), intent(in) :: pm(11, k)
+  real(dp), intent(out) :: gxo(n), gyo(n), gzo(n), poto(n), pax(k), pay(k), paz(k), ppot(k)
+  !f2py intent(out) gxo, gyo, gzo, poto, pax, pay, paz, ppot
+  call set_point_masses(k, pm)
+  gx(1:n) = 0; gy(1:n) = 0; gz(1:n) = 0; grpot(1:n) = 0
+  call point_mass_gravity()
+  gxo = gx(1:n); gyo = gy(1:n); gzo = gz(1:n); poto = grpot(1:n)
+  pax = ptm_ax; pay = ptm_ay; paz = ptm_az; ppot = ptm_pot
+end subroutine sc_point_mass_gravity

@@ -38,7 +38,9 @@
 !> reader that reads them stops before it) and runs that use neither write exactly the legacy
 !> bytes. Its payload: the 8-byte magic 'SCPHYS01', NEOS and NINTVAR (int32), MUNIT and RUNIT
 !> (reals of the dump's size), then for NEOS = 1 the mean molecular weights MOLWEIGHT(N)
-!> (reals). With NINTVAR = 2 the particle field A holds u and ADOT du/dt. read_restart refuses
+!> (reals). With NINTVAR = 2 the particle field A holds u and ADOT du/dt. Runs with point
+!> masses (MCO, module point_masses) write 'SCPHYS02' instead: NPTMASS (int32) follows NINTVAR
+!> and the reals end with m, x, y, z, vx, vy, vz, h, ax, ay, az of each point mass. read_restart refuses
 !> a dump whose NEOS, NINTVAR, MUNIT or RUNIT differ from sph.input's, and turns the A of a
 !> dump without the record into u (P = A rho^GAM at the dump's rho; NEOS = 1: mean molecular
 !> weight MEANMU) when sph.input asks for NINTVAR = 2, so that an old relaxed star continues
@@ -76,6 +78,7 @@ module dump_io
        run_memory_bytes, format_gbytes, repr_real
   use timing, only: timer_push, timer_pop, ph_io
   use eos, only: energy_from_entropic_a
+  use state, only: nptm, ptm_fields, point_mass_record, set_point_masses, clear_point_masses
   use checksum, only: sha256_state, sha256_of, sha256_init, sha256_update, sha256_hex, checksum_prepare, &
        checksum_complete, checksum_verify, fsync_path, rename_path, delete_file, verified, &
        no_checksum
@@ -100,6 +103,7 @@ module dump_io
   real(dp), public, protected :: dump_hdr_r(27) = 0
   integer,  public, protected :: dump_realsize = 0  !< 4 or 8: REALSIZE of the last dump read
   character(len=8), parameter :: phys_magic = 'SCPHYS01'   !< the physics record (module header)
+  character(len=8), parameter :: phys_magic2 = 'SCPHYS02'  !< ... with point masses
 
   integer, parameter :: nhdr = 37       !< header items
   integer, parameter :: nfield = 21     !< reals per particle record
@@ -391,7 +395,7 @@ contains
     call build_header(realsize, hbuf)
     call build_particles(realsize, pbuf)
     tbuf = transfer([int(8, i4), int(npart, i4), int(nleft, i4), int(8, i4)], mold)
-    if (nintvar == 2 .or. neos == 1) call append_physics_record(realsize, tbuf)
+    if (nintvar == 2 .or. neos == 1 .or. nptm > 0) call append_physics_record(realsize, tbuf)
     ! the checksum of the bytes written (module checksum), beside the file
     call sha256_init(sha)
     call sha256_update(sha, hbuf)
@@ -530,21 +534,35 @@ contains
     integer(int8), allocatable :: rec(:)
     real(dp), allocatable :: vals(:)
     integer(int8) :: mold(1)
-    integer :: plen, nv
+    integer :: plen, nv, nint, o
     nv = 2
-    if (neos == 1) nv = 2 + npart
+    if (neos == 1) nv = nv + npart
+    nv = nv + ptm_fields * nptm
     allocate(vals(nv))
     vals(1:2) = [munit, runit]
-    if (neos == 1) vals(3:nv) = molweight(1:npart)
-    plen = 8 + 8 + nv * realsize
+    o = 2
+    if (neos == 1) then
+      vals(3:2+npart) = molweight(1:npart)
+      o = 2 + npart
+    end if
+    if (nptm > 0) vals(o+1:nv) = reshape(point_mass_record(), [ptm_fields * nptm])
+    nint = 2
+    if (nptm > 0) nint = 3   ! SCPHYS02: NPTMASS after NINTVAR
+    plen = 8 + 4 * nint + nv * realsize
     allocate(rec(plen + 8))
     rec(1:4) = transfer(int(plen, i4), mold, 4)
-    rec(5:12) = transfer(phys_magic, mold, 8)
-    rec(13:20) = transfer([int(neos, i4), int(nintvar, i4)], mold, 8)
-    if (realsize == 4) then
-      rec(21:20+nv*4) = transfer(real(vals, sp), mold, nv * 4)
+    if (nptm > 0) then
+      rec(5:12) = transfer(phys_magic2, mold, 8)
+      rec(13:24) = transfer([int(neos, i4), int(nintvar, i4), int(nptm, i4)], mold, 12)
     else
-      rec(21:20+nv*8) = transfer(vals, mold, nv * 8)
+      rec(5:12) = transfer(phys_magic, mold, 8)
+      rec(13:20) = transfer([int(neos, i4), int(nintvar, i4)], mold, 8)
+    end if
+    o = 12 + 4 * nint
+    if (realsize == 4) then
+      rec(o+1:o+nv*4) = transfer(real(vals, sp), mold, nv * 4)
+    else
+      rec(o+1:o+nv*8) = transfer(vals, mold, nv * 8)
     end if
     rec(plen+5:plen+8) = transfer(int(plen, i4), mold, 4)
     buf = [buf, rec]
@@ -573,8 +591,8 @@ contains
     integer, intent(out) :: ierr
     character(len=*), intent(out) :: errmsg
     character(len=512) :: msg
-    real(dp), allocatable :: pdata(:,:), molw(:)
-    integer :: hi(10), rs, mpierr, checked, phys_i(3)
+    real(dp), allocatable :: pdata(:,:), molw(:), ptm(:,:)
+    integer :: hi(10), rs, mpierr, checked, phys_i(4)
     real(dp) :: hr(27), phys_r(2)
 
     ierr = 0
@@ -585,7 +603,8 @@ contains
     phys_i = 0
     phys_r = 0
     if (is_root()) then
-      call read_dump_file(filename, hi, hr, rs, pdata, ierr, msg, checked, phys_i, phys_r, molw)
+      call read_dump_file(filename, hi, hr, rs, pdata, ierr, msg, checked, phys_i, phys_r, molw, &
+           ptm)
       if (ierr == 0) call check_physics(filename, rs, phys_i, phys_r, ierr, msg)
       if (ierr == 0 .and. checked == no_checksum .and. .not. quiet) write(output_unit, '(a)') &
            ' INIT: '//filename//': no checksum file '//filename//'.sha256 (a legacy dump): '// &
@@ -603,11 +622,13 @@ contains
       call MPI_Bcast(rs, 1, MPI_INTEGER, 0, comm, mpierr)
       if (.not. is_root()) allocate(pdata(hi(1), nfield))
       call MPI_Bcast(pdata, size(pdata), MPI_DOUBLE_PRECISION, 0, comm, mpierr)
-      call MPI_Bcast(phys_i, 3, MPI_INTEGER, 0, comm, mpierr)
+      call MPI_Bcast(phys_i, 4, MPI_INTEGER, 0, comm, mpierr)
       if (phys_i(2) == 1) then
         if (.not. is_root()) allocate(molw(hi(1)))
         call MPI_Bcast(molw, hi(1), MPI_DOUBLE_PRECISION, 0, comm, mpierr)
       end if
+      if (.not. is_root()) allocate(ptm(ptm_fields, phys_i(4)))
+      if (phys_i(4) > 0) call MPI_Bcast(ptm, size(ptm), MPI_DOUBLE_PRECISION, 0, comm, mpierr)
     end if
 
     dump_hdr_i = hi
@@ -639,6 +660,8 @@ contains
       call ensure_molweight(meanmu)
       if (phys_i(2) == 1) molweight = molw
     end if
+    call clear_point_masses()
+    if (phys_i(4) > 0) call set_point_masses(phys_i(4), ptm)
     if (nintvar == 2 .and. phys_i(1) == 0) then
       ! a dump of A (no physics record): u at the same pressure and the dump's density
       call energy_from_entropic_a(npart, rho, a, molweight_or_rho(), ierr)
@@ -672,7 +695,7 @@ contains
   subroutine check_physics(filename, rs, phys_i, phys_r, ierr, msg)
     use text_case, only: istr
     character(len=*), intent(in) :: filename
-    integer, intent(in) :: rs, phys_i(3)
+    integer, intent(in) :: rs, phys_i(4)
     real(dp), intent(in) :: phys_r(2)
     integer, intent(inout) :: ierr
     character(len=*), intent(inout) :: msg
@@ -699,10 +722,11 @@ contains
   end subroutine check_physics
 
   !> Read and validate a dump; pdata(N, 21) in the order of §10.4.
-  !> The physics record (module header) gives phys_i = [1, NEOS, NINTVAR], phys_r = [MUNIT,
-  !> RUNIT] and for NEOS = 1 molw(N); phys_i(1) = 0 when the dump has none.
+  !> The physics record (module header) gives phys_i = [1, NEOS, NINTVAR, NPTMASS], phys_r =
+  !> [MUNIT, RUNIT], for NEOS = 1 molw(N) and the point masses ptm(ptm_fields, NPTMASS);
+  !> phys_i(1) = 0 when the dump has none.
   subroutine read_dump_file(filename, hi, hr, rs, pdata, ierr, msg, checked, phys_i, phys_r, &
-       molw)
+       molw, ptm)
     character(len=*), intent(in) :: filename
     integer, intent(out) :: hi(10), rs
     real(dp), intent(out) :: hr(27)
@@ -710,9 +734,9 @@ contains
     integer, intent(out) :: ierr
     character(len=*), intent(out) :: msg
     integer, intent(out) :: checked   !< checksum_verify's status (verified, no_checksum)
-    integer, intent(out) :: phys_i(3)
+    integer, intent(out) :: phys_i(4)
     real(dp), intent(out) :: phys_r(2)
-    real(dp), allocatable, intent(out) :: molw(:)
+    real(dp), allocatable, intent(out) :: molw(:), ptm(:,:)
     integer(int64) :: fsize, expected, o, body, avail, need, extra
     integer(int8), allocatable :: hbuf(:), buf(:)
     integer(int8) :: b4(4)
@@ -958,9 +982,11 @@ contains
     !> The record after the trailer: the physics record or, if it is not one, trailing data.
     subroutine parse_physics_record(eb)
       integer(int8), intent(inout) :: eb(:)
-      integer :: elen, nv, kv
+      integer :: elen, nv, kv, nint, o0, nexpect, c
+      character(len=8) :: magic
       elen = marker(eb(1:4), swap)
-      if (elen + 8 /= size(eb) .or. transfer(eb(5:12), phys_magic) /= phys_magic) then
+      magic = transfer(eb(5:12), phys_magic)
+      if (elen + 8 /= size(eb) .or. (magic /= phys_magic .and. magic /= phys_magic2)) then
         write(iom, '(a,i0,a,i0,a,i0)') ': trailing data: expected ', expected, ' bytes for N=', &
              n, ', found ', fsize
         call fail(4, trim(filename)//trim(iom))
@@ -971,24 +997,43 @@ contains
         call fail(5, trim(filename)//trim(iom))
         return
       end if
-      phys_i = [1, marker(eb(13:16), swap), marker(eb(17:20), swap)]
-      nv = (elen - 16) / rs
+      nint = 2
+      if (magic == phys_magic2) nint = 3
+      phys_i = [1, marker(eb(13:16), swap), marker(eb(17:20), swap), 0]
+      if (nint == 3) phys_i(4) = marker(eb(21:24), swap)
+      o0 = 12 + 4 * nint                 ! the bytes before the first real
+      nv = (elen - o0 + 4) / rs
+      nexpect = 2 + merge(n, 0, phys_i(2) == 1) + ptm_fields * max(phys_i(4), 0)
       if (.not. (phys_i(2) == 0 .or. phys_i(2) == 1) .or. &
-           .not. (phys_i(3) == 1 .or. phys_i(3) == 2) .or. &
-           nv * rs + 16 /= elen .or. nv /= merge(2 + n, 2, phys_i(2) == 1)) then
-        write(iom, '(a,i0,a,i0,a,i0,a,i0)') ': record ', n + 3, ': bad physics record (NEOS=', &
-             phys_i(2), ', NINTVAR=', phys_i(3), ', ', nv, ' values for N=', n
+           .not. (phys_i(3) == 1 .or. phys_i(3) == 2) .or. phys_i(4) < 0 .or. &
+           nv * rs + o0 - 4 /= elen .or. nv /= nexpect) then
+        write(iom, '(a,i0,a,i0,a,i0,a,i0,a,i0)') ': record ', n + 3, ': bad physics record '// &
+             '(NEOS=', phys_i(2), ', NINTVAR=', phys_i(3), ', NPTMASS=', phys_i(4), ', ', nv, &
+             ' values for N=', n
         call fail(5, trim(filename)//trim(iom)//')')
         return
       end if
       do kv = 1, 2
-        phys_r(kv) = real_at(eb(21+(kv-1)*rs:20+kv*rs), rs, swap)
+        phys_r(kv) = real_at(eb(o0+1+(kv-1)*rs:o0+kv*rs), rs, swap)
       end do
+      kv = 2
       if (phys_i(2) == 1) then
         allocate(molw(n))
-        do kv = 1, n
-          molw(kv) = real_at(eb(21+(kv+1)*rs:20+(kv+2)*rs), rs, swap)
+        do c = 1, n
+          kv = kv + 1
+          molw(c) = real_at(eb(o0+1+(kv-1)*rs:o0+kv*rs), rs, swap)
         end do
+      end if
+      allocate(ptm(ptm_fields, phys_i(4)))
+      do c = 1, phys_i(4)
+        do nint = 1, ptm_fields
+          kv = kv + 1
+          ptm(nint, c) = real_at(eb(o0+1+(kv-1)*rs:o0+kv*rs), rs, swap)
+        end do
+      end do
+      if (.not. all(ieee_is_finite(ptm))) then
+        call fail(9, trim(filename)//': physics record: a point mass value is not finite')
+        return
       end if
       if (.not. (all(ieee_is_finite(phys_r)) .and. all(phys_r > 0))) then
         call fail(9, trim(filename)//': physics record: MUNIT='//repr_real(phys_r(1))// &

@@ -48,6 +48,8 @@ module forces
   use gravity_short, only: kernel_softened_gravity
   use radiation_reaction, only: doqgrav
   use relaxation, only: relax
+  use state, only: nptm
+  use point_masses, only: point_mass_gravity
   use timing, only: timer_push, timer_pop, ph_hydro, ph_grav
   implicit none
   private
@@ -87,6 +89,8 @@ contains
       else
         call gravity()
       end if
+      ! softened point masses (MCO): their gravity on the gas and the gas's on them
+      if (nptm > 0 .and. .not. repeat) call point_mass_gravity()
       call timer_pop()
       vxdot(1:npart) = vxdot(1:npart) + gx(1:npart)
       vydot(1:npart) = vydot(1:npart) + gy(1:npart)

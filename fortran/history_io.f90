@@ -40,6 +40,8 @@ module history_io
   use gw_output, only: gwout
   use density_plot, only: densplot, densplot_due
   use timing, only: timer_push, timer_pop, ph_io
+  use state, only: nptm
+  use point_masses, only: point_mass_energy
   implicit none
   private
 
@@ -262,7 +264,7 @@ contains
   subroutine enout()
     real(dp) :: ms(2), cs(3,2), vs(3,2), js(3,2), jps(2), jms(2)
     real(dp) :: mtot, rcm(3), vcm(3), jvec(3), box(6), om, gm1
-    real(dp) :: ekin, eint, stot, epot, etot, vir, vcmabs, jtot
+    real(dp) :: ekin, eint, stot, epot, etot, vir, vcmabs, jtot, pdv, wptm, kptm
     real(dp) :: xp, yp, zp, vxp, vyp, vzp, xpl, xmi, vpl, vmi
     real(dp) :: rhomin, rhomax, amin, amax, hmn, hmx
     integer :: irhomin, irhomax, iamin, iamax, ihmin, ihmax
@@ -352,6 +354,10 @@ contains
       ekin = ekin + am(i) * (vxs(i)**2 + vys(i)**2 + vzs(i)**2)
     end do
     ekin = 0.5_dp * ekin
+    if (nptm > 0) then
+      call point_mass_energy(0.5_dp * dt, wptm, kptm)
+      ekin = ekin + kptm
+    end if
     vcmabs = norm2(vcm)
     jtot = norm2(jvec)
 
@@ -361,8 +367,9 @@ contains
     gm1 = gam - 1.0_dp
     eint = 0
     stot = 0
+    pdv = 0
     if (nintvar == 2) then
-      call energy_and_entropy(eint, stot)
+      call energy_and_entropy(eint, stot, pdv)
     else if (abs(gm1) > epsilon(1.0_dp)) then
       do i = 1, npart
         if (nn(i) == 0) cycle
@@ -382,9 +389,14 @@ contains
         epot = epot + am(i) * grpot(i)
       end do
       epot = 0.5_dp * epot
+      if (nptm > 0) epot = epot + wptm   ! GRPOT of the gas holds the other half (point_masses)
     end if
     etot = epot + ekin + eint
-    vir = 3.0_dp * gm1 * eint + epot + 2.0_dp * ekin
+    if (nintvar == 2) then
+      vir = 3.0_dp * pdv + epot + 2.0_dp * ekin   ! the EOS's own sum m P/rho
+    else
+      vir = 3.0_dp * gm1 * eint + epot + 2.0_dp * ekin
+    end if
 
     ! --- neighbour statistics as in NENE (§3.1 step 7), int64 sums (B21)
     nnsum = 0
@@ -493,23 +505,25 @@ contains
 
   end subroutine enout
 
-  !> NINTVAR = 2 (A holds u): E_int = sum m u and the entropy column sum m s over the particles
-  !> on the neighbour grid, s = ln(A/(GAM-1))/(GAM-1) with A = (GAM-1) u rho^(1-GAM) as for
+  !> NINTVAR = 2 (A holds u): E_int = sum m u, pv = sum m P/rho (the virial column's 3 int P dV)
+  !> and the entropy column sum m s over the particles on the neighbour grid, s = ln(A/(GAM-1))/(GAM-1) with A = (GAM-1) u rho^(1-GAM) as for
   !> NINTVAR = 1 (NEOS = 0), or the specific entropy of gas + radiation (NEOS = 1, module eos:
   !> (k/(mu m_u)) ln(T^(3/2)/rho) + (4/3) a T^3/rho, code units per kelvin).
-  subroutine energy_and_entropy(eint, stot)
-    use state, only: molweight
+  subroutine energy_and_entropy(eint, stot, pv)
+    use state, only: molweight, por2
     use eos, only: temperature, gas_rad_entropy, gas_constant, radiation_constant
-    real(dp), intent(out) :: eint, stot
+    real(dp), intent(out) :: eint, stot, pv
     integer :: i
     real(dp) :: gm1, rg, ar
     gm1 = gam - 1.0_dp
     eint = 0
     stot = 0
+    pv = 0
     rg = gas_constant(); ar = radiation_constant()
     do i = 1, npart
       if (nn(i) == 0) cycle
       eint = eint + am(i) * a(i)
+      pv = pv + am(i) * por2(i) * rho(i)
       if (neos == 1) then
         stot = stot + am(i) * gas_rad_entropy(rho(i), temperature(i), molweight(i), rg, ar)
       else

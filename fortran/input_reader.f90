@@ -105,7 +105,7 @@ contains
       k = find_assignment(asg, trim(input_name(iv)))
       if (k == 0) cycle
       if (.not. non_null(asg(k))) cycle
-      call check_type(asg(k), input_type(iv:iv) == 'I')
+      call check_type(asg(k), input_type(iv:iv))
       if (ierr /= 0) return
     end do
     do iv = 1, input_nvar
@@ -130,10 +130,10 @@ contains
       msg = trim(path)//': '//text
     end subroutine fail
 
-    !> The type rules of starcrash.inputs._convert.
-    subroutine check_type(as, is_int)
+    !> The type rules of starcrash.inputs._convert (kind: 'I', 'R' or 'S', input_type).
+    subroutine check_type(as, kind)
       type(assignment), intent(in) :: as
-      logical, intent(in) :: is_int
+      character(len=1), intent(in) :: kind
       integer :: vk
       character(len=:), allocatable :: label
       label = upper(as%name)
@@ -142,7 +142,9 @@ contains
         return
       end if
       vk = classify(as%items(1))
-      if (is_int) then
+      if (kind == 'S') then
+        if (vk /= v_str) call fail(label//'='//show(as%items(1))//' must be a character string')
+      else if (kind == 'I') then
         if (vk /= v_int) then
           call fail(label//'='//show(as%items(1))//' must be an integer')
         else if (.not. fits_int32(as%items(1)%text)) then

@@ -29,6 +29,8 @@ module integrator
   use relaxation, only: cmadj
   use radiation_reaction, only: u_from_v
   use viscosity, only: switch_start
+  use state, only: nptm, ptm_x, ptm_y, ptm_z, ptm_vx, ptm_vy, ptm_vz, ptm_ax, ptm_ay, &
+       ptm_az, ptm_h
   use timing, only: timer_push, timer_pop, ph_hydro
   implicit none
   private
@@ -93,6 +95,11 @@ contains
         dtmin = min(dtmin, lim(k))
       end do
     end do
+    ! a point mass moves at most about its softening length's worth per sqrt(h/|a|)
+    do k = 1, nptm
+      amag = sqrt(ptm_ax(k)**2 + ptm_ay(k)**2 + ptm_az(k)**2)
+      dtmin = min(dtmin, sqrt(ptm_h(k) / (amag + tiny)))
+    end do
     dt = cn * dtmin
     if (t + dt > tf) dt = tf - t
     if (ngradh == 1) call resynchronise_kick(dt_last)
@@ -114,6 +121,7 @@ contains
     vx(1:npart) = vx(1:npart) + dkick * vxdot(1:npart)
     vy(1:npart) = vy(1:npart) + dkick * vydot(1:npart)
     vz(1:npart) = vz(1:npart) + dkick * vzdot(1:npart)
+    call kick_point_masses(dkick)
     call u_from_v()
   end subroutine resynchronise_kick
 
@@ -160,6 +168,7 @@ contains
     vz(1:npart) = vzo(1:npart) + dth * vzdot(1:npart)
     call vdots()
     if (nintvar == 2) call correct_energy_rates(dth)
+    call kick_point_masses(dt)
     vx(1:npart) = vxo(1:npart) + dt * vxdot(1:npart)
     vy(1:npart) = vyo(1:npart) + dt * vydot(1:npart)
     vz(1:npart) = vzo(1:npart) + dt * vzdot(1:npart)
@@ -213,10 +222,24 @@ contains
     t = t + dt
   end subroutine advance_kdk
 
+  !> The kick of the point masses (module point_masses; at rest while relaxing).
+  subroutine kick_point_masses(dkick)
+    real(dp), intent(in) :: dkick
+    if (nptm == 0 .or. nrelax /= 0) return
+    ptm_vx = ptm_vx + dkick * ptm_ax
+    ptm_vy = ptm_vy + dkick * ptm_ay
+    ptm_vz = ptm_vz + dkick * ptm_az
+  end subroutine kick_point_masses
+
   !> Drift x by dth with the coordinate velocity: u when INITGR = 3 (radiation reaction,
-  !> spec §7.4, §8.2 steps 3 and 5), else the leapfrog v.
+  !> spec §7.4, §8.2 steps 3 and 5), else the leapfrog v. The point masses drift with theirs.
   subroutine drift(dth)
     real(dp), intent(in) :: dth
+    if (nptm > 0 .and. nrelax == 0) then
+      ptm_x = ptm_x + dth * ptm_vx
+      ptm_y = ptm_y + dth * ptm_vy
+      ptm_z = ptm_z + dth * ptm_vz
+    end if
     if (initgr == 3) then
       x(1:npart) = x(1:npart) + dth * ux(1:npart)
       y(1:npart) = y(1:npart) + dth * uy(1:npart)
@@ -272,6 +295,7 @@ contains
     vx(1:npart) = vx(1:npart) + 0.5_dp * dt * vxdot(1:npart)
     vy(1:npart) = vy(1:npart) + 0.5_dp * dt * vydot(1:npart)
     vz(1:npart) = vz(1:npart) + 0.5_dp * dt * vzdot(1:npart)
+    call kick_point_masses(0.5_dp * dt)
     ux(1:npart) = vx(1:npart); uy(1:npart) = vy(1:npart); uz(1:npart) = vz(1:npart)
     if (is_root() .and. .not. quiet) then
       write(*, '(a,es16.8)') ' Initial dth=', 0.5_dp * dt

@@ -227,6 +227,13 @@ contains
       if (neos == 1 .and. nintvar /= 2) call bad('NEOS='//istr(neos)//' needs NINTVAR=2 '// &
            '(gas + radiation has no entropic variable A with P = A rho^GAM); NINTVAR='// &
            istr(nintvar))
+    case ('hco_with_mco')
+      if (mco > 0 .and. .not. hco > 0) call bad('HCO='//repr_real(hco)//' must be > 0 when '// &
+           'MCO='//repr_real(mco)//" (the core's softening length)")
+    case ('mco_needs_gradh')
+      if (mco > 0 .and. (ngradh /= 1 .or. ngr <= 0)) call bad('MCO='//repr_real(mco)// &
+           ' needs NGRADH=1 and NGR > 0 (the point masses move with the kick-drift-kick of '// &
+           'NGRADH=1 and act by gravity); NGRADH='//istr(ngradh)//', NGR='//istr(ngr))
     case ('memory')
       ! every rank holds all particles: a new run has at least N/4 of them
       avail = mem_available_bytes()

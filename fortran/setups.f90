@@ -4,6 +4,7 @@
 !> module puts the particles into the state and starts the leapfrog (LFSTART).
 !> The ten binary and collision setups (2cs 2cm 2cr 2qs 2qm 2qr 2i1 2iq hy1 hyq,
 !> spec §9.7-§9.10) live in setups_binary.
+!> INAME 'erg' (StarSmasher's) builds a star from a MESA profile (module setups_profile).
 !> INAME 'arr' (not a legacy code) starts from particles the caller loaded into
 !> the state (Python-built initial conditions): only LFSTART runs.
 !> Run-time parameters: N, NNOPT, GAM, AMNS, RNS (module params).
@@ -17,13 +18,14 @@ module setups
   use setups_single, only: setup1es_particles, setup1em_particles, opthp2_guess
   use setups_binary, only: setup2cs, setup2cm, setup2cr, setup2qs, setup2qm, setup2qr, &
        setup2i1, setup2iq, setuphyp1, setuphypq
+  use setups_profile, only: setuperg
   implicit none
   private
 
-  character(len=3), parameter, public :: built_inames(12) = ['1es', '1em', '2cs', '2cm', &
-       '2cr', '2qs', '2qm', '2qr', '2i1', '2iq', 'hy1', 'hyq']
-  character(len=3), parameter, public :: known_inames(12) = &
-       ['1em', '1es', '2cs', '2cm', '2cr', '2qs', '2qm', '2qr', '2i1', '2iq', 'hy1', 'hyq']
+  character(len=3), parameter, public :: built_inames(13) = ['1es', '1em', '2cs', '2cm', &
+       '2cr', '2qs', '2qm', '2qr', '2i1', '2iq', 'hy1', 'hyq', 'erg']
+  character(len=3), parameter, public :: known_inames(13) = ['1em', '1es', '2cs', '2cm', &
+       '2cr', '2qs', '2qm', '2qr', '2i1', '2iq', 'hy1', 'hyq', 'erg']
 
   public :: run_setup, setup1es, setup1em, opthp2
 
@@ -60,6 +62,8 @@ contains
       call setuphyp1(ierr, errmsg)
     case ('hyq')
       call setuphypq(ierr, errmsg)
+    case ('erg')
+      call setuperg(ierr, errmsg)
     case ('arr')
       ! particles given by the caller (api sc_load_particles: Python-built initial conditions)
       if (npart < 1) then
@@ -71,7 +75,7 @@ contains
       call lfstart()
     case default
       ierr = 2
-      errmsg = "sph.init: unknown INAME='"//code//"' (known: 1em 1es 2cs 2cm 2cr 2qs 2qm 2qr 2i1 2iq hy1 hyq)"
+      errmsg = "sph.init: unknown INAME='"//code//"' (known: 1em 1es 2cs 2cm 2cr 2qs 2qm 2qr 2i1 2iq hy1 hyq erg)"
       return
     end select
     if (ierr /= 0) return

@@ -34,7 +34,14 @@ module state
   real(dp), allocatable, public :: xm2(:), ym2(:), zm2(:)     !< output scratch (ENOUT, GWOUT)
   integer,  allocatable, public :: nn(:)                      !< neighbours incl. self; 0 = off the cell grid
 
+  ! --- softened point masses (MCO; their gravity: module point_masses)
+  integer, public :: nptm = 0   !< the number of point masses
+  real(dp), allocatable, public :: ptm_m(:), ptm_x(:), ptm_y(:), ptm_z(:), ptm_vx(:), &
+       ptm_vy(:), ptm_vz(:), ptm_h(:), ptm_ax(:), ptm_ay(:), ptm_az(:), ptm_pot(:)
+  integer, parameter, public :: ptm_fields = 11   !< values per point mass in the dumps
+
   public :: allocate_state, free_state, ensure_freac, ensure_alphaav, ensure_molweight
+  public :: clear_point_masses, add_point_mass, point_mass_record, set_point_masses
 
 contains
 
@@ -62,6 +69,7 @@ contains
     if (allocated(alphaav)) deallocate(alphaav)
     if (allocated(hprev)) deallocate(hprev)
     if (allocated(molweight)) deallocate(molweight)
+    call clear_point_masses()
     npart = 0
   end subroutine free_state
 
@@ -99,5 +107,52 @@ contains
     allocate(molweight(npart))
     molweight = initial
   end subroutine ensure_molweight
+
+  subroutine clear_point_masses()
+    nptm = 0
+    if (allocated(ptm_m)) deallocate(ptm_m, ptm_x, ptm_y, ptm_z, ptm_vx, ptm_vy, ptm_vz, &
+         ptm_h, ptm_ax, ptm_ay, ptm_az, ptm_pot)
+    allocate(ptm_m(0), ptm_x(0), ptm_y(0), ptm_z(0), ptm_vx(0), ptm_vy(0), ptm_vz(0), &
+         ptm_h(0), ptm_ax(0), ptm_ay(0), ptm_az(0), ptm_pot(0))
+  end subroutine clear_point_masses
+
+  !> One more point mass of mass m and softening h at (px, py, pz), at rest.
+  subroutine add_point_mass(m, px, py, pz, h)
+    real(dp), intent(in) :: m, px, py, pz, h
+    if (.not. allocated(ptm_m)) call clear_point_masses()
+    ptm_m = [ptm_m, m]; ptm_x = [ptm_x, px]; ptm_y = [ptm_y, py]; ptm_z = [ptm_z, pz]
+    ptm_vx = [ptm_vx, 0.0_dp]; ptm_vy = [ptm_vy, 0.0_dp]; ptm_vz = [ptm_vz, 0.0_dp]
+    ptm_h = [ptm_h, h]
+    ptm_ax = [ptm_ax, 0.0_dp]; ptm_ay = [ptm_ay, 0.0_dp]; ptm_az = [ptm_az, 0.0_dp]
+    ptm_pot = [ptm_pot, 0.0_dp]
+    nptm = nptm + 1
+  end subroutine add_point_mass
+
+  !> The point masses from rec(ptm_fields, k) (the dump record's order).
+  subroutine set_point_masses(k, rec)
+    integer, intent(in) :: k
+    real(dp), intent(in) :: rec(ptm_fields, k)
+    call clear_point_masses()
+    if (k == 0) return
+    deallocate(ptm_m, ptm_x, ptm_y, ptm_z, ptm_vx, ptm_vy, ptm_vz, ptm_h, ptm_ax, ptm_ay, &
+         ptm_az, ptm_pot)
+    ptm_m = rec(1, :); ptm_x = rec(2, :); ptm_y = rec(3, :); ptm_z = rec(4, :)
+    ptm_vx = rec(5, :); ptm_vy = rec(6, :); ptm_vz = rec(7, :); ptm_h = rec(8, :)
+    ptm_ax = rec(9, :); ptm_ay = rec(10, :); ptm_az = rec(11, :)
+    allocate(ptm_pot(k))
+    ptm_pot = 0
+    nptm = k
+  end subroutine set_point_masses
+
+  !> The point masses as rec(ptm_fields, nptm) (the dump record's order).
+  function point_mass_record() result(rec)
+    real(dp), allocatable :: rec(:,:)
+    integer :: c
+    allocate(rec(ptm_fields, nptm))
+    do c = 1, nptm
+      rec(:, c) = [ptm_m(c), ptm_x(c), ptm_y(c), ptm_z(c), ptm_vx(c), ptm_vy(c), ptm_vz(c), &
+           ptm_h(c), ptm_ax(c), ptm_ay(c), ptm_az(c)]
+    end do
+  end function point_mass_record
 
 end module state

@@ -122,7 +122,7 @@ def _edit(**changes: str | None) -> str:
     return text
 
 
-KNOWN = "1em, 1es, 2cs, 2cm, 2cr, 2qs, 2qm, 2qr, 2i1, 2iq, hy1, hyq"
+KNOWN = "1em, 1es, 2cs, 2cm, 2cr, 2qs, 2qm, 2qr, 2i1, 2iq, hy1, hyq, erg"
 NGR_MSG = ("NGR=-1 must be >= 0 (0, 1, 2, 21, 90-99, 290-299, 398; other values > 1 behave "
            "like 2)")
 HMAX_MSG = "HMAX=0.5 must be >= HMIN=1.0 (or <= 0 to switch the clamp off)"
@@ -247,7 +247,8 @@ def test_validate_with_iname(iname, changes, message):
 
 
 def test_known_and_built_inames():
-    assert len(inputs.KNOWN_INAMES) == 12 and len(set(inputs.KNOWN_INAMES)) == 12
+    # the twelve of StarCrash 1.0 and erg (a MESA star)
+    assert len(inputs.KNOWN_INAMES) == 13 and len(set(inputs.KNOWN_INAMES)) == 13
     assert set(inputs.BUILT_INAMES) <= set(inputs.KNOWN_INAMES)
     assert inputs.validate_iname(" 1ES ", "sph.init", require_built=True) == "1es"
     # every setup of StarCrash 1.0 is built

@@ -32,6 +32,8 @@ RULE_CASES: dict[str, list[str]] = {
                                "input_gradh_nnopt_10_spline"],
     "nintvar_needs_gradh": ["input_nintvar_without_gradh"],
     "neos_needs_nintvar": ["input_neos_without_nintvar"],
+    "hco_with_mco": ["input_mco_without_hco"],
+    "mco_needs_gradh": ["input_mco_without_gradh"],
     "memory": ["input_memory_particles", "input_memory_gravity_grid"],
     "nnopt_below_restart_n": ["dump_nnopt_above_n"],
 }
@@ -111,7 +113,7 @@ def test_runinput_is_the_table() -> None:
     fs = fields(inputs.RunInput)
     assert [f.name for f in fs] == [v.name for v in rows]
     for f, v in zip(fs, rows, strict=True):
-        assert f.type is (int if v.type == "int" else float), v.name
+        assert f.type is {"int": int, "real": float, "str": str}[v.type], v.name
         if v.required:
             assert f.default is MISSING, v.name
         else:

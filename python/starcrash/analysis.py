@@ -31,9 +31,11 @@ PathLike = Union[str, "os.PathLike[str]"]
 
 __all__ = [
     "BOUND_MAX_ITER",
+    "CodeUnits",
     "DENSPLOT_HALF",
     "DENSPLOT_SHAPE",
     "PTMASS_COLUMNS",
+    "ProfileComparison",
     "LaneEmden",
     "RadialProfile",
     "RemnantError",
@@ -44,11 +46,15 @@ __all__ = [
     "bound_mass_split",
     "centre_of_mass",
     "column_kernel",
+    "compare_to_profile",
     "densplot_coordinates",
     "densplot_grid",
+    "dump_pressure",
     "dump_velocities",
+    "gas_radiation_temperature",
     "kernel_w",
     "lane_emden",
+    "mass_radius",
     "polytrope_density",
     "ptmass_potential",
     "radial_profile",
@@ -58,6 +64,7 @@ __all__ = [
     "ring_asymmetry",
     "specific_internal_energy",
     "sph_map",
+    "virial_ratio",
 ]
 
 # ---------------------------------------------------------------------------------------------
@@ -942,3 +949,151 @@ def remnant_history(folder: PathLike, *, max_iter: int = BOUND_MAX_ITER) -> Remn
                           spin=np.array(cols[5]), converged=np.array(cols[6], dtype=bool),
                           iterations=np.array(cols[7], dtype=np.int64), munit=munit,
                           runit=runit)
+
+
+# ---------------------------------------------------------------------------------------------
+# Equation of state and a relaxed star against its stellar-evolution profile
+# ---------------------------------------------------------------------------------------------
+
+#: CODATA 2018 constants in cgs, as fortran/eos.f90 uses them.
+G_CGS = 6.67430e-8
+K_BOLTZMANN_CGS = 1.380649e-16
+AMU_CGS = 1.66053906660e-24
+A_RAD_CGS = 7.565733250e-15
+
+
+@dataclass
+class CodeUnits:
+    """The G = 1 code units of MUNIT [g] and RUNIT [cm] (density, pressure, specific energy,
+    time in cgs), and the gas and radiation constants k/m_u [code energy/K] and a [code
+    pressure/K^4] in them."""
+
+    munit: float
+    runit: float
+
+    @property
+    def density(self) -> float:
+        return self.munit / self.runit**3
+
+    @property
+    def pressure(self) -> float:
+        return G_CGS * self.munit**2 / self.runit**4
+
+    @property
+    def energy(self) -> float:
+        return G_CGS * self.munit / self.runit
+
+    @property
+    def time(self) -> float:
+        return math.sqrt(self.runit**3 / (G_CGS * self.munit))
+
+    @property
+    def gas_constant(self) -> float:
+        return K_BOLTZMANN_CGS / (AMU_CGS * self.energy)
+
+    @property
+    def radiation_constant(self) -> float:
+        return A_RAD_CGS / self.pressure
+
+
+def gas_radiation_temperature(rho: np.ndarray, u: np.ndarray, mu: np.ndarray,
+                              units: CodeUnits) -> np.ndarray:
+    """T [K] of ideal gas + radiation from rho and u (code units) and mu: the root of
+    (3/2)(k/(mu m_u)) T + a T^4/rho = u by Newton's method from the right, as the core does
+    (the function is convex, so the iterates fall monotonically onto the root)."""
+    rho = np.asarray(rho, dtype=np.float64)
+    u = np.asarray(u, dtype=np.float64)
+    c1 = 1.5 * units.gas_constant / np.asarray(mu, dtype=np.float64)
+    c2 = units.radiation_constant / rho
+    t = np.minimum(u / c1, (u / c2) ** 0.25)
+    for _ in range(200):
+        step = (c1 * t + c2 * t**4 - u) / (c1 + 4.0 * c2 * t**3)
+        t = t - np.maximum(step, 0.0)
+        if np.all(step <= 4e-16 * t):
+            break
+    return t
+
+
+def dump_pressure(dump: object) -> np.ndarray:
+    """The pressure of every particle of a dump [code units]: A rho^GAM (NINTVAR = 1),
+    (GAM - 1) rho u (NINTVAR = 2, NEOS = 0) or gas + radiation (NEOS = 1)."""
+    rho = np.asarray(dump.rho, dtype=np.float64)
+    a = np.asarray(dump.a, dtype=np.float64)
+    if int(getattr(dump, "nintvar", 1)) != 2:
+        return a * rho ** float(dump.gam)
+    if int(getattr(dump, "neos", 0)) == 0:
+        return (float(dump.gam) - 1.0) * rho * a
+    units = CodeUnits(float(dump.munit), float(dump.runit))
+    mu = np.asarray(dump.molweight, dtype=np.float64)
+    t = gas_radiation_temperature(rho, a, mu, units)
+    return rho * units.gas_constant * t / mu + units.radiation_constant * t**4 / 3.0
+
+
+@dataclass
+class ProfileComparison:
+    """A star of SPH particles against the profile it was built from (code units).
+
+    ``r`` radius of every particle from the centre of mass; ``rho``, ``pressure`` the SPH values;
+    ``rho_profile``, ``pressure_profile`` the profile's at the same radius; ``radius`` the star's
+    radius; ``rms_rho``, ``rms_pressure`` the rms relative deviations over the particles with
+    rmin < r/R < rmax (the window), ``r90`` the radius enclosing 90% of the mass.
+    """
+
+    r: np.ndarray
+    rho: np.ndarray
+    pressure: np.ndarray
+    rho_profile: np.ndarray
+    pressure_profile: np.ndarray
+    radius: float
+    window: tuple[float, float]
+    rms_rho: float
+    rms_pressure: float
+    r90: float
+
+
+def mass_radius(pos: np.ndarray, m: np.ndarray, fraction: float = 0.9) -> float:
+    """The radius about the centre of mass that encloses ``fraction`` of the mass."""
+    r = np.linalg.norm(pos - centre_of_mass(pos, m), axis=1)
+    order = np.argsort(r)
+    cum = np.cumsum(m[order])
+    return float(r[order][np.searchsorted(cum, fraction * cum[-1])])
+
+
+def compare_to_profile(dump: object, profile: object, rmin: float = 0.05,
+                       rmax: float = 0.9) -> ProfileComparison:
+    """The density and pressure of a dump's star against a :class:`starcrash.mesa.MesaProfile`
+    (interpolated in radius, in the dump's MUNIT and RUNIT), with the rms relative deviations over
+    rmin < r/R < rmax (the issue's test window: the centre and the unresolved surface layers are
+    outside it)."""
+    units = CodeUnits(float(getattr(dump, "munit", 1.9891e33)),
+                      float(getattr(dump, "runit", 6.9599e10)))
+    pos = np.column_stack((dump.x, dump.y, dump.z))
+    m = np.asarray(dump.am, dtype=np.float64)
+    r = np.linalg.norm(pos - centre_of_mass(pos, m), axis=1)
+    rp = np.asarray(profile.radius_cm) / units.runit
+    rho_p = np.interp(r, rp, np.asarray(profile.rho) / units.density)
+    p_p = np.interp(r, rp, np.asarray(profile.pressure) / units.pressure)
+    radius = float(profile.star_radius_cm) / units.runit
+    rho = np.asarray(dump.rho, dtype=np.float64)
+    pres = dump_pressure(dump)
+    sel = (r > rmin * radius) & (r < rmax * radius)
+    if not sel.any():
+        raise ValueError(f"no particle between {rmin} and {rmax} of the radius {radius:.4g}")
+    return ProfileComparison(
+        r=r, rho=rho, pressure=pres, rho_profile=rho_p, pressure_profile=p_p, radius=radius,
+        window=(rmin, rmax),
+        rms_rho=float(np.sqrt(np.mean((rho[sel] / rho_p[sel] - 1.0) ** 2))),
+        rms_pressure=float(np.sqrt(np.mean((pres[sel] / p_p[sel] - 1.0) ** 2))),
+        r90=mass_radius(pos, m))
+
+
+def virial_ratio(dump: object) -> float:
+    """(3 int P dV + W + 2T)/|W| of a dump, with the pressure of its own equation of state
+    (:func:`dump_pressure`; 3 int P dV = 3 sum m P/rho), W = sum m GRPOT/2 and T from the
+    coordinate velocities (:func:`dump_velocities`): 0 for a star in equilibrium."""
+    m = np.asarray(dump.am, dtype=np.float64)
+    w = 0.5 * float(np.sum(m * np.asarray(dump.grpot, dtype=np.float64)))
+    v = dump_velocities(dump)
+    t = 0.5 * float(np.sum(m[:, None] * v**2))
+    pv = float(np.sum(m * dump_pressure(dump) / np.asarray(dump.rho, dtype=np.float64)))
+    return (3.0 * pv + w + 2.0 * t) / abs(w)

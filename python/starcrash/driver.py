@@ -275,6 +275,8 @@ def check_setup_files(d: Path, run: inputs.RunInput, iname: str) -> list[str]:
     """
     from . import setup_dialog as sd
 
+    if iname == "erg":
+        return _check_profile_star(d, run)
     kind = sd.SETUPS[iname]
     warnings: list[str] = []
     pos = pos2 = None
@@ -332,6 +334,31 @@ def check_setup_files(d: Path, run: inputs.RunInput, iname: str) -> list[str]:
                         f"{lo[ax]:g}..{hi[ax]:g} does not cover {b.name} ({name.lower()} from "
                         f"{b.lo[ax]:.4g} to {b.hi[ax]:.4g}); widen the box or use NGR=2")
     return warnings
+
+
+def _check_profile_star(d: Path, run: inputs.RunInput) -> list[str]:
+    """INAME 'erg': PROFILEFILE named and a readable MESA profile (the checks and messages of
+    the core's reader, module mesa_profile), NNOPT below N, and the star inside the NGR = 1 box
+    (the words of setups_profile)."""
+    from . import mesa
+
+    if not run.profilefile.strip():
+        raise inputs.InputError("sph.input: PROFILEFILE must name the stellar profile for "
+                                "INAME='erg'")
+    try:
+        prof = mesa.read_mesa_profile(d / run.profilefile.strip())
+    except mesa.MesaProfileError as exc:
+        raise inputs.InputError(str(exc)) from None
+    if run.nnopt >= run.n:
+        raise inputs.InputError(f"sph.input: NNOPT={run.nnopt} must be below the {run.n} "
+                                f"particles of a star (raise N or lower NNOPT)")
+    radius = prof.star_radius_cm / run.runit
+    half = min(-run.xgrmin, run.xgrmax, -run.ygrmin, run.ygrmax, -run.zgrmin, run.zgrmax)
+    if run.ngr == 1 and radius > half:
+        raise inputs.InputError(f"sph.input: the star of PROFILEFILE={run.profilefile.strip()} "
+                                f"(radius {radius!r} in RUNIT) does not fit the NGR=1 gravity "
+                                f"box XGRMIN..ZGRMAX")
+    return []
 
 
 def _read_pos_for_run(p: Path, iname: str) -> scio.Pos:

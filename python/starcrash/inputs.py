@@ -70,7 +70,7 @@ class InputError(ValueError):
     """Bad run input; the message is one line naming the file and the variable."""
 
 
-#: The twelve setups of spec §1.4 / §9.13.
+#: The twelve setups of spec §1.4 / §9.13, and erg (a star from a MESA profile, StarSmasher's code).
 KNOWN_INAMES: tuple[str, ...] = _table.KNOWN_INAMES
 #: Setups this version of starcrash can build.
 BUILT_INAMES: tuple[str, ...] = KNOWN_INAMES
@@ -84,6 +84,7 @@ EXTRA_VARIABLES: tuple[str, ...] = tuple(v.name for v in _INPUT_TABLE if v.origi
 REQUIRED_VARIABLES: tuple[str, ...] = tuple(v.name for v in _INPUT_TABLE if v.required)
 
 _INT_VARIABLES = frozenset(v.name for v in _INPUT_TABLE if v.type == "int")
+_STR_VARIABLES = frozenset(v.name for v in _INPUT_TABLE if v.type == "str")
 
 #: Files each setup reads from the run folder (spec §9.7-9.10), checked by :func:`read_init`.
 SETUP_FILES: dict[str, tuple[str, ...]] = {
@@ -151,10 +152,10 @@ def _as_dict(self: Any) -> dict[str, Any]:
 
 def _runinput_field(v: _table.Variable) -> tuple[str, type, Any]:
     """The (name, type, field) of RunInput for one row of the table."""
-    typ: type = int if v.type == "int" else float
+    typ: type = {"int": int, "real": float, "str": str}[v.type]
     if v.required:
         return (v.name, typ, field(metadata={"doc": v.doc}))
-    value = int(v.default) if v.type == "int" else float(v.default)  # type: ignore[arg-type]
+    value = typ(v.default)
     return (v.name, typ, field(default=value, metadata={"doc": v.doc}))
 
 
@@ -346,6 +347,10 @@ def _convert(name: str, value: Any, source: str) -> int | float:
     if isinstance(value, list):
         raise InputError(f"{source}: {label}={', '.join(_show(v) for v in value)} "
                          f"must be a single value")
+    if name in _STR_VARIABLES:
+        if not isinstance(value, str):
+            raise InputError(f"{source}: {label}={_show(value)} must be a character string")
+        return value
     if name in _INT_VARIABLES:
         if isinstance(value, bool) or not isinstance(value, numbers.Integral):
             raise InputError(f"{source}: {label}={_show(value)} must be an integer")
@@ -408,7 +413,10 @@ def write_input(path: PathLike, run: RunInput, include_defaults: bool = False) -
         value = getattr(run, name)
         if name in EXTRA_VARIABLES and not include_defaults and value == _DEFAULTS[name]:
             continue
-        text = str(int(value)) if name in _INT_VARIABLES else _fmt_real(value)
+        if name in _STR_VARIABLES:
+            text = "'" + str(value).replace("'", "''") + "'"
+        else:
+            text = str(int(value)) if name in _INT_VARIABLES else _fmt_real(value)
         lines.append(f" {name.upper()}= {text} ,")
     lines.append(" &END")
     atomic_write_bytes(path, ("\n".join(lines) + "\n").encode("ascii"))
@@ -514,7 +522,10 @@ def _check_types(run: RunInput, source: str) -> None:
     for name in INPUT_VARIABLES + EXTRA_VARIABLES:
         value = getattr(run, name)
         label = name.upper()
-        if name in _INT_VARIABLES:
+        if name in _STR_VARIABLES:
+            if not isinstance(value, str):
+                raise InputError(f"{source}: {label}={_show(value)} must be a character string")
+        elif name in _INT_VARIABLES:
             if isinstance(value, bool) or not isinstance(value, numbers.Integral):
                 raise InputError(f"{source}: {label}={_show(value)} must be an integer")
         else:
@@ -624,6 +635,13 @@ _CROSS_CHECKS: dict[str, Callable[[RunInput, bool], str | None]] = {
     "neos_needs_nintvar": lambda r, _: (
         f"NEOS={r.neos} needs NINTVAR=2 (gas + radiation has no entropic variable A with "
         f"P = A rho^GAM); NINTVAR={r.nintvar}" if r.neos == 1 and r.nintvar != 2 else None),
+    "hco_with_mco": lambda r, _: (
+        f"HCO={_show(r.hco)} must be > 0 when MCO={_show(r.mco)} (the core's softening length)"
+        if r.mco > 0 and not r.hco > 0 else None),
+    "mco_needs_gradh": lambda r, _: (
+        f"MCO={_show(r.mco)} needs NGRADH=1 and NGR > 0 (the point masses move with the "
+        f"kick-drift-kick of NGRADH=1 and act by gravity); NGRADH={r.ngradh}, NGR={r.ngr}"
+        if r.mco > 0 and (r.ngradh != 1 or r.ngr <= 0) else None),
     "memory": _memory,
 }
 

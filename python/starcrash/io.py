@@ -259,8 +259,11 @@ PARTICLE_FIELDS: tuple[str, ...] = (
 _HEADER_INTS = 10
 _HEADER_REALS = 27
 _MARKER = 4
-#: the magic of the physics record (fortran/dump_io.f90 header)
+#: the magics of the physics record (fortran/dump_io.f90 header): without and with point masses
 PHYSICS_MAGIC = b"SCPHYS01"
+PHYSICS_MAGIC_PTMASS = b"SCPHYS02"
+#: values per point mass in the record: m, x, y, z, vx, vy, vz, h, ax, ay, az
+_PTMASS_FIELDS = 11
 
 
 def _header_payload(realsize: int) -> int:
@@ -329,9 +332,11 @@ class Dump:
     Runs with NINTVAR = 2 or NEOS = 1 add the physics record after the trailer (read and
     written here): ``neos``, ``nintvar`` (2: ``a`` holds the specific internal energy u
     [length^2/time^2] and ``adot`` du/dt), ``munit`` [g] and ``runit`` [cm], and for NEOS = 1
-    ``molweight``, the mean molecular weight of each particle. A dump without it has
-    ``neos`` 0, ``nintvar`` 1 (``a`` is A) and empty ``molweight``; :attr:`has_physics_record`
-    says which.
+    ``molweight``, the mean molecular weight of each particle; runs with point masses (MCO)
+    add ``ptmass``, a (k, 8) array of m, x, y, z, vx, vy, vz, h (softening length) per point
+    mass, and ``ptmass_acc`` (k, 3), their accelerations. A dump without the record has
+    ``neos`` 0, ``nintvar`` 1 (``a`` is A), empty ``molweight`` and no point masses;
+    :attr:`has_physics_record` says which.
 
     ``q2`` is the (6,) float64 array Q2XX, Q2XY, Q2XZ, Q2YY, Q2YZ, Q2ZZ. ``realsize`` (4 or 8)
     and ``byteorder`` ('<' or '>') describe the layout the dump was read with; they are the
@@ -396,13 +401,15 @@ class Dump:
     munit: float = 1.9891e33
     runit: float = 6.9599e10
     molweight: np.ndarray = field(default_factory=_empty_array)
+    ptmass: np.ndarray = field(default_factory=lambda: np.zeros((0, 8)))
+    ptmass_acc: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     realsize: int = 4
     byteorder: str = "<"
 
     @property
     def has_physics_record(self) -> bool:
         """True when the dump carries the physics record (NINTVAR = 2 or NEOS = 1)."""
-        return self.nintvar == 2 or self.neos == 1
+        return self.nintvar == 2 or self.neos == 1 or len(self.ptmass) > 0
 
     @property
     def u(self) -> np.ndarray:
@@ -562,7 +569,7 @@ def _is_physics_record(extra: bytes, bo: str) -> bool:
     if len(extra) < 4 + 8:
         return False
     plen = int.from_bytes(extra[:4], "little" if bo == "<" else "big", signed=True)
-    return plen + 8 == len(extra) and extra[4:12] == PHYSICS_MAGIC
+    return plen + 8 == len(extra) and extra[4:12] in (PHYSICS_MAGIC, PHYSICS_MAGIC_PTMASS)
 
 
 def _parse_physics_record(p: str, extra: bytes, bo: str, realsize: int, n: int) -> dict:
@@ -571,24 +578,33 @@ def _parse_physics_record(p: str, extra: bytes, bo: str, realsize: int, n: int) 
     plen = int.from_bytes(extra[:4], order, signed=True)
     if int.from_bytes(extra[plen + 4:plen + 8], order, signed=True) != plen:
         raise _fail(p, f"record {n + 3}: bad record marker (the physics record)")
-    neos = int.from_bytes(extra[12:16], order, signed=True)
-    nintvar = int.from_bytes(extra[16:20], order, signed=True)
-    nv = (plen - 16) // realsize
-    if (neos not in (0, 1) or nintvar not in (1, 2) or nv * realsize + 16 != plen
-            or nv != (2 + n if neos == 1 else 2)):
+    nint = 3 if extra[4:12] == PHYSICS_MAGIC_PTMASS else 2
+    ints = [int.from_bytes(extra[12 + 4 * k:16 + 4 * k], order, signed=True) for k in range(nint)]
+    neos, nintvar = ints[0], ints[1]
+    nptm = ints[2] if nint == 3 else 0
+    first = 12 + 4 * nint
+    nv = (plen + 4 - first) // realsize
+    expect = 2 + (n if neos == 1 else 0) + _PTMASS_FIELDS * max(nptm, 0)
+    if (neos not in (0, 1) or nintvar not in (1, 2) or nptm < 0
+            or nv * realsize + first - 4 != plen or nv != expect):
         raise _fail(p, f"record {n + 3}: bad physics record (NEOS={neos}, NINTVAR={nintvar}, "
-                       f"{nv} values for N={n})")
-    vals = np.frombuffer(extra, dtype=f"{bo}f{realsize}", count=nv, offset=20).astype(np.float64)
+                       f"NPTMASS={nptm}, {nv} values for N={n})")
+    vals = np.frombuffer(extra, dtype=f"{bo}f{realsize}", count=nv,
+                         offset=first).astype(np.float64)
     if not (np.all(np.isfinite(vals[:2])) and np.all(vals[:2] > 0)):
         raise _fail(p, f"physics record: MUNIT={vals[0]!r} RUNIT={vals[1]!r} must be finite "
                        f"and > 0")
-    molweight = vals[2:].copy()
+    molweight = vals[2:2 + (n if neos == 1 else 0)].copy()
     bad = ~(np.isfinite(molweight) & (molweight > 0))
     if bad.any():
         k = int(np.argmax(bad))
-        raise _fail(p, f"particle {k + 1}: MOLWEIGHT={molweight[k]!r} must be finite and > 0")
+        raise _fail(p, f"particle {k + 1}: MOLWEIGHT={float(molweight[k])!r} must be finite "
+                       f"and > 0")
+    ptm = vals[2 + molweight.size:].reshape(nptm, _PTMASS_FIELDS)
+    if not np.all(np.isfinite(ptm)):
+        raise _fail(p, "physics record: a point mass value is not finite")
     return dict(neos=neos, nintvar=nintvar, munit=float(vals[0]), runit=float(vals[1]),
-                molweight=molweight)
+                molweight=molweight, ptmass=ptm[:, :8].copy(), ptmass_acc=ptm[:, 8:].copy())
 
 
 def _physics_record_bytes(p: str, dump: Dump, realsize: int, bo: str) -> bytes:
@@ -602,8 +618,15 @@ def _physics_record_bytes(p: str, dump: Dump, realsize: int, bo: str) -> bytes:
             raise ValueError(f"{p}: molweight has shape {mw.shape}, expected ({dump.n},)")
     else:
         mw = _empty_array()
-    payload = (PHYSICS_MAGIC + np.array([dump.neos, dump.nintvar], dtype=f"{bo}i4").tobytes()
-               + np.concatenate([np.array(vals), mw]).astype(f"{bo}f{realsize}").tobytes())
+    ptm = np.asarray(dump.ptmass, dtype=np.float64).reshape(-1, 8)
+    acc = np.asarray(dump.ptmass_acc, dtype=np.float64).reshape(-1, 3)
+    if len(acc) != len(ptm):
+        acc = np.zeros((len(ptm), 3))
+    ints = [dump.neos, dump.nintvar] + ([len(ptm)] if len(ptm) else [])
+    magic = PHYSICS_MAGIC_PTMASS if len(ptm) else PHYSICS_MAGIC
+    reals = np.concatenate([np.array(vals), mw, np.hstack([ptm, acc]).ravel()])
+    payload = (magic + np.array(ints, dtype=f"{bo}i4").tobytes()
+               + reals.astype(f"{bo}f{realsize}").tobytes())
     mark = np.array([len(payload)], dtype=f"{bo}i4").tobytes()
     return mark + payload + mark
 

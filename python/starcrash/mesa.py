@@ -226,7 +226,7 @@ def _check_finite(p: str, values: np.ndarray, name: str) -> None:
     if bad.size:
         i = int(bad[0])
         raise MesaProfileError(f"{p}: line {_FIRST_ROW_LINE + i}, column '{name}': non-finite "
-                               f"value {values[i]!r}")
+                               f"value {float(values[i])!r}")
 
 
 def _check_positive(p: str, values: np.ndarray, name: str, raw: np.ndarray) -> None:
@@ -235,7 +235,7 @@ def _check_positive(p: str, values: np.ndarray, name: str, raw: np.ndarray) -> N
     if bad.size:
         i = int(bad[0])
         raise MesaProfileError(f"{p}: line {_FIRST_ROW_LINE + i}, column '{name}': value "
-                               f"{raw[i]!r} is not positive")
+                               f"{float(raw[i])!r} is not positive")
 
 
 def _linear_or_log(p: str, rows: list[list[str]], names: list[str], scale: float,
@@ -268,7 +268,7 @@ def _abundance(p: str, rows: list[list[str]], names: list[str], name: str) -> np
     if bad.size:
         i = int(bad[0])
         raise MesaProfileError(f"{p}: line {_FIRST_ROW_LINE + i}, column '{name}': negative "
-                               f"mass fraction {v[i]!r}")
+                               f"mass fraction {float(v[i])!r}")
     return np.maximum(v, 0.0)
 
 
@@ -278,8 +278,8 @@ def _check_decreasing(p: str, values: np.ndarray, name: str, raw: np.ndarray) ->
     if bad.size:
         i = int(bad[0]) + 1
         raise MesaProfileError(f"{p}: line {_FIRST_ROW_LINE + i}, column '{name}': not "
-                               f"monotonic ({raw[i]!r} after {raw[i - 1]!r}; rows must run "
-                               f"from the surface inward with decreasing {name})")
+                               f"monotonic ({float(raw[i])!r} after {float(raw[i - 1])!r}; rows "
+                               f"must run from the surface inward with decreasing {name})")
 
 
 def read_mesa_profile(path: PathLike) -> MesaProfile:

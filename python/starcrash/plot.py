@@ -54,6 +54,7 @@ FIGURE_PIXELS: dict[str, tuple[int, int]] = {
     "separation": (900, 700),
     "densplot": (1200, 560),
     "remnant": (900, 600),
+    "mesa": (1200, 520),
 }
 
 
@@ -301,6 +302,44 @@ def plot_remnant(folder: PathLike, out: PathLike,
     return _save(fig, out)
 
 
+def plot_mesa_comparison(dump: scio.Dump | PathLike, profile: PathLike, out: PathLike) -> Path:
+    """A star built from a MESA profile (INAME 'erg') against that profile: the particles' SPH
+    density and pressure at their radius (dots) and the profile's (line), log scales, in the
+    dump's code units, with the rms deviations over 0.05 < r/R < 0.9 in the titles
+    (:func:`analysis.compare_to_profile`). Raises :class:`PlotError` for a profile that cannot
+    be read (the one-line message of :func:`starcrash.mesa.read_mesa_profile`)."""
+    from . import mesa
+
+    d = dump if isinstance(dump, scio.Dump) else scio.read_dump(dump)
+    try:
+        prof = mesa.read_mesa_profile(profile)
+    except mesa.MesaProfileError as exc:
+        raise PlotError(str(exc)) from None
+    cmp = analysis.compare_to_profile(d, prof)
+    units = analysis.CodeUnits(d.munit, d.runit)
+    rp = np.asarray(prof.radius_cm) / units.runit
+    fig = _figure("mesa")
+    axes = fig.subplots(1, 2)
+    for ax, sph, line, label, rms in (
+            (axes[0], cmp.rho, np.asarray(prof.rho) / units.density, "rho", cmp.rms_rho),
+            (axes[1], cmp.pressure, np.asarray(prof.pressure) / units.pressure, "P",
+             cmp.rms_pressure)):
+        ax.semilogy(cmp.r / cmp.radius, sph, ".", ms=1.5, color="0.5", alpha=0.5,
+                    label="particles (SPH)")
+        ax.semilogy(rp / cmp.radius, line, "-", color="C3", lw=1.5, label="MESA profile")
+        for edge in cmp.window:
+            ax.axvline(edge, color="0.7", lw=0.8, ls=":")
+        ax.set_xlabel("r / R")
+        ax.set_ylabel(f"{label} [code units]")
+        ax.set_xlim(0, 1.05)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=9)
+        ax.set_title(f"{label}: rms deviation {100 * rms:.2f}% over "
+                     f"{cmp.window[0]:g} < r/R < {cmp.window[1]:g}")
+    fig.suptitle(f"{Path(os.fspath(profile)).name} as {d.n} particles, t = {d.t:.4g}")
+    return _save(fig, out)
+
+
 # ---------------------------------------------------------------------------------------------
 
 _DENS_RE = re.compile(r"^dens(\d+)\.dat$")
@@ -359,7 +398,12 @@ def plot_directory(folder: PathLike, out_dir: PathLike | None = None,
         tag = dp.stem[3:] if dp.stem.startswith("out") else dp.stem
         written.append(plot_density_map(dd, outd / f"density_map_{tag}.png", npix=npix,
                                         name=dp.name))
-        if dd.nleft == dd.n:
+        profile_file = d / run.profilefile.strip() if run is not None and \
+            run.profilefile.strip() else None
+        if dd.nleft == dd.n and profile_file is not None and profile_file.is_file():
+            # a star from a MESA profile (INAME 'erg'): against that profile, not Lane-Emden
+            written.append(plot_mesa_comparison(dd, profile_file, outd / f"mesa_{tag}.png"))
+        elif dd.nleft == dd.n:
             radius = run.rns if run is not None and run.rns > 0 else None
             written.append(plot_profile(dd, outd / f"profile_{tag}.png", radius=radius,
                                         name=dp.name))

@@ -39,9 +39,9 @@ __all__ = ["BINARY_SETUPS", "CHECK_ORDER", "CROSS_RULES", "GRADH_SELF_COUNT", "G
            "QBINARY_SETUPS", "VARIABLES", "Rule", "Variable", "by_name", "formulation",
            "fortran_includes", "parse_rule", "readme_table"]
 
-#: The twelve setups of spec §1.4 / §9.13, in the order of the spec.
+#: The twelve setups of spec §1.4 / §9.13, in the order of the spec, then erg (a MESA star).
 KNOWN_INAMES: tuple[str, ...] = ("1em", "1es", "2cs", "2cm", "2cr", "2qs", "2qm", "2qr",
-                                 "2i1", "2iq", "hy1", "hyq")
+                                 "2i1", "2iq", "hy1", "hyq", "erg")
 #: Setups that build two stars (SEP0 is their separation).
 BINARY_SETUPS: tuple[str, ...] = ("2cs", "2cm", "2cr", "2qs", "2qm", "2qr", "2i1", "2iq",
                                   "hy1", "hyq")
@@ -51,6 +51,7 @@ QBINARY_SETUPS: tuple[str, ...] = ("2qs", "2qm", "2qr")
 HYPERBOLIC_SETUPS: tuple[str, ...] = ("hy1", "hyq")
 _ALL = KNOWN_INAMES
 _NEW_STAR = ("1em", "1es", "2cs", "2cm", "2qs", "2qm")  # setups that build a polytrope from N
+_PROFILE_STAR = ("erg",)  # the setup that builds a star from a stellar-evolution profile
 
 
 @dataclass(frozen=True)
@@ -150,7 +151,7 @@ VARIABLES: tuple[Variable, ...] = (
     _V("gam", "real", None, "adiabatic index Gamma", rule="> 1", initial=2.0,
        setup_rule="> 4/3", setup_rule_for=QBINARY_SETUPS),
     _V("n", "int", None, "requested particle count (its meaning depends on the setup, spec §9)",
-       rule=">= 1", new_run_only=True, setups=_NEW_STAR, fortran="n_input"),
+       rule=">= 1", new_run_only=True, setups=_NEW_STAR + _PROFILE_STAR, fortran="n_input"),
     _V("nnopt", "int", None, "target neighbour count, the particle itself included", rule=">= 2",
        note=" (the particle itself is counted)", initial=48),
     _V("nav", "int", 0, "artificial viscosity: 0 none, 1 Balsara, 2 Monaghan, 3 Hernquist-Katz, "
@@ -223,6 +224,19 @@ VARIABLES: tuple[Variable, ...] = (
        "physical values of the reports", rule="> 0", origin=_S),
     _V("runit", "real", 6.9599e10, "the code's length unit [cm] (G = 1): used by NEOS = 1 and "
        "the physical values of the reports", rule="> 0", origin=_S),
+    _V("profilefile", "str", "", "INAME 'erg': the MESA profile (profileN.data) of the star, "
+       "a path relative to the run folder", setups=("erg",), origin=_S, length=256),
+    _V("stellarevolutioncodetype", "int", 1, "INAME 'erg': the code that wrote PROFILEFILE; "
+       "1 = MESA (the only one read)", rule="in 1", setups=("erg",), origin=_S),
+    _V("densityexponent", "real", 0.5, "INAME 'erg': the particles' number density follows "
+       "rho^DENSITYEXPONENT, their masses rho^(1-DENSITYEXPONENT): 1 equal masses, 0.5 resolves "
+       "the envelope (see Setups)", rule="in (0, 1]", setups=("erg",), origin=_S),
+    _V("mco", "real", 0.0, "INAME 'erg': mass of a softened point mass that replaces the "
+       "star's core [MUNIT] (StarSmasher's name; 0: none)", rule=">= 0", setups=("erg",),
+       origin=_S),
+    _V("hco", "real", 0.0, "INAME 'erg': softening length of the core point mass [RUNIT] "
+       "(StarSmasher's name; the kernel's support is 2 HCO)", rule=">= 0", setups=("erg",),
+       origin=_S),
     _V("iname", "str", None, "the setup, a three-letter code (spec §9.13)", rule="one of KNOWN",
        group="initt", length=3),
 )
@@ -241,6 +255,9 @@ CROSS_RULES: dict[str, str] = {
                            "formulation)",
     "neos_needs_nintvar": "NEOS = 1: NINTVAR = 2 (gas + radiation has no entropic variable A "
                           "with P = A rho^GAM)",
+    "hco_with_mco": "MCO > 0: HCO > 0",
+    "mco_needs_gradh": "MCO > 0: NGRADH = 1 and NGR > 0 (the point masses move with the "
+                       "kick-drift-kick of NGRADH = 1 and act by gravity)",
     "memory": "the particles (a new run: N/4 at least) and the gravity grid fit MemAvailable",
     "nnopt_below_restart_n": "a restart: NNOPT < the N of restart.sph (checked where the dump "
                              "is read: driver.prepare, dump_io's restart read)",
@@ -255,7 +272,8 @@ CHECK_ORDER: tuple[str, ...] = (
     "trelax_when_relaxing", "sep0", "rp", "vpeak", "amns", "rns", "ngravrad", "sol", "ngrav",
     "nitch", "dumpbytes", "gravself", "checkmin", "ndensplot", "nkernel", "cn", "ngradh",
     "nnopt_above_self_count", "neos", "nintvar", "meanmu", "munit", "runit", "nintvar_needs_gradh",
-    "neos_needs_nintvar", "memory",
+    "neos_needs_nintvar", "stellarevolutioncodetype", "densityexponent", "mco", "hco",
+    "hco_with_mco", "mco_needs_gradh", "memory",
     "sep0@setup", "qdar@setup", "gam@setup", "rp@setup", "vpeak@setup", "nrelax@setup",
 )
 
@@ -402,8 +420,9 @@ def fortran_includes() -> dict[str, str]:
     decl.append(f"  integer, parameter, public :: input_nvar = {nv}\n")
     decl.append(_f_array(f"character(len={width}), parameter, public", "input_name",
                          [_f_str(v.name) for v in inp], 8))
+    code = {"int": "I", "real": "R", "str": "S"}
     decl.append(f"  character(len={nv}), parameter, public :: input_type = "
-                f"'{''.join('I' if v.type == 'int' else 'R' for v in inp)}'\n")
+                f"'{''.join(code[v.type] for v in inp)}'\n")
     decl.append(_f_array("logical, parameter, public", "input_required",
                          [".true." if v.required else ".false." for v in inp], 10))
     decl.append(_f_array("logical, parameter, public", "input_new_run_only",
@@ -441,6 +460,8 @@ def fortran_includes() -> dict[str, str]:
              "  real(dp) function input_value(k) result(v)\n",
              "    integer, intent(in) :: k\n", "    select case (k)\n"]
     for k, v in enumerate(inp, 1):
+        if v.type == "str":
+            continue   # no numeric value (the rules and the finiteness check skip 'S')
         conv = f"real({v.fname}, dp)" if v.type == "int" else v.fname
         procs.append(f"    case ({k}); v = {conv}\n")
     procs += ["    case default; v = 0\n", "    end select\n", "  end function input_value\n"]
@@ -455,6 +476,8 @@ def readme_table() -> str:
         if v.origin != _S:
             continue
         default = v.default if v.type != "real" else f"{v.default:g}"
+        if v.type == "str":
+            default = "(blank)" if not v.default else f"'{v.default}'"
         allowed = v.rule or ""
         if allowed.startswith("in ") and not allowed.startswith("in ("):
             allowed = "one of " + allowed[3:].replace(",", ", ")

@@ -195,6 +195,17 @@ def cases() -> dict[str, tuple[dict[str, str | bytes], list[str]]]:
     inp("input_neos_without_nintvar",
         "sph.input: NEOS=1 needs NINTVAR=2 (gas + radiation has no entropic variable A with "
         "P = A rho^GAM); NINTVAR=1", neos="1", ngradh="1")
+    inp("input_mco_without_hco", "sph.input: HCO=0.0 must be > 0 when MCO=0.1 (the core's "
+        "softening length)", mco="0.1", ngradh="1")
+    inp("input_mco_without_gradh", "sph.input: MCO=0.1 needs NGRADH=1 and NGR > 0 (the point "
+        "masses move with the kick-drift-kick of NGRADH=1 and act by gravity); NGRADH=0, NGR=1",
+        mco="0.1", hco="0.05")
+    inp("input_densityexponent_zero", "sph.input: DENSITYEXPONENT=0.0 must be in (0, 1]",
+        densityexponent="0.0")
+    inp("input_secode_2", "sph.input: STELLAREVOLUTIONCODETYPE=2 not one of 1",
+        stellarevolutioncodetype="2")
+    inp("input_profilefile_number", "sph.input: PROFILEFILE=3 must be a character string",
+        profilefile="3")
     inp("input_memory_particles", "sph.input: N=2000000000 needs at least",
         "of memory per MPI rank", n="2000000000")
     inp("input_memory_gravity_grid", "sph.input: NGRAV=2048 needs at least",
