@@ -73,12 +73,12 @@ module dump_io
        neos, nintvar, munit, runit, meanmu
   use state, only: npart, nleft, nit, nout, initgr, t, dt, omega2, q2, q3, allocate_state, &
        x, y, z, am, hp, rho, vx, vy, vz, vxdot, vydot, vzdot, a, adot, gx, gy, gz, grpot, &
-       ux, uy, uz, uijmax, divv, alphaav, ensure_alphaav, hprev, molweight, ensure_molweight
+       ux, uy, uz, uijmax, divv, alphaav, ensure_alphaav, hprev, molweight, ensure_molweight, &
+       nptm, ptm_fields, point_mass_record, set_point_masses, clear_point_masses
   use parallel, only: comm, nprocs, is_root, abort_run, stop_run, mem_available_bytes, &
        run_memory_bytes, format_gbytes, repr_real
   use timing, only: timer_push, timer_pop, ph_io
   use eos, only: energy_from_entropic_a
-  use state, only: nptm, ptm_fields, point_mass_record, set_point_masses, clear_point_masses
   use checksum, only: sha256_state, sha256_of, sha256_init, sha256_update, sha256_hex, checksum_prepare, &
        checksum_complete, checksum_verify, fsync_path, rename_path, delete_file, verified, &
        no_checksum

@@ -38,7 +38,8 @@ module forces
   use params, only: nav, nkernel, ngradh, nintvar, ngr, nrelax, ngravrad, gravself, quiet, gam, alpha, &
        beta, eta2, xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim
   use state, only: npart, t, dt, alphaav, x, y, z, vx, vy, vz, am, hp, a, rho, por2, vxdot, &
-       vydot, vzdot, adot, gx, gy, gz, grpot, divv, curlv, uijmax, freacx, freacy, freacz, ensure_freac
+       vydot, vzdot, adot, gx, gy, gz, grpot, divv, curlv, uijmax, freacx, freacy, freacz, ensure_freac, &
+       nptm
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce, abort_run
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   use viscosity, only: calcdivv, balsara_factor, hk_pressure, switch_update, switch_gradients
@@ -48,7 +49,6 @@ module forces
   use gravity_short, only: kernel_softened_gravity
   use radiation_reaction, only: doqgrav
   use relaxation, only: relax
-  use state, only: nptm
   use point_masses, only: point_mass_gravity
   use timing, only: timer_push, timer_pop, ph_hydro, ph_grav
   implicit none

@@ -33,14 +33,13 @@ module history_io
   use kinds, only: dp, sp
   use params, only: gam, ngr, nrelax, dtout, tf, quiet, nintvar, neos
   use state, only: npart, nleft, nit, nout, t, dt, omega2, x, y, z, vx, vy, vz, &
-       vxdot, vydot, vzdot, am, hp, a, rho, grpot, nn, vxs, vys, vzs, xm2, ym2, zm2
+       vxdot, vydot, vzdot, am, hp, a, rho, grpot, nn, vxs, vys, vzs, xm2, ym2, zm2, nptm
   use parallel, only: is_root, abort_run
   use dump_io, only: duout
   use binary_output, only: biout
   use gw_output, only: gwout
   use density_plot, only: densplot, densplot_due
   use timing, only: timer_push, timer_pop, ph_io
-  use state, only: nptm
   use point_masses, only: point_mass_energy
   implicit none
   private

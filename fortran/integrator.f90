@@ -21,7 +21,8 @@ module integrator
   use params, only: tf, nav, nrelax, cn, tiny, alpha, beta, quiet, gam, ngradh, nintvar, neos, &
        meanmu
   use state, only: npart, t, dt, initgr, x, y, z, vx, vy, vz, ux, uy, uz, hp, a, rho, nn, &
-       vxdot, vydot, vzdot, adot, uijmax, divv, alphaav, molweight, ensure_molweight
+       vxdot, vydot, vzdot, adot, uijmax, divv, alphaav, molweight, ensure_molweight, nptm, &
+       ptm_x, ptm_y, ptm_z, ptm_vx, ptm_vy, ptm_vz, ptm_ax, ptm_ay, ptm_az, ptm_h
   use parallel, only: gravquant, is_root, abort_run
   use eos, only: csound, energy_from_entropic_a
   use density, only: nene_rhos, pressure_factors
@@ -29,8 +30,6 @@ module integrator
   use relaxation, only: cmadj
   use radiation_reaction, only: u_from_v
   use viscosity, only: switch_start
-  use state, only: nptm, ptm_x, ptm_y, ptm_z, ptm_vx, ptm_vy, ptm_vz, ptm_ax, ptm_ay, &
-       ptm_az, ptm_h
   use timing, only: timer_push, timer_pop, ph_hydro
   implicit none
   private

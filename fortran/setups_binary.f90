@@ -42,9 +42,10 @@ module setups_binary
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
   use kinds, only: dp, sp
   use params, only: n_input, nnopt, gam, amns, rns, sep0, qdar, rp, vpeak, hmin, hmax, &
-       nav, nrelax, trelax, quiet
-  use state, only: allocate_state, npart, nleft, x, y, z, am, hp, a, rho, vx, vy, vz, omega2
-  use parallel, only: gravquant, is_root
+       nav, nrelax, trelax, quiet, neos, nintvar, munit, runit, meanmu
+  use state, only: allocate_state, npart, nleft, x, y, z, am, hp, a, rho, vx, vy, vz, omega2, &
+       molweight, ensure_molweight
+  use parallel, only: gravquant, is_root, repr_real
   use neighbours, only: nene, adjust
   use density, only: rhos
   use forces, only: vdots
@@ -55,10 +56,14 @@ module setups_binary
   implicit none
   private
 
-  !> One star's particles (positions about any origin, masses, h, A, rho).
+  !> One star's particles (positions about any origin, masses, h, A, rho); from a pos.sph with
+  !> its physics file (read_star_physics): holds_u (the A column is u, NINTVAR = 2) and the
+  !> mean molecular weights mu (NEOS = 1).
   type, public :: star_t
     integer :: n = 0
     real(dp), allocatable :: x(:), y(:), z(:), m(:), h(:), a(:), rho(:)
+    logical :: holds_u = .false.
+    real(dp), allocatable :: mu(:)
   end type star_t
 
   !> The header line of pos.sph (spec §9.11). field6 is TRELAX by intent and YGRLIM in files
@@ -76,6 +81,9 @@ module setups_binary
   integer,  parameter :: irr_passes = 10        !< passes before the Omega estimate (§9.9)
   real(dp), parameter :: trelax_omega = 1000.0_dp  !< TRELAX of the Omega estimate (§9.9)
   integer,  parameter :: linelen = 2048
+  !> the A of the adopted stars is u (stars from pos.sph files of NINTVAR = 2 runs): LFSTART
+  !> keeps it
+  logical :: stars_hold_u = .false.
 
 contains
 
@@ -211,6 +219,13 @@ contains
     a(1:n1) = s1%a;   a(n1+1:n) = s2%a
     rho(1:n1) = s1%rho; rho(n1+1:n) = s2%rho
     nleft = n1
+    if (neos == 1) then
+      ! the stars' compositions (pos.sph physics files), else MEANMU
+      call ensure_molweight(meanmu)
+      if (allocated(s1%mu)) molweight(1:n1) = s1%mu
+      if (allocated(s2%mu)) molweight(n1+1:n) = s2%mu
+    end if
+    stars_hold_u = s1%holds_u
     call gravquant(npart)
   end subroutine adopt_binary
 
@@ -426,7 +441,95 @@ contains
     call read_pos(fname, who, s, hdr, ierr, errmsg)
     if (ierr /= 0) return
     call compare_header(who, fname, hdr)
+    call read_star_physics(fname, s, ierr, errmsg)
   end subroutine read_star
+
+  !> The physics file of a pos file (pos.sph -> pos.phys), written by `starcrash b2pos` from a
+  !> dump with the physics record (NINTVAR = 2 or NEOS = 1; README, b2pos):
+  !>   line 1 'SCPOSPHYS01', line 2 NEOS NINTVAR N, line 3 MUNIT RUNIT, then N lines of mu
+  !>   (NEOS = 1).
+  !> NINTVAR = 2: the A column of the pos file is u. NEOS, NINTVAR and (NEOS = 1) MUNIT, RUNIT
+  !> must be those of sph.input (the units to 1e-6, a 4-byte dump's precision); N that of the
+  !> pos file. No physics file: the star is A (and
+  !> MEANMU for NEOS = 1), as a StarCrash 1.0 pos.sph.
+  subroutine read_star_physics(fname, s, ierr, errmsg)
+    character(len=*), intent(in)    :: fname
+    type(star_t),     intent(inout) :: s
+    integer,          intent(out)   :: ierr
+    character(len=*), intent(out)   :: errmsg
+    character(len=:), allocatable :: pname
+    character(len=linelen) :: line
+    character(len=32) :: f1, f2
+    integer :: unit, ios, fneos, fnint, fn, i
+    real(dp) :: fm, fr
+    logical :: there
+    ierr = 0
+    errmsg = ''
+    pname = fname
+    if (len(pname) > 4) then
+      if (pname(len(pname)-3:) == '.sph') pname = pname(1:len(pname)-4)
+    end if
+    pname = pname//'.phys'
+    inquire(file=pname, exist=there)
+    if (.not. there) return
+    ierr = 1
+    open(newunit=unit, file=pname, status='old', action='read', iostat=ios)
+    if (ios /= 0) then
+      errmsg = pname//': cannot open'
+      return
+    end if
+    read(unit, '(a)', iostat=ios) line
+    if (ios /= 0 .or. trim(adjustl(line)) /= 'SCPOSPHYS01') then
+      errmsg = pname//": line 1: not a physics file of a pos file (expected 'SCPOSPHYS01')"
+      close(unit)
+      return
+    end if
+    read(unit, *, iostat=ios) fneos, fnint, fn
+    if (ios /= 0) then
+      errmsg = pname//': line 2: cannot read NEOS NINTVAR N'
+      close(unit)
+      return
+    end if
+    read(unit, *, iostat=ios) fm, fr
+    if (ios /= 0) then
+      errmsg = pname//': line 3: cannot read MUNIT RUNIT'
+      close(unit)
+      return
+    end if
+    write(f1, '(i0)') fn
+    write(f2, '(i0)') s%n
+    if (fn /= s%n) then
+      errmsg = pname//': line 2: N='//trim(f1)//' but '//fname//' has '//trim(f2)//' particles'
+    else if (fneos /= neos .or. fnint /= nintvar) then
+      write(errmsg, '(a,i0,a,i0,a,i0,a,i0,a)') pname//': NEOS=', fneos, ', NINTVAR=', fnint, &
+           '; sph.input has NEOS=', neos, ', NINTVAR=', nintvar, ': they must agree'
+    else if (neos == 1 .and. (abs(fm / munit - 1) > 1e-6_dp .or. &
+         abs(fr / runit - 1) > 1e-6_dp)) then
+      ! (to float32 precision: the units of a 4-byte dump are rounded to it)
+      errmsg = pname//': MUNIT='//repr_real(fm)//', RUNIT='//repr_real(fr)// &
+           '; sph.input has MUNIT='//repr_real(munit)//', RUNIT='//repr_real(runit)// &
+           ': they must agree for NEOS=1'
+    end if
+    if (len_trim(errmsg) > 0) then
+      close(unit)
+      return
+    end if
+    s%holds_u = (fnint == 2)
+    if (fneos == 1) then
+      allocate(s%mu(fn))
+      do i = 1, fn
+        read(unit, *, iostat=ios) s%mu(i)
+        if (ios /= 0 .or. .not. (s%mu(i) > 0 .and. s%mu(i) < huge(fm))) then
+          write(errmsg, '(a,i0,a)') pname//': line ', i + 3, ': cannot read a mean '// &
+               'molecular weight > 0'
+          close(unit)
+          return
+        end if
+      end do
+    end if
+    close(unit)
+    ierr = 0
+  end subroutine read_star_physics
 
   !> Star 1 from pos.sph, star 2 from pos2.sph (2qr, 2iq, hyq).
   subroutine read_pair(who, s1, s2, ierr, errmsg)
@@ -437,6 +540,12 @@ contains
     call read_star('pos.sph', who, s1, ierr, errmsg)
     if (ierr /= 0) return
     call read_star('pos2.sph', who, s2, ierr, errmsg)
+    if (ierr /= 0) return
+    if (s1%holds_u .neqv. s2%holds_u) then
+      ierr = 1
+      errmsg = who//': pos.sph and pos2.sph hold different thermal variables (one has the '// &
+           'physics file of a NINTVAR=2 star, the other not): relax both stars the same way'
+    end if
   end subroutine read_pair
 
   !> B10: the star-1 count comes from pos.sph; say so when sph.input's N differs.
@@ -513,7 +622,7 @@ contains
     type(star_t),     intent(inout) :: s1, s2
     call place_on_x(code, s1, s2, -1.0_dp)
     call adopt_binary(s1, s2)
-    call lfstart()
+    call lfstart(a_is_entropic=.not. stars_hold_u)
   end subroutine start_corotating
 
   ! ------------------------------------------------------------------------------------------
@@ -844,7 +953,7 @@ contains
       vz(i) = 0
     end do
     omega2 = 0
-    call lfstart()
+    call lfstart(a_is_entropic=.not. stars_hold_u)
   end subroutine irrotational_start
 
   ! ------------------------------------------------------------------------------------------
@@ -919,7 +1028,7 @@ contains
     vx(1:n1) = vrel(1) * f1; vy(1:n1) = vrel(2) * f1; vz(1:n1) = vrel(3) * f1
     vx(n1+1:n) = -vrel(1) * f2; vy(n1+1:n) = -vrel(2) * f2; vz(n1+1:n) = -vrel(3) * f2
     if (talk()) write(*, '(1x,a,a,i0,a,i0)') who, ': NLEFT= ', n1, '   N= ', n
-    call lfstart()
+    call lfstart(a_is_entropic=.not. stars_hold_u)
   end subroutine hyperbolic_start
 
 end module setups_binary

@@ -33,7 +33,7 @@ module setups_profile
   use params, only: profilefile, densityexponent, mco, hco, n_input, nnopt, neos, gam, munit, runit, ngr, ngradh, quiet, &
        xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax
   use state, only: allocate_state, npart, nleft, x, y, z, vx, vy, vz, am, hp, a, rho, &
-       molweight, ensure_molweight
+       molweight, ensure_molweight, clear_point_masses, add_point_mass
   use parallel, only: gravquant, is_root, repr_real
   use mesa_profile, only: stellar_profile, read_mesa_profile
   use setups_single, only: lattice_place, seed_setup
@@ -42,7 +42,6 @@ module setups_profile
   use neighbours, only: nene, adjust
   use density, only: nene_rhos
   use integrator, only: lfstart
-  use state, only: clear_point_masses, add_point_mass
   implicit none
   private
   public :: setuperg, profile_particles

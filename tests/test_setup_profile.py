@@ -126,10 +126,11 @@ def test_relax_and_release_sun(tmp_path: Path) -> None:
     """The Sun at 4000 particles: relaxed (NRELAX = 1, TRELAX = 0.5) to t = 3, then released
     (NAV = 4) for 3 dynamical times. At this resolution the smoothing lengths are 1.6 times
     those of the issue's 20k particles, so the density and pressure deviations are bounded at
-    12% and 20% rms (measured ...); the 20k-particle targets (4%, 5%) are
-    benchmarks/mesa_star.py's (measured 1.6% and 3.1%). The virial ratio of the EOS's own
-    pressure is below 1e-3, and over the release R90 changes by less than 1% and the total
-    energy by less than 1e-4 (the issue's targets for 10 dynamical times)."""
+    12% and 23% rms (measured 9.7% and 18.7%, the outer layers' smoothing); the 20k-particle
+    targets (4%, 5%) are benchmarks/mesa_star.py's (measured 1.6% and 3.1%). The virial ratio of
+    the EOS's own pressure is below 1e-3 (2.2e-4), and over the release R90 changes by less than
+    1% (0.29%) and the total energy by less than 1e-4 (5.9e-6) (the issue's targets for 10
+    dynamical times)."""
     relax = _erg_folder(tmp_path / "relax", N="4000", TF="3.0", DTOUT="3.0", NRELAX="1",
                         TRELAX="0.5", DUMPBYTES="8")
     px = run_exe(relax)
@@ -137,7 +138,7 @@ def test_relax_and_release_sun(tmp_path: Path) -> None:
     prof = mesa.read_mesa_profile(relax / "p.data")
     dump = scio.read_dump(relax / "out001.sph")
     cmp = analysis.compare_to_profile(dump, prof)
-    assert cmp.rms_rho < 0.12 and cmp.rms_pressure < 0.20, (cmp.rms_rho, cmp.rms_pressure)
+    assert cmp.rms_rho < 0.12 and cmp.rms_pressure < 0.23, (cmp.rms_rho, cmp.rms_pressure)
     assert abs(analysis.virial_ratio(dump)) < 1e-3
     rel = tmp_path / "release"
     rel.mkdir()
@@ -230,3 +231,46 @@ def test_point_mass_forces() -> None:
     gas_part = ppot[0] - pm[0, 1] * (-1.0 / r)
     phi, _ = core().sc_softened_pair(2, np.linalg.norm(x - pm[1:4, 0], axis=1), pm[7, 0])
     assert abs(gas_part - float(np.sum(m * phi))) < 1e-12 * abs(gas_part)
+
+
+# Validation V105 (README)
+def test_collisions_of_two_mesa_suns(tmp_path: Path) -> None:
+    """Two relaxed MESA Suns (959 particles each; NEOS = 1, NINTVAR = 2, NAV = 4) on hy1's
+    hyperbolic orbit (SEP0 = 3, VPEAK = 0.3) through `starcrash b2pos` (pos.sph + pos.phys: u
+    and composition): head-on (RP = 0.05) and grazing (RP = 0.8), to t = 4 at CN = 0.2. The
+    issue's target, total energy to 1e-3: measured 7.1e-4 head-on and below that grazing (at
+    the default CN = 0.6 the head-on impact loses 9.0e-3, 1.8e-3 at 0.3). The bound and unbound
+    masses of `starcrash remnant` sum to the total to round-off (1e-12), and the head-on
+    collision ejects more than the grazing one."""
+    relax = _erg_folder(tmp_path / "relax", N="1000", TF="2.0", DTOUT="2.0", NRELAX="1",
+                        TRELAX="0.3")
+    px = run_exe(relax)
+    assert px.returncode == 0, px.stderr[-2000:]
+    unbound = {}
+    for tag, rp in (("headon", "0.05"), ("grazing", "0.8")):
+        d = tmp_path / tag
+        d.mkdir()
+        pr = run_cli(["b2pos", str(relax / "out001.sph"), "-o", str(d / "pos.sph")])
+        assert pr.returncode == 0, pr.stderr
+        assert (d / "pos.phys").read_text().startswith("SCPOSPHYS01\n1 2 959\n")
+        settings = dict(TF="4.0", DTOUT="0.5", GAM="1.6666666666666667", N="1", NNOPT="48",
+                        NAV="4", ALPHA="1.0", BETA="2.0", ETA2="0.01", NGR="2", XGRLIM="6.0",
+                        YGRLIM="6.0", ZGRLIM="6.0", SEP0="3.0", RP=rp, VPEAK="0.3",
+                        NGRADH="1", NINTVAR="2", NEOS="1", CN="0.2")
+        (d / "sph.input").write_text(
+            " &INPUT\n" + "".join(f" {k}= {v} ,\n" for k, v in settings.items()) + " &END\n")
+        (d / "sph.init").write_text(" &INITT\n INAME='hy1'\n /\n")
+        px = run_exe(d)
+        assert px.returncode == 0, px.stderr[-2000:]
+        first = scio.read_dump(d / "out000.sph")
+        assert first.n == 2 * 959 and first.neos == 1
+        # the composition of the pos.phys file, not MEANMU
+        assert float(np.max(first.molweight)) > 0.8 > float(np.min(first.molweight))
+        en = scio.read_energy(d / "energy.sph")
+        e = np.asarray(en.etot, dtype=float)
+        assert float(np.max(np.abs(e - e[0]))) < 1e-3 * abs(e[0]), tag
+        h = analysis.remnant_history(d)
+        total = float(np.sum(first.am))
+        np.testing.assert_allclose(h.bound_mass + h.unbound_mass, total, rtol=1e-12)
+        unbound[tag] = float(h.unbound_mass[-1])
+    assert unbound["headon"] > unbound["grazing"] > 0

@@ -53,6 +53,8 @@ __all__ = [
     "checksum_path",
     "commit_with_checksum",
     "dump_nbytes",
+    "pos_physics_path",
+    "write_pos_physics",
     "dump_to_pos",
     "format_e",
     "format_history_line",
@@ -1072,6 +1074,35 @@ def write_pos(path: PathLike, pos: Pos) -> None:
     rows = np.column_stack(cols)
     lines.extend(format_history_line(r, 15, 7) for r in rows)
     atomic_write_bytes(p, ("\n".join(lines) + "\n").encode("ascii"))
+
+
+def pos_physics_path(pos_path: PathLike) -> Path:
+    """The physics file beside a pos file: pos.sph -> pos.phys, pos2.sph -> pos2.phys."""
+    p = Path(os.fspath(pos_path))
+    return p.with_suffix(".phys") if p.suffix == ".sph" else p.with_name(p.name + ".phys")
+
+
+def write_pos_physics(pos_path: PathLike, dump: Dump) -> Path | None:
+    """The physics file of a pos file made from ``dump`` (``starcrash b2pos``), when the dump has
+    the physics record: ``SCPOSPHYS01``, then ``NEOS NINTVAR N``, ``MUNIT RUNIT`` and for NEOS = 1
+    the N mean molecular weights, one per line (read by the relaxed-star setups,
+    fortran/setups_binary.f90 read_star_physics: with NINTVAR = 2 the pos file's A column is u).
+    A stale physics file beside ``pos_path`` is removed when the dump has none. Returns the
+    path written, or None. Raises ``ValueError`` for a dump with point masses (MCO), which pos
+    files cannot carry yet."""
+    target = pos_physics_path(pos_path)
+    if len(dump.ptmass):
+        raise ValueError(f"{os.fspath(pos_path)}: the dump has {len(dump.ptmass)} point "
+                         f"mass(es) (MCO); pos.sph cannot carry them yet")
+    if not dump.has_physics_record:
+        target.unlink(missing_ok=True)
+        return None
+    lines = ["SCPOSPHYS01", f"{dump.neos} {dump.nintvar} {dump.n}",
+             f"{float(dump.munit)!r} {float(dump.runit)!r}"]
+    if dump.neos == 1:
+        lines.extend(repr(float(v)) for v in dump.molweight)
+    atomic_write_bytes(target, ("\n".join(lines) + "\n").encode("ascii"))
+    return target
 
 
 def dump_to_pos(dump: Dump) -> Pos:

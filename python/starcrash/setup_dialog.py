@@ -823,6 +823,10 @@ def write_setup(folder: PathLike, result: SetupResult, force: bool = False) -> l
     for src, name in ((result.pos_path, "pos.sph"), (result.pos2_path, "pos2.sph")):
         if src is not None and src.resolve() != (d / name).resolve():
             copies.append((src, d / name))
+            # the star's physics file (u and composition, `starcrash b2pos`) goes with it
+            phys = scio.pos_physics_path(src)
+            if phys.exists():
+                copies.append((phys, scio.pos_physics_path(d / name)))
     if not force:
         for t in targets + [c[1] for c in copies]:
             if t.exists():
