@@ -77,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     (relax / "sph.input").write_text(_input(base | {"NRELAX": "1", "TRELAX": "0.5"}))
     (relax / "sph.init").write_text(" &INITT\n INAME='erg'\n /\n")
     t_relax = _run(relax, args.nranks)
-    dump = scio.read_dump(relax / "restart.sph")
+    last = scio.iter_dumps(relax)[-1]   # the state at t = --relax (restart.sph may be older)
+    dump = scio.read_dump(last)
     cmp = analysis.compare_to_profile(dump, prof)
     vir = analysis.virial_ratio(dump)
     print(f"{args.profile.name}: {dump.n} particles (N = {args.n}, NNOPT = {args.nnopt}, "
@@ -88,10 +89,10 @@ def main(argv: list[str] | None = None) -> int:
           f"(target 5%)")
     print(f"  virial ratio (3 int P dV + W + 2T)/|W|: {vir:.2e}  (target 1e-3)")
 
-    for name in ("restart.sph", "restart.sph.sha256", "restart.aux", "restart.aux.sha256",
-                 "star.data", "sph.init"):
-        if (relax / name).exists():
-            shutil.copy(relax / name, release / name)
+    shutil.copy(last, release / "restart.sph")   # a dump is a restart
+    shutil.copy(scio.checksum_path(last), scio.checksum_path(release / "restart.sph"))
+    for name in ("star.data", "sph.init"):
+        shutil.copy(relax / name, release / name)
     t_end = float(dump.t) + args.release
     (release / "sph.input").write_text(_input(base | {
         "TF": repr(t_end), "DTOUT": repr(args.release / 10.0), "NRELAX": "0", "NAV": "4",

@@ -183,12 +183,13 @@ def test_fletcher32_detects_a_damaged_chunk(tmp_path: Path) -> None:
 
 
 def test_physics_record_round_trip(tmp_path: Path) -> None:
-    """A NEOS = 1 dump (u in A, per-particle mu): dump -> HDF5 -> dump is bit-identical, and
-    InternalEnergy is u itself."""
+    """A NEOS = 1 dump (u in A, per-particle mu, a point mass): dump -> HDF5 -> dump is
+    bit-identical, and InternalEnergy is u itself."""
     n = 5
     rng = np.random.default_rng(3)
     d = scio.Dump(n=n, nleft=n, gam=5.0 / 3.0, neos=1, nintvar=2, munit=2e33, runit=7e10,
                   molweight=rng.uniform(0.5, 1.3, n), realsize=8,
+                  ptmass=rng.normal(size=(1, 8)), ptmass_acc=rng.normal(size=(1, 3)),
                   **{f: rng.normal(size=n) for f in scio.PARTICLE_FIELDS})
     src = tmp_path / "out001.sph"
     scio.write_dump(src, d)

@@ -129,7 +129,7 @@ def test_relax_and_release_sun(tmp_path: Path) -> None:
     12% and 23% rms (measured 9.7% and 18.7%, the outer layers' smoothing); the 20k-particle
     targets (4%, 5%) are benchmarks/mesa_star.py's (measured 1.6% and 3.1%). The virial ratio of
     the EOS's own pressure is below 1e-3 (2.2e-4), and over the release R90 changes by less than
-    1% (0.29%) and the total energy by less than 1e-4 (5.9e-6) (the issue's targets for 10
+    1% (0.26%) and the total energy by less than 1e-4 (5.9e-6) (the issue's targets for 10
     dynamical times)."""
     relax = _erg_folder(tmp_path / "relax", N="4000", TF="3.0", DTOUT="3.0", NRELAX="1",
                         TRELAX="0.5", DUMPBYTES="8")
@@ -142,10 +142,12 @@ def test_relax_and_release_sun(tmp_path: Path) -> None:
     assert abs(analysis.virial_ratio(dump)) < 1e-3
     rel = tmp_path / "release"
     rel.mkdir()
-    for name in ("p.data", "sph.init", "restart.sph", "restart.sph.sha256", "restart.aux",
-                 "restart.aux.sha256"):
-        if (relax / name).exists():
-            (rel / name).write_bytes((relax / name).read_bytes())
+    # released from the relaxed state itself: a dump is a restart (restart.sph is the last
+    # checkpoint, a few steps earlier)
+    (rel / "restart.sph").write_bytes((relax / "out001.sph").read_bytes())
+    (rel / "restart.sph.sha256").write_bytes((relax / "out001.sph.sha256").read_bytes())
+    for name in ("p.data", "sph.init"):
+        (rel / name).write_bytes((relax / name).read_bytes())
     text = (relax / "sph.input").read_text().replace(" NRELAX= 1 ,", " NRELAX= 0 , NAV= 4 , "
                                                      "ALPHA= 1.0 , BETA= 2.0 , ETA2= 0.01 ,")
     (rel / "sph.input").write_text(text.replace(" TF= 3.0 ,", " TF= 6.0 ,").replace(

@@ -147,12 +147,40 @@ def _info_dump(name: str, what: str, d: scio.Dump) -> list[str]:
     w = 0.5 * float(np.sum(m * np.asarray(d.grpot)))
     v2 = ((d.vel - vcom) ** 2).sum(axis=1)
     ekin = 0.5 * float(np.sum(m * v2))
+    from . import analysis
+
     gm1 = d.gam - 1.0
-    u = float(np.sum(m * np.asarray(d.a) * np.asarray(d.rho) ** gm1) / gm1) if gm1 else 0.0
+    if d.nintvar == 2 or gm1:
+        u = float(np.sum(m * d.u))
+        # 3 int P dV with the dump's own equation of state (gas + radiation for NEOS = 1)
+        pv = float(np.sum(m * analysis.dump_pressure(d) / np.asarray(d.rho)))
+    else:
+        u = pv = 0.0
+    if len(d.ptmass):
+        pm = d.ptmass
+        ekin += 0.5 * float(np.sum(pm[:, 0] * ((pm[:, 4:7] - vcom) ** 2).sum(axis=1)))
     e = w + ekin + u
-    vir = (3 * gm1 * u + w + 2 * ekin) / abs(w) if w else float("nan")
+    vir = (3 * pv + w + 2 * ekin) / abs(w) if w else float("nan")
     lines.append(f"  energies: W = {w:.6g}  T = {ekin:.4g} (leapfrog v, COM frame)  U = {u:.6g}"
                  f"  E = {e:.6g}  virial ratio {vir:.2e}")
+    if d.has_physics_record:
+        units = analysis.CodeUnits(d.munit, d.runit)
+        what = {1: "the entropic variable A", 2: "the specific internal energy u"}[d.nintvar]
+        eos = {0: "P = A rho^GAM" if d.nintvar == 1 else "P = (GAM-1) rho u",
+               1: "ideal gas + radiation"}[d.neos]
+        lines.append(f"  physics: NEOS = {d.neos} ({eos}), NINTVAR = {d.nintvar} (A holds {what})"
+                     f", {len(d.ptmass)} point mass(es)")
+        lines.append(f"  units: MUNIT = {d.munit:.6g} g ({d.munit / 1.9891e33:.6g} Msun), RUNIT = "
+                     f"{d.runit:.6g} cm ({d.runit / 6.9599e10:.6g} Rsun), time "
+                     f"{units.time:.6g} s; t = {d.t * units.time:.6g} s, E = "
+                     f"{e * units.energy * d.munit:.6g} erg, rho_max = "
+                     f"{float(np.max(d.rho)) * units.density:.6g} g/cm^3")
+        if d.neos == 1:
+            lines.append(f"  mean molecular weight {_range(d.molweight)}")
+        for k, row in enumerate(d.ptmass):
+            lines.append(f"  point mass {k + 1}: m = {row[0]:.6g} at ({row[1]:.4g}, {row[2]:.4g}, "
+                         f"{row[3]:.4g}), v = ({row[4]:.3g}, {row[5]:.3g}, {row[6]:.3g}), h = "
+                         f"{row[7]:.4g}")
     lines.append(f"  extent: x {_range(d.x)}  y {_range(d.y)}  z {_range(d.z)}  r_max from COM "
                  f"{r.max():.4g}")
     ih = int(np.argmax(d.rho))

@@ -25,7 +25,8 @@ their GADGET-HDF5 readers, no custom code needed:
 * Dumps with the physics record (NINTVAR = 2, NEOS = 1; :class:`starcrash.io.Dump`) add the
   /StarCrash attributes NEOS, NINTVAR, MUNIT, RUNIT and, for NEOS = 1, the dataset
   /PartType0/MeanMolecularWeight; EntropicFunction then holds the dump's A field, which is u
-  for NINTVAR = 2 (InternalEnergy is u in both cases).
+  for NINTVAR = 2 (InternalEnergy is u in both cases). Point masses (MCO) are the dataset
+  /StarCrash/PointMasses (k, 11: m, x, y, z, vx, vy, vz, h, ax, ay, az), for the round trip.
 
 Units are StarCrash code units (G = 1). The files carry no unit metadata; yt and pynbody then
 label lengths, masses and velocities with GADGET's default units (kpc, 1e10 Msun, km/s), so
@@ -152,6 +153,9 @@ def dump_to_hdf5(dump: scio.Dump, path: PathLike) -> None:
                     sc.attrs[key] = real(value)
                 else:
                     sc.attrs[key] = np.asarray(value, dtype=np.float64).astype(real)
+            if len(dump.ptmass):
+                sc.create_dataset("PointMasses", data=np.hstack([dump.ptmass, dump.ptmass_acc])
+                                  .astype(real))
             if dump.has_physics_record:
                 sc.attrs["NEOS"] = np.int32(dump.neos)
                 sc.attrs["NINTVAR"] = np.int32(dump.nintvar)
@@ -227,6 +231,9 @@ def hdf5_to_dump(path: PathLike) -> scio.Dump:
             else:
                 for j, c in enumerate(cols):
                     kwargs[c] = arr[:, j].copy()
+        if "PointMasses" in f["StarCrash"]:
+            ptm = np.asarray(f["StarCrash/PointMasses"][...], dtype=np.float64).reshape(-1, 11)
+            kwargs.update(ptmass=ptm[:, :8].copy(), ptmass_acc=ptm[:, 8:].copy())
         if "NINTVAR" in sc:
             kwargs.update(neos=int(sc["NEOS"]), nintvar=int(sc["NINTVAR"]),
                           munit=float(sc["MUNIT"]), runit=float(sc["RUNIT"]))
