@@ -19,26 +19,15 @@ import numpy as np
 
 from conftest import reference_file
 from corehelp import run_exe
-from starcrash import initial, inputs
+from starcrash import inputs
 from starcrash import io as scio
-
-REPO = Path(__file__).resolve().parents[1]
-EVRARD_INPUT = REPO / "inputs" / "evrard" / "sph.input"
+from test_gradh_runs import _max_drift as _drift
+from test_gravity_short_runs import _evrard as evrard_gradh
 
 
 def _evrard(d: Path, n: int, nranks: int = 1, **changes: float | int) -> np.recarray:
-    run = dataclasses.replace(inputs.read_input(EVRARD_INPUT),
-                              **({"ngradh": 1, "nintvar": 2} | changes))
-    p = initial.evrard(n, nnopt=run.nnopt, gam=run.gam, ngradh=run.ngradh, nkernel=run.nkernel)
-    initial.write_run(d, *p.arrays(), run)
-    proc = run_exe(d, nranks=nranks)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    return scio.read_energy(d / "energy.sph")
-
-
-def _drift(en: np.recarray) -> float:
-    e = np.asarray(en.etot, dtype=float)
-    return float(np.max(np.abs(e - e[0])) / abs(e[0]))
+    """The Evrard collapse of tests/test_gravity_short_runs.py with NINTVAR = 2 (unless given)."""
+    return evrard_gradh(d, n, nranks=nranks, **({"nintvar": 2} | changes))
 
 
 # Validation V98 (README)
