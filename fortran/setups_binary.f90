@@ -42,12 +42,12 @@ module setups_binary
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
   use kinds, only: dp, sp
   use params, only: n_input, nnopt, gam, amns, rns, sep0, qdar, rp, vpeak, hmin, hmax, &
-       nav, nrelax, trelax, quiet, neos, nintvar, munit, runit, meanmu
+       nav, nrelax, trelax, quiet, neos, nintvar, munit, runit, meanmu, ngradh
   use state, only: allocate_state, npart, nleft, x, y, z, am, hp, a, rho, vx, vy, vz, omega2, &
-       molweight, ensure_molweight
+       molweight, ensure_molweight, por2
   use parallel, only: gravquant, is_root, repr_real
   use neighbours, only: nene, adjust
-  use density, only: rhos
+  use density, only: rhos, nene_rhos
   use forces, only: vdots
   use integrator, only: lfstart
   use setups_single, only: polytrope_table, lattice_spacing, lattice_place, lattice_masses, &
@@ -917,8 +917,17 @@ contains
       if (talk()) write(*, '(1x,a,a,i3,a,2es16.8)') who, ': pass', pass, ' HPMIN, HPMAX=', &
            minval(hp(1:npart)), maxval(hp(1:npart))
     end do
-    call nene(.not. quiet)   ! B8: lists of the adjusted h
-    call rhos()
+    if (ngradh == 1) then
+      ! the grad-h solve (h, rho and the psi of the force) of the run's formulation
+      call nene_rhos(.not. quiet)
+    else
+      call nene(.not. quiet)   ! B8: lists of the adjusted h
+      call rhos()
+    end if
+    ! NINTVAR = 2 with stars of A (LFSTART turns A into u later): the pressure A rho^GAM for
+    ! the Omega estimate, the one the conversion keeps (RHOS read A as u)
+    if (nintvar == 2 .and. .not. stars_hold_u) por2(1:npart) = a(1:npart) * &
+         rho(1:npart)**(gam - 2.0_dp)
 
     vx(1:npart) = 0
     vy(1:npart) = 0

@@ -24,6 +24,8 @@ from starcrash import io as scio
 from test_gradh_runs import _max_drift as _drift
 from test_gravity_short_runs import _evrard as evrard_gradh
 
+REPO = Path(__file__).resolve().parents[1]
+
 
 def _evrard(d: Path, n: int, nranks: int = 1, **changes: float | int) -> np.recarray:
     """The Evrard collapse of tests/test_gravity_short_runs.py with NINTVAR = 2 (unless given)."""
@@ -119,3 +121,26 @@ def test_restart_refuses_other_physics(tmp_path: Path) -> None:
     assert proc.returncode != 0
     assert "restart.sph was written with NEOS=0, NINTVAR=2; sph.input has NEOS=0, NINTVAR=1" \
         in proc.stderr + proc.stdout
+
+
+def test_irrotational_binary_with_gradh(tmp_path: Path) -> None:
+    """inputs/2i1 with NGRADH = 1 (its Omega estimate used to read the grad-h psi before any
+    grad-h solve, and crashed) and with NINTVAR = 2 (the estimate then sees the pressure
+    A rho^GAM that LFSTART's conversion keeps): both start, with the same Omega and the same
+    first energies to 1e-5 (the first row comes after one step, whose integration of A and of u
+    differ at second order: measured 2e-6)."""
+    rows = {}
+    for nintvar in (1, 2):
+        d = tmp_path / f"nintvar{nintvar}"
+        shutil.copytree(REPO / "inputs" / "2i1", d)
+        run = dataclasses.replace(inputs.read_input(d / "sph.input"), tf=0.05, ngradh=1,
+                                  nintvar=nintvar)
+        inputs.write_input(d / "sph.input", run)
+        proc = run_exe(d)
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+        omega = [ln for ln in proc.stdout.splitlines() if "Omega=" in ln]
+        en = scio.read_energy(d / "energy.sph")
+        rows[nintvar] = (omega, float(en.etot[0]), float(en.ekin[0]))
+    assert rows[1][0] == rows[2][0] and len(rows[1][0]) == 1
+    assert abs(rows[1][1] - rows[2][1]) < 1e-5 * abs(rows[1][1])
+    assert abs(rows[1][2] - rows[2][2]) < 1e-5 * abs(rows[1][2])
