@@ -42,9 +42,9 @@ module setups_binary
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
   use kinds, only: dp, sp
   use params, only: n_input, nnopt, gam, amns, rns, sep0, qdar, rp, vpeak, hmin, hmax, &
-       nav, nrelax, trelax, quiet, neos, nintvar, munit, runit, meanmu, ngradh
+       nav, nrelax, trelax, quiet, neos, nintvar, munit, runit, meanmu, ngradh, ngr
   use state, only: allocate_state, npart, nleft, x, y, z, am, hp, a, rho, vx, vy, vz, omega2, &
-       molweight, ensure_molweight, por2
+       molweight, ensure_molweight, por2, add_point_mass, nptm, ptm_vx, ptm_vy, ptm_vz
   use parallel, only: gravquant, is_root, repr_real
   use neighbours, only: nene, adjust
   use density, only: rhos, nene_rhos
@@ -64,6 +64,8 @@ module setups_binary
     real(dp), allocatable :: x(:), y(:), z(:), m(:), h(:), a(:), rho(:)
     logical :: holds_u = .false.
     real(dp), allocatable :: mu(:)
+    integer :: nptm = 0                 !< point masses of the star (pos.phys): m, x, y, z, h
+    real(dp), allocatable :: ptm(:,:)   !< (5, nptm), in the frame of the particles
   end type star_t
 
   !> The header line of pos.sph (spec §9.11). field6 is TRELAX by intent and YGRLIM in files
@@ -156,15 +158,34 @@ contains
   pure subroutine star_com(s, mass, c)
     type(star_t), intent(in)  :: s
     real(dp),     intent(out) :: mass, c(3)
+    integer :: k
     mass = sum(s%m)
     c = 0
     if (mass > 0) c = [sum(s%m * s%x), sum(s%m * s%y), sum(s%m * s%z)] / mass
+    if (s%nptm == 0) return
+    ! with the star's point masses (pos.phys)
+    c = c * mass
+    do k = 1, s%nptm
+      c = c + s%ptm(1, k) * s%ptm(2:4, k)
+      mass = mass + s%ptm(1, k)
+    end do
+    c = c / mass
   end subroutine star_com
 
-  !> Move a star so that its centre of mass is at the origin.
+  !> Move a star so that its centre of mass (its point masses included) is at the origin.
   pure subroutine recentre(s)
     type(star_t), intent(inout) :: s
-    call subtract_com(s%x, s%y, s%z, s%m)
+    real(dp) :: mass, c(3)
+    integer :: k
+    if (s%nptm == 0) then
+      call subtract_com(s%x, s%y, s%z, s%m)
+      return
+    end if
+    call star_com(s, mass, c)
+    s%x = s%x - c(1); s%y = s%y - c(2); s%z = s%z - c(3)
+    do k = 1, s%nptm
+      s%ptm(2:4, k) = s%ptm(2:4, k) - c
+    end do
   end subroutine recentre
 
   !> Place the stars on the x axis at separation SEP0 with the system COM at the origin:
@@ -228,6 +249,19 @@ contains
     stars_hold_u = s1%holds_u
     call gravquant(npart)
   end subroutine adopt_binary
+
+  !> The point masses of star s (module state), shifted by d along (1,1,1) as its particles,
+  !> with the star's velocity v.
+  subroutine place_point_masses(s, d, v)
+    type(star_t), intent(in) :: s
+    real(dp),     intent(in) :: d, v(3)
+    integer :: k
+    do k = 1, s%nptm
+      call add_point_mass(s%ptm(1, k), s%ptm(2, k) + d, s%ptm(3, k) + d, s%ptm(4, k) + d, &
+           s%ptm(5, k))
+      ptm_vx(nptm) = v(1); ptm_vy(nptm) = v(2); ptm_vz(nptm) = v(3)
+    end do
+  end subroutine place_point_masses
 
   !> (NENE, ADJUST) passes on one star alone (the state is borrowed and left holding it);
   !> s%h is updated. who labels the printed h range.
@@ -442,12 +476,23 @@ contains
     if (ierr /= 0) return
     call compare_header(who, fname, hdr)
     call read_star_physics(fname, s, ierr, errmsg)
+    if (ierr /= 0 .or. s%nptm == 0) return
+    ierr = 1
+    if (who /= 'hy1' .and. who /= 'hyq') then
+      errmsg = who//': the star of '//fname//' has point masses (its .phys file): only hy1 '// &
+           'and hyq place them so far'
+    else if (ngradh /= 1 .or. ngr <= 0) then
+      errmsg = who//': the star of '//fname//' has point masses: they need NGRADH=1 and NGR > 0'
+    else
+      ierr = 0
+    end if
   end subroutine read_star
 
   !> The physics file of a pos file (pos.sph -> pos.phys), written by `starcrash b2pos` from a
   !> dump with the physics record (NINTVAR = 2 or NEOS = 1; README, b2pos):
-  !>   line 1 'SCPOSPHYS01', line 2 NEOS NINTVAR N, line 3 MUNIT RUNIT, then N lines of mu
-  !>   (NEOS = 1).
+  !>   line 1 'SCPOSPHYS01', line 2 NEOS NINTVAR N NPTMASS, line 3 MUNIT RUNIT, then NPTMASS
+  !>   lines m x y z h of the star's point masses (in the particles' frame; hy1 and hyq place
+  !>   them with their star) and N lines of mu (NEOS = 1).
   !> NINTVAR = 2: the A column of the pos file is u. NEOS, NINTVAR and (NEOS = 1) MUNIT, RUNIT
   !> must be those of sph.input (the units to 1e-6, a 4-byte dump's precision); N that of the
   !> pos file. No physics file: the star is A (and
@@ -460,7 +505,7 @@ contains
     character(len=:), allocatable :: pname
     character(len=linelen) :: line
     character(len=32) :: f1, f2
-    integer :: unit, ios, fneos, fnint, fn, i
+    integer :: unit, ios, fneos, fnint, fn, i, fnptm
     real(dp) :: fm, fr
     logical :: there
     ierr = 0
@@ -484,9 +529,12 @@ contains
       close(unit)
       return
     end if
-    read(unit, *, iostat=ios) fneos, fnint, fn
+    read(unit, '(a)', iostat=ios) line
+    fnptm = 0
+    if (ios == 0) read(line, *, iostat=ios) fneos, fnint, fn, fnptm
+    if (ios /= 0) read(line, *, iostat=ios) fneos, fnint, fn   ! no point-mass count: none
     if (ios /= 0) then
-      errmsg = pname//': line 2: cannot read NEOS NINTVAR N'
+      errmsg = pname//': line 2: cannot read NEOS NINTVAR N NPTMASS'
       close(unit)
       return
     end if
@@ -515,12 +563,23 @@ contains
       return
     end if
     s%holds_u = (fnint == 2)
+    s%nptm = max(fnptm, 0)
+    allocate(s%ptm(5, s%nptm))
+    do i = 1, s%nptm
+      read(unit, *, iostat=ios) s%ptm(:, i)
+      if (ios /= 0 .or. .not. (s%ptm(1, i) > 0 .and. s%ptm(5, i) > 0)) then
+        write(errmsg, '(a,i0,a)') pname//': line ', i + 3, ': cannot read a point mass m x y '// &
+             'z h with m > 0 and h > 0'
+        close(unit)
+        return
+      end if
+    end do
     if (fneos == 1) then
       allocate(s%mu(fn))
       do i = 1, fn
         read(unit, *, iostat=ios) s%mu(i)
         if (ios /= 0 .or. .not. (s%mu(i) > 0 .and. s%mu(i) < huge(fm))) then
-          write(errmsg, '(a,i0,a)') pname//': line ', i + 3, ': cannot read a mean '// &
+          write(errmsg, '(a,i0,a)') pname//': line ', i + 3 + s%nptm, ': cannot read a mean '// &
                'molecular weight > 0'
           close(unit)
           return
@@ -1036,6 +1095,9 @@ contains
     n = npart
     vx(1:n1) = vrel(1) * f1; vy(1:n1) = vrel(2) * f1; vz(1:n1) = vrel(3) * f1
     vx(n1+1:n) = -vrel(1) * f2; vy(n1+1:n) = -vrel(2) * f2; vz(n1+1:n) = -vrel(3) * f2
+    ! the stars' point masses (pos.phys) move with their star
+    call place_point_masses(s1, -rd * f1, vrel * f1)
+    call place_point_masses(s2, rd * f2, -vrel * f2)
     if (talk()) write(*, '(1x,a,a,i0,a,i0)') who, ': NLEFT= ', n1, '   N= ', n
     call lfstart(a_is_entropic=.not. stars_hold_u)
   end subroutine hyperbolic_start

@@ -276,3 +276,43 @@ def test_collisions_of_two_mesa_suns(tmp_path: Path) -> None:
         np.testing.assert_allclose(h.bound_mass + h.unbound_mass, total, rtol=1e-12)
         unbound[tag] = float(h.unbound_mass[-1])
     assert unbound["headon"] > unbound["grazing"] > 0
+
+
+# Validation V106 (README)
+def test_collision_of_stars_with_cores(tmp_path: Path) -> None:
+    """Two relaxed Suns with MCO = 0.1 core point masses (2491 particles each) through b2pos
+    (pos.phys carries the point mass, line 4) and hy1 (grazing, RP = 0.8, SEP0 = 3) to t = 3:
+    each core starts at its star's centre (SEP0/2 from the centre of mass along (1,1,1)) with
+    its star's velocity, the total mass is gas + cores, and the energy is kept to 1e-3
+    (measured 3.7e-4); `starcrash remnant` counts the bound cores in the remnant."""
+    relax = _erg_folder(tmp_path / "relax", N="2500", TF="1.0", DTOUT="1.0", NRELAX="1",
+                        TRELAX="0.3", MCO="0.1", HCO="0.05")
+    px = run_exe(relax)
+    assert px.returncode == 0, px.stderr[-2000:]
+    d = tmp_path / "hy1"
+    d.mkdir()
+    pr = run_cli(["b2pos", str(relax / "out001.sph"), "-o", str(d / "pos.sph")])
+    assert pr.returncode == 0, pr.stderr
+    phys = (d / "pos.phys").read_text().splitlines()
+    assert phys[1].split()[3] == "1" and float(phys[3].split()[0]) == pytest.approx(0.1)
+    settings = dict(TF="3.0", DTOUT="0.5", GAM="1.6666666666666667", N="1", NNOPT="48",
+                    NAV="4", ALPHA="1.0", BETA="2.0", ETA2="0.01", NGR="2", XGRLIM="6.0",
+                    YGRLIM="6.0", ZGRLIM="6.0", SEP0="3.0", RP="0.8", VPEAK="0.3", NGRADH="1",
+                    NINTVAR="2", NEOS="1")
+    (d / "sph.input").write_text(
+        " &INPUT\n" + "".join(f" {k}= {v} ,\n" for k, v in settings.items()) + " &END\n")
+    (d / "sph.init").write_text(" &INITT\n INAME='hy1'\n /\n")
+    px = run_exe(d)
+    assert px.returncode == 0, px.stderr[-2000:]
+    first = scio.read_dump(d / "out000.sph")
+    assert first.ptmass.shape == (2, 8)
+    centres = [analysis.centre_of_mass(first.pos[s], first.am[s])
+               for s in (slice(0, first.nleft), slice(first.nleft, first.n))]
+    for k in range(2):
+        assert np.linalg.norm(first.ptmass[k, 1:4] - centres[k]) < 0.05   # the star's centre
+        assert abs(np.linalg.norm(first.ptmass[k, 1:4]) - 1.5) < 0.05
+    en = scio.read_energy(d / "energy.sph")
+    e = np.asarray(en.etot, dtype=float)
+    assert float(np.max(np.abs(e - e[0]))) < 1e-3 * abs(e[0])
+    h = analysis.remnant_history(d)
+    assert h.remnant_mass[-1] > h.bound_mass[-1] + 0.15   # at least part of both cores bound

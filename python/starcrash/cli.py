@@ -326,9 +326,6 @@ def _cmd_b2pos(args: argparse.Namespace) -> int:
     if d.nleft != d.n:
         _warn(f"{src}: a binary (NLEFT={d.nleft} < N={d.n}); pos.sph gets all {d.n} particles")
     p = scio.dump_to_pos(d)
-    if len(d.ptmass):
-        raise CliError(f"{src}: the dump has {len(d.ptmass)} point mass(es) (MCO); pos.sph "
-                       f"cannot carry them yet")
     target.parent.mkdir(parents=True, exist_ok=True)
     scio.write_pos(target, p)
     phys = scio.write_pos_physics(target, d)
@@ -337,7 +334,8 @@ def _cmd_b2pos(args: argparse.Namespace) -> int:
     if phys is not None:
         what = "u" if d.nintvar == 2 else "A"
         print(f"  and {phys}: NEOS = {d.neos}, NINTVAR = {d.nintvar} (the A column holds "
-              f"{what}){', the mean molecular weights' if d.neos == 1 else ''}")
+              f"{what}){', the mean molecular weights' if d.neos == 1 else ''}"
+              f"{f', {len(d.ptmass)} point mass(es)' if len(d.ptmass) else ''}")
     return 0
 
 

@@ -1084,21 +1084,20 @@ def pos_physics_path(pos_path: PathLike) -> Path:
 
 def write_pos_physics(pos_path: PathLike, dump: Dump) -> Path | None:
     """The physics file of a pos file made from ``dump`` (``starcrash b2pos``), when the dump has
-    the physics record: ``SCPOSPHYS01``, then ``NEOS NINTVAR N``, ``MUNIT RUNIT`` and for NEOS = 1
-    the N mean molecular weights, one per line (read by the relaxed-star setups,
-    fortran/setups_binary.f90 read_star_physics: with NINTVAR = 2 the pos file's A column is u).
-    A stale physics file beside ``pos_path`` is removed when the dump has none. Returns the
-    path written, or None. Raises ``ValueError`` for a dump with point masses (MCO), which pos
-    files cannot carry yet."""
+    the physics record: ``SCPOSPHYS01``, then ``NEOS NINTVAR N NPTMASS``, ``MUNIT RUNIT``, the
+    point masses as ``m x y z h``, one per line (the dump's frame, as the particles of the pos
+    file), and for NEOS = 1 the N mean molecular weights, one per line (read by the relaxed-star
+    setups, fortran/setups_binary.f90 read_star_physics: with NINTVAR = 2 the pos file's A
+    column is u; hy1 and hyq place the point masses with their star). A stale physics file
+    beside ``pos_path`` is removed when the dump has none. Returns the path written, or None."""
     target = pos_physics_path(pos_path)
-    if len(dump.ptmass):
-        raise ValueError(f"{os.fspath(pos_path)}: the dump has {len(dump.ptmass)} point "
-                         f"mass(es) (MCO); pos.sph cannot carry them yet")
     if not dump.has_physics_record:
         target.unlink(missing_ok=True)
         return None
-    lines = ["SCPOSPHYS01", f"{dump.neos} {dump.nintvar} {dump.n}",
+    ptm = np.asarray(dump.ptmass, dtype=np.float64).reshape(-1, 8)
+    lines = ["SCPOSPHYS01", f"{dump.neos} {dump.nintvar} {dump.n} {len(ptm)}",
              f"{float(dump.munit)!r} {float(dump.runit)!r}"]
+    lines.extend(" ".join(repr(float(v)) for v in row[[0, 1, 2, 3, 7]]) for row in ptm)
     if dump.neos == 1:
         lines.extend(repr(float(v)) for v in dump.molweight)
     atomic_write_bytes(target, ("\n".join(lines) + "\n").encode("ascii"))
