@@ -76,7 +76,8 @@ def test_bad_profile_refused_alike(tmp_path: Path, case: str, edit, source: str)
 
 
 def test_blank_profilefile_and_box(tmp_path: Path) -> None:
-    """PROFILEFILE blank, and a star wider than the NGR = 1 box: refused naming the variable."""
+    """PROFILEFILE blank, a star wider than the NGR = 1 box and MCO above the star's mass:
+    refused naming the variable, nothing written."""
     d = _erg_folder(tmp_path / "blank", PROFILEFILE="' '")
     px = run_exe(d)
     assert px.returncode == 2
@@ -87,6 +88,11 @@ def test_blank_profilefile_and_box(tmp_path: Path) -> None:
     assert "does not fit the NGR=1 gravity box" in px.stderr
     pr = run_cli(["run", str(d)])
     assert pr.returncode == 2 and "does not fit the NGR=1 gravity box" in pr.stderr
+    d = _erg_folder(tmp_path / "mco", MCO="1.5", HCO="0.05")
+    px = run_exe(d)
+    assert px.returncode == 2
+    assert "sph.input: MCO=1.5 must be below the mass 0.99" in px.stderr
+    assert not any(d.glob("*.sph"))
 
 
 def _profile_mass_at(prof: mesa.MesaProfile, r_code: np.ndarray, runit: float,
