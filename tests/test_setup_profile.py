@@ -260,7 +260,7 @@ def test_collisions_of_two_mesa_suns(tmp_path: Path) -> None:
         d.mkdir()
         pr = run_cli(["b2pos", str(relax / "out001.sph"), "-o", str(d / "pos.sph")])
         assert pr.returncode == 0, pr.stderr
-        assert (d / "pos.phys").read_text().startswith("SCPOSPHYS01\n1 2 959\n")
+        assert (d / "pos.phys").read_text().startswith("SCPOSPHYS01\n1 2 959 0\n")
         settings = dict(TF="4.0", DTOUT="0.5", GAM="1.6666666666666667", N="1", NNOPT="48",
                         NAV="4", ALPHA="1.0", BETA="2.0", ETA2="0.01", NGR="2", XGRLIM="6.0",
                         YGRLIM="6.0", ZGRLIM="6.0", SEP0="3.0", RP=rp, VPEAK="0.3",
