@@ -108,11 +108,7 @@ contains
     character(len=16) :: num
     rho(1:npart) = max(rho(1:npart), rhotiny)
     if (nintvar == 2) then
-      if (neos == 1) then
-        call thermal_factors(npart, rho, a, molweight, por2, ibad)
-      else
-        call thermal_factors(npart, rho, a, rho, por2, ibad)   ! mu is not used by NEOS = 0
-      end if
+      call thermal_factors(npart, rho, a, por2, ibad, molweight)
       if (ibad /= 0) then
         write(num, '(i0)') ibad
         call abort_run('EOS: particle '//trim(num)//' has u='//repr_real(a(ibad))//' rho='// &

@@ -664,7 +664,7 @@ contains
     if (phys_i(4) > 0) call set_point_masses(phys_i(4), ptm)
     if (nintvar == 2 .and. phys_i(1) == 0) then
       ! a dump of A (no physics record): u at the same pressure and the dump's density
-      call energy_from_entropic_a(npart, rho, a, molweight_or_rho(), ierr)
+      call energy_from_entropic_a(npart, rho, a, ierr, molweight)
       if (ierr /= 0) then
         write(msg, '(a,i0,a)') trim(filename)//': particle ', ierr, ': its A and RHO give no '// &
              'gas + radiation state (NEOS=1)'
@@ -676,17 +676,6 @@ contains
       if (is_root() .and. .not. quiet) write(output_unit, '(a)') ' INIT: '//trim(filename)// &
            ': A of the dump turned into u (NINTVAR=2) at the same pressure'
     end if
-
-  contains
-
-    function molweight_or_rho() result(mw)
-      real(dp), allocatable :: mw(:)
-      if (neos == 1) then
-        mw = molweight
-      else
-        mw = rho   ! not used by NEOS = 0
-      end if
-    end function molweight_or_rho
 
   end subroutine read_restart
 

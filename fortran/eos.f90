@@ -24,6 +24,7 @@
 module eos
   use kinds, only: dp
   use params, only: neos, nintvar, gam, munit, runit
+  use buffers, only: sized_buffer
   implicit none
   private
 
@@ -199,16 +200,18 @@ contains
     end if
   end subroutine sound_speeds
 
-  !> NINTVAR = 2: POR2 = P/rho^2 and csound = c of particles 1..n from rho and u (and mu for
-  !> NEOS = 1). ibad = the first particle whose u <= 0 or whose T cannot be found (0: none).
-  subroutine thermal_factors(n, rho, u, mu, por2, ibad)
+  !> NINTVAR = 2: POR2 = P/rho^2 and csound = c of particles 1..n from rho and u (and mu, needed
+  !> for NEOS = 1 only: state%molweight, which is not allocated otherwise and then reads as
+  !> absent). ibad = the first particle whose u <= 0 or whose T cannot be found (0: none).
+  subroutine thermal_factors(n, rho, u, por2, ibad, mu)
     integer, intent(in) :: n
-    real(dp), intent(in) :: rho(:), u(:), mu(:)
+    real(dp), intent(in) :: rho(:), u(:)
     real(dp), intent(out) :: por2(:)
     integer, intent(out) :: ibad
+    real(dp), intent(in), optional :: mu(:)
     integer :: i
     real(dp) :: rg, ar, p
-    call ensure_size(csound, n)
+    call sized_buffer(csound, n, exact=.true.)
     ibad = 0
     select case (neos)
     case (0)
@@ -221,7 +224,8 @@ contains
         end if
       end do
     case (1)
-      call ensure_size(temperature, n)
+      if (.not. present(mu)) error stop 'eos: NEOS=1 needs the mean molecular weights'
+      call sized_buffer(temperature, n, exact=.true.)
       rg = gas_constant(); ar = radiation_constant()
       temperature(1:n) = temperature_from_u(rho(1:n), u(1:n), mu(1:n), rg, ar)
       do i = 1, n
@@ -239,12 +243,13 @@ contains
 
   !> u of particles whose A is the entropic variable of a legacy setup (P = A rho^GAM at the
   !> SPH density): NEOS = 0 u = A rho^(GAM-1)/(GAM-1); NEOS = 1 the u of gas + radiation at
-  !> the same rho and P. ibad as in thermal_factors.
-  subroutine energy_from_entropic_a(n, rho, a, mu, ibad)
+  !> the same rho and P. ibad and mu as in thermal_factors.
+  subroutine energy_from_entropic_a(n, rho, a, ibad, mu)
     integer, intent(in) :: n
-    real(dp), intent(in) :: rho(:), mu(:)
+    real(dp), intent(in) :: rho(:)
     real(dp), intent(inout) :: a(:)
     integer, intent(out) :: ibad
+    real(dp), intent(in), optional :: mu(:)
     integer :: i
     real(dp) :: rg, ar, tk
     ibad = 0
@@ -252,6 +257,7 @@ contains
       a(1:n) = a(1:n) * rho(1:n)**(gam - 1.0_dp) / (gam - 1.0_dp)
       return
     end if
+    if (.not. present(mu)) error stop 'eos: NEOS=1 needs the mean molecular weights'
     rg = gas_constant(); ar = radiation_constant()
     do i = 1, n
       tk = temperature_from_p(rho(i), a(i) * rho(i)**gam, mu(i), rg, ar)
@@ -262,16 +268,5 @@ contains
       a(i) = gas_rad_energy(rho(i), tk, mu(i), rg, ar)
     end do
   end subroutine energy_from_entropic_a
-
-  subroutine ensure_size(arr, n)
-    real(dp), allocatable, intent(inout) :: arr(:)
-    integer, intent(in) :: n
-    if (allocated(arr)) then
-      if (size(arr) == n) return
-      deallocate(arr)
-    end if
-    allocate(arr(n))
-    arr = 0
-  end subroutine ensure_size
 
 end module eos

@@ -526,7 +526,7 @@ contains
       if (neos == 1) then
         stot = stot + am(i) * gas_rad_entropy(rho(i), temperature(i), molweight(i), rg, ar)
       else
-        stot = stot + am(i) * log(gm1 * a(i) * rho(i)**(-gm1) / gm1) / gm1
+        stot = stot + am(i) * log(a(i) * rho(i)**(-gm1)) / gm1   ! ln(A/(GAM-1)) = ln(u rho^(1-GAM))
       end if
     end do
   end subroutine energy_and_entropy

@@ -280,11 +280,7 @@ contains
     call nene_rhos(.not. quiet)
     if (convert) then
       ! the POR2 of that density read A as u (A > 0 is a valid u): recomputed from the new u
-      if (neos == 1) then
-        call energy_from_entropic_a(npart, rho, a, molweight, ibad)
-      else
-        call energy_from_entropic_a(npart, rho, a, rho, ibad)
-      end if
+      call energy_from_entropic_a(npart, rho, a, ibad, molweight)
       if (ibad /= 0) call abort_run('LFSTART: no gas + radiation state of the pressure A '// &
            'rho^GAM of the setup for a particle (NEOS=1)', 3)
       call pressure_factors()

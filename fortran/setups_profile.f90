@@ -115,7 +115,7 @@ contains
     integer, intent(out) :: ierr
     character(len=*), intent(out) :: errmsg
     type(stellar_profile) :: prof
-    real(dp), allocatable :: mq(:), rq(:), rhoq(:), pq(:), muq(:), r0(:), nq(:)
+    real(dp), allocatable :: mq(:), rq(:), rhoq(:), pq(:), muq(:), r0(:), nq(:), prho(:)
     integer, allocatable :: order(:)
     real(dp) :: s, rho_unit, p_unit, mstar, rk, rg, ar, tk, alpha
     integer :: idum, kmax, k, j
@@ -176,7 +176,7 @@ contains
            (rhoq(j)**(alpha - 1) + rhoq(j - 1)**(alpha - 1))
     end do
     nq = nq / nq(size(nq))
-    allocate(pm(np), ph(np), pa(np), pmu(np), ps(np))
+    allocate(pm(np), ph(np), pa(np), pmu(np), ps(np), prho(np))
     rg = gas_constant(); ar = radiation_constant()
     do j = 1, np
       k = order(j)
@@ -187,14 +187,14 @@ contains
       end if
     end do
     ! masses m = dM/dN, proportional to rho^(1-alpha), scaled so that they sum to the star's
-    pm = ph**(1 - alpha)
+    pm = prho**(1 - alpha)
     pm = pm * ((mstar - mco) / sum(pm))
-    ph = 0.5_dp * (3.0_dp * real(nnopt, dp) * pm / (4.0_dp * pi * ph))**(1.0_dp / 3.0_dp)
+    ph = 0.5_dp * (3.0_dp * real(nnopt, dp) * pm / (4.0_dp * pi * prho))**(1.0_dp / 3.0_dp)
 
   contains
 
     !> Particle k at count coordinate qk: its radius rk, and (interpolated in the count) the
-    !> profile's density (into ph for the h guess), thermal variable, mu and entropy.
+    !> profile's density (prho: the masses and the h guess), thermal variable, mu and entropy.
     subroutine at_count(qk, rk_out, kk)
       real(dp), intent(in) :: qk
       real(dp), intent(out) :: rk_out
@@ -216,7 +216,7 @@ contains
       rhok = rhoq(lo) + w * (rhoq(hi) - rhoq(lo))
       pk = pq(lo) + w * (pq(hi) - pq(lo))
       muk = muq(lo) + w * (muq(hi) - muq(lo))
-      ph(kk) = rhok
+      prho(kk) = rhok
       pmu(kk) = muk
       if (neos == 1) then
         tk = temperature_from_p(rhok, pk, muk, rg, ar)

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from corehelp import core, load_particles, set_input
+from test_gradh import _cloud
 
 G = 6.67430e-8
 K_B = 1.380649e-16
@@ -84,23 +85,14 @@ def test_inversion_refuses_bad_states() -> None:
     assert t_u[0] > 0 and np.all(t_u[1:3] == -1) and np.all(t_p[1:3] == -1)
 
 
-def _cloud(n: int = 1000, seed: int = 7):
-    rng = np.random.default_rng(seed)
-    x = rng.normal(size=(n, 3)) * 0.5
-    v = x @ rng.normal(size=(3, 3)).T + 0.3 * rng.normal(size=(n, 3))
-    h = 0.08 + 0.1 * rng.random(n)
-    m = rng.uniform(0.5, 1.5, n) / n
-    u = rng.uniform(0.5, 1.0, n)
-    return x, v, m, h, u
-
-
 # Validation V97 (README)
 @pytest.mark.parametrize("nav,neos", [(0, 0), (2, 0), (4, 0), (2, 1)])
 def test_energy_equation_conserves(nav: int, neos: int) -> None:
     """d/dt (T + U) = sum m v.a_hydro + sum m du/dt = 0 to round-off (1e-12 of the power):
     m_i du_i/dt returns to particle i exactly the work its h-term forces do, and the AV heats
     by the work it takes (NEOS = 1 with per-particle mu and radiation: the same identity)."""
-    x, v, m, h, u = _cloud()
+    p = _cloud(1000, 7)   # the clumpy cloud of test_gradh; its A values serve as u
+    x, v, m, h, u = p.x, p.v, p.m, p.h, p.a
     n = len(m)
     set_input(nnopt=48, nnmax=400, gam=5.0 / 3.0, nrelax=0, ngr=0, hmax=-1.0, ngradh=1,
               nintvar=2, neos=neos, nav=nav, alpha=1.0, beta=2.0, eta2=0.01,

@@ -32,10 +32,30 @@ def _erg_folder(d: Path, profile_lines: list[str] | None = None, source: str = S
     settings = {"TF": "0.05", "DTOUT": "0.05", "GAM": "1.6666666666666667", "N": "3000",
                 "NNOPT": "48", "NGR": "2", "XGRLIM": "3.0", "YGRLIM": "3.0", "ZGRLIM": "3.0",
                 "NGRADH": "1", "NINTVAR": "2", "NEOS": "1", "PROFILEFILE": "'p.data'"}
-    settings.update(values)
+    _write_inputs(d, settings | values, "erg")
+    return d
+
+
+def _write_inputs(d: Path, settings: dict[str, str], iname: str) -> None:
+    """sph.input with `settings` (NAME: Fortran value text) and sph.init with `iname`."""
     body = "".join(f" {k}= {v} ,\n" for k, v in settings.items())
     (d / "sph.input").write_text(" &INPUT\n" + body + " &END\n")
-    (d / "sph.init").write_text(" &INITT\n INAME='erg'\n /\n")
+    (d / "sph.init").write_text(f" &INITT\n INAME='{iname}'\n /\n")
+
+
+def _hy1_of(relaxed_dump: Path, d: Path, rp: str, tf: str, **values: str) -> Path:
+    """Folder d with two copies of a relaxed star (`starcrash b2pos` of relaxed_dump: pos.sph and
+    pos.phys) on hy1's orbit (SEP0 = 3, VPEAK = 0.3, periastron rp; NAV = 4), run to tf."""
+    d.mkdir()
+    pr = run_cli(["b2pos", str(relaxed_dump), "-o", str(d / "pos.sph")])
+    assert pr.returncode == 0, pr.stderr
+    settings = dict(TF=tf, DTOUT="0.5", GAM="1.6666666666666667", N="1", NNOPT="48", NAV="4",
+                    ALPHA="1.0", BETA="2.0", ETA2="0.01", NGR="2", XGRLIM="6.0", YGRLIM="6.0",
+                    ZGRLIM="6.0", SEP0="3.0", RP=rp, VPEAK="0.3", NGRADH="1", NINTVAR="2",
+                    NEOS="1")
+    _write_inputs(d, settings | values, "hy1")
+    px = run_exe(d)
+    assert px.returncode == 0, px.stderr[-2000:]
     return d
 
 
@@ -256,20 +276,8 @@ def test_collisions_of_two_mesa_suns(tmp_path: Path) -> None:
     assert px.returncode == 0, px.stderr[-2000:]
     unbound = {}
     for tag, rp in (("headon", "0.05"), ("grazing", "0.8")):
-        d = tmp_path / tag
-        d.mkdir()
-        pr = run_cli(["b2pos", str(relax / "out001.sph"), "-o", str(d / "pos.sph")])
-        assert pr.returncode == 0, pr.stderr
+        d = _hy1_of(relax / "out001.sph", tmp_path / tag, rp, "4.0", CN="0.2")
         assert (d / "pos.phys").read_text().startswith("SCPOSPHYS01\n1 2 959 0\n")
-        settings = dict(TF="4.0", DTOUT="0.5", GAM="1.6666666666666667", N="1", NNOPT="48",
-                        NAV="4", ALPHA="1.0", BETA="2.0", ETA2="0.01", NGR="2", XGRLIM="6.0",
-                        YGRLIM="6.0", ZGRLIM="6.0", SEP0="3.0", RP=rp, VPEAK="0.3",
-                        NGRADH="1", NINTVAR="2", NEOS="1", CN="0.2")
-        (d / "sph.input").write_text(
-            " &INPUT\n" + "".join(f" {k}= {v} ,\n" for k, v in settings.items()) + " &END\n")
-        (d / "sph.init").write_text(" &INITT\n INAME='hy1'\n /\n")
-        px = run_exe(d)
-        assert px.returncode == 0, px.stderr[-2000:]
         first = scio.read_dump(d / "out000.sph")
         assert first.n == 2 * 959 and first.neos == 1
         # the composition of the pos.phys file, not MEANMU
@@ -295,21 +303,9 @@ def test_collision_of_stars_with_cores(tmp_path: Path) -> None:
                         TRELAX="0.3", MCO="0.1", HCO="0.05")
     px = run_exe(relax)
     assert px.returncode == 0, px.stderr[-2000:]
-    d = tmp_path / "hy1"
-    d.mkdir()
-    pr = run_cli(["b2pos", str(relax / "out001.sph"), "-o", str(d / "pos.sph")])
-    assert pr.returncode == 0, pr.stderr
+    d = _hy1_of(relax / "out001.sph", tmp_path / "hy1", "0.8", "3.0")
     phys = (d / "pos.phys").read_text().splitlines()
     assert phys[1].split()[3] == "1" and float(phys[3].split()[0]) == pytest.approx(0.1)
-    settings = dict(TF="3.0", DTOUT="0.5", GAM="1.6666666666666667", N="1", NNOPT="48",
-                    NAV="4", ALPHA="1.0", BETA="2.0", ETA2="0.01", NGR="2", XGRLIM="6.0",
-                    YGRLIM="6.0", ZGRLIM="6.0", SEP0="3.0", RP="0.8", VPEAK="0.3", NGRADH="1",
-                    NINTVAR="2", NEOS="1")
-    (d / "sph.input").write_text(
-        " &INPUT\n" + "".join(f" {k}= {v} ,\n" for k, v in settings.items()) + " &END\n")
-    (d / "sph.init").write_text(" &INITT\n INAME='hy1'\n /\n")
-    px = run_exe(d)
-    assert px.returncode == 0, px.stderr[-2000:]
     first = scio.read_dump(d / "out000.sph")
     assert first.ptmass.shape == (2, 8)
     centres = [analysis.centre_of_mass(first.pos[s], first.am[s])

@@ -840,12 +840,7 @@ def bound_mass_split(pos: np.ndarray, vel: np.ndarray, m: np.ndarray, phi: np.nd
     vrel = allvel[bound] - vcom
     mrem = allm[bound]
     if mrem.size and remnant > 0:
-        r = np.sqrt((rel**2).sum(axis=1))
-        order = np.argsort(r)
-        cum = np.cumsum(mrem[order])
-        # the smallest radius whose sphere holds 90% of the remnant
-        i90 = int(np.searchsorted(cum, 0.9 * cum[-1], side="left"))
-        r90 = float(r[order][min(i90, r.size - 1)])
+        r90 = mass_radius(allpos[bound], mrem, centre=com)
         spin = (mrem[:, None] * np.cross(rel, vrel)).sum(axis=0)
     else:
         r90 = float("nan")
@@ -1051,9 +1046,12 @@ class ProfileComparison:
     r90: float
 
 
-def mass_radius(pos: np.ndarray, m: np.ndarray, fraction: float = 0.9) -> float:
-    """The radius about the centre of mass that encloses ``fraction`` of the mass."""
-    r = np.linalg.norm(pos - centre_of_mass(pos, m), axis=1)
+def mass_radius(pos: np.ndarray, m: np.ndarray, fraction: float = 0.9,
+                centre: np.ndarray | None = None) -> float:
+    """The smallest particle radius about ``centre`` (default: the centre of mass) whose sphere
+    encloses ``fraction`` of the mass."""
+    c = centre_of_mass(pos, m) if centre is None else centre
+    r = np.linalg.norm(pos - c, axis=1)
     order = np.argsort(r)
     cum = np.cumsum(m[order])
     return float(r[order][np.searchsorted(cum, fraction * cum[-1])])
