@@ -66,6 +66,12 @@ if not fs.exists(fftw_incdir / 'fftw3.f03')
 endif
 fftw_fortran_inc = declare_dependency(include_directories: include_directories(fftw_incdir))
 core_deps = [mpi_dep, fftw_dep, fftw_fortran_inc]
+# OpenMP threads inside a rank (fortran/threads.f90): the option `openmp` (meson.options);
+# results are the same bits with any thread count, and a build without it runs 1 thread.
+omp_dep = dependency('openmp', language: 'fortran', required: get_option('openmp'))
+if omp_dep.found()
+  core_deps += [omp_dep]
+endif
 
 py = import('python').find_installation(pure: false)
 py_dep = py.dependency()
@@ -98,6 +104,7 @@ core_sources = files(
   'fortran/params.f90',
   'fortran/state.f90',
   'fortran/parallel.f90',
+  'fortran/threads.f90',
   'fortran/kernel.f90',
   'fortran/neighbours.f90',
   'fortran/buffers.f90',

@@ -20,12 +20,12 @@ module density
   use neighbours, only: nene, nbr_start, nbr_end, nbr_list, longest_list
   use timing, only: timer_push, timer_pop, ph_nene, ph_rhos
   use gradh, only: gradh_nene_rhos
+  use threads, only: nthreads, tlo, thi, wlo, whi, records, scatter_buffer, thread_chunks, &
+       scatter_windows, ensure_records, replay_records
   implicit none
   private
   public :: rhos, nene_rhos, pressure_factors
 
-  real(dp), allocatable :: wbuf(:)   !< kernel values of one owner's list
-  real(dp), allocatable :: sbuf(:)   !< squared separations of one owner's list (rhos)
 
 contains
 
@@ -53,7 +53,9 @@ contains
     end if
     call timer_push(ph_nene)
     rho(1:npart) = 0
-    call nene(verbose, on_block=block_densities, fused=fused)
+    call nene(verbose, on_block=block_densities, fused=fused, threadsafe_hook=.true.)
+    ! what the threads added outside their windows (module threads), in order
+    if (fused) call replay_records(rho, npart)
     call timer_pop()
     call timer_push(ph_rhos)
     if (.not. fused) call owner_sums()
@@ -61,31 +63,64 @@ contains
     call timer_pop()
   end subroutine nene_rhos
 
-  !> The sums of every owner's list, separations computed here.
+  !> The sums of every owner's list, separations computed here: the owners in nthreads
+  !> chunks, each adding inside its window (module threads), the rest replayed in order.
   subroutine owner_sums()
-    integer :: i, ii
-    call ensure_buffer(wbuf, longest_list())
-    call ensure_buffer(sbuf, longest_list())
-    do i = n_lower, n_upper
-      ii = i - n_lower + 1
-      call owner_separations(i, nbr_start(ii), nbr_end(ii), nbr_list, x, y, z, sbuf)
-      call owner_density(i, nbr_start(ii), nbr_end(ii), nbr_list, sbuf, am, hp, wbuf, rho)
+    integer :: t, ii
+    integer, allocatable :: reach(:)
+    call thread_chunks(n_lower, n_upper)
+    allocate(reach(max(0, n_upper - n_lower + 1)))
+    do ii = 1, size(reach)
+      reach(ii) = nbr_list(nbr_end(ii))
     end do
+    call scatter_windows(n_lower, npart, reach)
+    !$omp parallel do schedule(static, 1) private(t)
+    do t = 0, nthreads - 1
+      call chunk_sums(t)
+    end do
+    !$omp end parallel do
+    call replay_records(rho, npart)
+  contains
+    subroutine chunk_sums(t)
+      integer, intent(in) :: t
+      real(dp), allocatable :: w(:), r2(:)
+      integer :: i, ii, need
+      need = longest_list()
+      allocate(w(need), r2(need))
+      records(t)%nrec = 0
+      do i = tlo(t), thi(t)
+        ii = i - n_lower + 1
+        if (t > 0) call ensure_records(records(t), 1, nbr_end(ii) - nbr_start(ii) + 2)
+        call owner_separations(i, nbr_start(ii), nbr_end(ii), nbr_list, x, y, z, r2)
+        call owner_density(i, nbr_start(ii), nbr_end(ii), nbr_list, r2, am, hp, w, rho, &
+             wlo(t), whi(t), records(t))
+      end do
+    end subroutine chunk_sums
   end subroutine owner_sums
 
   !> neighbours%list_block_hook: the sums of owner slots ii0..ii1, whose lists NENE has
-  !> just filtered; r2(k - base) is the squared separation of list entry k.
-  subroutine block_densities(ii0, ii1, base, r2)
-    integer, intent(in) :: ii0, ii1, base
+  !> just filtered into list; r2(k - base) is the squared separation of list entry k. Thread t
+  !> adds inside its window (module threads; NENE set the windows of its chunks), and the
+  !> timer is left to the caller when the hook runs in threads.
+  subroutine block_densities(ii0, ii1, base, list, r2, t)
+    integer, intent(in) :: ii0, ii1, base, list(:), t
     real(dp), intent(in) :: r2(:)
-    integer :: ii
-    call timer_push(ph_rhos)
+    real(dp), allocatable :: w(:)
+    integer :: ii, wl, wh
+    if (nthreads == 1) call timer_push(ph_rhos)
+    wl = 1
+    wh = npart
+    if (nthreads > 1) then
+      wl = wlo(t)
+      wh = whi(t)
+    end if
+    allocate(w(maxval(nbr_end(ii0:ii1) - nbr_start(ii0:ii1)) + 1))
     do ii = ii0, ii1
-      call ensure_buffer(wbuf, nbr_end(ii) - nbr_start(ii) + 1)
-      call owner_density(ii + n_lower - 1, nbr_start(ii), nbr_end(ii), nbr_list, &
-           r2(nbr_start(ii) - base:), am, hp, wbuf, rho)
+      if (t > 0) call ensure_records(records(t), 1, nbr_end(ii) - nbr_start(ii) + 2)
+      call owner_density(ii + n_lower - 1, nbr_start(ii), nbr_end(ii), list, &
+           r2(nbr_start(ii) - base:), am, hp, w, rho, wl, wh, records(t))
     end do
-    call timer_pop()
+    if (nthreads == 1) call timer_pop()
   end subroutine block_densities
 
   !> The all-reduce of the partial sums, the Wendland kernels' self-contribution correction,
@@ -144,10 +179,12 @@ contains
   !> then the gather-scatter sums. The arrays are dummy arguments, so that the loops run
   !> in registers (the module's arrays are re-read through their descriptors after every
   !> store).
-  subroutine owner_density(i, k1, k2, list, r2, pm, ph, w, dens)
-    integer, intent(in) :: i, k1, k2, list(*)
+  subroutine owner_density(i, k1, k2, list, r2, pm, ph, w, dens, wl, wh, rec)
+    integer, intent(in) :: i, k1, k2, list(*), wl, wh
     real(dp), intent(in) :: r2(*), pm(*), ph(*)
     real(dp), intent(inout) :: w(*), dens(*)
+    !> j outside wl..wh: the contribution is recorded, in order (module threads)
+    type(scatter_buffer), intent(inout) :: rec
     integer :: j, k
     real(dp) :: hi2inv, hi3inv, rhoi, halfmi
     hi2inv = 1.0_dp / (ph(i) * ph(i))
@@ -158,21 +195,22 @@ contains
     do k = 1, k2 - k1 + 1
       j = list(k1 + k - 1)
       rhoi = rhoi + 0.5_dp * pm(j) * w(k)
-      dens(j) = dens(j) + halfmi * w(k)
+      if (j >= wl .and. j <= wh) then
+        dens(j) = dens(j) + halfmi * w(k)
+      else
+        rec%nrec = rec%nrec + 1
+        rec%rec_j(rec%nrec) = j
+        rec%rec_v(1, rec%nrec) = halfmi * w(k)
+      end if
     end do
-    dens(i) = dens(i) + rhoi
-  end subroutine owner_density
-
-  !> buf large enough for need entries (at least the longest list of this rank).
-  subroutine ensure_buffer(buf, need)
-    real(dp), allocatable, intent(inout) :: buf(:)
-    integer, intent(in) :: need
-    if (allocated(buf)) then
-      if (size(buf) >= need) return
-      deallocate(buf)
+    if (i >= wl .and. i <= wh) then
+      dens(i) = dens(i) + rhoi
+    else
+      rec%nrec = rec%nrec + 1
+      rec%rec_j(rec%nrec) = i
+      rec%rec_v(1, rec%nrec) = rhoi
     end if
-    allocate(buf(max(need, longest_list())))
-  end subroutine ensure_buffer
+  end subroutine owner_density
 
   include 'kernel_spline.inc'
   include 'kernel_wendland.inc'

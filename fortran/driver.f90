@@ -40,6 +40,8 @@ module driver
        ngravrad, sol, ngrav, treloff, quiet, checkmin, nitch, ngradh, nintvar
   use state, only: npart, t, dt, nit, nout, omega2, initgr, x, y, z, vx, vy, vz, hp, rho, a, &
        vxdot, vydot, vzdot
+  use, intrinsic :: iso_fortran_env, only: error_unit
+  use threads, only: nthreads, threads_warning
   use parallel, only: parallel_init, gravquant, is_root, comm, nprocs, n_lower, n_upper, &
        max_reduce_int, stop_run, repr_real
   use kernel, only: tabulinit
@@ -95,6 +97,10 @@ contains
     logical :: restart, found_aux
 
     call parallel_init(fcomm)
+    if (is_root() .and. len(threads_warning()) > 0) then
+      write(error_unit, '(a)') 'starcrash: '//threads_warning()
+      flush(error_unit)
+    end if
     call reset_neighbour_warning()
     initgr = 0
     omega2 = 0
@@ -367,6 +373,8 @@ contains
          ' NGRAVRAD=', ngravrad, ' SOL=', sol
     write(*, '(a,i5)') ' NGRAV=', ngrav
     write(*, '(a)') ' formulation: '//formulation_text()
+    write(*, '(a,i0,a,a,i0,a)') ' parallel: ', nprocs, trim(merge(' rank ', ' ranks', nprocs == 1)), &
+         ' x ', nthreads, trim(merge(' OpenMP thread ', ' OpenMP threads', nthreads == 1))
   end subroutine print_parameters
 
 end module driver

@@ -170,8 +170,8 @@ contains
 
   !> neighbours%list_block_hook: the solves of owner slots ii0..ii1 whose lists NENE has just
   !> filtered (r2(k - base): the squared separation of list entry k).
-  subroutine solve_block(ii0, ii1, base, r2)
-    integer, intent(in) :: ii0, ii1, base
+  subroutine solve_block(ii0, ii1, base, list, r2, t)
+    integer, intent(in) :: ii0, ii1, base, list(:), t
     real(dp), intent(in) :: r2(:)
     integer :: ii, k1, m
     call timer_push(ph_rhos)

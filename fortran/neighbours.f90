@@ -43,6 +43,7 @@ module neighbours
   use params, only: nnopt, nnmax, hmin, hmax, quiet
   use state, only: npart, x, y, z, hp, nn
   use parallel, only: n_lower, n_upper, sum_reduce_int, max_reduce_int, is_root, stop_run
+  use threads, only: nthreads, tlo, thi, thread_chunks, scatter_windows
   implicit none
   private
 
@@ -66,11 +67,6 @@ module neighbours
   ! per candidate)
   integer, allocatable :: cstart(:), cfill(:), sidx(:)
   real(dp), allocatable :: sx(:), sy(:), sz(:), chmax(:)
-  ! the candidate rows of the current cell (see nene): band indices l, m, cells k1..k2 of
-  ! the row, and the cell index of (k1, l, m)
-  integer, allocatable :: rowl(:), rowm(:), rowk1(:), rowk2(:), rowbase(:), rowq1(:), rowq2(:)
-  integer, allocatable :: count_scratch(:)        !< one owner's list in the OPTHP counts
-  real(dp), allocatable :: d2scratch(:)           !< squared distances of one candidate row
   !> cell side (y and z) in units of the geometric mean of h: the candidates of a cell grow
   !> with it, the rows per owner (each cut to the owner's sphere) fall with it; since the
   !> rows are cut in one call per owner, 2.0 is the fastest of 1.0-2.8 (1es and 1em: NENE
@@ -108,14 +104,22 @@ module neighbours
 
   !> filter_lists hands the lists of this many owners at a time to its on_block hook
   integer, parameter :: filter_block = 256
-  real(dp), allocatable :: r2buf(:)               !< squared separations of one block's lists
+  !> the lists of a thread's owners beyond its region of nbr_list (filter_chunk)
+  type :: overflow_list
+    integer :: n = 0                              !< entries used
+    integer :: first = -1                         !< filter_lists: the first owner slot in it (-1: none)
+    integer :: ns = 0                             !< build_cells: the owner slots in it ...
+    integer, allocatable :: slots(:)              !< ... slots(1:ns)
+    integer, allocatable :: list(:)
+  end type overflow_list
 
   abstract interface
-    !> Owner slots ii0..ii1 have their lists in nbr_list(nbr_start(ii):nbr_end(ii)); the
-    !> squared separation of entry k is r2(k - base).
-    subroutine list_block_hook(ii0, ii1, base, r2)
+    !> Owner slots ii0..ii1 have their lists in list(nbr_start(ii):nbr_end(ii)) (nbr_list, or
+    !> a thread's overflow buffer); the squared separation of entry k is r2(k - base). t: the
+    !> thread (module threads) when NENE runs the hook in threads, else 0.
+    subroutine list_block_hook(ii0, ii1, base, list, r2, t)
       import :: dp
-      integer, intent(in) :: ii0, ii1, base
+      integer, intent(in) :: ii0, ii1, base, list(:), t
       real(dp), intent(in) :: r2(:)
     end subroutine list_block_hook
   end interface
@@ -135,23 +139,30 @@ contains
   !> NENE: build the neighbour lists of this rank's owner particles; NN on all ranks.
   !> h_passes = .true. for the OPTHP smoothing-length passes of a setup: the first guesses
   !> may give huge lists that ADJUST shrinks at once, so the memory guard only counts there.
-  subroutine nene(verbose, h_passes, rebuild, on_block, fused)
+  subroutine nene(verbose, h_passes, rebuild, on_block, fused, threadsafe_hook)
     logical, intent(in), optional :: verbose, h_passes, rebuild
     !> called by the filter of the lists for each block of owners (see filter_lists);
     !> fused = .true. when it was called for every owner (NENE filtered all lists)
     procedure(list_block_hook), optional :: on_block
+    !> .true.: on_block may run in several threads at once (the filter is then threaded)
+    logical, intent(in), optional :: threadsafe_hook
     logical, intent(out), optional :: fused
-    real(dp) :: xmax, ymax, zmax, hbar, h2, xi, yi, zi
-    real(dp) :: reach, gy, gz, rem, chord
-    integer :: i, icell, ii, nlocal, pos, pos0, js, kc, lc, mc, l, m
-    integer :: dcell, dk, kk1, kk2, jrow, ncand, guard, ntrue, supcap, nrows
-    real(dp) :: r2sup
+    real(dp) :: xmax, ymax, zmax, hbar
+    integer :: i, icell, nlocal, js, guard
     integer(i8) :: nn_prev, want
     integer, allocatable :: nn_exact(:)
     integer(i8) :: ncells
     character(len=400) :: msg
+    logical :: threaded, trunc1
+    logical, allocatable :: trunc(:)
+    integer :: it
+    integer, allocatable :: cfirst(:), clast(:), rs(:), re(:)
+    integer(i8) :: tot
+    type(overflow_list) :: ovf1
+    type(overflow_list), allocatable :: ovf(:)
 
     nlocal = max(0, n_upper - n_lower + 1)
+    threaded = .not. present(on_block) .or. present_true(threadsafe_hook)
     guard = guard_factor * nnmax
     if (guard_total) guard = max(guard, npart)
     ! the neighbours of the last NENE (0 before the first): the size the lists will need
@@ -160,7 +171,7 @@ contains
     nn(1:npart) = 0
     if (present(fused)) fused = .false.
     if (reuse_lists .and. .not. present_true(rebuild) .and. all_reusable(nlocal)) then
-      call filter_lists(nlocal, on_block)
+      call filter_lists(nlocal, on_block, threaded)
       if (present(fused)) fused = present(on_block)
       nreused = nreused + 1
     else if (present_true(h_passes)) then
@@ -197,10 +208,10 @@ contains
       if (truncated) then
         ! a list cut at the guard: keep the exact counts of the build
         nn_exact = nn(n_lower:n_upper)
-        call filter_lists(nlocal)
+        call filter_lists(nlocal, threaded=.true.)
         nn(n_lower:n_upper) = nn_exact
       else
-        call filter_lists(nlocal, on_block)
+        call filter_lists(nlocal, on_block, threaded)
         if (present(fused)) fused = present(on_block)
       end if
       nbuilt = nbuilt + 1
@@ -333,85 +344,34 @@ contains
              deallocate(sup_list)
       end if
       if (.not. allocated(sup_list)) allocate(sup_list(want))
-      if (.not. allocated(rowl)) allocate(rowl(64), rowm(64), rowk1(64), rowk2(64), rowbase(64), &
-           rowq1(64), rowq2(64))
-      if (.not. allocated(count_scratch)) allocate(count_scratch(1024))
-      if (.not. allocated(d2scratch)) allocate(d2scratch(1024))
-
-      pos = 0
-      ! past the guard a list is only counted, not kept, so memory stays bounded
-      ! and the message can give the exact count (the list is then not reused)
-      supcap = int(guard * (1 + skin)**3) + 1
-      truncated = .false.
-      ! Cell by cell: the candidate rows of a cell are the rows of cells its particles can
-      ! reach (within 2 chmax (1 + skin) of the cell), found once per cell; each owner of
-      ! the cell cuts every row to its own sphere and tests the slots left in a
-      ! branch-free loop (owner_superset: the store is unconditional, the position
-      ! advances on r < 2 h (1 + skin)).
-      do mc = 1, ncz
-        do lc = 1, ncy
-          do kc = 1, ncx
-            icell = kc + ncx * ((lc - 1) + ncy * (mc - 1))
-            ncand = -1
-            do js = cstart(icell), cstart(icell + 1) - 1
-              i = sidx(js)
-              if (i < n_lower .or. i > n_upper) cycle
-              if (ncand < 0) then
-                ! the cell's candidate rows; the scratch of one owner's search holds them all
-                call gather_candidates()
-                if (size(d2scratch) < ncand) then
-                  deallocate(d2scratch)
-                  allocate(d2scratch(ncand))
-                end if
-                if (count_only .and. size(count_scratch) < ncand) then
-                  deallocate(count_scratch)
-                  allocate(count_scratch(ncand))
-                end if
-              end if
-              ii = i - n_lower + 1
-              xi = sx(js); yi = sy(js); zi = sz(js)
-              h2 = 4.0_dp * hp(i) * hp(i)
-              r2sup = h2 * (1 + skin_now)**2
-              if (count_only) then
-                ! the same search into a scratch row of one owner: only its length is kept
-                ntrue = 0
-                call owner_superset(nrows, xi, yi, zi, h2, rowl, rowm, rowk1, rowk2, rowbase, &
-                     cstart, sx, sy, sz, sidx, count_scratch, ntrue, d2scratch, rowq1, rowq2)
-                nn(i) = ntrue
-                cycle
-              end if
-              if (pos + ncand > size(sup_list)) call grow(pos + ncand)
-              pos0 = pos
-              call owner_superset(nrows, xi, yi, zi, r2sup, rowl, rowm, rowk1, rowk2, rowbase, &
-                   cstart, sx, sy, sz, sidx, sup_list, pos, d2scratch, rowq1, rowq2)
-              sup_start(ii) = pos0 + 1
-              ! NN is counted by filter_lists, except for a list past the memory guard,
-              ! which is counted here and cut (the run then stops unless in OPTHP)
-              ntrue = pos - pos0
-              if (ntrue > guard) ntrue = count_true(pos0 + 1, pos)
-              if (ntrue > guard) then
-                truncated = .true.
-                pos = pos0 + min(pos - pos0, supcap)
-              end if
-              sup_end(ii) = pos
-              nn(i) = ntrue
-              reach_built(ii) = 2.0_dp * hp(i) * (1 + skin_now)
-            end do
-          end do
-        end do
+      if (count_only .or. nthreads == 1) then
+        call build_cells(1, int(ncells), count_only, guard, 0, -1, ovf1, trunc1)
+        truncated = trunc1
+        return
+      end if
+      ! threads: contiguous ranges of cells with about equal numbers of particles, each
+      ! filling its own region of sup_list (overflow as in filter_lists); the rows are sorted
+      ! afterwards (sort_rows), so only their places in sup_list differ from the serial build
+      call thread_cells(int(ncells), cfirst, clast)
+      allocate(rs(0:nthreads - 1), re(0:nthreads - 1), ovf(0:nthreads - 1), trunc(0:nthreads - 1))
+      tot = 0
+      do it = 0, nthreads - 1
+        rs(it) = int(tot)
+        tot = tot + want * (cstart(clast(it) + 1) - cstart(cfirst(it))) / max(npart, 1) + 2048
+        re(it) = int(tot)
       end do
+      if (size(sup_list, kind=i8) < tot) then
+        deallocate(sup_list)
+        allocate(sup_list(tot))
+      end if
+      !$omp parallel do schedule(static, 1)
+      do it = 0, nthreads - 1
+        call build_cells(cfirst(it), clast(it), .false., guard, rs(it), re(it), ovf(it), trunc(it))
+      end do
+      !$omp end parallel do
+      truncated = any(trunc)
+      call append_overflow_rows(ovf, re(nthreads - 1))
     end subroutine build_lists
-
-    !> How many entries of sup_list(k1:k2) (the superset of owner i) are within 2 h_i.
-    integer function count_true(k1, k2)
-      integer, intent(in) :: k1, k2
-      integer :: kk, jq
-      count_true = 0
-      do kk = k1, k2
-        jq = sup_list(kk)
-        if ((xi - x(jq))**2 + (yi - y(jq))**2 + (zi - z(jq))**2 < h2) count_true = count_true + 1
-      end do
-    end function count_true
 
     logical function present_true(flag)
       logical, intent(in), optional :: flag
@@ -428,6 +388,124 @@ contains
       mq = min(int((z(ip) - zmin) / hh) + 1, ncz)
       cell_of = kq + ncx * ((lq - 1) + ncy * (mq - 1))
     end function cell_of
+  end subroutine nene
+
+  !> The supersets of the owners in cells c1..c2 of the build grid (nene's build_lists), in
+  !> cell order: all j with r_ij < 2 h_i (1 + skin_now). Cell by cell: the candidate rows of a
+  !> cell are the rows of cells its particles can reach (within 2 chmax (1 + skin) of the
+  !> cell), found once per cell; each owner of the cell cuts every row to its own sphere and
+  !> tests the slots left in a branch-free loop (owner_superset: the store is unconditional,
+  !> the position advances on r < 2 h (1 + skin)). Rows go into sup_list from position p0 on:
+  !> pcap < 0, the serial build (sup_list grows as needed); else the region ends at pcap and
+  !> the rows that do not fit go into ovf (appended by append_overflow_rows). count_only: only
+  !> NN (the OPTHP passes). trunc: a row was cut at the memory guard.
+  subroutine build_cells(c1, c2, count_only, guard, p0, pcap, ovf, trunc)
+    integer, intent(in) :: c1, c2, guard, p0, pcap
+    logical, intent(in) :: count_only
+    type(overflow_list), intent(inout) :: ovf
+    logical, intent(out) :: trunc
+    integer :: icell, js, i, ii, kc, lc, mc, ncand, nrows, pos, pos0, ntrue, supcap
+    real(dp) :: xi, yi, zi, h2, r2sup
+    integer, allocatable :: rowl(:), rowm(:), rowk1(:), rowk2(:), rowbase(:), rowq1(:), rowq2(:)
+    integer, allocatable :: count_scratch(:)
+    real(dp), allocatable :: d2scratch(:)
+    logical :: in_ovf
+    allocate(rowl(64), rowm(64), rowk1(64), rowk2(64), rowbase(64), rowq1(64), rowq2(64))
+    allocate(count_scratch(1024), d2scratch(1024))
+    pos = p0
+    in_ovf = .false.
+    ovf%n = 0
+    ovf%ns = 0
+    ! past the guard a list is only counted, not kept, so memory stays bounded
+    ! and the message can give the exact count (the list is then not reused)
+    supcap = int(guard * (1 + skin)**3) + 1
+    trunc = .false.
+    do icell = c1, c2
+      kc = mod(icell - 1, ncx) + 1
+      lc = mod((icell - 1) / ncx, ncy) + 1
+      mc = (icell - 1) / (ncx * ncy) + 1
+      ncand = -1
+      do js = cstart(icell), cstart(icell + 1) - 1
+        i = sidx(js)
+        if (i < n_lower .or. i > n_upper) cycle
+        if (ncand < 0) then
+          ! the cell's candidate rows; the scratch of one owner's search holds them all
+          call gather_candidates()
+          if (size(d2scratch) < ncand) then
+            deallocate(d2scratch)
+            allocate(d2scratch(ncand))
+          end if
+          if (count_only .and. size(count_scratch) < ncand) then
+            deallocate(count_scratch)
+            allocate(count_scratch(ncand))
+          end if
+        end if
+        ii = i - n_lower + 1
+        xi = sx(js); yi = sy(js); zi = sz(js)
+        h2 = 4.0_dp * hp(i) * hp(i)
+        r2sup = h2 * (1 + skin_now)**2
+        if (count_only) then
+          ! the same search into a scratch row of one owner: only its length is kept
+          ntrue = 0
+          call owner_superset(nrows, xi, yi, zi, h2, rowl, rowm, rowk1, rowk2, rowbase, &
+               cstart, sx, sy, sz, sidx, count_scratch, ntrue, d2scratch, rowq1, rowq2)
+          nn(i) = ntrue
+          cycle
+        end if
+        if (.not. in_ovf .and. pcap >= 0 .and. pos + ncand > pcap) then
+          ! the region is full: this chunk goes on in its own buffer
+          in_ovf = .true.
+          pos = 0
+          allocate(ovf%list(max(4096, 16 * ncand)), ovf%slots(1024))
+        end if
+        pos0 = pos
+        if (in_ovf) then
+          if (pos + ncand > size(ovf%list)) call grow_int(ovf%list, pos, &
+               max(pos + ncand, size(ovf%list) + size(ovf%list) / 4))
+          if (ovf%ns + 1 > size(ovf%slots)) call grow_int(ovf%slots, ovf%ns, 2 * size(ovf%slots))
+          ovf%ns = ovf%ns + 1
+          ovf%slots(ovf%ns) = ii
+          call owner_superset(nrows, xi, yi, zi, r2sup, rowl, rowm, rowk1, rowk2, rowbase, &
+               cstart, sx, sy, sz, sidx, ovf%list, pos, d2scratch, rowq1, rowq2)
+        else
+          ! by a quarter: these lists are most of the memory per particle
+          if (pos + ncand > size(sup_list)) call grow_int(sup_list, pos, &
+               max(pos + ncand, size(sup_list) + size(sup_list) / 4))
+          call owner_superset(nrows, xi, yi, zi, r2sup, rowl, rowm, rowk1, rowk2, rowbase, &
+               cstart, sx, sy, sz, sidx, sup_list, pos, d2scratch, rowq1, rowq2)
+        end if
+        sup_start(ii) = pos0 + 1
+        ! NN is counted by filter_lists, except for a list past the memory guard,
+        ! which is counted here and cut (the run then stops unless in OPTHP)
+        ntrue = pos - pos0
+        if (ntrue > guard) then
+          if (in_ovf) then
+            ntrue = count_true(ovf%list, pos0 + 1, pos)
+          else
+            ntrue = count_true(sup_list, pos0 + 1, pos)
+          end if
+        end if
+        if (ntrue > guard) then
+          trunc = .true.
+          pos = pos0 + min(pos - pos0, supcap)
+        end if
+        sup_end(ii) = pos
+        nn(i) = ntrue
+        reach_built(ii) = 2.0_dp * hp(i) * (1 + skin_now)
+      end do
+    end do
+    if (in_ovf) ovf%n = pos
+  contains
+    !> How many entries of list(k1:k2) (the superset of owner i) are within 2 h_i.
+    integer function count_true(list, k1, k2)
+      integer, intent(in) :: list(:), k1, k2
+      integer :: kk, jq
+      count_true = 0
+      do kk = k1, k2
+        jq = list(kk)
+        if ((xi - x(jq))**2 + (yi - y(jq))**2 + (zi - z(jq))**2 < h2) count_true = count_true + 1
+      end do
+    end function count_true
 
     !> The candidate rows of cell (kc, lc, mc): the nrows rows of cells along x (band l, m;
     !> cells rowk1..rowk2) closer than 2 chmax (1 + skin) to this cell's band. The gaps
@@ -435,13 +513,15 @@ contains
     !> into a cell by a rounded division is never judged out of reach. ncand = the
     !> number of particles in them.
     subroutine gather_candidates()
+      integer :: dcell, l, m, dk, kk1, kk2, jrow, nmax
+      real(dp) :: reach, gy, gz, rem, chord
       reach = 2.0_dp * chmax(icell) * (1 + skin_now) * (1 + 1.0e-9_dp) + 1.0e-9_dp * hh
       dcell = int(reach / hh) + 1
-      if (size(rowl) < (2 * dcell + 1)**2) then
+      nmax = (2 * dcell + 1)**2
+      if (size(rowl) < nmax) then
         deallocate(rowl, rowm, rowk1, rowk2, rowbase, rowq1, rowq2)
-        allocate(rowl((2 * dcell + 1)**2), rowm((2 * dcell + 1)**2), rowk1((2 * dcell + 1)**2), &
-             rowk2((2 * dcell + 1)**2), rowbase((2 * dcell + 1)**2), rowq1((2 * dcell + 1)**2), &
-             rowq2((2 * dcell + 1)**2))
+        allocate(rowl(nmax), rowm(nmax), rowk1(nmax), rowk2(nmax), rowbase(nmax), rowq1(nmax), &
+             rowq2(nmax))
       end if
       ncand = 0
       nrows = 0
@@ -464,14 +544,57 @@ contains
         end do
       end do
     end subroutine gather_candidates
+  end subroutine build_cells
 
-    !> Enlarge sup_list to hold at least `need` entries, keeping the first pos.
-    subroutine grow(need)
-      integer, intent(in) :: need
-      ! by a quarter: these lists are most of the memory per particle
-      call grow_int(sup_list, pos, max(need, size(sup_list) + size(sup_list) / 4))
-    end subroutine grow
-  end subroutine nene
+  !> Contiguous ranges cfirst(t)..clast(t) of the ncells build cells, one per thread, with
+  !> about equal numbers of particles (by the counting sort's cstart).
+  subroutine thread_cells(ncells, cfirst, clast)
+    integer, intent(in) :: ncells
+    integer, allocatable, intent(out) :: cfirst(:), clast(:)
+    integer :: t, c
+    integer(i8) :: target
+    allocate(cfirst(0:nthreads - 1), clast(0:nthreads - 1))
+    c = 0
+    do t = 0, nthreads - 1
+      cfirst(t) = c + 1
+      if (t == nthreads - 1) then
+        c = ncells
+      else
+        target = int(npart, i8) * (t + 1) / nthreads
+        do while (c < ncells)
+          if (cstart(c + 1) - 1 >= target) exit
+          c = c + 1
+        end do
+      end if
+      clast(t) = c
+    end do
+  end subroutine thread_cells
+
+  !> The rows of build_cells that did not fit their thread's region, appended to sup_list
+  !> after position last, their owners' sup_start/sup_end moved with them.
+  subroutine append_overflow_rows(ovf, last)
+    type(overflow_list), intent(in) :: ovf(0:)
+    integer, intent(in) :: last
+    integer :: t, pos, k, ii
+    integer(i8) :: need
+    need = last
+    do t = 0, ubound(ovf, 1)
+      need = need + ovf(t)%n
+    end do
+    if (need == last) return
+    if (need > size(sup_list, kind=i8)) call grow_int(sup_list, last, int(need))
+    pos = last
+    do t = 0, ubound(ovf, 1)
+      if (ovf(t)%ns == 0) cycle
+      sup_list(pos + 1:pos + ovf(t)%n) = ovf(t)%list(1:ovf(t)%n)
+      do k = 1, ovf(t)%ns
+        ii = ovf(t)%slots(k)
+        sup_start(ii) = sup_start(ii) + pos
+        sup_end(ii) = sup_end(ii) + pos
+      end do
+      pos = pos + ovf(t)%n
+    end do
+  end subroutine append_overflow_rows
 
   !> Append to list(pos+1:) the particles of every candidate row of the current cell
   !> (rows 1..nrows: bands rl, rm, cells rk1..rk2, first cell rbase) closer than sqrt(rr)
@@ -716,10 +839,11 @@ contains
   !> The list of a volatile owner i by a direct search at the current positions: every
   !> particle is within d_max of its build position, so the cells of the build grid within
   !> 2 h_i + d_max of r_i hold all its neighbours; written in increasing index at
-  !> nbr_list(pos+1:), pos advanced.
-  subroutine search_owner(i, dmax, pos)
+  !> buf(pos+1:), pos advanced (buf grows as needed).
+  subroutine search_owner(i, dmax, buf, pos)
     integer, intent(in) :: i
     real(dp), intent(in) :: dmax
+    integer, allocatable, intent(inout) :: buf(:)
     integer, intent(inout) :: pos
     integer :: k1, k2, l, m, js, j, p0, jj, kk, key
     real(dp) :: rs2, h2, gy_, gz_, rem, ch, dx, dy, dz, rsearch
@@ -742,24 +866,23 @@ contains
           j = sidx(js)
           dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
           if (dx*dx + dy*dy + dz*dz < h2) then
-            if (pos + 1 > size(nbr_list)) &
-                 call grow_int(nbr_list, pos, size(nbr_list) + size(nbr_list) / 8 + 1024)
+            if (pos + 1 > size(buf)) call grow_int(buf, pos, size(buf) + size(buf) / 8 + 1024)
             pos = pos + 1
-            nbr_list(pos) = j
+            buf(pos) = j
           end if
         end do
       end do
     end do
     ! increasing index, as every list (insertion sort: one short list)
     do jj = p0 + 2, pos
-      key = nbr_list(jj)
+      key = buf(jj)
       kk = jj - 1
       do while (kk > p0)
-        if (nbr_list(kk) <= key) exit
-        nbr_list(kk + 1) = nbr_list(kk)
+        if (buf(kk) <= key) exit
+        buf(kk + 1) = buf(kk)
         kk = kk - 1
       end do
-      nbr_list(kk + 1) = key
+      buf(kk + 1) = key
     end do
   end subroutine search_owner
 
@@ -770,58 +893,212 @@ contains
   !> reusing lists changes no sum: results are the same bits as with fresh lists.
   !> on_block (RHOS, density%nene_rhos): called after every block of filter_block owners
   !> with the squared separations of their lists, while the block's data are in cache.
-  subroutine filter_lists(nlocal, on_block)
+  !> threaded (the hook may run in several threads at once): the owners go in the chunks of
+  !> module threads, each thread filling its own region of nbr_list (sized from the supersets;
+  !> a chunk that outgrows it goes on in a buffer of its own, appended afterwards), so each
+  !> list holds the same entries as the serial filter's, only its place in nbr_list differs.
+  subroutine filter_lists(nlocal, on_block, threaded)
     integer, intent(in) :: nlocal
     procedure(list_block_hook), optional :: on_block
-    integer :: i, ii, ii0, jj, j, pos, base, need
-    real(dp) :: xi, yi, zi, h2, dx, dy, dz, dmax
-    if (.not. allocated(nbr_list)) allocate(nbr_list(max(1, nlocal) * (nnopt + 8)))
-    if (.not. allocated(r2buf)) allocate(r2buf(filter_block * (nnopt + 8) * 2))
-    pos = 0
+    logical, intent(in) :: threaded
+    integer :: t, ii, longest
+    integer, allocatable :: nvol_chunk(:)
+    integer(i8) :: total, sup_chunk
+    integer, allocatable :: rstart(:), rend(:), reach(:)
+    type(overflow_list), allocatable :: ovf(:)
+    real(dp) :: dmax
     dmax = 0
     if (any(volatile(1:nlocal))) dmax = maxval(displ)
-    ii0 = 1
-    base = 0
-    do i = n_lower, n_upper
+    allocate(nvol_chunk(0:nthreads - 1))
+    if (nthreads == 1 .or. .not. threaded) then
+      if (.not. allocated(nbr_list)) allocate(nbr_list(max(1, nlocal) * (nnopt + 8)))
+      allocate(ovf(0:0))
+      call filter_chunk(0, n_lower, n_upper, 0, -1, dmax, ovf(0), nvol_chunk(0), on_block)
+      nvolatile = nvolatile + nvol_chunk(0)
+      return
+    end if
+    call thread_chunks(n_lower, n_upper)
+    allocate(rstart(0:nthreads - 1), rend(0:nthreads - 1), ovf(0:nthreads - 1))
+    ! each chunk's region: its supersets' expected true part, plus the longest superset row
+    ! (the branch-free filter stores a whole row ahead of its count)
+    longest = 0
+    do ii = 1, nlocal
+      longest = max(longest, sup_end(ii) - sup_start(ii) + 1)
+    end do
+    total = 0
+    do t = 0, nthreads - 1
+      sup_chunk = 0
+      do ii = tlo(t) - n_lower + 1, thi(t) - n_lower + 1
+        sup_chunk = sup_chunk + (sup_end(ii) - sup_start(ii) + 1)
+      end do
+      rstart(t) = int(total)
+      total = total + int(1.1_dp * sup_chunk / (1 + skin_now)**3, i8) + longest + 1024
+      rend(t) = int(total)
+    end do
+    if (allocated(nbr_list)) then
+      if (size(nbr_list, kind=i8) < total) deallocate(nbr_list)
+    end if
+    if (.not. allocated(nbr_list)) allocate(nbr_list(total))
+    if (present(on_block)) then
+      ! the scatter windows of the hook's sums, from the supersets (a list is part of its
+      ! superset; a volatile owner's fresh list may reach anywhere)
+      allocate(reach(nlocal))
+      do ii = 1, nlocal
+        reach(ii) = sup_list(sup_end(ii))
+        if (volatile(ii)) reach(ii) = npart
+      end do
+      call scatter_windows(n_lower, npart, reach)
+    end if
+    !$omp parallel do schedule(static, 1)
+    do t = 0, nthreads - 1
+      call filter_chunk(t, tlo(t), thi(t), rstart(t), rend(t), dmax, ovf(t), nvol_chunk(t), &
+           on_block)
+    end do
+    !$omp end parallel do
+    nvolatile = nvolatile + sum(nvol_chunk(0:nthreads - 1))
+    call append_overflow(ovf, rend(nthreads - 1))
+  end subroutine filter_lists
+
+  !> The lists of owners i1..i2 (thread t) into nbr_list from position p0 on; pcap < 0: the
+  !> serial filter (nbr_list grows as needed), else the region ends at pcap and the lists
+  !> that do not fit go into ovf. nvol = the volatile owners searched afresh.
+  subroutine filter_chunk(t, i1, i2, p0, pcap, dmax, ovf, nvol, on_block)
+    integer, intent(in) :: t, i1, i2, p0, pcap
+    real(dp), intent(in) :: dmax
+    type(overflow_list), intent(inout) :: ovf
+    integer, intent(out) :: nvol
+    procedure(list_block_hook), optional :: on_block
+    integer :: i, ii, ii0, jj, j, pos, base, need, rowlen, nfresh
+    logical :: in_ovf
+    real(dp) :: xi, yi, zi, h2, dx, dy, dz
+    real(dp), allocatable :: r2b(:)
+    integer, allocatable :: fresh(:)
+    allocate(r2b(filter_block * (nnopt + 8) * 2))
+    if (pcap >= 0) allocate(fresh(1024))
+    nvol = 0
+    pos = p0
+    in_ovf = .false.
+    ovf%n = 0
+    ovf%first = -1
+    ii0 = i1 - n_lower + 1
+    base = pos
+    do i = i1, i2
       ii = i - n_lower + 1
+      rowlen = sup_end(ii) - sup_start(ii) + 1
+      nfresh = -1
+      if (pcap >= 0 .and. .not. in_ovf) then
+        ! the next list may not fit the region: hand the block so far to the hook, then go
+        ! on in the overflow buffer (fresh lists are searched first, so their length is known)
+        if (volatile(ii)) then
+          nfresh = 0
+          call search_owner(i, dmax, fresh, nfresh)
+        end if
+        if (pos + merge(nfresh, rowlen, volatile(ii)) > pcap) then
+          if (present(on_block) .and. ii > ii0) call on_block(ii0, ii - 1, base, nbr_list, r2b, t)
+          in_ovf = .true.
+          ovf%first = ii
+          pos = 0
+          ii0 = ii
+          base = 0
+          if (.not. allocated(ovf%list)) allocate(ovf%list(max(1024, 2 * rowlen)))
+        end if
+      end if
       ! without a hook the squared separations are scratch of one owner
       if (.not. present(on_block)) base = pos
       if (volatile(ii)) then
-        nvolatile = nvolatile + 1
+        nvol = nvol + 1
         nbr_start(ii) = pos + 1
-        call search_owner(i, dmax, pos)
+        if (pcap < 0) then
+          call search_owner(i, dmax, nbr_list, pos)
+        else
+          if (nfresh < 0) then
+            nfresh = 0
+            call search_owner(i, dmax, fresh, nfresh)
+          end if
+          if (in_ovf) then
+            if (pos + nfresh > size(ovf%list)) call grow_int(ovf%list, pos, &
+                 max(pos + nfresh, size(ovf%list) + size(ovf%list) / 4))
+            ovf%list(pos + 1:pos + nfresh) = fresh(1:nfresh)
+          else
+            nbr_list(pos + 1:pos + nfresh) = fresh(1:nfresh)
+          end if
+          pos = pos + nfresh
+        end if
         nbr_end(ii) = pos
         nn(i) = pos - nbr_start(ii) + 1
         if (present(on_block)) then
-          if (pos - base > size(r2buf)) call grow_real(r2buf, nbr_start(ii) - 1 - base, &
-               pos - base + size(r2buf) / 4)
+          if (pos - base > size(r2b)) call grow_real(r2b, nbr_start(ii) - 1 - base, &
+               pos - base + size(r2b) / 4)
           do jj = nbr_start(ii), pos
-            j = nbr_list(jj)
+            if (in_ovf) then
+              j = ovf%list(jj)
+            else
+              j = nbr_list(jj)
+            end if
             dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
-            r2buf(jj - base) = dx*dx + dy*dy + dz*dz
+            r2b(jj - base) = dx*dx + dy*dy + dz*dz
           end do
         end if
       else
-        need = pos + sup_end(ii) - sup_start(ii) + 1
-        if (need > size(nbr_list)) &
-             call grow_int(nbr_list, pos, max(need, size(nbr_list) + size(nbr_list) / 8))
-        if (need - base > size(r2buf)) &
-             call grow_real(r2buf, pos - base, need - base + size(r2buf) / 4)
+        need = pos + rowlen
+        if (in_ovf) then
+          if (need > size(ovf%list)) call grow_int(ovf%list, pos, &
+               max(need, size(ovf%list) + size(ovf%list) / 4))
+        else if (pcap < 0 .and. need > size(nbr_list)) then
+          call grow_int(nbr_list, pos, max(need, size(nbr_list) + size(nbr_list) / 8))
+        end if
+        if (need - base > size(r2b)) call grow_real(r2b, pos - base, need - base + size(r2b) / 4)
         xi = x(i); yi = y(i); zi = z(i)
         h2 = 4.0_dp * hp(i) * hp(i)
         nbr_start(ii) = pos + 1
-        call filter_run(sup_list, sup_start(ii), sup_end(ii), x, y, z, xi, yi, zi, h2, &
-             nbr_list, r2buf(pos - base + 1:), pos)
+        if (in_ovf) then
+          call filter_run(sup_list, sup_start(ii), sup_end(ii), x, y, z, xi, yi, zi, h2, &
+               ovf%list, r2b(pos - base + 1:), pos)
+        else
+          call filter_run(sup_list, sup_start(ii), sup_end(ii), x, y, z, xi, yi, zi, h2, &
+               nbr_list, r2b(pos - base + 1:), pos)
+        end if
         nbr_end(ii) = pos
         nn(i) = pos - nbr_start(ii) + 1
       end if
-      if (present(on_block) .and. (ii - ii0 + 1 == filter_block .or. i == n_upper)) then
-        call on_block(ii0, ii, base, r2buf)
+      if (present(on_block) .and. (ii - ii0 + 1 == filter_block .or. i == i2)) then
+        if (in_ovf) then
+          call on_block(ii0, ii, base, ovf%list, r2b, t)
+        else
+          call on_block(ii0, ii, base, nbr_list, r2b, t)
+        end if
         ii0 = ii + 1
         base = pos
       end if
     end do
-  end subroutine filter_lists
+    if (in_ovf) ovf%n = pos
+  end subroutine filter_chunk
+
+  !> The lists that did not fit their chunk's region (filter_chunk), appended to nbr_list after
+  !> position last, their owners' nbr_start/nbr_end moved with them.
+  subroutine append_overflow(ovf, last)
+    type(overflow_list), intent(in) :: ovf(0:)
+    integer, intent(in) :: last
+    integer :: t, pos, ii, iend
+    integer(i8) :: need
+    need = last
+    do t = 0, ubound(ovf, 1)
+      need = need + ovf(t)%n
+    end do
+    if (need == last) return
+    if (need > size(nbr_list, kind=i8)) call grow_int(nbr_list, last, int(need))
+    pos = last
+    do t = 0, ubound(ovf, 1)
+      if (ovf(t)%first < 0) cycle
+      nbr_list(pos + 1:pos + ovf(t)%n) = ovf(t)%list(1:ovf(t)%n)
+      iend = thi(t) - n_lower + 1
+      do ii = ovf(t)%first, iend
+        nbr_start(ii) = nbr_start(ii) + pos
+        nbr_end(ii) = nbr_end(ii) + pos
+      end do
+      pos = pos + ovf(t)%n
+    end do
+  end subroutine append_overflow
 
   !> Append to list_out(pos+1:) the entries of list_in(k1:k2) closer than sqrt(h2) to
   !> (xi, yi, zi), in their order, and their squared distances to r2(1:); branch-free as

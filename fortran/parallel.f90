@@ -17,6 +17,7 @@ module parallel
   use, intrinsic :: iso_fortran_env, only: int64
   use kinds, only: dp
   use timing, only: timer_push, timer_pop, ph_comm
+  use threads, only: threads_init
   implicit none
   private
 
@@ -51,6 +52,7 @@ contains
     comm = fcomm
     call MPI_Comm_rank(comm, myrank, ierr)
     call MPI_Comm_size(comm, nprocs, ierr)
+    call threads_init()
   end subroutine parallel_init
 
   logical function is_root()

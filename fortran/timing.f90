@@ -26,6 +26,7 @@ module timing
        MPI_DOUBLE_PRECISION, MPI_MAX, MPI_SUM, MPI_COMM_NULL
   use, intrinsic :: iso_fortran_env, only: output_unit
   use kinds, only: dp
+  use threads, only: nthreads
   implicit none
   private
 
@@ -197,9 +198,10 @@ contains
       nd = max(niter, 1)
       tot = max(vm(nphase + 1), tiny(tot))
       flush(output_unit)
-      write(output_unit, '(a,i0,a,es12.5,a,i0,a,a,i0,a,a)') ' TIMING at NIT=', nit, ', T=', t, &
-           ', ', niter, trim(merge(' iteration ', ' iterations', niter == 1)), ' on ', nranks, &
-           trim(merge(' rank ', ' ranks', nranks == 1)), &
+      write(output_unit, '(a,i0,a,es12.5,a,i0,a,a,i0,a,a,i0,a,a)') ' TIMING at NIT=', nit, ', T=', &
+           t, ', ', niter, trim(merge(' iteration ', ' iterations', niter == 1)), ' on ', nranks, &
+           trim(merge(' rank ', ' ranks', nranks == 1)), ' x ', nthreads, &
+           trim(merge(' thread ', ' threads', nthreads == 1)), &
            ': wall seconds by phase (mean, max over ranks), mean s/it, %'
       do p = 1, nphase_iter
         write(output_unit, row) phase_name(p), vm(p), vx(p), vm(p) / nd, 100 * vm(p) / tot, '%'

@@ -1,0 +1,151 @@
+!> threads: OpenMP threads inside a rank (hybrid MPI + OpenMP), with results that do not depend
+!> on the thread count by one bit.
+!>
+!> The owner loops of a rank (its n_lower..n_upper, module parallel) are split into nthreads
+!> contiguous chunks, one per thread (thread_chunks). The gather-scatter pair loops (RHOS,
+!> VDOTS, ADOTS) add to a neighbour j as well as to the owner i, and a sum in floating point
+!> depends on its order: sequentially, j receives the contributions of the owners in
+!> increasing i. To keep exactly that order with any number of threads, each thread t adds
+!> directly only inside its window wlo(t)..whi(t) (scatter_windows), where
+!>   wlo(0) = 1,  wlo(t) = 1 + max { j in L(i) : i before chunk t },  whi(t) = wlo(t+1) - 1,
+!> and the last window ends at N. No earlier chunk reaches a window, windows are disjoint, and
+!> every other contribution (to j below wlo(t): the chunk's first rows and what it adds to
+!> earlier particles) goes in order into the thread's record buffer (scatter_buffer), which
+!> replay_records adds afterwards, chunk by chunk in thread order. For every j that is the
+!> sequential order of its additions, so 1, 2, ... threads give the same bits as the serial
+!> loop (which is the one-thread case: one window 1..N, no record). The replayed share is
+!> small where particles are stored in spatial order (a few planes of a lattice per chunk).
+!> Without OpenMP (a build with -Dopenmp=disabled) nthreads = 1.
+!> Run-time parameters: OMP_NUM_THREADS (the environment; more than the cores is a warning).
+module threads
+  !$ use omp_lib, only: omp_get_max_threads, omp_get_num_procs
+  use kinds, only: dp
+  implicit none
+  private
+
+  integer, public :: nthreads = 1
+  !> owner chunks tlo(t)..thi(t), t = 0..nthreads-1 (set by thread_chunks)
+  integer, allocatable, public :: tlo(:), thi(:)
+  !> scatter windows (scatter_windows)
+  integer, allocatable, public :: wlo(:), whi(:)
+
+  !> One thread's records: rec_j(k) gets rec_v(1:nv, k) added (at rec_j, rec_j + n, ...).
+  type, public :: scatter_buffer
+    integer :: nrec = 0
+    integer, allocatable :: rec_j(:)
+    real(dp), allocatable :: rec_v(:, :)
+  end type scatter_buffer
+  type(scatter_buffer), allocatable, public :: records(:)
+
+  public :: threads_init, thread_chunks, scatter_windows, ensure_records, replay_records
+  public :: threads_warning
+
+contains
+
+  !> The thread count of this process (OMP_NUM_THREADS, or the cores OpenMP sees).
+  subroutine threads_init()
+    nthreads = 1
+    !$ nthreads = max(1, omp_get_max_threads())
+    if (allocated(records)) then
+      if (size(records) /= nthreads) deallocate(records)
+    end if
+    if (.not. allocated(records)) allocate(records(0:nthreads - 1))
+  end subroutine threads_init
+
+  !> A warning line when more threads than cores are asked for ('' otherwise).
+  function threads_warning() result(msg)
+    character(len=:), allocatable :: msg
+    integer :: ncores
+    character(len=120) :: buf
+    msg = ''
+    ncores = nthreads
+    !$ ncores = omp_get_num_procs()
+    if (nthreads > ncores) then
+      write(buf, '(a,i0,a,i0,a)') 'warning: OMP_NUM_THREADS=', nthreads, ' is more than the ', &
+           ncores, ' cores of this process; the threads will share them'
+      msg = trim(buf)
+    end if
+  end function threads_warning
+
+  !> Contiguous chunks of lo..hi, one per thread (a thread may get none).
+  subroutine thread_chunks(lo, hi)
+    integer, intent(in) :: lo, hi
+    integer :: t, n, stride
+    if (allocated(tlo)) then
+      if (size(tlo) /= nthreads) deallocate(tlo, thi, wlo, whi)
+    end if
+    if (.not. allocated(tlo)) allocate(tlo(0:nthreads-1), thi(0:nthreads-1), &
+         wlo(0:nthreads-1), whi(0:nthreads-1))
+    n = max(0, hi - lo + 1)
+    stride = (n + nthreads - 1) / nthreads
+    do t = 0, nthreads - 1
+      tlo(t) = lo + t * stride
+      thi(t) = min(tlo(t) + stride - 1, hi)
+    end do
+  end subroutine thread_chunks
+
+  !> The windows of the chunks for lists sorted by index: reach(ii) is the largest index
+  !> in owner slot ii's list (0 for an empty list), slot ii = i - lo + 1; n = N.
+  subroutine scatter_windows(lo, n, reach)
+    integer, intent(in) :: lo, n, reach(:)
+    integer :: t, far, ii
+    far = 0
+    wlo(0) = 1
+    do t = 1, nthreads - 1
+      ! the farthest index of any owner before chunk t
+      do ii = tlo(t - 1) - lo + 1, min(thi(t - 1), tlo(t) - 1) - lo + 1
+        far = max(far, reach(ii))
+      end do
+      wlo(t) = max(far + 1, wlo(t - 1))
+    end do
+    do t = 0, nthreads - 2
+      whi(t) = wlo(t + 1) - 1
+    end do
+    whi(nthreads - 1) = n
+  end subroutine scatter_windows
+
+  !> Room in buffer b for `more` records of nv values beyond its nrec.
+  subroutine ensure_records(b, nv, more)
+    type(scatter_buffer), intent(inout) :: b
+    integer, intent(in) :: nv, more
+    integer, allocatable :: jtmp(:)
+    real(dp), allocatable :: vtmp(:, :)
+    integer :: cap
+    if (allocated(b%rec_j)) then
+      if (size(b%rec_v, 1) /= nv) then
+        deallocate(b%rec_j, b%rec_v)
+        b%nrec = 0
+      end if
+    end if
+    if (.not. allocated(b%rec_j)) then
+      allocate(b%rec_j(max(more, 4096)), b%rec_v(nv, max(more, 4096)))
+      return
+    end if
+    if (b%nrec + more <= size(b%rec_j)) return
+    cap = max(b%nrec + more, size(b%rec_j) + size(b%rec_j) / 2)
+    allocate(jtmp(cap), vtmp(nv, cap))
+    jtmp(1:b%nrec) = b%rec_j(1:b%nrec)
+    vtmp(:, 1:b%nrec) = b%rec_v(:, 1:b%nrec)
+    call move_alloc(jtmp, b%rec_j)
+    call move_alloc(vtmp, b%rec_v)
+  end subroutine ensure_records
+
+  !> Add every thread's records to arr, thread by thread in order: value v of record k goes
+  !> to arr(rec_j(k) + (v - 1) * stride). The buffers are emptied.
+  subroutine replay_records(arr, stride)
+    real(dp), intent(inout) :: arr(:)
+    integer, intent(in) :: stride
+    integer :: t, k, v, j
+    do t = 0, nthreads - 1
+      if (records(t)%nrec == 0) cycle
+      do k = 1, records(t)%nrec
+        j = records(t)%rec_j(k)
+        do v = 1, size(records(t)%rec_v, 1)
+          arr(j + (v - 1) * stride) = arr(j + (v - 1) * stride) + records(t)%rec_v(v, k)
+        end do
+      end do
+      records(t)%nrec = 0
+    end do
+  end subroutine replay_records
+
+end module threads
