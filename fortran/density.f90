@@ -17,11 +17,12 @@ module density
   use state, only: npart, x, y, z, am, hp, a, rho, por2, molweight
   use parallel, only: n_lower, n_upper, sum_reduce, abort_run, repr_real
   use eos, only: thermal_factors
-  use neighbours, only: nene, nbr_start, nbr_end, nbr_list, longest_list
+  use neighbours, only: nene, nbr_start, nbr_end, nbr_list, longest_list, list_scatter_windows, &
+       reserve_records
   use timing, only: timer_push, timer_pop, ph_nene, ph_rhos
   use gradh, only: gradh_nene_rhos
-  use threads, only: nthreads, tlo, thi, wlo, whi, records, scatter_buffer, thread_chunks, &
-       scatter_windows, ensure_records, replay_records
+  use threads, only: nthreads, tlo, thi, wlo, whi, records, scatter_buffer, replay_records, &
+       first_in_window
   implicit none
   private
   public :: rhos, nene_rhos, pressure_factors
@@ -66,14 +67,8 @@ contains
   !> The sums of every owner's list, separations computed here: the owners in nthreads
   !> chunks, each adding inside its window (module threads), the rest replayed in order.
   subroutine owner_sums()
-    integer :: t, ii
-    integer, allocatable :: reach(:)
-    call thread_chunks(n_lower, n_upper)
-    allocate(reach(max(0, n_upper - n_lower + 1)))
-    do ii = 1, size(reach)
-      reach(ii) = nbr_list(nbr_end(ii))
-    end do
-    call scatter_windows(n_lower, npart, reach)
+    integer :: t
+    call list_scatter_windows()
     !$omp parallel do schedule(static, 1) private(t)
     do t = 0, nthreads - 1
       call chunk_sums(t)
@@ -88,9 +83,9 @@ contains
       need = longest_list()
       allocate(w(need), r2(need))
       records(t)%nrec = 0
+      call reserve_records(t, 1, tlo(t) - n_lower + 1, thi(t) - n_lower + 1, nbr_list)
       do i = tlo(t), thi(t)
         ii = i - n_lower + 1
-        if (t > 0) call ensure_records(records(t), 1, nbr_end(ii) - nbr_start(ii) + 2)
         call owner_separations(i, nbr_start(ii), nbr_end(ii), nbr_list, x, y, z, r2)
         call owner_density(i, nbr_start(ii), nbr_end(ii), nbr_list, r2, am, hp, w, rho, &
              wlo(t), whi(t), records(t))
@@ -115,8 +110,8 @@ contains
       wh = whi(t)
     end if
     allocate(w(maxval(nbr_end(ii0:ii1) - nbr_start(ii0:ii1)) + 1))
+    call reserve_records(t, 1, ii0, ii1, list)
     do ii = ii0, ii1
-      if (t > 0) call ensure_records(records(t), 1, nbr_end(ii) - nbr_start(ii) + 2)
       call owner_density(ii + n_lower - 1, nbr_start(ii), nbr_end(ii), list, &
            r2(nbr_start(ii) - base:), am, hp, w, rho, wl, wh, records(t))
     end do
@@ -185,23 +180,27 @@ contains
     real(dp), intent(inout) :: w(*), dens(*)
     !> j outside wl..wh: the contribution is recorded, in order (module threads)
     type(scatter_buffer), intent(inout) :: rec
-    integer :: j, k
+    integer :: j, k, kw
     real(dp) :: hi2inv, hi3inv, rhoi, halfmi
     hi2inv = 1.0_dp / (ph(i) * ph(i))
     hi3inv = hi2inv / ph(i)
     halfmi = 0.5_dp * pm(i)
     call kernel_w_block(nkernel, k2 - k1 + 1, r2, hi2inv, hi3inv, w)
     rhoi = 0
-    do k = 1, k2 - k1 + 1
+    ! the list is sorted by index and never reaches past wh: the entries below the window
+    ! come first (recorded), the rest is added directly, without a branch
+    kw = first_in_window(list(k1:k2), wl)
+    do k = 1, kw - 1
       j = list(k1 + k - 1)
       rhoi = rhoi + 0.5_dp * pm(j) * w(k)
-      if (j >= wl .and. j <= wh) then
-        dens(j) = dens(j) + halfmi * w(k)
-      else
-        rec%nrec = rec%nrec + 1
-        rec%rec_j(rec%nrec) = j
-        rec%rec_v(1, rec%nrec) = halfmi * w(k)
-      end if
+      rec%nrec = rec%nrec + 1
+      rec%rec_j(rec%nrec) = j
+      rec%rec_v(1, rec%nrec) = halfmi * w(k)
+    end do
+    do k = kw, k2 - k1 + 1
+      j = list(k1 + k - 1)
+      rhoi = rhoi + 0.5_dp * pm(j) * w(k)
+      dens(j) = dens(j) + halfmi * w(k)
     end do
     if (i >= wl .and. i <= wh) then
       dens(i) = dens(i) + rhoi

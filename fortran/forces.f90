@@ -41,7 +41,8 @@ module forces
        vydot, vzdot, adot, gx, gy, gz, grpot, divv, curlv, uijmax, freacx, freacy, freacz, ensure_freac, &
        nptm
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce, abort_run
-  use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
+  use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list, list_scatter_windows, &
+       reserve_records
   use viscosity, only: calcdivv, balsara_factor, hk_pressure, switch_update, switch_gradients
   use eos, only: sound_speeds
   use gradh, only: psi
@@ -51,6 +52,8 @@ module forces
   use relaxation, only: relax
   use point_masses, only: point_mass_gravity
   use timing, only: timer_push, timer_pop, ph_hydro, ph_grav
+  use threads, only: nthreads, tlo, thi, wlo, whi, records, scatter_buffer, replay_records, &
+       first_in_window
   implicit none
   private
 
@@ -141,7 +144,7 @@ contains
   !> The pair loop. want_acc: VXDOT..; want_adot: ADOT.
   subroutine pair_sums(with_av, want_acc, want_adot)
     logical, intent(in) :: with_av, want_acc, want_adot
-    integer :: i, ii, n
+    integer :: i, ii, n, it
     real(dp) :: umax
 
     n = npart
@@ -191,21 +194,16 @@ contains
         call sum_reduce(heat)
         adot(1:n) = heat(1:n)
       end if
-    else if (want_acc .and. .not. (with_av .or. want_adot)) then
-      ! pressure only (relaxation, NAV = 0): the pair factors vectorise with the kernel
-      do i = n_lower, n_upper
-        ii = i - n_lower + 1
-        call owner_pressure_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, x, y, z, am, &
-             hp, por2, bdx, bdy, bdz, bdw, bdh, acc)
-      end do
     else
-      do i = n_lower, n_upper
-        ii = i - n_lower + 1
-        call owner_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, with_av, want_acc, &
-             want_adot, x, y, z, vx, vy, vz, am, hp, por2, rho, cs, fac, rgm1, bdx, bdy, bdz, &
-             bdw, acc, umax)
-        if (want_acc .and. with_av .and. (nav == 1 .or. nav == 2 .or. nav == 4)) uijmax(i) = umax
+      ! StarCrash's pair loops, the owners in the chunks of module threads (each thread adds
+      ! inside its window; the rest is replayed in order: the same bits with any thread count)
+      call list_scatter_windows()
+      !$omp parallel do schedule(static, 1)
+      do it = 0, nthreads - 1
+        call chunk_pairs(it, with_av, want_acc, want_adot, n)
       end do
+      !$omp end parallel do
+      call replay_records(acc, n)
     end if
 
     if (want_acc) then
@@ -225,6 +223,34 @@ contains
     end if
   end subroutine pair_sums
 
+  !> The pair sums of the owners of chunk t (module threads) into acc, with buffers of its own:
+  !> pressure only (relaxation, NAV = 0; the pair factors vectorise with the kernel), or with
+  !> AV (want_acc: accelerations and UIJMAX; want_adot: dA/dt).
+  subroutine chunk_pairs(t, with_av, want_acc, want_adot, n)
+    integer, intent(in) :: t, n
+    logical, intent(in) :: with_av, want_acc, want_adot
+    real(dp), allocatable :: bx(:), by(:), bz(:), bw(:), bh(:)
+    integer :: i, ii, nv, need
+    real(dp) :: umax
+    need = longest_list()
+    allocate(bx(need), by(need), bz(need), bw(need), bh(need))
+    nv = merge(3, 1, want_acc)
+    records(t)%nrec = 0
+    call reserve_records(t, nv, tlo(t) - n_lower + 1, thi(t) - n_lower + 1, nbr_list)
+    do i = tlo(t), thi(t)
+      ii = i - n_lower + 1
+      if (want_acc .and. .not. (with_av .or. want_adot)) then
+        call owner_pressure_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, x, y, z, am, &
+             hp, por2, bx, by, bz, bw, bh, acc, wlo(t), whi(t), records(t))
+      else
+        call owner_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, with_av, want_acc, &
+             want_adot, x, y, z, vx, vy, vz, am, hp, por2, rho, cs, fac, rgm1, bx, by, bz, &
+             bw, acc, umax, wlo(t), whi(t), records(t))
+        if (want_acc .and. with_av .and. (nav == 1 .or. nav == 2 .or. nav == 4)) uijmax(i) = umax
+      end if
+    end do
+  end subroutine chunk_pairs
+
   !> The pairs of owner i (entries k1..k2 of list) into acc: the accelerations at
   !> acc(j), acc(n+j), acc(2n+j) (want_acc) or dA/dt at acc(j) (want_adot); umax =
   !> max_j |mu_ij| as a speed (NAV = 1, 2). Two passes: separations and kernel gradients
@@ -232,8 +258,10 @@ contains
   !> arrays are dummy arguments so that the loops run in registers (module arrays are
   !> re-read through their descriptors after every store).
   subroutine owner_pairs(i, k1, k2, list, n, with_av, want_acc, want_adot, px, py, pz, &
-       pvx, pvy, pvz, pm, ph, pp, prho, pcs, pfac, prgm1, bx, by, bz, bw, acc, umax)
-    integer, intent(in) :: i, k1, k2, list(*), n
+       pvx, pvy, pvz, pm, ph, pp, prho, pcs, pfac, prgm1, bx, by, bz, bw, acc, umax, wl, wh, rec)
+    integer, intent(in) :: i, k1, k2, list(*), n, wl, wh
+    !> outside the window wl..wh a contribution is recorded, in order (module threads)
+    type(scatter_buffer), intent(inout) :: rec
     logical, intent(in) :: with_av, want_acc, want_adot
     real(dp), intent(in) :: px(*), py(*), pz(*), pvx(*), pvy(*), pvz(*), pm(*), ph(*), pp(*), &
          prho(*), pcs(*), pfac(*), prgm1(*)
@@ -261,7 +289,13 @@ contains
             sij = 0.5_dp * heat_factor * pij * dij * wij
             halfmj = 0.5_dp * pm(j)
             adi = adi + halfmj * sij
-            acc(j) = acc(j) + halfmi * sij / prgm1(j)
+            if (j >= wl .and. j <= wh) then
+              acc(j) = acc(j) + halfmi * sij / prgm1(j)
+            else
+              rec%nrec = rec%nrec + 1
+              rec%rec_j(rec%nrec) = j
+              rec%rec_v(1, rec%nrec) = halfmi * sij / prgm1(j)
+            end if
           end if
         end if
       end if
@@ -271,18 +305,50 @@ contains
         axi = axi - halfmj * cij * dx
         ayi = ayi - halfmj * cij * dy
         azi = azi - halfmj * cij * dz
-        acc(j)       = acc(j)       + halfmi * cij * dx
-        acc(n + j)   = acc(n + j)   + halfmi * cij * dy
-        acc(2*n + j) = acc(2*n + j) + halfmi * cij * dz
+        if (j >= wl .and. j <= wh) then
+          acc(j)       = acc(j)       + halfmi * cij * dx
+          acc(n + j)   = acc(n + j)   + halfmi * cij * dy
+          acc(2*n + j) = acc(2*n + j) + halfmi * cij * dz
+        else
+          rec%nrec = rec%nrec + 1
+          rec%rec_j(rec%nrec) = j
+          rec%rec_v(1, rec%nrec) = halfmi * cij * dx
+          rec%rec_v(2, rec%nrec) = halfmi * cij * dy
+          rec%rec_v(3, rec%nrec) = halfmi * cij * dz
+        end if
       end if
     end do
-    if (want_acc) then
-      acc(i) = acc(i) + axi
-      acc(n + i) = acc(n + i) + ayi
-      acc(2*n + i) = acc(2*n + i) + azi
+    if (want_acc) call add_own(acc, n, i, axi, ayi, azi, wl, wh, rec)
+    if (want_adot) then
+      if (i >= wl .and. i <= wh) then
+        acc(i) = acc(i) + adi / prgm1(i)
+      else
+        rec%nrec = rec%nrec + 1
+        rec%rec_j(rec%nrec) = i
+        rec%rec_v(1, rec%nrec) = adi / prgm1(i)
+      end if
     end if
-    if (want_adot) acc(i) = acc(i) + adi / prgm1(i)
   end subroutine owner_pairs
+
+  !> The owner's own sum (ax, ay, az) into acc(i), acc(n+i), acc(2n+i), or recorded when i is
+  !> outside the window wl..wh (module threads).
+  subroutine add_own(acc, n, i, ax, ay, az, wl, wh, rec)
+    real(dp), intent(inout) :: acc(*)
+    integer, intent(in) :: n, i, wl, wh
+    real(dp), intent(in) :: ax, ay, az
+    type(scatter_buffer), intent(inout) :: rec
+    if (i >= wl .and. i <= wh) then
+      acc(i) = acc(i) + ax
+      acc(n + i) = acc(n + i) + ay
+      acc(2*n + i) = acc(2*n + i) + az
+    else
+      rec%nrec = rec%nrec + 1
+      rec%rec_j(rec%nrec) = i
+      rec%rec_v(1, rec%nrec) = ax
+      rec%rec_v(2, rec%nrec) = ay
+      rec%rec_v(3, rec%nrec) = az
+    end if
+  end subroutine add_own
 
   !> The pairs of owner i for NGRADH = 1 (module gradh): the momenta m a into acc (acc(j),
   !> acc(n+j), acc(2n+j)). For j in L(i) (r_ij < 2 h_i), D_ij = D(r_ij, h_i):
@@ -367,7 +433,7 @@ contains
       j = list(k1 + k - 1)
       bf(k) = mipi * (pm(j) - psii) * bf(k)
     end do
-    call scatter_pairs(i, k1, nlist, list, n, bx, by, bz, bf, bf, acc)
+    call scatter_pairs(i, k1, nlist, list, n, bx, by, bz, bf, bf, acc, 1, n, records(0))
   end subroutine owner_gradh_pressure_pairs
 
   !> owner_pairs without AV and dA/dt (the same sums, the same bits): the factors
@@ -375,8 +441,9 @@ contains
   !> vectorised first pass with the separations, so that the scattering second pass only
   !> multiplies by the separation (VDOTS hydro 0.033 -> 0.030 s/it at 97.7k).
   subroutine owner_pressure_pairs(i, k1, k2, list, n, px, py, pz, pm, ph, pp, bx, by, bz, &
-       bmj, bmi, acc)
-    integer, intent(in) :: i, k1, k2, list(*), n
+       bmj, bmi, acc, wl, wh, rec)
+    integer, intent(in) :: i, k1, k2, list(*), n, wl, wh
+    type(scatter_buffer), intent(inout) :: rec
     real(dp), intent(in) :: px(*), py(*), pz(*), pm(*), ph(*), pp(*)
     real(dp), intent(inout) :: bx(*), by(*), bz(*), bmj(*), bmi(*), acc(*)
     integer :: k, j, nlist
@@ -392,7 +459,7 @@ contains
       bmj(k) = (0.5_dp * pm(j)) * cij
       bmi(k) = halfmi * cij
     end do
-    call scatter_pairs(i, k1, nlist, list, n, bx, by, bz, bmj, bmi, acc)
+    call scatter_pairs(i, k1, nlist, list, n, bx, by, bz, bmj, bmi, acc, wl, wh, rec)
   end subroutine owner_pressure_pairs
 
   !> The first pass of every pair loop: the separations r_i - r_j of owner i's list entries
@@ -419,14 +486,31 @@ contains
 
   !> The last pass of the pressure-only loops: owner i gets -sum_k fown(k) r_k, the neighbour j
   !> of entry k gets +fnbr(k) r_k (acc(j), acc(n+j), acc(2n+j); r_k = (bx, by, bz)(k)).
-  subroutine scatter_pairs(i, k1, m, list, n, bx, by, bz, fown, fnbr, acc)
-    integer, intent(in) :: i, k1, m, list(*), n
+  subroutine scatter_pairs(i, k1, m, list, n, bx, by, bz, fown, fnbr, acc, wl, wh, rec)
+    integer, intent(in) :: i, k1, m, list(*), n, wl, wh
     real(dp), intent(in) :: bx(*), by(*), bz(*), fown(*), fnbr(*)
     real(dp), intent(inout) :: acc(*)
-    integer :: k, j
+    !> outside the window wl..wh a contribution is recorded, in order (module threads)
+    type(scatter_buffer), intent(inout) :: rec
+    integer :: k, j, kw
     real(dp) :: dx, dy, dz, axi, ayi, azi
     axi = 0; ayi = 0; azi = 0
-    do k = 1, m
+    ! the list is sorted by index and never reaches past wh: the entries below the window
+    ! come first (recorded), the rest is added directly, without a branch
+    kw = first_in_window(list(k1:k1 + m - 1), wl)
+    do k = 1, kw - 1
+      j = list(k1 + k - 1)
+      dx = bx(k); dy = by(k); dz = bz(k)
+      axi = axi - fown(k) * dx
+      ayi = ayi - fown(k) * dy
+      azi = azi - fown(k) * dz
+      rec%nrec = rec%nrec + 1
+      rec%rec_j(rec%nrec) = j
+      rec%rec_v(1, rec%nrec) = fnbr(k) * dx
+      rec%rec_v(2, rec%nrec) = fnbr(k) * dy
+      rec%rec_v(3, rec%nrec) = fnbr(k) * dz
+    end do
+    do k = kw, m
       j = list(k1 + k - 1)
       dx = bx(k); dy = by(k); dz = bz(k)
       axi = axi - fown(k) * dx
@@ -436,9 +520,7 @@ contains
       acc(n + j)   = acc(n + j)   + fnbr(k) * dy
       acc(2*n + j) = acc(2*n + j) + fnbr(k) * dz
     end do
-    acc(i) = acc(i) + axi
-    acc(n + i) = acc(n + i) + ayi
-    acc(2*n + i) = acc(2*n + i) + azi
+    call add_own(acc, n, i, axi, ayi, azi, wl, wh, rec)
   end subroutine scatter_pairs
 
   pure logical function present_true(flag)

@@ -43,7 +43,7 @@ module neighbours
   use params, only: nnopt, nnmax, hmin, hmax, quiet
   use state, only: npart, x, y, z, hp, nn
   use parallel, only: n_lower, n_upper, sum_reduce_int, max_reduce_int, is_root, stop_run
-  use threads, only: nthreads, tlo, thi, thread_chunks, scatter_windows
+  use threads, only: nthreads, tlo, thi, wlo, records, thread_chunks, scatter_windows, ensure_records
   implicit none
   private
 
@@ -104,6 +104,8 @@ module neighbours
 
   !> filter_lists hands the lists of this many owners at a time to its on_block hook
   integer, parameter :: filter_block = 256
+  !> where the threaded filter finds the fresh lists of volatile owners (search_chunk)
+  integer, allocatable :: fresh_at(:), fresh_len(:)
   !> the lists of a thread's owners beyond its region of nbr_list (filter_chunk)
   type :: overflow_list
     integer :: n = 0                              !< entries used
@@ -125,7 +127,7 @@ module neighbours
   end interface
 
   public :: nene, adjust, neighbour_stats, reset_neighbour_warning, list_sizes, longest_list
-  public :: list_block_hook
+  public :: list_block_hook, list_scatter_windows, reserve_records
 
 contains
 
@@ -193,7 +195,7 @@ contains
       if (allocated(nbr_list)) deallocate(nbr_list)
       call build_lists(count_only=.false.)
       call sort_rows(nlocal)
-      deallocate(nbr_list)
+      if (allocated(nbr_list)) deallocate(nbr_list)
       call move_alloc(sup_list, nbr_list)
       nbr_start = sup_start
       nbr_end = sup_end
@@ -905,31 +907,47 @@ contains
     integer, allocatable :: nvol_chunk(:)
     integer(i8) :: total, sup_chunk
     integer, allocatable :: rstart(:), rend(:), reach(:)
-    type(overflow_list), allocatable :: ovf(:)
+    type(overflow_list), allocatable :: ovf(:), pool(:)
     real(dp) :: dmax
     dmax = 0
     if (any(volatile(1:nlocal))) dmax = maxval(displ)
     allocate(nvol_chunk(0:nthreads - 1))
     if (nthreads == 1 .or. .not. threaded) then
       if (.not. allocated(nbr_list)) allocate(nbr_list(max(1, nlocal) * (nnopt + 8)))
-      allocate(ovf(0:0))
-      call filter_chunk(0, n_lower, n_upper, 0, -1, dmax, ovf(0), nvol_chunk(0), on_block)
+      allocate(ovf(0:0), pool(0:0))
+      call filter_chunk(0, n_lower, n_upper, 0, -1, dmax, ovf(0), pool(0), nvol_chunk(0), on_block)
       nvolatile = nvolatile + nvol_chunk(0)
       return
     end if
     call thread_chunks(n_lower, n_upper)
-    allocate(rstart(0:nthreads - 1), rend(0:nthreads - 1), ovf(0:nthreads - 1))
+    allocate(rstart(0:nthreads - 1), rend(0:nthreads - 1), ovf(0:nthreads - 1), pool(0:nthreads - 1))
+    ! the volatile owners first, each thread those of its chunk: their fresh lists bound the
+    ! windows and size the regions like the supersets of the others
+    if (allocated(fresh_at)) then
+      if (size(fresh_at) /= nlocal) deallocate(fresh_at, fresh_len)
+    end if
+    if (.not. allocated(fresh_at)) allocate(fresh_at(nlocal), fresh_len(nlocal))
+    !$omp parallel do schedule(static, 1)
+    do t = 0, nthreads - 1
+      call search_chunk(tlo(t), thi(t), dmax, pool(t))
+    end do
+    !$omp end parallel do
     ! each chunk's region: its supersets' expected true part, plus the longest superset row
     ! (the branch-free filter stores a whole row ahead of its count)
     longest = 0
     do ii = 1, nlocal
       longest = max(longest, sup_end(ii) - sup_start(ii) + 1)
+      if (volatile(ii)) longest = max(longest, fresh_len(ii))
     end do
     total = 0
     do t = 0, nthreads - 1
       sup_chunk = 0
       do ii = tlo(t) - n_lower + 1, thi(t) - n_lower + 1
-        sup_chunk = sup_chunk + (sup_end(ii) - sup_start(ii) + 1)
+        if (volatile(ii)) then
+          sup_chunk = sup_chunk + int(fresh_len(ii) * (1 + skin_now)**3)
+        else
+          sup_chunk = sup_chunk + (sup_end(ii) - sup_start(ii) + 1)
+        end if
       end do
       rstart(t) = int(total)
       total = total + int(1.1_dp * sup_chunk / (1 + skin_now)**3, i8) + longest + 1024
@@ -941,40 +959,73 @@ contains
     if (.not. allocated(nbr_list)) allocate(nbr_list(total))
     if (present(on_block)) then
       ! the scatter windows of the hook's sums, from the supersets (a list is part of its
-      ! superset; a volatile owner's fresh list may reach anywhere)
+      ! superset) and the fresh lists
       allocate(reach(nlocal))
       do ii = 1, nlocal
-        reach(ii) = sup_list(sup_end(ii))
-        if (volatile(ii)) reach(ii) = npart
+        if (volatile(ii)) then
+          reach(ii) = pool_last(ii)
+        else
+          reach(ii) = sup_list(sup_end(ii))
+        end if
       end do
       call scatter_windows(n_lower, npart, reach)
     end if
     !$omp parallel do schedule(static, 1)
     do t = 0, nthreads - 1
-      call filter_chunk(t, tlo(t), thi(t), rstart(t), rend(t), dmax, ovf(t), nvol_chunk(t), &
-           on_block)
+      call filter_chunk(t, tlo(t), thi(t), rstart(t), rend(t), dmax, ovf(t), pool(t), &
+           nvol_chunk(t), on_block)
     end do
     !$omp end parallel do
     nvolatile = nvolatile + sum(nvol_chunk(0:nthreads - 1))
     call append_overflow(ovf, rend(nthreads - 1))
+  contains
+    !> The largest index in the fresh list of volatile owner slot ii (sorted: its last).
+    integer function pool_last(ii)
+      integer, intent(in) :: ii
+      integer :: tt
+      do tt = 0, nthreads - 1
+        if (ii + n_lower - 1 <= thi(tt)) exit
+      end do
+      pool_last = pool(tt)%list(fresh_at(ii) + fresh_len(ii))
+    end function pool_last
   end subroutine filter_lists
+
+  !> The fresh lists (search_owner) of the volatile owners among i1..i2 into pool, owner slot
+  !> ii's at pool%list(fresh_at(ii) + 1 : fresh_at(ii) + fresh_len(ii)).
+  subroutine search_chunk(i1, i2, dmax, pool)
+    integer, intent(in) :: i1, i2
+    real(dp), intent(in) :: dmax
+    type(overflow_list), intent(inout) :: pool
+    integer :: i, ii, pos
+    pos = 0
+    do i = i1, i2
+      ii = i - n_lower + 1
+      if (.not. volatile(ii)) cycle
+      if (.not. allocated(pool%list)) allocate(pool%list(4096))
+      fresh_at(ii) = pos
+      call search_owner(i, dmax, pool%list, pos)
+      fresh_len(ii) = pos - fresh_at(ii)
+    end do
+    pool%n = pos
+  end subroutine search_chunk
 
   !> The lists of owners i1..i2 (thread t) into nbr_list from position p0 on; pcap < 0: the
   !> serial filter (nbr_list grows as needed), else the region ends at pcap and the lists
   !> that do not fit go into ovf. nvol = the volatile owners searched afresh.
-  subroutine filter_chunk(t, i1, i2, p0, pcap, dmax, ovf, nvol, on_block)
+  subroutine filter_chunk(t, i1, i2, p0, pcap, dmax, ovf, pool, nvol, on_block)
     integer, intent(in) :: t, i1, i2, p0, pcap
     real(dp), intent(in) :: dmax
     type(overflow_list), intent(inout) :: ovf
+    !> pcap >= 0: the fresh lists of the chunk's volatile owners (search_chunk), owner slot ii's
+    !> at pool%list(fresh_at(ii) + 1 : fresh_at(ii) + fresh_len(ii))
+    type(overflow_list), intent(in) :: pool
     integer, intent(out) :: nvol
     procedure(list_block_hook), optional :: on_block
     integer :: i, ii, ii0, jj, j, pos, base, need, rowlen, nfresh
     logical :: in_ovf
     real(dp) :: xi, yi, zi, h2, dx, dy, dz
     real(dp), allocatable :: r2b(:)
-    integer, allocatable :: fresh(:)
     allocate(r2b(filter_block * (nnopt + 8) * 2))
-    if (pcap >= 0) allocate(fresh(1024))
     nvol = 0
     pos = p0
     in_ovf = .false.
@@ -985,15 +1036,11 @@ contains
     do i = i1, i2
       ii = i - n_lower + 1
       rowlen = sup_end(ii) - sup_start(ii) + 1
-      nfresh = -1
+      if (volatile(ii) .and. pcap >= 0) rowlen = fresh_len(ii)
       if (pcap >= 0 .and. .not. in_ovf) then
         ! the next list may not fit the region: hand the block so far to the hook, then go
-        ! on in the overflow buffer (fresh lists are searched first, so their length is known)
-        if (volatile(ii)) then
-          nfresh = 0
-          call search_owner(i, dmax, fresh, nfresh)
-        end if
-        if (pos + merge(nfresh, rowlen, volatile(ii)) > pcap) then
+        ! on in the overflow buffer
+        if (pos + rowlen > pcap) then
           if (present(on_block) .and. ii > ii0) call on_block(ii0, ii - 1, base, nbr_list, r2b, t)
           in_ovf = .true.
           ovf%first = ii
@@ -1011,16 +1058,13 @@ contains
         if (pcap < 0) then
           call search_owner(i, dmax, nbr_list, pos)
         else
-          if (nfresh < 0) then
-            nfresh = 0
-            call search_owner(i, dmax, fresh, nfresh)
-          end if
+          nfresh = fresh_len(ii)
           if (in_ovf) then
             if (pos + nfresh > size(ovf%list)) call grow_int(ovf%list, pos, &
                  max(pos + nfresh, size(ovf%list) + size(ovf%list) / 4))
-            ovf%list(pos + 1:pos + nfresh) = fresh(1:nfresh)
+            ovf%list(pos + 1:pos + nfresh) = pool%list(fresh_at(ii) + 1:fresh_at(ii) + nfresh)
           else
-            nbr_list(pos + 1:pos + nfresh) = fresh(1:nfresh)
+            nbr_list(pos + 1:pos + nfresh) = pool%list(fresh_at(ii) + 1:fresh_at(ii) + nfresh)
           end if
           pos = pos + nfresh
         end if
@@ -1146,77 +1190,114 @@ contains
   !> owners go in blocks of about block_entries entries, so that the transposed block
   !> (held in nbr_list, which filter_lists overwrites next anyway) and its columns stay
   !> in cache; a block only visits the columns jlo..jhi its entries use (for particles
-  !> stored in spatial order a narrow band). colstart is all zero between calls.
+  !> stored in spatial order a narrow band). colstart is all zero between calls. The blocks
+  !> are independent: with threads each takes blocks in turn, with columns and scratch of
+  !> its own (N + block_entries integers per thread while it runs).
   subroutine sort_rows(nlocal)
     integer, intent(in) :: nlocal
     integer, parameter :: block_entries = 65536
-    integer :: ii, ii0, ii1, jj, j, c, nxt, tot, rowlen, need, jlo, jhi
+    integer :: ii, ii1, tot, rowlen, need, nblocks, ib
+    integer, allocatable :: bfirst(:)
     need = block_entries
     do ii = 1, nlocal
       need = max(need, sup_end(ii) - sup_start(ii) + 1)
     end do
-    if (allocated(nbr_list)) then
-      if (size(nbr_list) < need) deallocate(nbr_list)
-    end if
-    if (.not. allocated(nbr_list)) allocate(nbr_list(need))
-    if (allocated(colstart)) then
-      if (size(colstart) /= npart) deallocate(colstart)
-    end if
-    if (.not. allocated(colstart)) then
-      allocate(colstart(npart))
-      colstart = 0
-    end if
-    ii0 = 1
-    do while (ii0 <= nlocal)
-      ! the block ii0..ii1: rows up to `need` entries (at least one row)
+    ! the blocks: rows up to `need` entries (at least one row)
+    allocate(bfirst(nlocal + 2))
+    nblocks = 0
+    ii1 = 0
+    do while (ii1 < nlocal)
+      nblocks = nblocks + 1
+      bfirst(nblocks) = ii1 + 1
       tot = 0
-      ii1 = ii0 - 1
       do while (ii1 < nlocal)
         rowlen = sup_end(ii1 + 1) - sup_start(ii1 + 1) + 1
-        if (tot + rowlen > need .and. ii1 >= ii0) exit
+        if (tot + rowlen > need .and. ii1 >= bfirst(nblocks)) exit
         tot = tot + rowlen
         ii1 = ii1 + 1
       end do
-      ! colstart(j) = entries in column j, then the running sum: where column j starts
-      jlo = npart + 1
-      jhi = 0
-      do ii = ii0, ii1
-        do jj = sup_start(ii), sup_end(ii)
-          j = sup_list(jj)
-          colstart(j) = colstart(j) + 1
-          jlo = min(jlo, j)
-          jhi = max(jhi, j)
-        end do
-      end do
-      c = 1
-      do j = jlo, jhi
-        nxt = c + colstart(j)
-        colstart(j) = c
-        c = nxt
-      end do
-      ! scatter: afterwards colstart(j) points past column j (= the start of column j + 1)
-      do ii = ii0, ii1
-        do jj = sup_start(ii), sup_end(ii)
-          j = sup_list(jj)
-          nbr_list(colstart(j)) = ii
-          colstart(j) = colstart(j) + 1
-        end do
-      end do
-      ! gather: column j is nbr_list(c : colstart(j) - 1), c = the end of column j - 1
-      sup_end(ii0:ii1) = sup_start(ii0:ii1) - 1
-      c = 1
-      do j = jlo, jhi
-        do jj = c, colstart(j) - 1
-          ii = nbr_list(jj)
-          sup_end(ii) = sup_end(ii) + 1
-          sup_list(sup_end(ii)) = j
-        end do
-        c = colstart(j)
-        colstart(j) = 0
-      end do
-      ii0 = ii1 + 1
     end do
+    bfirst(nblocks + 1) = nlocal + 1
+    if (nthreads == 1) then
+      ! the transposed block in nbr_list (which filter_lists overwrites next anyway)
+      if (allocated(nbr_list)) then
+        if (size(nbr_list) < need) deallocate(nbr_list)
+      end if
+      if (.not. allocated(nbr_list)) allocate(nbr_list(need))
+      if (allocated(colstart)) then
+        if (size(colstart) /= npart) deallocate(colstart)
+      end if
+      if (.not. allocated(colstart)) then
+        allocate(colstart(npart))
+        colstart = 0
+      end if
+      do ib = 1, nblocks
+        call sort_block(bfirst(ib), bfirst(ib + 1) - 1, colstart, nbr_list)
+      end do
+    else
+      ! the blocks are independent: each thread with its own columns and scratch
+      !$omp parallel
+      call sort_blocks_of_thread()
+      !$omp end parallel
+    end if
+  contains
+    subroutine sort_blocks_of_thread()
+      integer, allocatable :: cols(:), scratch(:)
+      integer :: kb
+      allocate(cols(npart), scratch(need))
+      cols = 0
+      !$omp do schedule(dynamic, 1)
+      do kb = 1, nblocks
+        call sort_block(bfirst(kb), bfirst(kb + 1) - 1, cols, scratch)
+      end do
+      !$omp end do
+    end subroutine sort_blocks_of_thread
   end subroutine sort_rows
+
+  !> One block ii0..ii1 of sort_rows: colstart (all zero on entry and on exit) has a slot per
+  !> particle, tr room for the block's entries.
+  subroutine sort_block(ii0, ii1, colstart, tr)
+    integer, intent(in) :: ii0, ii1
+    integer, intent(inout) :: colstart(:), tr(:)
+    integer :: ii, jj, j, c, nxt, jlo, jhi
+    ! colstart(j) = entries in column j, then the running sum: where column j starts
+    jlo = npart + 1
+    jhi = 0
+    do ii = ii0, ii1
+      do jj = sup_start(ii), sup_end(ii)
+        j = sup_list(jj)
+        colstart(j) = colstart(j) + 1
+        jlo = min(jlo, j)
+        jhi = max(jhi, j)
+      end do
+    end do
+    c = 1
+    do j = jlo, jhi
+      nxt = c + colstart(j)
+      colstart(j) = c
+      c = nxt
+    end do
+    ! scatter: afterwards colstart(j) points past column j (= the start of column j + 1)
+    do ii = ii0, ii1
+      do jj = sup_start(ii), sup_end(ii)
+        j = sup_list(jj)
+        tr(colstart(j)) = ii
+        colstart(j) = colstart(j) + 1
+      end do
+    end do
+    ! gather: column j is tr(c : colstart(j) - 1), c = the end of column j - 1
+    sup_end(ii0:ii1) = sup_start(ii0:ii1) - 1
+    c = 1
+    do j = jlo, jhi
+      do jj = c, colstart(j) - 1
+        ii = tr(jj)
+        sup_end(ii) = sup_end(ii) + 1
+        sup_list(sup_end(ii)) = j
+      end do
+      c = colstart(j)
+      colstart(j) = 0
+    end do
+  end subroutine sort_block
 
   !> Size nbr_list, before filter_lists rewrites it, for about the last NN (the true part
   !> of the new supersets) plus the longest superset row (stores run ahead of the count);
@@ -1242,6 +1323,33 @@ contains
     end if
     if (.not. allocated(nbr_list)) allocate(nbr_list(want))
   end subroutine size_lists
+
+  !> The owner chunks and scatter windows of module threads for the current lists (each
+  !> sorted by index, so its last entry is its farthest).
+  subroutine list_scatter_windows()
+    integer, allocatable :: reach(:)
+    integer :: ii
+    call thread_chunks(n_lower, n_upper)
+    allocate(reach(max(0, n_upper - n_lower + 1)))
+    do ii = 1, size(reach)
+      reach(ii) = nbr_list(nbr_end(ii))
+    end do
+    call scatter_windows(n_lower, npart, reach)
+  end subroutine list_scatter_windows
+
+  !> Room in thread t's record buffer (module threads) for what owner slots ii0..ii1 can
+  !> record with nv values each: an owner whose list (in list, sorted) starts inside the window
+  !> records nothing (it is itself in its list), any other at most its list and itself.
+  subroutine reserve_records(t, nv, ii0, ii1, list)
+    integer, intent(in) :: t, nv, ii0, ii1, list(:)
+    integer :: ii, more
+    if (t == 0) return
+    more = 0
+    do ii = ii0, ii1
+      if (list(nbr_start(ii)) < wlo(t)) more = more + (nbr_end(ii) - nbr_start(ii) + 2)
+    end do
+    call ensure_records(records(t), nv, more)
+  end subroutine reserve_records
 
   !> The longest list of this rank's owners (at least 1): the size of per-list buffers.
   integer function longest_list()

@@ -38,7 +38,7 @@ module threads
   type(scatter_buffer), allocatable, public :: records(:)
 
   public :: threads_init, thread_chunks, scatter_windows, ensure_records, replay_records
-  public :: threads_warning
+  public :: threads_warning, first_in_window
 
 contains
 
@@ -103,6 +103,28 @@ contains
     end do
     whi(nthreads - 1) = n
   end subroutine scatter_windows
+
+  !> The first position k of the increasing list with list(k) >= wl (size(list) + 1 if none):
+  !> a list below the window of its thread is recorded up to k - 1 (module header).
+  pure integer function first_in_window(list, wl) result(k)
+    integer, intent(in) :: list(:), wl
+    integer :: lo, hi, mid
+    k = 1
+    if (size(list) == 0) return
+    if (list(1) >= wl) return
+    lo = 1
+    hi = size(list) + 1
+    ! invariant: list(lo) < wl, and hi = size + 1 or list(hi) >= wl
+    do while (hi - lo > 1)
+      mid = (lo + hi) / 2
+      if (list(mid) >= wl) then
+        hi = mid
+      else
+        lo = mid
+      end if
+    end do
+    k = hi
+  end function first_in_window
 
   !> Room in buffer b for `more` records of nv values beyond its nrec.
   subroutine ensure_records(b, nv, more)
