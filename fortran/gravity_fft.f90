@@ -84,6 +84,7 @@ module gravity_fft
        MPI_Type_commit, MPI_Type_free, MPI_Allreduce, MPI_SUM
   use kinds, only: dp, pi, fourpi
   use parallel, only: abort_run
+  use threads, only: nthreads, thread_id
   implicit none
   private
   include 'fftw3.f03'
@@ -133,6 +134,14 @@ module gravity_fft
   integer, allocatable :: ptype(:), stype(:), pcnt(:), scnt(:), zdsp(:)
   !> Scratch of the z stage: all kx and the nn kz of one ky (zero padded from z = m+1).
   complex(C_DOUBLE_COMPLEX), pointer, contiguous :: zbuf(:, :) => null()     !< (m, nn)
+  !> one z buffer per thread (module threads; zbufs(0) is zbuf)
+  type :: thread_zbuf
+    type(C_PTR) :: p = C_NULL_PTR
+    complex(C_DOUBLE_COMPLEX), pointer, contiguous :: c(:, :) => null()
+  end type thread_zbuf
+  type(thread_zbuf), allocatable :: zbufs(:)
+  !> the owned planes of thread t in the deposits: plane_first(t)..plane_first(t+1)-1
+  integer, allocatable :: plane_first(:)
   real(C_DOUBLE), pointer, contiguous :: zreal(:, :) => null()  !< zbuf as reals (2m, nn)
   !> Green's spectrum times 4 pi / NNGRAV^3 on the octant kx, ky, kz <= m (real and even,
   !> header): ghat(kx, ky, kz) = gred(kx, kfold(ky), kfold(kz)).
@@ -174,7 +183,7 @@ contains
     integer, intent(in) :: ngrav
     integer(C_INTPTR_T) :: m8, nn8
     integer(C_INT) :: flags
-    integer :: ierr, r, lo, hi, np1sq, k, bz, by, nord, fyrow
+    integer :: ierr, r, lo, hi, np1sq, k, bz, by, nord, fyrow, t
     integer, allocatable :: allz(:, :)
     logical :: mpi_up
     character(len=80) :: msg
@@ -222,6 +231,20 @@ contains
     zbufp = fftw_alloc_complex(m8 * nn8)
     call c_f_pointer(zbufp, zbuf, [m8, nn8])
     call c_f_pointer(zbufp, zreal, [2 * m8, nn8])
+    ! threads (module threads): a z buffer each (thread 0 has zbuf), and the owned planes
+    ! split into nthreads ranges plane_first(t)..plane_first(t+1)-1 for the deposits
+    allocate(zbufs(0:nthreads - 1), plane_first(0:nthreads))
+    zbufs(0)%p = zbufp
+    zbufs(0)%c => zbuf
+    do t = 1, nthreads - 1
+      zbufs(t)%p = fftw_alloc_complex(m8 * nn8)
+      if (.not. c_associated(zbufs(t)%p)) &
+           call abort_run('QGRAV: FFTW could not allocate the gravity buffers', 2)
+      call c_f_pointer(zbufs(t)%p, zbufs(t)%c, [m8, nn8])
+    end do
+    do t = 0, nthreads
+      plane_first(t) = 1 + (int(local_nz) * t) / nthreads
+    end do
     gbuf = fftw_alloc_real(m8 * m8 * m8)
     call c_f_pointer(gbuf, gred, [m8, m8, m8])
     if (.not. (c_associated(cbuf) .and. c_associated(zbufp) .and. c_associated(gbuf) .and. &
@@ -299,6 +322,10 @@ contains
     call fftw_destroy_plan(plan_lb)
     call fftw_free(cbuf)
     call fftw_free(zbufp)
+    do k = 1, size(zbufs) - 1
+      call fftw_free(zbufs(k)%p)
+    end do
+    deallocate(zbufs, plane_first)
     call fftw_free(gbuf)
     if (c_associated(tbuf)) call fftw_free(tbuf)
     plan_xf = C_NULL_PTR
@@ -741,37 +768,49 @@ contains
   subroutine deposit(n, x, y, z, am, h, gmin)
     integer,  intent(in) :: n
     real(dp), intent(in) :: x(n), y(n), z(n), am(n), h(3), gmin(3)
-    integer :: ip, ijk(3), p, q, r, kl
-    real(dp) :: f(3), wx(0:1), wy(0:1), wz
-    logical :: inside
-
-    ! Rows y <= m of the owned planes: the masses and the zero x padding that the r2c reads;
-    ! convolve zeroes the rows y > m itself.
-    rmesh(:, 1:m, :) = 0.0_dp
-    do ip = 1, n
-      ! z first: a particle whose two planes are both another rank's is skipped before
-      ! its x and y cells are computed (the same values as locate3)
-      call locate(z(ip), gmin(3), h(3), ijk(3), f(3), inside)
-      if (.not. inside) cycle
-      if (ijk(3) + 1 <= z0 .or. ijk(3) > z0 + local_nz) cycle
-      call locate(x(ip), gmin(1), h(1), ijk(1), f(1), inside)
-      if (.not. inside) cycle
-      call locate(y(ip), gmin(2), h(2), ijk(2), f(2), inside)
-      if (.not. inside) cycle
-      wx = [1.0_dp - f(1), f(1)]
-      wy = [1.0_dp - f(2), f(2)]
-      do r = 0, 1
-        kl = ijk(3) + r - int(z0)
-        if (kl < 1 .or. kl > local_nz) cycle
-        wz = am(ip) * merge(f(3), 1.0_dp - f(3), r == 1)
-        do q = 0, 1
-          do p = 0, 1
-            rmesh(ijk(1) + p, ijk(2) + q, kl) = rmesh(ijk(1) + p, ijk(2) + q, kl) &
-                 + wx(p) * wy(q) * wz
+    integer :: t
+    ! threads: each owns a range of the planes and visits all particles in order, so each
+    ! node's sum is the same as with one thread (as with the ranks)
+    !$omp parallel do schedule(static, 1)
+    do t = 0, nthreads - 1
+      call deposit_planes(plane_first(t), plane_first(t + 1) - 1)
+    end do
+    !$omp end parallel do
+  contains
+    subroutine deposit_planes(kla, klb)
+      integer, intent(in) :: kla, klb
+      integer :: ip, ijk(3), p, q, r, kl
+      real(dp) :: f(3), wx(0:1), wy(0:1), wz
+      logical :: inside
+      if (klb < kla) return
+      ! Rows y <= m of the planes: the masses and the zero x padding that the r2c reads;
+      ! convolve zeroes the rows y > m itself.
+      rmesh(:, 1:m, kla:klb) = 0.0_dp
+      do ip = 1, n
+        ! z first: a particle whose two planes are both another rank's (thread's) is skipped
+        ! before its x and y cells are computed (the same values as locate3)
+        call locate(z(ip), gmin(3), h(3), ijk(3), f(3), inside)
+        if (.not. inside) cycle
+        if (ijk(3) + 1 <= z0 + kla - 1 .or. ijk(3) > z0 + klb) cycle
+        call locate(x(ip), gmin(1), h(1), ijk(1), f(1), inside)
+        if (.not. inside) cycle
+        call locate(y(ip), gmin(2), h(2), ijk(2), f(2), inside)
+        if (.not. inside) cycle
+        wx = [1.0_dp - f(1), f(1)]
+        wy = [1.0_dp - f(2), f(2)]
+        do r = 0, 1
+          kl = ijk(3) + r - int(z0)
+          if (kl < kla .or. kl > klb) cycle
+          wz = am(ip) * merge(f(3), 1.0_dp - f(3), r == 1)
+          do q = 0, 1
+            do p = 0, 1
+              rmesh(ijk(1) + p, ijk(2) + q, kl) = rmesh(ijk(1) + p, ijk(2) + q, kl) &
+                   + wx(p) * wy(q) * wz
+            end do
           end do
         end do
       end do
-    end do
+    end subroutine deposit_planes
   end subroutine deposit
 
   !> §6.4: Phi = IFFT[FFT(4 pi M) FFT(G)] / NNGRAV^3 on the nodes 1..m, in place in rmesh,
@@ -787,28 +826,37 @@ contains
 
     ! x then y, plane by plane (in cache); rows y > m are zero before the y transform.
     ! (Zeroing and copies go through the real views: plain contiguous double loops.)
+    ! (The planes, and the ky of the z stage, are independent: threads share them out; FFTW's
+    ! new-array execute is thread-safe, and each thread has its own z buffer.)
+    !$omp parallel do schedule(static)
     do kl = 1, int(local_nz)
       call fftw_execute_dft_r2c(plan_xf, rmesh(:, :, kl), cmesh(:, :, kl))
       rmesh(:, m + 1:nn, kl) = 0.0_dp
       call fftw_execute_dft(plan_lf, cmesh(:, :, kl), cmesh(:, :, kl))
     end do
+    !$omp end parallel do
     if (gsize > 1) call MPI_Alltoallw(cmesh, pcnt, zdsp, ptype, slab, scnt, zdsp, stype, &
          gcomm, ierr)
 
     ! z, one ky at a time (z_block), from slab(:, ky, z): cmesh itself on one rank; in the
     ! order zorder (cache reuse of the Green's octant)
+    !$omp parallel do schedule(static) private(jl)
     do k = 1, int(local_ny)
       jl = zorder(k)
-      call z_block(m * int(local_ny), m * (jl - 1), slab, zbuf, g, kfold(int(y0) + jl))
+      call z_block(m * int(local_ny), m * (jl - 1), slab, zbufs(thread_id())%c, g, &
+           kfold(int(y0) + jl))
     end do
+    !$omp end parallel do
 
     if (gsize > 1) call MPI_Alltoallw(slab, scnt, zdsp, stype, cmesh, pcnt, zdsp, ptype, &
          gcomm, ierr)
     ! y then x back, plane by plane; x only for the rows y <= m that are read.
+    !$omp parallel do schedule(static)
     do kl = 1, int(local_nz)
       call fftw_execute_dft(plan_lb, cmesh(:, :, kl), cmesh(:, :, kl))
       call fftw_execute_dft_c2r(plan_xb, cmesh(:, :, kl), rmesh(:, :, kl))
     end do
+    !$omp end parallel do
   end subroutine convolve
 
   !> The z stage of convolve for one ky: the columns src(off+1:off+m, z), z = 1..m (all kx),
@@ -898,6 +946,8 @@ contains
     logical :: inside
 
     inv2h = 0.5_dp / h
+    !$omp parallel do schedule(static) private(ijk, f, sp, sx, sy, sz, s, inside) &
+    !$omp reduction(+:npout)
     do ip = i1, i2
       call locate3(x(ip), y(ip), z(ip), h, gmin, ijk, f, inside)
       if (.not. inside) then
@@ -917,6 +967,7 @@ contains
         gz(ip) = gz(ip) - s(4)
       end if
     end do
+    !$omp end parallel do
   end subroutine interpolate
 
   !> §6.5 CIC sums at cell ijk (fractions f) of grid g (1:ng+1 per dimension): sp, the sum
@@ -1296,33 +1347,45 @@ contains
   subroutine deposit_tsc(n, x, y, z, am, h, gmin)
     integer,  intent(in) :: n
     real(dp), intent(in) :: x(n), y(n), z(n), am(n), h(3), gmin(3)
-    integer :: ip, ijk(3), p, q, r, kl
-    real(dp) :: d(3), wx(-1:1), wy(-1:1), wz(-1:1), dw(-1:1), wzm
-    logical :: inside
-    rmesh(:, 1:m, :) = 0.0_dp
-    do ip = 1, n
-      call locate_tsc(z(ip), gmin(3), h(3), ijk(3), d(3), inside)
-      if (.not. inside) cycle
-      if (ijk(3) + 1 <= z0 .or. ijk(3) - 1 > z0 + local_nz) cycle
-      call locate_tsc(x(ip), gmin(1), h(1), ijk(1), d(1), inside)
-      if (.not. inside) cycle
-      call locate_tsc(y(ip), gmin(2), h(2), ijk(2), d(2), inside)
-      if (.not. inside) cycle
-      call tsc_weights(d(1), wx, dw)
-      call tsc_weights(d(2), wy, dw)
-      call tsc_weights(d(3), wz, dw)
-      do r = -1, 1
-        kl = ijk(3) + r - int(z0)
-        if (kl < 1 .or. kl > local_nz) cycle
-        wzm = am(ip) * wz(r)
-        do q = -1, 1
-          do p = -1, 1
-            rmesh(ijk(1) + p, ijk(2) + q, kl) = rmesh(ijk(1) + p, ijk(2) + q, kl) &
-                 + wx(p) * wy(q) * wzm
+    integer :: t
+    ! threads: plane ranges, every particle visited in order (as deposit)
+    !$omp parallel do schedule(static, 1)
+    do t = 0, nthreads - 1
+      call deposit_planes(plane_first(t), plane_first(t + 1) - 1)
+    end do
+    !$omp end parallel do
+  contains
+    subroutine deposit_planes(kla, klb)
+      integer, intent(in) :: kla, klb
+      integer :: ip, ijk(3), p, q, r, kl
+      real(dp) :: d(3), wx(-1:1), wy(-1:1), wz(-1:1), dw(-1:1), wzm
+      logical :: inside
+      if (klb < kla) return
+      rmesh(:, 1:m, kla:klb) = 0.0_dp
+      do ip = 1, n
+        call locate_tsc(z(ip), gmin(3), h(3), ijk(3), d(3), inside)
+        if (.not. inside) cycle
+        if (ijk(3) + 1 <= z0 + kla - 1 .or. ijk(3) - 1 > z0 + klb) cycle
+        call locate_tsc(x(ip), gmin(1), h(1), ijk(1), d(1), inside)
+        if (.not. inside) cycle
+        call locate_tsc(y(ip), gmin(2), h(2), ijk(2), d(2), inside)
+        if (.not. inside) cycle
+        call tsc_weights(d(1), wx, dw)
+        call tsc_weights(d(2), wy, dw)
+        call tsc_weights(d(3), wz, dw)
+        do r = -1, 1
+          kl = ijk(3) + r - int(z0)
+          if (kl < kla .or. kl > klb) cycle
+          wzm = am(ip) * wz(r)
+          do q = -1, 1
+            do p = -1, 1
+              rmesh(ijk(1) + p, ijk(2) + q, kl) = rmesh(ijk(1) + p, ijk(2) + q, kl) &
+                   + wx(p) * wy(q) * wzm
+            end do
           end do
         end do
       end do
-    end do
+    end subroutine deposit_planes
   end subroutine deposit_tsc
 
   !> TSC potential and its exact gradient at particles i1..i2 (the self term taken out).
@@ -1336,6 +1399,8 @@ contains
     real(dp) :: d(3), wx(-1:1), wy(-1:1), wz(-1:1), dwx(-1:1), dwy(-1:1), dwz(-1:1), &
          sp, sx, sy, sz, v
     logical :: inside
+    !$omp parallel do schedule(static) private(ijk, p, q, r, a, b, c, d, wx, wy, wz, dwx, dwy, &
+    !$omp dwz, sp, sx, sy, sz, v, inside) reduction(+:npout)
     do ip = i1, i2
       call locate3_tsc(x(ip), y(ip), z(ip), h, gmin, ijk, d, inside)
       if (.not. inside) then
@@ -1365,6 +1430,7 @@ contains
       gy(ip) = -sy / h(2)
       gz(ip) = -sz / h(3)
     end do
+    !$omp end parallel do
   end subroutine interpolate_long
 
   !> Off the mesh in qgrav_long: the inside mass M as a monopole at its centre of mass of the

@@ -750,11 +750,17 @@ contains
       end do
       cell_margin(c) = m
     end do
+    ! the fast particles in threads: each marks owners volatile (only ever .true., so the set
+    ! marked does not depend on the order)
+    ok = .true.
+    !$omp parallel do schedule(dynamic, 64) reduction(.and.:ok)
     do i = 1, npart
       if (displ(i) > tau) then
-        if (.not. fast_particle_check(i)) return
+        if (.not. fast_particle_check(i)) ok = .false.
       end if
     end do
+    !$omp end parallel do
+    if (.not. ok) return
     nvol = count(volatile(1:nlocal))
     ok = (nvol <= max(16, nlocal / 20))
   end function lists_reusable
@@ -772,6 +778,7 @@ contains
     integer, intent(in) :: j
     integer :: l, m, k1, k2, l0, m0, dc, js, i, ii, base, c
     real(dp) :: gy_, gz_, rmax, rmax2, ch, xj, yj, zj, dx, dy, dz, rb2, rr, dj
+    logical :: vol
     ok = .false.
     rmax = 2.0_dp * chmax_all * (1 + skin) * (1 + 1.0e-9_dp) + 1.0e-9_dp * hh
     dc = int(rmax / hh) + 1
@@ -800,7 +807,9 @@ contains
             i = sidx(js)
             if (i < n_lower .or. i > n_upper) cycle
             ii = i - n_lower + 1
-            if (volatile(ii)) cycle
+            !$omp atomic read
+            vol = volatile(ii)
+            if (vol) cycle
             dx = x(i) - xj; dy = y(i) - yj; dz = z(i) - zj
             if (dx*dx + dy*dy + dz*dz >= 4.0_dp * hp(i) * hp(i)) cycle
             ! j is a neighbour of i now: is it in the superset of i?
@@ -811,6 +820,7 @@ contains
             if (rb2 <= rr * (1 + 1.0e-9_dp)) then
               if (in_sorted(sup_list, sup_start(ii), sup_end(ii), j)) cycle
             end if
+            !$omp atomic write
             volatile(ii) = .true.
           end do
         end do

@@ -16,9 +16,11 @@
 !> loop (which is the one-thread case: one window 1..N, no record). The replayed share is
 !> small where particles are stored in spatial order (a few planes of a lattice per chunk).
 !> Without OpenMP (a build with -Dopenmp=disabled) nthreads = 1.
-!> Run-time parameters: OMP_NUM_THREADS (the environment; more than the cores is a warning).
+!> Run-time parameters: OMP_NUM_THREADS (the environment; unset: 1 thread; more than the cores
+!> this process may run on is a warning, not a failure).
 module threads
-  !$ use omp_lib, only: omp_get_max_threads, omp_get_num_procs
+  !$ use omp_lib, only: omp_get_max_threads, omp_get_num_procs, omp_get_thread_num, &
+  !$      omp_set_num_threads
   use kinds, only: dp
   implicit none
   private
@@ -38,31 +40,46 @@ module threads
   type(scatter_buffer), allocatable, public :: records(:)
 
   public :: threads_init, thread_chunks, scatter_windows, ensure_records, replay_records
-  public :: threads_warning, first_in_window
+  public :: threads_warning, first_in_window, thread_id
 
 contains
 
-  !> The thread count of this process (OMP_NUM_THREADS, or the cores OpenMP sees).
+  !> The thread count of this process: OMP_NUM_THREADS, and 1 where it is not set (so that
+  !> a plain MPI run keeps one thread per rank instead of one per core on every rank).
   subroutine threads_init()
+    integer :: length, status
     nthreads = 1
-    !$ nthreads = max(1, omp_get_max_threads())
+    call get_environment_variable('OMP_NUM_THREADS', length=length, status=status)
+    !$ if (status == 0 .and. length > 0) then
+    !$   nthreads = max(1, omp_get_max_threads())
+    !$ else
+    !$   call omp_set_num_threads(1)
+    !$ end if
     if (allocated(records)) then
       if (size(records) /= nthreads) deallocate(records)
     end if
     if (.not. allocated(records)) allocate(records(0:nthreads - 1))
   end subroutine threads_init
 
+  !> The number of the calling thread, 0..nthreads-1 (0 outside a parallel region).
+  integer function thread_id()
+    thread_id = 0
+    !$ thread_id = omp_get_thread_num()
+  end function thread_id
+
   !> A warning line when more threads than cores are asked for ('' otherwise).
   function threads_warning() result(msg)
     character(len=:), allocatable :: msg
     integer :: ncores
-    character(len=120) :: buf
+    character(len=240) :: buf
     msg = ''
     ncores = nthreads
     !$ ncores = omp_get_num_procs()
     if (nthreads > ncores) then
-      write(buf, '(a,i0,a,i0,a)') 'warning: OMP_NUM_THREADS=', nthreads, ' is more than the ', &
-           ncores, ' cores of this process; the threads will share them'
+      write(buf, '(a,i0,a,i0,a,a)') 'warning: OMP_NUM_THREADS=', nthreads, ' is more than the ', &
+           ncores, trim(merge(' core ', ' cores', ncores == 1)), ' this process may use; the threads '// &
+           'will share them (mpirun binds '// &
+           'each rank to one core unless told --bind-to none or --map-by slot:PE=<threads>)'
       msg = trim(buf)
     end if
   end function threads_warning
