@@ -29,7 +29,8 @@ from starcrash import initial, inputs
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _run(d: Path, threads: int, nranks: int = 1, bind: bool = False) -> subprocess.CompletedProcess[str]:
+def _run(d: Path, threads: int, nranks: int = 1,
+         bind: bool = False) -> subprocess.CompletedProcess[str]:
     """starcrash.x in d with OMP_NUM_THREADS=threads; without `bind` the ranks may use every
     core (--bind-to none), as a hybrid run must."""
     env = mpi_env()
