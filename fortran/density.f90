@@ -98,7 +98,8 @@ contains
   !> adds inside its window (module threads; NENE set the windows of its chunks), and the
   !> timer is left to the caller when the hook runs in threads.
   subroutine block_densities(ii0, ii1, base, list, r2, t)
-    integer, intent(in) :: ii0, ii1, base, list(:), t
+    integer, intent(in) :: ii0, ii1, base, t
+    integer, intent(inout) :: list(:)
     real(dp), intent(in) :: r2(:)
     real(dp), allocatable :: w(:)
     integer :: ii, wl, wh

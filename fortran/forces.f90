@@ -62,9 +62,6 @@ module forces
   !> the factor of the AV heating S_ij: GAM - 1 for dA/dt (NINTVAR = 1), 1 for du/dt (NINTVAR = 2)
   real(dp) :: heat_factor = 0
   real(dp), allocatable :: acc(:), cs(:), fac(:), rgm1(:), heat(:)
-  !> one owner's list (pair_sums): separations bdx..bdz, kernel gradients bdw (owner_pairs)
-  !> or the pair factors (m_j/2) c_ij in bdw and (m_i/2) c_ij in bdh (owner_pressure_pairs)
-  real(dp), allocatable :: bdx(:), bdy(:), bdz(:), bdw(:), bdh(:)
 
   public :: vdots, adots, hydro_accelerations, gravity
 
@@ -144,12 +141,10 @@ contains
   !> The pair loop. want_acc: VXDOT..; want_adot: ADOT.
   subroutine pair_sums(with_av, want_acc, want_adot)
     logical, intent(in) :: with_av, want_acc, want_adot
-    integer :: i, ii, n, it
-    real(dp) :: umax
+    integer :: n, it
 
     n = npart
     call ensure_work(n)
-    call ensure_pair_buffers()
     acc = 0
     if (nintvar == 2) then
       ! du/dt = rho^(GAM-1)/(GAM-1) dA/dt: the heating of the same Pi_ij without the conversion
@@ -178,21 +173,18 @@ contains
       ! the variational equations (module gradh): momenta m a summed, then divided by m; with
       ! AV the entropy rates of the same Pi_ij in the same pass (the KDK of module integrator)
       heat = 0
-      do i = n_lower, n_upper
-        ii = i - n_lower + 1
-        if (with_av .or. nintvar == 2) then
-          call owner_gradh_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, with_av, &
-               nintvar == 2, x, y, z, vx, vy, vz, am, hp, por2, rho, cs, fac, rgm1, psi, bdx, &
-               bdy, bdz, bdw, acc, heat, umax)
-          if (with_av .and. (nav == 1 .or. nav == 2 .or. nav == 4)) uijmax(i) = umax
-        else
-          call owner_gradh_pressure_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, x, y, z, &
-               am, hp, por2, psi, bdx, bdy, bdz, bdw, acc)
-        end if
+      call list_scatter_windows()
+      !$omp parallel do schedule(static, 1)
+      do it = 0, nthreads - 1
+        call chunk_gradh_pairs(it, with_av, n)
       end do
+      !$omp end parallel do
       if (with_av .or. nintvar == 2) then
+        call replay_records(acc, n, heat)
         call sum_reduce(heat)
         adot(1:n) = heat(1:n)
+      else
+        call replay_records(acc, n)
       end if
     else
       ! StarCrash's pair loops, the owners in the chunks of module threads (each thread adds
@@ -222,6 +214,35 @@ contains
       adot(1:n) = acc(1:n)
     end if
   end subroutine pair_sums
+
+  !> The pair sums of NGRADH = 1 (owner_gradh_pairs, owner_gradh_pressure_pairs) of chunk t's
+  !> owners into acc (and heat), as chunk_pairs.
+  subroutine chunk_gradh_pairs(t, with_av, n)
+    integer, intent(in) :: t, n
+    logical, intent(in) :: with_av
+    real(dp), allocatable :: bx(:), by(:), bz(:), bw(:)
+    integer :: i, ii, nv, need
+    real(dp) :: umax
+    logical :: with_heat
+    need = longest_list()
+    allocate(bx(need), by(need), bz(need), bw(need))
+    with_heat = with_av .or. nintvar == 2
+    nv = merge(4, 3, with_heat)
+    records(t)%nrec = 0
+    call reserve_records(t, nv, tlo(t) - n_lower + 1, thi(t) - n_lower + 1, nbr_list)
+    do i = tlo(t), thi(t)
+      ii = i - n_lower + 1
+      if (with_heat) then
+        call owner_gradh_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, with_av, &
+             nintvar == 2, x, y, z, vx, vy, vz, am, hp, por2, rho, cs, fac, rgm1, psi, bx, &
+             by, bz, bw, acc, heat, umax, wlo(t), whi(t), records(t))
+        if (with_av .and. (nav == 1 .or. nav == 2 .or. nav == 4)) uijmax(i) = umax
+      else
+        call owner_gradh_pressure_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, x, y, z, &
+             am, hp, por2, psi, bx, by, bz, bw, acc, wlo(t), whi(t), records(t))
+      end if
+    end do
+  end subroutine chunk_gradh_pairs
 
   !> The pair sums of the owners of chunk t (module threads) into acc, with buffers of its own:
   !> pressure only (relaxation, NAV = 0; the pair factors vectorise with the kernel), or with
@@ -366,16 +387,18 @@ contains
   !> conserved by the semi-discrete equations (this is P/rho^2 drho_i/dt of the same
   !> Lagrangian; Price 2012, J. Comput. Phys. 231, 759, sect. 3.3).
   subroutine owner_gradh_pairs(i, k1, k2, list, n, with_av, energy, px, py, pz, pvx, pvy, &
-       pvz, pm, ph, pp, prho, pcs, pfac, prgm1, ppsi, bx, by, bz, bw, acc, heat, umax)
-    integer, intent(in) :: i, k1, k2, list(*), n
+       pvz, pm, ph, pp, prho, pcs, pfac, prgm1, ppsi, bx, by, bz, bw, acc, heat, umax, wl, wh, rec)
+    integer, intent(in) :: i, k1, k2, list(*), n, wl, wh
+    !> below the window wl..wh a contribution is recorded (acc's three values, then heat's)
+    type(scatter_buffer), intent(inout) :: rec
     logical, intent(in) :: with_av, energy
     real(dp), intent(in) :: px(*), py(*), pz(*), pvx(*), pvy(*), pvz(*), pm(*), ph(*), pp(*), &
          prho(*), pcs(*), pfac(*), prgm1(*), ppsi(*)
     real(dp), intent(inout) :: bx(*), by(*), bz(*), bw(*), acc(*), heat(*)
     real(dp), intent(out) :: umax
-    integer :: k, j, nlist
+    integer :: k, j, nlist, kw
     real(dp) :: hi, dx, dy, dz, r2, wij, hij, mu, pij, ci2, fij, axi, ayi, azi, mi, mipi, psii, &
-         sij, adi, aij, pdv
+         sij, adi, aij, pdv, hj
     hi = ph(i)
     mi = pm(i)
     mipi = mi * pp(i)
@@ -383,10 +406,13 @@ contains
     axi = 0; ayi = 0; azi = 0; adi = 0; umax = 0; pdv = 0
     nlist = k2 - k1 + 1
     call owner_separations(i, k1, nlist, list, px, py, pz, ph(i), bx, by, bz, bw)
+    ! the entries below the window come first (the list is sorted by index)
+    kw = first_in_window(list(k1:k2), wl)
     do k = 1, nlist
       j = list(k1 + k - 1)
       dx = bx(k); dy = by(k); dz = bz(k)
       pij = 0
+      hj = 0
       wij = dx*(pvx(i) - pvx(j)) + dy*(pvy(i) - pvy(j)) + dz*(pvz(i) - pvz(j))
       if (with_av .and. wij < 0) then
         r2 = dx*dx + dy*dy + dz*dz
@@ -395,32 +421,52 @@ contains
         ! (du/dt for NINTVAR = 2: heat_factor 1, prgm1 1)
         sij = 0.5_dp * heat_factor * pij * bw(k) * wij
         adi = adi + 0.5_dp * pm(j) * sij
-        heat(j) = heat(j) + 0.5_dp * mi * sij / prgm1(j)
+        hj = 0.5_dp * mi * sij / prgm1(j)
+        if (k >= kw) heat(j) = heat(j) + hj
       end if
       if (energy) pdv = pdv + (pm(j) - psii) * bw(k) * wij
       fij = (mipi * (pm(j) - psii) + 0.5_dp * mi * pm(j) * pij) * bw(k)
       axi = axi - fij * dx
       ayi = ayi - fij * dy
       azi = azi - fij * dz
-      acc(j)       = acc(j)       + fij * dx
-      acc(n + j)   = acc(n + j)   + fij * dy
-      acc(2*n + j) = acc(2*n + j) + fij * dz
+      if (k >= kw) then
+        acc(j)       = acc(j)       + fij * dx
+        acc(n + j)   = acc(n + j)   + fij * dy
+        acc(2*n + j) = acc(2*n + j) + fij * dz
+      else
+        ! (a zero heat where the pair has none: heat is never -0, so adding it changes no bit)
+        rec%nrec = rec%nrec + 1
+        rec%rec_j(rec%nrec) = j
+        rec%rec_v(1:4, rec%nrec) = [fij * dx, fij * dy, fij * dz, hj]
+      end if
     end do
-    acc(i) = acc(i) + axi
-    acc(n + i) = acc(n + i) + ayi
-    acc(2*n + i) = acc(2*n + i) + azi
-    if (energy) then
-      heat(i) = heat(i) + adi + pp(i) * pdv
+    ! heat(i) gets (heat(i) + adi) + POR2_i pdv with NINTVAR = 2: recorded as two records
+    hj = adi
+    if (.not. energy) hj = adi / prgm1(i)
+    if (i >= wl .and. i <= wh) then
+      acc(i) = acc(i) + axi
+      acc(n + i) = acc(n + i) + ayi
+      acc(2*n + i) = acc(2*n + i) + azi
+      heat(i) = heat(i) + hj
+      if (energy) heat(i) = heat(i) + pp(i) * pdv
     else
-      heat(i) = heat(i) + adi / prgm1(i)
+      rec%nrec = rec%nrec + 1
+      rec%rec_j(rec%nrec) = i
+      rec%rec_v(1:4, rec%nrec) = [axi, ayi, azi, hj]
+      if (energy) then
+        rec%nrec = rec%nrec + 1
+        rec%rec_j(rec%nrec) = i
+        rec%rec_v(1:4, rec%nrec) = [0.0_dp, 0.0_dp, 0.0_dp, pp(i) * pdv]
+      end if
     end if
   end subroutine owner_gradh_pairs
 
   !> owner_gradh_pairs without AV (relaxation, NAV = 0): the pair factors F_ij = m_i (m_j -
   !> psi_i) POR2_i D_ij in the vectorised first pass, then the scatter, as owner_pressure_pairs.
   subroutine owner_gradh_pressure_pairs(i, k1, k2, list, n, px, py, pz, pm, ph, pp, ppsi, bx, &
-       by, bz, bf, acc)
-    integer, intent(in) :: i, k1, k2, list(*), n
+       by, bz, bf, acc, wl, wh, rec)
+    integer, intent(in) :: i, k1, k2, list(*), n, wl, wh
+    type(scatter_buffer), intent(inout) :: rec
     real(dp), intent(in) :: px(*), py(*), pz(*), pm(*), ph(*), pp(*), ppsi(*)
     real(dp), intent(inout) :: bx(*), by(*), bz(*), bf(*), acc(*)
     integer :: k, j, nlist
@@ -433,7 +479,7 @@ contains
       j = list(k1 + k - 1)
       bf(k) = mipi * (pm(j) - psii) * bf(k)
     end do
-    call scatter_pairs(i, k1, nlist, list, n, bx, by, bz, bf, bf, acc, 1, n, records(0))
+    call scatter_pairs(i, k1, nlist, list, n, bx, by, bz, bf, bf, acc, wl, wh, rec)
   end subroutine owner_gradh_pressure_pairs
 
   !> owner_pairs without AV and dA/dt (the same sums, the same bits): the factors
@@ -538,16 +584,6 @@ contains
     allocate(acc(3 * n), cs(n), fac(n), rgm1(n), heat(n))
   end subroutine ensure_work
 
-  !> bdx.. large enough for the longest list of this rank.
-  subroutine ensure_pair_buffers()
-    integer :: need
-    need = longest_list()
-    if (allocated(bdx)) then
-      if (size(bdx) >= need) return
-      deallocate(bdx, bdy, bdz, bdw, bdh)
-    end if
-    allocate(bdx(need), bdy(need), bdz(need), bdw(need), bdh(need))
-  end subroutine ensure_pair_buffers
 
   !> QGRAV on the current positions, with the box of the namelist (updated for NGR > 1);
   !> for NGRADH = 1 the kernel-softened gravity of module gravity_short.

@@ -42,6 +42,7 @@ module gradh
   use neighbours, only: nene, nbr_start, nbr_end, nbr_list, guard_total
   use dump_io, only: dump
   use timing, only: timer_push, timer_pop, ph_nene, ph_rhos
+  use threads, only: nthreads, thread_id
   implicit none
   private
   public :: gradh_nene_rhos, gradh_start_run
@@ -74,7 +75,12 @@ module gradh
   integer, parameter :: solved = 0, held = 1, needs_wider = 2, no_root = 3
 
   real(dp), allocatable :: hsearch(:), hold(:), hbase(:), packed(:)
-  real(dp), allocatable :: r2buf(:), mbuf(:), wbuf(:), dbuf(:)
+  !> one owner's list in a solve: squared separations, masses, kernel values w and g
+  type :: solve_scratch
+    real(dp), allocatable :: r2(:), m(:), w(:), g(:)
+  end type solve_scratch
+  !> a scratch per thread (module threads): the solves run inside the threaded NENE filter
+  type(solve_scratch), allocatable :: scratch(:)
   real(dp) :: self_weight = 0   !< eps W(0) of the Wendland self-correction (0: spline)
   integer, allocatable :: status(:)
   !> this rank's particles that widen their search in this round, and the first without a root
@@ -126,14 +132,16 @@ contains
       ! after a widening, the supersets were built for the widened radii and would be reused
       ! (and filtered) at that size for as long as nothing moves far: build them afresh once
       call nene(verbose .and. round == 0, rebuild=(round == 0 .and. rebuild_next), &
-           on_block=solve_block, fused=fused)
+           on_block=solve_block, fused=fused, threadsafe_hook=.true.)
       guard_total = .false.
       call timer_pop()
       if (.not. fused) then
         call timer_push(ph_rhos)
+        !$omp parallel do schedule(dynamic, 256)
         do ii = 1, nlocal
           call solve_listed(ii)
         end do
+        !$omp end parallel do
         call timer_pop()
       end if
       hp(1:npart) = hold(1:npart)
@@ -169,48 +177,54 @@ contains
   end subroutine gradh_nene_rhos
 
   !> neighbours%list_block_hook: the solves of owner slots ii0..ii1 whose lists NENE has just
-  !> filtered (r2(k - base): the squared separation of list entry k).
+  !> filtered into list (r2(k - base): the squared separation of list entry k), by thread t
+  !> (each owner's solve writes only its own values; the timer is the caller's in threads).
   subroutine solve_block(ii0, ii1, base, list, r2, t)
-    integer, intent(in) :: ii0, ii1, base, list(:), t
+    integer, intent(in) :: ii0, ii1, base, t
+    integer, intent(inout) :: list(:)
     real(dp), intent(in) :: r2(:)
     integer :: ii, k1, m
-    call timer_push(ph_rhos)
+    if (nthreads == 1) call timer_push(ph_rhos)
     do ii = ii0, ii1
       if (status(ii) /= needs_wider) cycle
       k1 = nbr_start(ii)
       m = nbr_end(ii) - k1 + 1
-      call grow_list_buffers(m)
-      r2buf(1:m) = r2(k1 - base:k1 - base + m - 1)
-      call solve_owner(ii, m)
+      call grow_list_buffers(scratch(t), m)
+      scratch(t)%r2(1:m) = r2(k1 - base:k1 - base + m - 1)
+      call solve_owner(ii, m, list, scratch(t))
     end do
-    call timer_pop()
+    if (nthreads == 1) call timer_pop()
   end subroutine solve_block
 
   !> The solve of owner slot ii (if it still needs one) with its separations computed here.
   subroutine solve_listed(ii)
     integer, intent(in) :: ii
-    integer :: m
+    integer :: m, t
     if (status(ii) /= needs_wider) return
+    t = thread_id()
     m = nbr_end(ii) - nbr_start(ii) + 1
-    call grow_list_buffers(m)
-    call list_separations(ii + n_lower - 1, nbr_list(nbr_start(ii):nbr_end(ii)), m)
-    call solve_owner(ii, m)
+    call grow_list_buffers(scratch(t), m)
+    call list_separations(ii + n_lower - 1, nbr_list(nbr_start(ii):nbr_end(ii)), m, &
+         scratch(t)%r2)
+    call solve_owner(ii, m, nbr_list, scratch(t))
   end subroutine solve_listed
 
-  !> Solve owner slot ii (particle i; its list nbr_list(k1:k1+m-1), complete for h <= HSEARCH(i),
-  !> squared separations in r2buf(1:m)) from the guess HOLD(i): HOLD(i) (the h of the run once
+  !> Solve owner slot ii (particle i; its list list(k1:k1+m-1), complete for h <= HSEARCH(i),
+  !> squared separations in sc%r2(1:m)) from the guess HOLD(i): HOLD(i) (the h of the run once
   !> NENE is done), RHO(i), psi(i), the cut list and NN(i); status(ii) = solved, held (at HMIN or
   !> HMAX), needs_wider (the root lies beyond the search: HSEARCH(i) widened) or no_root (the
   !> lowest such particle goes to key). Counts the widenings in nwide.
-  subroutine solve_owner(ii, m)
+  subroutine solve_owner(ii, m, list, sc)
     integer, intent(in) :: ii, m
+    integer, intent(inout) :: list(:)
+    type(solve_scratch), intent(inout) :: sc
     integer :: i, k1, it, st
     real(dp) :: h, hlo, hhi, hup, f, fp, rhoi, drho, dhfac, hn, hs
     logical :: bracketed, lo_known
     i = ii + n_lower - 1
     k1 = nbr_start(ii)
     hs = hsearch(i)
-    mbuf(1:m) = am(nbr_list(k1:k1+m-1))
+    sc%m(1:m) = am(list(k1:k1+m-1))
     hup = hs
     if (hmax > 0) hup = min(hup, hmax)
     hlo = 0
@@ -223,7 +237,7 @@ contains
     if (h <= 0) h = 0.5_dp * hup
     st = no_root
     do it = 1, max_iterations
-      call evaluate(i, m, h, f, fp, rhoi, drho, dhfac)
+      call evaluate(i, m, h, f, fp, rhoi, drho, dhfac, sc)
       if (abs(f) <= h_tolerance * nnopt) then
         st = solved
         exit
@@ -264,11 +278,14 @@ contains
     end do
     status(ii) = st
     if (st == needs_wider) then
+      !$omp atomic update
       nwide(1) = nwide(1) + 1
       hsearch(i) = hsearch(i) * widen
       return
     else if (st == no_root) then
-      if (key(1) == 0) key(1) = npart + 1 - i
+      ! the lowest such i (a max, so that the order the threads meet them does not matter)
+      !$omp atomic update
+      key(1) = max(key(1), npart + 1 - i)
       return
     end if
     hold(i) = h
@@ -280,45 +297,47 @@ contains
       psi(i) = dhfac * drho
       dh_factor(i) = dhfac
     end if
-    call cut_list(i, k1, m, 4.0_dp * h * h)
+    call cut_list(i, k1, m, 4.0_dp * h * h, list, sc%r2)
   end subroutine solve_owner
 
-  !> Cut owner i's list (nbr_list(k1:k1+m-1), squared separations r2buf(1:m)) to r^2 < h4 in
+  !> Cut owner i's list (list(k1:k1+m-1), squared separations r2(1:m)) to r^2 < h4 in
   !> place, order kept (the entries cut had W = 0: no sum over the list changes); NN(i).
-  subroutine cut_list(i, k1, m, h4)
+  subroutine cut_list(i, k1, m, h4, list, r2)
     integer, intent(in) :: i, k1, m
-    real(dp), intent(in) :: h4
+    real(dp), intent(in) :: h4, r2(:)
+    integer, intent(inout) :: list(:)
     integer :: k, kout
     kout = k1 - 1
     do k = 1, m
-      if (r2buf(k) < h4) then
+      if (r2(k) < h4) then
         kout = kout + 1
-        nbr_list(kout) = nbr_list(k1 + k - 1)
+        list(kout) = list(k1 + k - 1)
       end if
     end do
     nbr_end(i - n_lower + 1) = kout
     nn(i) = kout - k1 + 1
   end subroutine cut_list
 
-  !> At h for owner i (r2buf(1:m), mbuf(1:m): the squared separations and masses of its list):
+  !> At h for owner i (sc%r2(1:m), sc%m(1:m): the squared separations and masses of its list):
   !> f = (4 pi/3)(2h)^3 n - NNOPT and fp = df/dh, rho_i and d rho_i/dh (the Wendland
   !> self-correction included), and dhfac = h/(3 n Omega) = h/(3 n + h dn/dh).
-  subroutine evaluate(i, m, h, f, fp, rhoi, drho, dhfac)
+  subroutine evaluate(i, m, h, f, fp, rhoi, drho, dhfac, sc)
     integer, intent(in) :: i, m
     real(dp), intent(in) :: h
     real(dp), intent(out) :: f, fp, rhoi, drho, dhfac
+    type(solve_scratch), intent(inout) :: sc
     real(dp), parameter :: c8 = 32.0_dp * pi / 3.0_dp
     real(dp) :: h2inv, h3inv, n, dn, self
     integer :: k
     h2inv = 1.0_dp / (h * h)
     h3inv = h2inv / h
-    call kernel_w_g_block(nkernel, m, r2buf, h2inv, wbuf, dbuf)
+    call kernel_w_g_block(nkernel, m, sc%r2, h2inv, sc%w, sc%g)
     n = 0; dn = 0; rhoi = 0; drho = 0
     do k = 1, m
-      n = n + wbuf(k)
-      dn = dn + dbuf(k)
-      rhoi = rhoi + mbuf(k) * wbuf(k)
-      drho = drho + mbuf(k) * dbuf(k)
+      n = n + sc%w(k)
+      dn = dn + sc%g(k)
+      rhoi = rhoi + sc%m(k) * sc%w(k)
+      drho = drho + sc%m(k) * sc%g(k)
     end do
     ! W = w/h^3, dW/dh = -g/h^4
     n = n * h3inv
@@ -335,15 +354,16 @@ contains
     dhfac = h / (3.0_dp * n + h * dn)
   end subroutine evaluate
 
-  !> r2buf(1:m) = |r_i - r_j|^2 over the list entries j.
-  subroutine list_separations(i, list, m)
+  !> r2(1:m) = |r_i - r_j|^2 over the list entries j.
+  subroutine list_separations(i, list, m, r2)
     integer, intent(in) :: i, m, list(m)
+    real(dp), intent(out) :: r2(:)
     integer :: k, j
     real(dp) :: dx, dy, dz
     do k = 1, m
       j = list(k)
       dx = x(i) - x(j); dy = y(i) - y(j); dz = z(i) - z(j)
-      r2buf(k) = dx*dx + dy*dy + dz*dz
+      r2(k) = dx*dx + dy*dy + dz*dz
     end do
   end subroutine list_separations
 
@@ -412,6 +432,10 @@ contains
   end subroutine stop_unsolved
 
   subroutine ensure_arrays()
+    if (allocated(scratch)) then
+      if (size(scratch) /= nthreads) deallocate(scratch)
+    end if
+    if (.not. allocated(scratch)) allocate(scratch(0:nthreads - 1))
     if (allocated(hprev)) then
       if (size(hprev) /= npart) deallocate(hprev)
     end if
@@ -430,15 +454,16 @@ contains
     dh_factor = 0
   end subroutine ensure_arrays
 
-  !> The list buffers hold at least `need` entries (grown by a quarter beyond, so rarely).
-  subroutine grow_list_buffers(need)
+  !> The list buffers of sc hold at least `need` entries (grown by a quarter beyond, so rarely).
+  subroutine grow_list_buffers(sc, need)
+    type(solve_scratch), intent(inout) :: sc
     integer, intent(in) :: need
-    if (allocated(r2buf)) then
-      if (size(r2buf) >= need) return
-      deallocate(r2buf, mbuf, wbuf, dbuf)
+    if (allocated(sc%r2)) then
+      if (size(sc%r2) >= need) return
+      deallocate(sc%r2, sc%m, sc%w, sc%g)
     end if
-    allocate(r2buf(need + need / 4), mbuf(need + need / 4), wbuf(need + need / 4), &
-         dbuf(need + need / 4))
+    allocate(sc%r2(need + need / 4), sc%m(need + need / 4), sc%w(need + need / 4), &
+         sc%g(need + need / 4))
   end subroutine grow_list_buffers
 
   include 'kernel_spline.inc'

@@ -121,7 +121,8 @@ module neighbours
     !> thread (module threads) when NENE runs the hook in threads, else 0.
     subroutine list_block_hook(ii0, ii1, base, list, r2, t)
       import :: dp
-      integer, intent(in) :: ii0, ii1, base, list(:), t
+      integer, intent(in) :: ii0, ii1, base, t
+      integer, intent(inout) :: list(:)
       real(dp), intent(in) :: r2(:)
     end subroutine list_block_hook
   end interface
@@ -1349,14 +1350,15 @@ contains
 
   !> Room in thread t's record buffer (module threads) for what owner slots ii0..ii1 can
   !> record with nv values each: an owner whose list (in list, sorted) starts inside the window
-  !> records nothing (it is itself in its list), any other at most its list and itself.
+  !> records nothing (it is itself in its list), any other at most its list and two records of
+  !> its own.
   subroutine reserve_records(t, nv, ii0, ii1, list)
     integer, intent(in) :: t, nv, ii0, ii1, list(:)
     integer :: ii, more
     if (t == 0) return
     more = 0
     do ii = ii0, ii1
-      if (list(nbr_start(ii)) < wlo(t)) more = more + (nbr_end(ii) - nbr_start(ii) + 2)
+      if (list(nbr_start(ii)) < wlo(t)) more = more + (nbr_end(ii) - nbr_start(ii) + 3)
     end do
     call ensure_records(records(t), nv, more)
   end subroutine reserve_records

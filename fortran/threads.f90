@@ -170,18 +170,23 @@ contains
   end subroutine ensure_records
 
   !> Add every thread's records to arr, thread by thread in order: value v of record k goes
-  !> to arr(rec_j(k) + (v - 1) * stride). The buffers are emptied.
-  subroutine replay_records(arr, stride)
+  !> to arr(rec_j(k) + (v - 1) * stride), or with `last` its last value to last(rec_j(k)).
+  !> The buffers are emptied.
+  subroutine replay_records(arr, stride, last)
     real(dp), intent(inout) :: arr(:)
     integer, intent(in) :: stride
-    integer :: t, k, v, j
+    real(dp), intent(inout), optional :: last(:)
+    integer :: t, k, v, j, nv
     do t = 0, nthreads - 1
       if (records(t)%nrec == 0) cycle
+      nv = size(records(t)%rec_v, 1)
+      if (present(last)) nv = nv - 1
       do k = 1, records(t)%nrec
         j = records(t)%rec_j(k)
-        do v = 1, size(records(t)%rec_v, 1)
+        do v = 1, nv
           arr(j + (v - 1) * stride) = arr(j + (v - 1) * stride) + records(t)%rec_v(v, k)
         end do
+        if (present(last)) last(j) = last(j) + records(t)%rec_v(nv + 1, k)
       end do
       records(t)%nrec = 0
     end do
