@@ -385,6 +385,19 @@ subroutine sc_npout(npout)
   npout = npout_grav
 end subroutine sc_npout
 
+!> The OpenMP threads of this process (OMP_NUM_THREADS; 1 where it is unset), and the thread
+!> warning line ('' when the threads do not exceed the cores; module threads).
+subroutine sc_threads(nthr, warning)
+  use threads, only: threads_init, nthreads, threads_warning
+  implicit none
+  integer, intent(out) :: nthr
+  character(len=300), intent(out) :: warning
+  !f2py intent(out) nthr, warning
+  call threads_init()
+  nthr = nthreads
+  warning = threads_warning()
+end subroutine sc_threads
+
 !> How many NENE calls of this process built the neighbour lists afresh and how many
 !> reused them (Verlet skin, module neighbours).
 subroutine sc_nene_counts(nbuilt, nreused)

@@ -18,6 +18,7 @@ import dataclasses
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -144,3 +145,28 @@ def test_unset_means_one_thread(tmp_path: Path) -> None:
                           env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "parallel: 1 rank x 1 OpenMP thread" in proc.stdout
+
+
+# Validation V107 (README)
+def test_cli_run_reports_threads(tmp_path: Path) -> None:
+    """`starcrash run` with OMP_NUM_THREADS=2 names ranks x threads before its progress and in
+    its summary, prints the timing table's header with them, and writes the same dump as
+    starcrash.x with one thread."""
+    src = tmp_path / "src"
+    src.mkdir()
+    write_input(src / "sph.input", n=4000, tf=0.3, dtout=0.3)
+    write_init(src / "sph.init", "1es")
+    a, b = tmp_path / "x1", tmp_path / "cli2"
+    shutil.copytree(src, a)
+    shutil.copytree(src, b)
+    _run(a, 1)
+    env = mpi_env()
+    env["OMP_NUM_THREADS"] = "2"
+    proc = subprocess.run(["mpirun", "-n", "1", "--bind-to", "none", sys.executable, "-m",
+                           "starcrash.cli", "run", str(b)], env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "parallel: 1 rank x 2 OpenMP threads" in proc.stdout
+    assert "  parallel           1 rank x 2 OpenMP threads" in proc.stdout
+    assert " on 1 rank x 2 threads: wall seconds" in proc.stdout
+    assert (a / "out001.sph").read_bytes() == (b / "out001.sph").read_bytes()

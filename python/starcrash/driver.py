@@ -143,6 +143,7 @@ class RunSummary:
     :func:`timings`); ``timed_iterations``: the iterations they cover. ``formulation``: the
     hydrodynamics, kernel and viscosity of the run in words
     (:func:`starcrash.variables.formulation`, the line starcrash.x prints with its parameters).
+    ``ranks`` x ``threads``: the MPI ranks and the OpenMP threads of each (OMP_NUM_THREADS).
     """
 
     directory: Path
@@ -166,6 +167,8 @@ class RunSummary:
     timings: dict[str, float] = field(default_factory=dict)
     timed_iterations: int = 0
     formulation: str = ""
+    ranks: int = 1
+    threads: int = 1
 
     @property
     def virial_ratio(self) -> float:
@@ -190,6 +193,7 @@ class RunSummary:
         ]
         if self.formulation:
             lines.append(f"  formulation        {self.formulation}")
+        lines.append(f"  parallel           {parallel_text(self.ranks, self.threads)}")
         if single and n < 5:
             w_an, u_an = self.analytic_polytrope()
             lines += [
@@ -549,6 +553,7 @@ def run(
         warn(lock.note)
     if root and info is not None:
         info(f"formulation: {formulation_of(run_input)}")
+        info(f"parallel: {parallel_text(mpicomm.Get_size(), core_threads()[0])}")
     try:
         return _run_locked(d, mpicomm, run_input, iname, restart, quiet=quiet, progress=progress,
                            progress_every=progress_every, hdf5=hdf5,
@@ -641,10 +646,29 @@ def _run_locked(d: Path, mpicomm: object, run_input: inputs.RunInput, iname: str
         eint=float(eint), etot=float(etot), virial=float(vir), gam=run_input.gam,
         amns=run_input.amns, rns=run_input.rns, wall_seconds=time.perf_counter() - start,
         nleft=int(nleft), timings=timed, timed_iterations=niter_timed,
-        formulation=formulation_of(run_input),
+        formulation=formulation_of(run_input), ranks=int(mpicomm.Get_size()),
+        threads=core_threads()[0],
     )
     _add_history(summary, run_input)
     return summary
+
+
+def core_threads() -> tuple[int, str]:
+    """The OpenMP threads per rank of the core (OMP_NUM_THREADS; 1 where it is unset) and
+    its warning line when they exceed the cores this process may use ('' otherwise; the core
+    prints it on standard error when the run starts)."""
+    from . import _core
+
+    if not hasattr(_core, "sc_threads"):
+        return 1, ""
+    nthr, warning = _core.sc_threads()
+    return int(nthr), _text(warning)
+
+
+def parallel_text(ranks: int, threads: int) -> str:
+    """'2 ranks x 1 OpenMP thread', as starcrash.x prints it after ``parallel:``."""
+    return (f"{ranks} rank{'' if ranks == 1 else 's'} x {threads} OpenMP "
+            f"thread{'' if threads == 1 else 's'}")
 
 
 def formulation_of(run: inputs.RunInput) -> str:
