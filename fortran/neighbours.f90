@@ -104,13 +104,16 @@ module neighbours
 
   !> filter_lists hands the lists of this many owners at a time to its on_block hook
   integer, parameter :: filter_block = 256
+  !> the threads' regions of the list buffers are sized for region_scale times the expected rows
+  !> (tests set it small through the environment variable STARCRASH_REGION_SCALE, so that the
+  !> overflow buffers are used: the lists, and every result, must not change)
+  real(dp) :: region_scale = -1
   !> where the threaded filter finds the fresh lists of volatile owners (search_chunk)
   integer, allocatable :: fresh_at(:), fresh_len(:)
   !> the lists of a thread's owners beyond its region of nbr_list (filter_chunk)
   type :: overflow_list
     integer :: n = 0                              !< entries used
-    integer :: first = -1                         !< filter_lists: the first owner slot in it (-1: none)
-    integer :: ns = 0                             !< build_cells: the owner slots in it ...
+    integer :: ns = 0                             !< the owner slots whose rows are in it ...
     integer, allocatable :: slots(:)              !< ... slots(1:ns)
     integer, allocatable :: list(:)
   end type overflow_list
@@ -166,6 +169,7 @@ contains
 
     nlocal = max(0, n_upper - n_lower + 1)
     threaded = .not. present(on_block) .or. present_true(threadsafe_hook)
+    if (region_scale < 0) region_scale = scale_from_environment()
     guard = guard_factor * nnmax
     if (guard_total) guard = max(guard, npart)
     ! the neighbours of the last NENE (0 before the first): the size the lists will need
@@ -360,7 +364,8 @@ contains
       tot = 0
       do it = 0, nthreads - 1
         rs(it) = int(tot)
-        tot = tot + want * (cstart(clast(it) + 1) - cstart(cfirst(it))) / max(npart, 1) + 2048
+        tot = tot + int(region_scale * want * (cstart(clast(it) + 1) - cstart(cfirst(it))) / &
+             max(npart, 1), i8) + 2048
         re(it) = int(tot)
       end do
       if (size(sup_list, kind=i8) < tot) then
@@ -373,7 +378,7 @@ contains
       end do
       !$omp end parallel do
       truncated = any(trunc)
-      call append_overflow_rows(ovf, re(nthreads - 1))
+      call append_overflow(ovf, re(nthreads - 1), sup_list, sup_start, sup_end)
     end subroutine build_lists
 
     logical function present_true(flag)
@@ -400,7 +405,7 @@ contains
   !> tests the slots left in a branch-free loop (owner_superset: the store is unconditional,
   !> the position advances on r < 2 h (1 + skin)). Rows go into sup_list from position p0 on:
   !> pcap < 0, the serial build (sup_list grows as needed); else the region ends at pcap and
-  !> the rows that do not fit go into ovf (appended by append_overflow_rows). count_only: only
+  !> the rows that do not fit go into ovf (appended by append_overflow). count_only: only
   !> NN (the OPTHP passes). trunc: a row was cut at the memory guard.
   subroutine build_cells(c1, c2, count_only, guard, p0, pcap, ovf, trunc)
     integer, intent(in) :: c1, c2, guard, p0, pcap
@@ -572,32 +577,6 @@ contains
       clast(t) = c
     end do
   end subroutine thread_cells
-
-  !> The rows of build_cells that did not fit their thread's region, appended to sup_list
-  !> after position last, their owners' sup_start/sup_end moved with them.
-  subroutine append_overflow_rows(ovf, last)
-    type(overflow_list), intent(in) :: ovf(0:)
-    integer, intent(in) :: last
-    integer :: t, pos, k, ii
-    integer(i8) :: need
-    need = last
-    do t = 0, ubound(ovf, 1)
-      need = need + ovf(t)%n
-    end do
-    if (need == last) return
-    if (need > size(sup_list, kind=i8)) call grow_int(sup_list, last, int(need))
-    pos = last
-    do t = 0, ubound(ovf, 1)
-      if (ovf(t)%ns == 0) cycle
-      sup_list(pos + 1:pos + ovf(t)%n) = ovf(t)%list(1:ovf(t)%n)
-      do k = 1, ovf(t)%ns
-        ii = ovf(t)%slots(k)
-        sup_start(ii) = sup_start(ii) + pos
-        sup_end(ii) = sup_end(ii) + pos
-      end do
-      pos = pos + ovf(t)%n
-    end do
-  end subroutine append_overflow_rows
 
   !> Append to list(pos+1:) the particles of every candidate row of the current cell
   !> (rows 1..nrows: bands rl, rm, cells rk1..rk2, first cell rbase) closer than sqrt(rr)
@@ -961,7 +940,7 @@ contains
         end if
       end do
       rstart(t) = int(total)
-      total = total + int(1.1_dp * sup_chunk / (1 + skin_now)**3, i8) + longest + 1024
+      total = total + int(region_scale * 1.1_dp * sup_chunk / (1 + skin_now)**3, i8) + longest + 1024
       rend(t) = int(total)
     end do
     if (allocated(nbr_list)) then
@@ -988,7 +967,7 @@ contains
     end do
     !$omp end parallel do
     nvolatile = nvolatile + sum(nvol_chunk(0:nthreads - 1))
-    call append_overflow(ovf, rend(nthreads - 1))
+    call append_overflow(ovf, rend(nthreads - 1), nbr_list, nbr_start, nbr_end)
   contains
     !> The largest index in the fresh list of volatile owner slot ii (sorted: its last).
     integer function pool_last(ii)
@@ -1041,7 +1020,7 @@ contains
     pos = p0
     in_ovf = .false.
     ovf%n = 0
-    ovf%first = -1
+    ovf%ns = 0
     ii0 = i1 - n_lower + 1
     base = pos
     do i = i1, i2
@@ -1054,12 +1033,16 @@ contains
         if (pos + rowlen > pcap) then
           if (present(on_block) .and. ii > ii0) call on_block(ii0, ii - 1, base, nbr_list, r2b, t)
           in_ovf = .true.
-          ovf%first = ii
           pos = 0
           ii0 = ii
           base = 0
-          if (.not. allocated(ovf%list)) allocate(ovf%list(max(1024, 2 * rowlen)))
+          if (.not. allocated(ovf%list)) allocate(ovf%list(max(1024, 2 * rowlen)), ovf%slots(1024))
         end if
+      end if
+      if (in_ovf) then
+        if (ovf%ns + 1 > size(ovf%slots)) call grow_int(ovf%slots, ovf%ns, 2 * size(ovf%slots))
+        ovf%ns = ovf%ns + 1
+        ovf%slots(ovf%ns) = ii
       end if
       ! without a hook the squared separations are scratch of one owner
       if (.not. present(on_block)) base = pos
@@ -1129,27 +1112,29 @@ contains
     if (in_ovf) ovf%n = pos
   end subroutine filter_chunk
 
-  !> The lists that did not fit their chunk's region (filter_chunk), appended to nbr_list after
-  !> position last, their owners' nbr_start/nbr_end moved with them.
-  subroutine append_overflow(ovf, last)
+  !> The rows that did not fit their thread's region (build_cells, filter_chunk), appended to
+  !> list after position last; the starts and ends of their owner slots move with them.
+  subroutine append_overflow(ovf, last, list, starts, ends)
     type(overflow_list), intent(in) :: ovf(0:)
     integer, intent(in) :: last
-    integer :: t, pos, ii, iend
+    integer, allocatable, intent(inout) :: list(:)
+    integer, intent(inout) :: starts(:), ends(:)
+    integer :: t, pos, k, ii
     integer(i8) :: need
     need = last
     do t = 0, ubound(ovf, 1)
       need = need + ovf(t)%n
     end do
     if (need == last) return
-    if (need > size(nbr_list, kind=i8)) call grow_int(nbr_list, last, int(need))
+    if (need > size(list, kind=i8)) call grow_int(list, last, int(need))
     pos = last
     do t = 0, ubound(ovf, 1)
-      if (ovf(t)%first < 0) cycle
-      nbr_list(pos + 1:pos + ovf(t)%n) = ovf(t)%list(1:ovf(t)%n)
-      iend = thi(t) - n_lower + 1
-      do ii = ovf(t)%first, iend
-        nbr_start(ii) = nbr_start(ii) + pos
-        nbr_end(ii) = nbr_end(ii) + pos
+      if (ovf(t)%ns == 0) cycle
+      list(pos + 1:pos + ovf(t)%n) = ovf(t)%list(1:ovf(t)%n)
+      do k = 1, ovf(t)%ns
+        ii = ovf(t)%slots(k)
+        starts(ii) = starts(ii) + pos
+        ends(ii) = ends(ii) + pos
       end do
       pos = pos + ovf(t)%n
     end do
@@ -1334,6 +1319,17 @@ contains
     end if
     if (.not. allocated(nbr_list)) allocate(nbr_list(want))
   end subroutine size_lists
+
+  !> STARCRASH_REGION_SCALE (a test setting, see region_scale), else 1.
+  real(dp) function scale_from_environment() result(scale)
+    character(len=32) :: text
+    integer :: length, status, ios
+    scale = 1
+    call get_environment_variable('STARCRASH_REGION_SCALE', text, length, status)
+    if (status /= 0 .or. length == 0) return
+    read(text, *, iostat=ios) scale
+    if (ios /= 0 .or. .not. scale > 0) scale = 1
+  end function scale_from_environment
 
   !> The owner chunks and scatter windows of module threads for the current lists (each
   !> sorted by index, so its last entry is its farthest).

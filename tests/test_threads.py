@@ -30,12 +30,15 @@ from starcrash import initial, inputs
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _run(d: Path, threads: int, nranks: int = 1,
-         bind: bool = False) -> subprocess.CompletedProcess[str]:
+def _run(d: Path, threads: int, nranks: int = 1, bind: bool = False,
+         region_scale: float = 0.0) -> subprocess.CompletedProcess[str]:
     """starcrash.x in d with OMP_NUM_THREADS=threads; without `bind` the ranks may use every
-    core (--bind-to none), as a hybrid run must."""
+    core (--bind-to none), as a hybrid run must. region_scale > 0: the threads' regions of the
+    list buffers that much smaller (STARCRASH_REGION_SCALE), so that their overflow is used."""
     env = mpi_env()
     env["OMP_NUM_THREADS"] = str(threads)
+    if region_scale > 0:
+        env["STARCRASH_REGION_SCALE"] = str(region_scale)
     cmd = ["mpirun", "-n", str(nranks)]
     if not bind:
         cmd += ["--bind-to", "none"]
@@ -51,13 +54,14 @@ def _outputs(d: Path) -> dict[str, bytes]:
             if p.is_file() and p.name not in ("sph.input", "sph.init", "pos.sph", "log.txt")}
 
 
-def _compare_threads(src: Path, tmp: Path, threads: tuple[int, ...], nranks: int = 1) -> None:
+def _compare_threads(src: Path, tmp: Path, threads: tuple[int, ...], nranks: int = 1,
+                     region_scale: float = 0.0) -> None:
     """Run the folder src with each thread count in a copy; all outputs equal byte for byte."""
     results = {}
     for t in threads:
-        d = tmp / f"r{nranks}t{t}"
+        d = tmp / f"r{nranks}t{t}s{region_scale}"
         shutil.copytree(src, d)
-        proc = _run(d, t, nranks)
+        proc = _run(d, t, nranks, region_scale=region_scale if t > 1 else 0.0)
         assert f"x {t} OpenMP thread" in proc.stdout
         results[t] = _outputs(d)
     first = results[threads[0]]
@@ -71,12 +75,15 @@ def _compare_threads(src: Path, tmp: Path, threads: tuple[int, ...], nranks: int
 # Validation V107 (README)
 def test_relaxing_star_same_bits(tmp_path: Path) -> None:
     """1es with about 4900 particles relaxed to t = 2 (list builds, Verlet reuse, volatile
-    owners, fused densities, gravity): 1, 2 and 3 threads write the same bytes."""
+    owners, fused densities, gravity): 1, 2 and 3 threads write the same bytes, also when the
+    threads' regions of the list buffers overflow."""
     src = tmp_path / "src"
     src.mkdir()
     write_input(src / "sph.input", n=10000, tf=2.0, dtout=1.0)
     write_init(src / "sph.init", "1es")
     _compare_threads(src, tmp_path, (1, 2, 3))
+    # the threads' list regions 100 times too small: the overflow buffers hold most lists
+    _compare_threads(src, tmp_path, (1, 2), region_scale=0.01)
 
 
 # Validation V107 (README)
@@ -116,6 +123,7 @@ def test_gradh_same_bits(tmp_path: Path) -> None:
     p = initial.evrard(1000, nnopt=run.nnopt, gam=run.gam, ngradh=1, nkernel=run.nkernel)
     initial.write_run(src, *p.arrays(), run)
     _compare_threads(src, tmp_path, (1, 2))
+    _compare_threads(src, tmp_path, (1, 2), region_scale=0.01)
 
 
 @pytest.mark.skipif((os.cpu_count() or 1) > 64, reason="needs more threads than cores")
