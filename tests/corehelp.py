@@ -56,6 +56,8 @@ def mpi_env() -> dict[str, str]:
     env = dict(os.environ)
     env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                OMPI_MCA_rmaps_base_oversubscribe="1")
+    # one thread per rank unless a test asks for more (tests/test_threads.py)
+    env.pop("OMP_NUM_THREADS", None)
     return env
 
 

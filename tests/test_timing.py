@@ -20,7 +20,8 @@ from corehelp import comm_handle, core, run_cli, run_exe, set_input, write_init,
 #: Rows of the table, in the order the core prints them (driver.TIMER_PHASES minus setup).
 ROWS = ("NENE", "RHOS", "VDOTS hydro", "QGRAV", "I/O", "comm", "other")
 
-_HEADER = re.compile(r"^ TIMING at NIT=(\d+), T=\s*(\S+), (\d+) iterations? on (\d+) ranks?:")
+_HEADER = re.compile(r"^ TIMING at NIT=(\d+), T=\s*(\S+), (\d+) iterations? on (\d+) ranks? "
+                     r"x (\d+) threads?:")
 _ROW = re.compile(r"^   (.{11})\s*(\S+)\s+(\S+)\s+(\S+)\s+(\S+)%")
 _WALL = re.compile(r"\(wall (\S+) s; setup (\S+) s")
 
@@ -30,6 +31,7 @@ class Table:
     nit: int
     iterations: int
     nranks: int
+    nthreads: int
     mean: dict[str, float]
     max: dict[str, float]
     per_it: dict[str, float]
@@ -55,8 +57,8 @@ def parse_tables(text: str) -> list[Table]:
         assert tuple(mean) == (*ROWS, "total"), list(mean)
         w = _WALL.search(lines[k + 1 + len(ROWS)])
         assert w, lines[k + 1 + len(ROWS)]
-        tables.append(Table(int(m.group(1)), int(m.group(3)), int(m.group(4)), mean, mx, per, pct,
-                            float(w.group(1)), float(w.group(2))))
+        tables.append(Table(int(m.group(1)), int(m.group(3)), int(m.group(4)), int(m.group(5)),
+                            mean, mx, per, pct, float(w.group(1)), float(w.group(2))))
     return tables
 
 
@@ -72,6 +74,7 @@ def _folder(d: Path, **overrides: float | int) -> Path:
 
 def _check_table(tab: Table, nranks: int, gravity: bool = True) -> None:
     assert tab.nranks == nranks and tab.iterations == tab.nit >= 1
+    assert tab.nthreads == 1   # OMP_NUM_THREADS unset: one thread per rank
     # exclusive accounting: the phases add up to the total (4-decimal rounding of 7 rows)
     assert sum(tab.mean[r] for r in ROWS) == pytest.approx(tab.mean["total"], abs=4e-4)
     assert sum(tab.percent[r] for r in ROWS) == pytest.approx(100.0, abs=0.5)
