@@ -159,7 +159,7 @@ contains
     integer, allocatable :: nn_exact(:)
     integer(i8) :: ncells
     character(len=400) :: msg
-    logical :: threaded, trunc1
+    logical :: threaded, trunc1, hooked
     logical, allocatable :: trunc(:)
     integer :: it
     integer, allocatable :: cfirst(:), clast(:), rs(:), re(:)
@@ -178,8 +178,8 @@ contains
     nn(1:npart) = 0
     if (present(fused)) fused = .false.
     if (reuse_lists .and. .not. present_true(rebuild) .and. all_reusable(nlocal)) then
-      call filter_lists(nlocal, on_block, threaded)
-      if (present(fused)) fused = present(on_block)
+      call filter_lists(nlocal, on_block, threaded, hooked)
+      if (present(fused)) fused = hooked
       nreused = nreused + 1
     else if (present_true(h_passes)) then
       ! OPTHP passes only need NN (ADJUST follows): count, store nothing, and let the
@@ -218,8 +218,8 @@ contains
         call filter_lists(nlocal, threaded=.true.)
         nn(n_lower:n_upper) = nn_exact
       else
-        call filter_lists(nlocal, on_block, threaded)
-        if (present(fused)) fused = present(on_block)
+        call filter_lists(nlocal, on_block, threaded, hooked)
+        if (present(fused)) fused = hooked
       end if
       nbuilt = nbuilt + 1
     end if
@@ -889,17 +889,22 @@ contains
   !> module threads, each thread filling its own region of nbr_list (sized from the supersets;
   !> a chunk that outgrows it goes on in a buffer of its own, appended afterwards), so each
   !> list holds the same entries as the serial filter's, only its place in nbr_list differs.
-  subroutine filter_lists(nlocal, on_block, threaded)
+  subroutine filter_lists(nlocal, on_block, threaded, hooked)
     integer, intent(in) :: nlocal
     procedure(list_block_hook), optional :: on_block
     logical, intent(in) :: threaded
+    !> whether on_block was called for every owner
+    logical, intent(out), optional :: hooked
     integer :: t, ii, longest
     integer, allocatable :: nvol_chunk(:)
     integer(i8) :: total, sup_chunk
     integer, allocatable :: rstart(:), rend(:), reach(:)
     type(overflow_list), allocatable :: ovf(:), pool(:)
     real(dp) :: dmax
+    logical :: useful
     dmax = 0
+    useful = .true.
+    if (present(hooked)) hooked = present(on_block)
     if (any(volatile(1:nlocal))) dmax = maxval(displ)
     allocate(nvol_chunk(0:nthreads - 1))
     if (nthreads == 1 .or. .not. threaded) then
@@ -958,14 +963,26 @@ contains
           reach(ii) = sup_list(sup_end(ii))
         end if
       end do
-      call scatter_windows(n_lower, npart, reach)
+      call scatter_windows(n_lower, npart, reach, useful)
     end if
-    !$omp parallel do schedule(static, 1)
-    do t = 0, nthreads - 1
-      call filter_chunk(t, tlo(t), thi(t), rstart(t), rend(t), dmax, ovf(t), pool(t), &
-           nvol_chunk(t), on_block)
-    end do
-    !$omp end parallel do
+    if (useful) then
+      !$omp parallel do schedule(static, 1)
+      do t = 0, nthreads - 1
+        call filter_chunk(t, tlo(t), thi(t), rstart(t), rend(t), dmax, ovf(t), pool(t), &
+             nvol_chunk(t), on_block)
+      end do
+      !$omp end parallel do
+    else
+      ! windows that would record most sums (particles in random memory order): the lists
+      ! only, the caller then sums them without the hook (fused = .false.)
+      !$omp parallel do schedule(static, 1)
+      do t = 0, nthreads - 1
+        call filter_chunk(t, tlo(t), thi(t), rstart(t), rend(t), dmax, ovf(t), pool(t), &
+             nvol_chunk(t))
+      end do
+      !$omp end parallel do
+    end if
+    if (present(hooked)) hooked = useful .and. present(on_block)
     nvolatile = nvolatile + sum(nvol_chunk(0:nthreads - 1))
     call append_overflow(ovf, rend(nthreads - 1), nbr_list, nbr_start, nbr_end)
   contains
@@ -1341,7 +1358,7 @@ contains
     do ii = 1, size(reach)
       reach(ii) = nbr_list(nbr_end(ii))
     end do
-    call scatter_windows(n_lower, npart, reach)
+    call scatter_windows(n_lower, npart, reach, collapse=.true.)
   end subroutine list_scatter_windows
 
   !> Room in thread t's record buffer (module threads) for what owner slots ii0..ii1 can

@@ -102,10 +102,15 @@ contains
   end subroutine thread_chunks
 
   !> The windows of the chunks for lists sorted by index: reach(ii) is the largest index
-  !> in owner slot ii's list (0 for an empty list), slot ii = i - lo + 1; n = N.
-  subroutine scatter_windows(lo, n, reach)
+  !> in owner slot ii's list (0 for an empty list), slot ii = i - lo + 1; n = N. useful:
+  !> .false. when the chunks after the first would start more than half of their owners below
+  !> their windows (particles in random memory order: nearly everything they add would be
+  !> recorded and replayed, slower than one thread); collapse: then one chunk does it all.
+  subroutine scatter_windows(lo, n, reach, useful, collapse)
     integer, intent(in) :: lo, n, reach(:)
-    integer :: t, far, ii
+    logical, intent(out), optional :: useful
+    logical, intent(in), optional :: collapse
+    integer :: t, far, ii, below, owners
     far = 0
     wlo(0) = 1
     do t = 1, nthreads - 1
@@ -119,6 +124,25 @@ contains
       whi(t) = wlo(t + 1) - 1
     end do
     whi(nthreads - 1) = n
+    below = 0
+    owners = 0
+    do t = 1, nthreads - 1
+      owners = owners + max(0, thi(t) - tlo(t) + 1)
+      below = below + max(0, min(wlo(t), thi(t) + 1) - tlo(t))
+    end do
+    if (present(useful)) useful = (2 * below <= owners)
+    if (present(collapse)) then
+      if (collapse .and. 2 * below > owners) then
+        ! the serial order in one chunk (the others empty): the same bits, no replay
+        thi(0) = thi(nthreads - 1)
+        tlo(1:) = thi(0) + 1
+        thi(1:) = thi(0)
+        wlo(0) = 1
+        whi(0) = n
+        wlo(1:) = n + 1
+        whi(1:) = n
+      end if
+    end if
   end subroutine scatter_windows
 
   !> The first position k of the increasing list with list(k) >= wl (size(list) + 1 if none):
