@@ -110,6 +110,8 @@ module neighbours
   real(dp) :: region_scale = -1
   !> where the threaded filter finds the fresh lists of volatile owners (search_chunk)
   integer, allocatable :: fresh_at(:), fresh_len(:)
+  !> the largest index in each owner's list (or superset), for the scatter windows of threads
+  integer, allocatable :: reach(:)
   !> the lists of a thread's owners beyond its region of nbr_list (filter_chunk)
   type :: overflow_list
     integer :: n = 0                              !< entries used
@@ -898,7 +900,7 @@ contains
     integer :: t, ii, longest
     integer, allocatable :: nvol_chunk(:)
     integer(i8) :: total, sup_chunk
-    integer, allocatable :: rstart(:), rend(:), reach(:)
+    integer, allocatable :: rstart(:), rend(:)
     type(overflow_list), allocatable :: ovf(:), pool(:)
     real(dp) :: dmax
     logical :: useful
@@ -955,7 +957,7 @@ contains
     if (present(on_block)) then
       ! the scatter windows of the hook's sums, from the supersets (a list is part of its
       ! superset) and the fresh lists
-      allocate(reach(nlocal))
+      call sized_reach(nlocal)
       do ii = 1, nlocal
         if (volatile(ii)) then
           reach(ii) = pool_last(ii)
@@ -963,7 +965,7 @@ contains
           reach(ii) = sup_list(sup_end(ii))
         end if
       end do
-      call scatter_windows(n_lower, npart, reach, useful)
+      call scatter_windows(n_lower, npart, reach(1:nlocal), useful)
     end if
     if (useful) then
       !$omp parallel do schedule(static, 1)
@@ -1351,15 +1353,26 @@ contains
   !> The owner chunks and scatter windows of module threads for the current lists (each
   !> sorted by index, so its last entry is its farthest).
   subroutine list_scatter_windows()
-    integer, allocatable :: reach(:)
-    integer :: ii
+    integer :: ii, nlocal
+    nlocal = max(0, n_upper - n_lower + 1)
     call thread_chunks(n_lower, n_upper)
-    allocate(reach(max(0, n_upper - n_lower + 1)))
-    do ii = 1, size(reach)
+    call sized_reach(nlocal)
+    do ii = 1, nlocal
       reach(ii) = nbr_list(nbr_end(ii))
     end do
-    call scatter_windows(n_lower, npart, reach, collapse=.true.)
+    call scatter_windows(n_lower, npart, reach(1:nlocal), collapse=.true.)
   end subroutine list_scatter_windows
+
+  !> reach (kept between calls: a fresh array of N integers per call costs page faults) with
+  !> room for nlocal owner slots.
+  subroutine sized_reach(nlocal)
+    integer, intent(in) :: nlocal
+    if (allocated(reach)) then
+      if (size(reach) >= nlocal) return
+      deallocate(reach)
+    end if
+    allocate(reach(max(1, nlocal)))
+  end subroutine sized_reach
 
   !> Room in thread t's record buffer (module threads) for what owner slots ii0..ii1 can
   !> record with nv values each: an owner whose list (in list, sorted) starts inside the window
