@@ -37,14 +37,16 @@
 !> (through qgrav_long). Constants: rs_cells, cut_in_rs, nt, ncheb, bulk_quantile, bulk_margin,
 !> fine_gain.
 module gravity_short
-  use kinds, only: dp, pi
+  use kinds, only: dp, pi, i8
   use, intrinsic :: iso_fortran_env, only: output_unit
+  use threads, only: nthreads, tlo, thi, wlo, whi, records, scatter_buffer, ensure_records, &
+       first_in_window, replay_records
   use params, only: nkernel, ngr, ngrav, quiet
   use state, only: npart, t, x, y, z, am, hp, gx, gy, gz, grpot
   use parallel, only: n_lower, n_upper, sum_reduce, abort_run, is_root
-  use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
+  use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list, list_scatter_windows, &
+       reserve_records
   use gradh, only: dh_factor
-  use buffers, only: sized_buffer
   use gravity_fft, only: qgrav_long, qgrav_band, long_range_pair, split_shift, &
        long_range_shifted
   use kernel, only: kernel_w
@@ -72,18 +74,14 @@ module gravity_short
   real(dp), public :: rs_last = 0        !< the split scale of the last call
   integer :: table_kernel = -1           !< NKERNEL of the tables
   real(dp) :: ptab(0:nt), dptab(0:nt)    !< Phi(q_k), Phi'(q_k), q_k = 2k/nt
-  real(dp), allocatable :: zeta(:), sums(:), bx(:), by(:), bz(:), bw(:)
-  integer, allocatable :: cell_start(:), cell_order(:), cell_of(:), found(:), sorted_position(:)
+  real(dp), allocatable :: zeta(:), sums(:)
+  integer, allocatable :: cell_start(:), cell_order(:), cell_of(:), sorted_position(:)
   real(dp), allocatable :: sorted_sums(:, :)   !< (potential, acceleration) by cell-order position
   !> the particles in cell order (short_range_pairs) and the squared separations of one run
-  real(dp), allocatable :: xs(:), ys(:), zs(:), ms(:), sr2(:)
+  real(dp), allocatable :: xs(:), ys(:), zs(:), ms(:)
   integer, parameter :: ncheb = 16        !< degree of the short-range series in r^2 (|c_16| ~ 5e-16)
   real(dp) :: cheb(0:ncheb), dcheb(0:ncheb)   !< short_range_series
   logical :: series_ready = .false.
-  !> the pairs of one owner in short_range_pairs: separations, 1/r, t = 2 r^2/rc^2 - 1 and the
-  !> Clenshaw recurrences of G and dG/dt
-  real(dp), allocatable :: pdx(:), pdy(:), pdz(:), prinv(:), pt(:), pb1(:), pb2(:), pd1(:), &
-       pd2(:)
 
   public :: kernel_softened_gravity, softened_pair, softened_table
 
@@ -242,6 +240,8 @@ contains
     integer :: i, ii, k, j
     real(dp) :: hi, r, q, p, dp_, s
     zeta(1:n) = 0
+    ! a gather: each owner writes only its own zeta (threads share the owners out)
+    !$omp parallel do schedule(dynamic, 256) private(ii, hi, s, k, j, r, q, p, dp_)
     do i = n_lower, n_upper
       ii = i - n_lower + 1
       hi = hp(i)
@@ -257,6 +257,7 @@ contains
       end do
       zeta(i) = s / (hi * hi)
     end do
+    !$omp end parallel do
     call sum_reduce(zeta(1:n))
   end subroutine owner_zeta
 
@@ -264,59 +265,91 @@ contains
   !> into sums(1:3n) and potentials into sums(3n+1:4n) (owner and neighbour, header).
   subroutine list_terms(n)
     integer, intent(in) :: n
-    integer :: i, ii, k, j, m, k1
-    real(dp) :: hi, hi2inv, hi5inv, ci, r2, r, q, p, dp_, dphi, ddphi, gij, mi, ax, ay, az, pot
-    call sized_buffer(bx, longest_list(), exact=.false.)
-    call sized_buffer(by, longest_list(), exact=.false.)
-    call sized_buffer(bz, longest_list(), exact=.false.)
-    call sized_buffer(bw, longest_list(), exact=.false.)
-    do i = n_lower, n_upper
-      ii = i - n_lower + 1
-      k1 = nbr_start(ii)
-      m = nbr_end(ii) - k1 + 1
-      if (m < 1) cycle
-      hi = hp(i)
-      mi = am(i)
-      hi2inv = 1.0_dp / (hi * hi)
-      hi5inv = hi2inv * hi2inv / hi
-      ci = 0.5_dp * mi * zeta(i) * dh_factor(i)
-      do k = 1, m
-        j = nbr_list(k1 + k - 1)
-        bx(k) = x(i) - x(j)
-        by(k) = y(i) - y(j)
-        bz(k) = z(i) - z(j)
-        bw(k) = bx(k)**2 + by(k)**2 + bz(k)**2
-      end do
-      call kernel_dw_block(nkernel, m, hi2inv, hi5inv, bw)
-      ax = 0; ay = 0; az = 0; pot = 0
-      do k = 1, m
-        j = nbr_list(k1 + k - 1)
-        if (j == i) cycle
-        r2 = bx(k)**2 + by(k)**2 + bz(k)**2
-        if (r2 <= 0.0_dp) cycle
-        r = sqrt(r2)
-        q = r / hi
-        gij = ci * bw(k)
-        if (q < 2.0_dp) then
-          call softened_table(q, p, dp_)
-          dphi = (p + 1.0_dp / q) / hi
-          ddphi = (dp_ - 1.0_dp / (q * q)) * hi2inv
-          gij = gij - 0.5_dp * mi * am(j) * ddphi / r
-          pot = pot + 0.5_dp * am(j) * dphi
-          sums(3*n + j) = sums(3*n + j) + 0.5_dp * mi * dphi
-        end if
-        ax = ax + gij * bx(k)
-        ay = ay + gij * by(k)
-        az = az + gij * bz(k)
-        sums(j) = sums(j) - gij * bx(k)
-        sums(n + j) = sums(n + j) - gij * by(k)
-        sums(2*n + j) = sums(2*n + j) - gij * bz(k)
-      end do
-      sums(i) = sums(i) + ax
-      sums(n + i) = sums(n + i) + ay
-      sums(2*n + i) = sums(2*n + i) + az
-      sums(3*n + i) = sums(3*n + i) + pot
+    integer :: t
+    ! the owners in the chunks of module threads, each adding inside its window (the lists are
+    ! sorted by index), the rest recorded and replayed in order: the same bits with any threads
+    call list_scatter_windows()
+    !$omp parallel do schedule(static, 1)
+    do t = 0, nthreads - 1
+      call chunk_terms(t)
     end do
+    !$omp end parallel do
+    call replay_records(sums(1:4*n), n)
+  contains
+    subroutine chunk_terms(t)
+      integer, intent(in) :: t
+      integer :: i, ii, k, j, m, k1, kw
+      real(dp) :: hi, hi2inv, hi5inv, ci, r2, r, q, p, dp_, dphi, ddphi, gij, mi, ax, ay, az, &
+           pot, hj
+      real(dp), allocatable :: bx(:), by(:), bz(:), bw(:)
+      allocate(bx(longest_list()), by(longest_list()), bz(longest_list()), bw(longest_list()))
+      records(t)%nrec = 0
+      call reserve_records(t, 4, tlo(t) - n_lower + 1, thi(t) - n_lower + 1, nbr_list)
+      do i = tlo(t), thi(t)
+        ii = i - n_lower + 1
+        k1 = nbr_start(ii)
+        m = nbr_end(ii) - k1 + 1
+        if (m < 1) cycle
+        hi = hp(i)
+        mi = am(i)
+        hi2inv = 1.0_dp / (hi * hi)
+        hi5inv = hi2inv * hi2inv / hi
+        ci = 0.5_dp * mi * zeta(i) * dh_factor(i)
+        do k = 1, m
+          j = nbr_list(k1 + k - 1)
+          bx(k) = x(i) - x(j)
+          by(k) = y(i) - y(j)
+          bz(k) = z(i) - z(j)
+          bw(k) = bx(k)**2 + by(k)**2 + bz(k)**2
+        end do
+        call kernel_dw_block(nkernel, m, hi2inv, hi5inv, bw)
+        ! the entries below the window come first (the list is sorted)
+        kw = first_in_window(nbr_list(k1:k1 + m - 1), wlo(t))
+        ax = 0; ay = 0; az = 0; pot = 0
+        do k = 1, m
+          j = nbr_list(k1 + k - 1)
+          if (j == i) cycle
+          r2 = bx(k)**2 + by(k)**2 + bz(k)**2
+          if (r2 <= 0.0_dp) cycle
+          r = sqrt(r2)
+          q = r / hi
+          gij = ci * bw(k)
+          hj = 0
+          if (q < 2.0_dp) then
+            call softened_table(q, p, dp_)
+            dphi = (p + 1.0_dp / q) / hi
+            ddphi = (dp_ - 1.0_dp / (q * q)) * hi2inv
+            gij = gij - 0.5_dp * mi * am(j) * ddphi / r
+            pot = pot + 0.5_dp * am(j) * dphi
+            hj = 0.5_dp * mi * dphi
+            if (k >= kw) sums(3*n + j) = sums(3*n + j) + hj
+          end if
+          ax = ax + gij * bx(k)
+          ay = ay + gij * by(k)
+          az = az + gij * bz(k)
+          if (k >= kw) then
+            sums(j) = sums(j) - gij * bx(k)
+            sums(n + j) = sums(n + j) - gij * by(k)
+            sums(2*n + j) = sums(2*n + j) - gij * bz(k)
+          else
+            ! (a zero potential where q >= 2: sums is never -0, so adding it changes no bit)
+            records(t)%nrec = records(t)%nrec + 1
+            records(t)%rec_j(records(t)%nrec) = j
+            records(t)%rec_v(1:4, records(t)%nrec) = [-gij * bx(k), -gij * by(k), -gij * bz(k), hj]
+          end if
+        end do
+        if (i >= wlo(t) .and. i <= whi(t)) then
+          sums(i) = sums(i) + ax
+          sums(n + i) = sums(n + i) + ay
+          sums(2*n + i) = sums(2*n + i) + az
+          sums(3*n + i) = sums(3*n + i) + pot
+        else
+          records(t)%nrec = records(t)%nrec + 1
+          records(t)%rec_j(records(t)%nrec) = i
+          records(t)%rec_v(1:4, records(t)%nrec) = [ax, ay, az, pot]
+        end if
+      end do
+    end subroutine chunk_terms
   end subroutine list_terms
 
   !> phi_s = -erfc(r/(2 rs))/r, shifted to zero force and potential at rcut, over the pairs
@@ -331,102 +364,192 @@ contains
   !> phi_s + 1/r = G(s)/rs is smooth in s = r^2/rc^2 and comes from a Chebyshev series in s
   !> (short_range_series); the force is the derivative of that series, so potential and force
   !> stay consistent to round-off.
+  !> Threads (module threads): the owners go in cell order, in contiguous ranges of positions;
+  !> a range adds directly to the partners inside its window of positions (after every partner
+  !> of the ranges before it) and records the rest, added afterwards range by range, so the sums
+  !> are the same bits with any thread count. (Each owner's own sums go to its own particle.)
   subroutine short_range_pairs(n, rs, rcut)
     integer, intent(in) :: n
     real(dp), intent(in) :: rs, rcut
-    real(dp) :: lo(3), csize, rc2, r2, phis, dphis, ax, ay, az, pot, xi, yi, zi, &
-         mi, fx, fy, fz, inv_rc2, inv_rs, gy, gz, cj, dj, bnew
-    integer :: nc(3), i, ip, c, ci(3), b, k1, k2, k, kk, nfound, reach, jc
-    rc2 = rcut * rcut
+    real(dp) :: lo(3), csize
+    integer :: nc(3), reach, t, p, i, ci(3), far, k, v
+    integer, allocatable :: pfirst(:), wfirst(:), last_partner(:)
+    type(scatter_buffer), allocatable :: recs(:)
     call pair_grid(n, rcut, lo, csize, nc, reach)
     call bin_particles(n, lo, csize, nc)
     call short_range_series()
-    inv_rc2 = 1.0_dp / rc2
-    inv_rs = 1.0_dp / rs
     sorted_sums(:, 1:n) = 0
-    do i = n_lower, n_upper
-      ip = sorted_position(i)
+    ! the owners in cell order, in nthreads contiguous ranges of positions with about equal
+    ! numbers of owners; each owner's partners lie after it, up to the end of its farthest row
+    allocate(pfirst(0:nthreads), wfirst(0:nthreads), last_partner(n), recs(0:nthreads - 1))
+    k = 0
+    t = 0
+    pfirst(0) = 1
+    do p = 1, n
+      i = cell_order(p)
+      last_partner(p) = p
+      if (i < n_lower .or. i > n_upper) cycle
       ci = cell_coords(x(i), y(i), z(i), lo, csize, nc)
-      xi = x(i); yi = y(i); zi = z(i)
-      mi = am(i)
-      nfound = 0
-      ! the rows (b, c) at or after the owner's own in cell order, within rcut in (y, z)
-      do c = ci(3), min(ci(3) + reach, nc(3) - 1)
-        gz = max(0.0_dp, lo(3) + real(c, dp) * csize - zi)
-        do b = max(ci(2) - reach, 0), min(ci(2) + reach, nc(2) - 1)
-          if (c == ci(3) .and. b < ci(2)) cycle
-          gy = max(0.0_dp, lo(2) + real(b, dp) * csize - yi, yi - lo(2) - real(b + 1, dp) * csize)
-          if (gy * gy + gz * gz >= rc2) cycle
-          if (c == ci(3) .and. b == ci(2)) then
-            k1 = ip + 1
-          else
-            k1 = cell_start(1 + max(ci(1) - reach, 0) + nc(1) * (b + nc(2) * c))
-          end if
-          k2 = cell_start(2 + min(ci(1) + reach, nc(1) - 1) + nc(1) * (b + nc(2) * c)) - 1
-          do k = k1, k2
-            sr2(k - k1 + 1) = (xi - xs(k))**2 + (yi - ys(k))**2 + (zi - zs(k))**2
-          end do
-          do k = k1, k2
-            if (sr2(k - k1 + 1) < rc2) then
-              nfound = nfound + 1
-              found(nfound) = k
-            end if
-          end do
+      last_partner(p) = cell_start(2 + min(ci(1) + reach, nc(1) - 1) + nc(1) * &
+           (min(ci(2) + reach, nc(2) - 1) + nc(2) * min(ci(3) + reach, nc(3) - 1))) - 1
+      k = k + 1
+      if (t < nthreads - 1 .and. int(k, i8) * nthreads > int(t + 1, i8) * (n_upper - n_lower + 1)) then
+        t = t + 1
+        pfirst(t) = p
+      end if
+    end do
+    pfirst(t + 1:nthreads) = n + 1
+    ! the windows in positions (module threads): no owner of an earlier range reaches one
+    far = 0
+    wfirst(0) = 1
+    do t = 1, nthreads - 1
+      do p = pfirst(t - 1), pfirst(t) - 1
+        far = max(far, last_partner(p))
+      end do
+      wfirst(t) = max(far + 1, wfirst(t - 1))
+    end do
+    wfirst(nthreads) = n + 1
+    !$omp parallel do schedule(static, 1)
+    do t = 0, nthreads - 1
+      call range_pairs(pfirst(t), pfirst(t + 1) - 1, wfirst(t), recs(t))
+    end do
+    !$omp end parallel do
+    ! what each range added below its window, range by range in order
+    do t = 1, nthreads - 1
+      do k = 1, recs(t)%nrec
+        do v = 1, 4
+          sorted_sums(v, recs(t)%rec_j(k)) = sorted_sums(v, recs(t)%rec_j(k)) + recs(t)%rec_v(v, k)
         end do
       end do
-      ! the pairs found: separations, then G(s) and G'(s) by Clenshaw's recurrence over the
-      ! Chebyshev coefficients, each step one vectorised loop over the pairs
-      do kk = 1, nfound
-        k = found(kk)
-        pdx(kk) = xi - xs(k)
-        pdy(kk) = yi - ys(k)
-        pdz(kk) = zi - zs(k)
-      end do
-      do kk = 1, nfound
-        r2 = pdx(kk)**2 + pdy(kk)**2 + pdz(kk)**2
-        prinv(kk) = 1.0_dp / sqrt(max(r2, tiny(1.0_dp)))
-        pt(kk) = 2.0_dp * r2 * inv_rc2 - 1.0_dp
-        pb1(kk) = 0; pb2(kk) = 0; pd1(kk) = 0; pd2(kk) = 0
-      end do
-      do jc = ncheb, 1, -1
-        cj = cheb(jc)
-        dj = dcheb(jc)
-        do kk = 1, nfound
-          bnew = cj + 2.0_dp * pt(kk) * pb1(kk) - pb2(kk)
-          pb2(kk) = pb1(kk)
-          pb1(kk) = bnew
-          bnew = dj + 2.0_dp * pt(kk) * pd1(kk) - pd2(kk)
-          pd2(kk) = pd1(kk)
-          pd1(kk) = bnew
-        end do
-      end do
-      ax = 0; ay = 0; az = 0; pot = 0
-      do kk = 1, nfound
-        k = found(kk)
-        ! the last step of Clenshaw: G = c_0 + t b_1 - b_2 (c_0 stored halved), likewise dG/dt
-        phis = (cheb(0) + pt(kk) * pb1(kk) - pb2(kk)) * inv_rs - prinv(kk)
-        ! (d phi_s/dr)/r = 2 dG/d(r^2) + 1/r^3, dG/d(r^2) = (2/rc^2) dG/dt
-        dphis = 4.0_dp * inv_rc2 * inv_rs * (0.5_dp * dcheb(0) + pt(kk) * pd1(kk) - pd2(kk)) &
-             + prinv(kk)**3
-        fx = dphis * pdx(kk)
-        fy = dphis * pdy(kk)
-        fz = dphis * pdz(kk)
-        pot = pot + ms(k) * phis
-        ax = ax - ms(k) * fx
-        ay = ay - ms(k) * fy
-        az = az - ms(k) * fz
-        sorted_sums(1, k) = sorted_sums(1, k) + mi * phis
-        sorted_sums(2, k) = sorted_sums(2, k) + mi * fx
-        sorted_sums(3, k) = sorted_sums(3, k) + mi * fy
-        sorted_sums(4, k) = sorted_sums(4, k) + mi * fz
-      end do
-      call add_pair_sums(n, i, pot, ax, ay, az)
     end do
     do k = 1, n
       i = cell_order(k)
       call add_pair_sums(n, i, sorted_sums(1, k), sorted_sums(2, k), sorted_sums(3, k), &
            sorted_sums(4, k))
     end do
+  contains
+    !> The pairs of the owners at positions p1..p2; partners from the window start w1 on (no
+    !> later range's window is reached) are added to sorted_sums directly, those before it
+    !> recorded in rec.
+    subroutine range_pairs(p1, p2, w1, rec)
+      integer, intent(in) :: p1, p2, w1
+      type(scatter_buffer), intent(inout) :: rec
+      real(dp) :: rc2, r2, phis, dphis, ax, ay, az, pot, xi, yi, zi, mi, fx, fy, fz, inv_rc2, &
+           inv_rs, gy, gz, cj, dj, bnew
+      integer :: ii, ip, c, cc(3), b, k1, k2, kq, kk, nfound, jc, kw
+      integer, allocatable :: fnd(:), ftmp(:)
+      real(dp), allocatable :: d2(:), qx(:), qy(:), qz(:), qinv(:), qt(:), b1(:), b2(:), e1(:), &
+           e2(:)
+      allocate(fnd(1024), d2(1024))
+      allocate(qx(1024), qy(1024), qz(1024), qinv(1024), qt(1024), b1(1024), b2(1024), &
+           e1(1024), e2(1024))
+      rc2 = rcut * rcut
+      inv_rc2 = 1.0_dp / rc2
+      inv_rs = 1.0_dp / rs
+      rec%nrec = 0
+      do ip = p1, p2
+        ii = cell_order(ip)
+        if (ii < n_lower .or. ii > n_upper) cycle
+        cc = cell_coords(x(ii), y(ii), z(ii), lo, csize, nc)
+        xi = x(ii); yi = y(ii); zi = z(ii)
+        mi = am(ii)
+        nfound = 0
+        ! the rows (b, c) at or after the owner's own in cell order, within rcut in (y, z)
+        do c = cc(3), min(cc(3) + reach, nc(3) - 1)
+          gz = max(0.0_dp, lo(3) + real(c, dp) * csize - zi)
+          do b = max(cc(2) - reach, 0), min(cc(2) + reach, nc(2) - 1)
+            if (c == cc(3) .and. b < cc(2)) cycle
+            gy = max(0.0_dp, lo(2) + real(b, dp) * csize - yi, yi - lo(2) - real(b + 1, dp) * csize)
+            if (gy * gy + gz * gz >= rc2) cycle
+            if (c == cc(3) .and. b == cc(2)) then
+              k1 = ip + 1
+            else
+              k1 = cell_start(1 + max(cc(1) - reach, 0) + nc(1) * (b + nc(2) * c))
+            end if
+            k2 = cell_start(2 + min(cc(1) + reach, nc(1) - 1) + nc(1) * (b + nc(2) * c)) - 1
+            if (k2 - k1 + 1 > size(d2)) then
+              deallocate(d2)
+              allocate(d2(2 * (k2 - k1 + 1)))
+            end if
+            if (nfound + k2 - k1 + 1 > size(fnd)) then
+              allocate(ftmp(2 * (nfound + k2 - k1 + 1)))
+              ftmp(1:nfound) = fnd(1:nfound)
+              call move_alloc(ftmp, fnd)
+            end if
+            do kq = k1, k2
+              d2(kq - k1 + 1) = (xi - xs(kq))**2 + (yi - ys(kq))**2 + (zi - zs(kq))**2
+            end do
+            do kq = k1, k2
+              if (d2(kq - k1 + 1) < rc2) then
+                nfound = nfound + 1
+                fnd(nfound) = kq
+              end if
+            end do
+          end do
+        end do
+        if (nfound > size(qx)) then
+          deallocate(qx, qy, qz, qinv, qt, b1, b2, e1, e2)
+          allocate(qx(2 * nfound), qy(2 * nfound), qz(2 * nfound), qinv(2 * nfound), &
+               qt(2 * nfound), b1(2 * nfound), b2(2 * nfound), e1(2 * nfound), e2(2 * nfound))
+        end if
+        ! the pairs found: separations, then G(s) and G'(s) by Clenshaw's recurrence over the
+        ! Chebyshev coefficients, each step one vectorised loop over the pairs
+        do kk = 1, nfound
+          kq = fnd(kk)
+          qx(kk) = xi - xs(kq)
+          qy(kk) = yi - ys(kq)
+          qz(kk) = zi - zs(kq)
+        end do
+        do kk = 1, nfound
+          r2 = qx(kk)**2 + qy(kk)**2 + qz(kk)**2
+          qinv(kk) = 1.0_dp / sqrt(max(r2, tiny(1.0_dp)))
+          qt(kk) = 2.0_dp * r2 * inv_rc2 - 1.0_dp
+          b1(kk) = 0; b2(kk) = 0; e1(kk) = 0; e2(kk) = 0
+        end do
+        do jc = ncheb, 1, -1
+          cj = cheb(jc)
+          dj = dcheb(jc)
+          do kk = 1, nfound
+            bnew = cj + 2.0_dp * qt(kk) * b1(kk) - b2(kk)
+            b2(kk) = b1(kk)
+            b1(kk) = bnew
+            bnew = dj + 2.0_dp * qt(kk) * e1(kk) - e2(kk)
+            e2(kk) = e1(kk)
+            e1(kk) = bnew
+          end do
+        end do
+        ! the partners before the window come first (fnd is increasing)
+        kw = first_in_window(fnd(1:nfound), w1)
+        if (kw > 1) call ensure_records(rec, 4, kw - 1)
+        ax = 0; ay = 0; az = 0; pot = 0
+        do kk = 1, nfound
+          kq = fnd(kk)
+          ! the last step of Clenshaw: G = c_0 + t b_1 - b_2 (c_0 stored halved), likewise dG/dt
+          phis = (cheb(0) + qt(kk) * b1(kk) - b2(kk)) * inv_rs - qinv(kk)
+          ! (d phi_s/dr)/r = 2 dG/d(r^2) + 1/r^3, dG/d(r^2) = (2/rc^2) dG/dt
+          dphis = 4.0_dp * inv_rc2 * inv_rs * (0.5_dp * dcheb(0) + qt(kk) * e1(kk) - e2(kk)) &
+               + qinv(kk)**3
+          fx = dphis * qx(kk)
+          fy = dphis * qy(kk)
+          fz = dphis * qz(kk)
+          pot = pot + ms(kq) * phis
+          ax = ax - ms(kq) * fx
+          ay = ay - ms(kq) * fy
+          az = az - ms(kq) * fz
+          if (kk >= kw) then
+            sorted_sums(1, kq) = sorted_sums(1, kq) + mi * phis
+            sorted_sums(2, kq) = sorted_sums(2, kq) + mi * fx
+            sorted_sums(3, kq) = sorted_sums(3, kq) + mi * fy
+            sorted_sums(4, kq) = sorted_sums(4, kq) + mi * fz
+          else
+            rec%nrec = rec%nrec + 1
+            rec%rec_j(rec%nrec) = kq
+            rec%rec_v(1:4, rec%nrec) = [mi * phis, mi * fx, mi * fy, mi * fz]
+          end if
+        end do
+        call add_pair_sums(n, ii, pot, ax, ay, az)
+      end do
+    end subroutine range_pairs
   end subroutine short_range_pairs
 
   !> The Chebyshev series of G(s) = rs (phi_s(r) + 1/r) = -rs phi_l(r) (gravity_fft%
@@ -667,13 +790,11 @@ contains
     integer, intent(in) :: n
     if (allocated(zeta)) then
       if (size(zeta) == n) return
-      deallocate(zeta, sums, cell_order, cell_of, found, sorted_position, sorted_sums, xs, ys, &
-           zs, ms, sr2, pdx, pdy, pdz, prinv, pt, pb1, pb2, pd1, pd2, bgx, bgy, bgz, bpot, &
-           on_fine, band_partner)
+      deallocate(zeta, sums, cell_order, cell_of, sorted_position, sorted_sums, xs, ys, zs, ms, &
+           bgx, bgy, bgz, bpot, on_fine, band_partner)
     end if
-    allocate(zeta(n), sums(7 * n), cell_order(n), cell_of(n), found(n), sorted_position(n), &
-         sorted_sums(4, n), xs(n), ys(n), zs(n), ms(n), sr2(n), pdx(n), pdy(n), pdz(n), &
-         prinv(n), pt(n), pb1(n), pb2(n), pd1(n), pd2(n), bgx(n), bgy(n), bgz(n), bpot(n), &
+    allocate(zeta(n), sums(7 * n), cell_order(n), cell_of(n), sorted_position(n), &
+         sorted_sums(4, n), xs(n), ys(n), zs(n), ms(n), bgx(n), bgy(n), bgz(n), bpot(n), &
          on_fine(n), band_partner(n))
   end subroutine ensure_work
 
