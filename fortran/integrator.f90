@@ -42,13 +42,16 @@ contains
   !> TSTEP (spec §8.1). The per-particle limits are computed a block of `chunk` particles
   !> at a time in loops without a reduction or a call (the square roots and divisions
   !> vectorise), then their minimum is taken: a minimum is exact in any order, so dt has
-  !> the same bits as with one scalar loop (0.6 ms less per iteration at 97.7k).
+  !> the same bits as with one scalar loop (0.6 ms less per iteration at 97.7k), and the
+  !> blocks may go to threads.
   subroutine tstep()
     integer, parameter :: chunk = 512
     integer :: i, i0, k, nk
     real(dp) :: dtmin, amag, cs(chunk), dtv(chunk), lim(chunk), dt_last
     dt_last = dt
     dtmin = 1.5e6_dp
+    ! threads share the blocks out (a minimum is exact in any order: the same bits)
+    !$omp parallel do schedule(static) private(nk, cs, dtv, lim, k, i, amag) reduction(min:dtmin)
     do i0 = 1, npart, chunk
       nk = min(chunk, npart - i0 + 1)
       ! the sound speed of eos%entropic_sound_speed, inline (a call would keep the loop scalar)
@@ -94,6 +97,7 @@ contains
         dtmin = min(dtmin, lim(k))
       end do
     end do
+    !$omp end parallel do
     ! a point mass moves at most about its softening length's worth per sqrt(h/|a|)
     do k = 1, nptm
       amag = sqrt(ptm_ax(k)**2 + ptm_ay(k)**2 + ptm_az(k)**2)
