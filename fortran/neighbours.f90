@@ -23,6 +23,13 @@
 !> * Order: every row is sorted by index (sort_rows, a linear-time double transpose),
 !>   so a list depends only on the neighbour set, never on when or how its superset
 !>   was built: reuse changes no sum, restarts and checkpoints stay bit-exact.
+!> * Threads (module threads): a build splits the cells into ranges of equal particle counts,
+!>   the filter splits the owners into the threads' chunks; each thread writes its own region of
+!>   the list buffer (sized from the supersets; what does not fit goes to the thread's overflow
+!>   buffer and is appended afterwards), so only the places of the lists in the buffer depend on
+!>   the thread count, never their contents. The row sort takes independent blocks in threads,
+!>   and the hook of the filter (the density sums, the grad-h solve) runs in the thread that
+!>   filtered the block, inside that thread's scatter window.
 !> NNMAX (spec §3.1 step 5): the original stopped a list at NNMAX entries and
 !> silently dropped the rest, which changes the physics (densities, forces, the
 !> momentum balance). Here a list is never cut: it grows as far as needed, a
