@@ -584,7 +584,9 @@ def summary(results: list[Result], grid: dict[int, tuple[Result, Result]],
         parts = " + ".join(f"{v / 1e6:.1f} {k}" for k, v in expect.items())
         lines.append(f"  {ranks} rank(s): measured {measured:5.1f} MB (VmHWM, NGR=1 minus NGR=0, "
                      f"N={with_grid.npart}); arrays {sum(expect.values()) / 1e6:.1f} MB = {parts}")
-    lines += ["", "Targets (issue 8):"]
+    lines += ["", "Targets (issue 8; the original's times below are from an earlier day on this",
+              "kind of machine, whose speed differs between sessions by up to 2x: for a",
+              "comparison in one invocation run benchmarks/bench_original.py):"]
     def is97(r: Result) -> bool:
         return _original_cpu(r.npart) == ORIGINAL_CPU[97713]
 
