@@ -178,3 +178,28 @@ def test_cli_run_reports_threads(tmp_path: Path) -> None:
     assert "  parallel           1 rank x 2 OpenMP threads" in proc.stdout
     assert " on 1 rank x 2 threads: wall seconds" in proc.stdout
     assert (a / "out001.sph").read_bytes() == (b / "out001.sph").read_bytes()
+
+
+# Validation V107 (README)
+def test_exact_restart_with_threads(tmp_path: Path) -> None:
+    """A Sedov blast with NGRADH = 1 and NAV = 4, DUMPBYTES = 8: run part way on 2 threads,
+    resumed from its checkpoint (restart.sph + restart.aux) on 2 threads, it writes the same dumps
+    as the uninterrupted run on 1 thread."""
+    changes = dict(ngradh=1, nav=4, cn=0.3, dumpbytes=8, nitch=3, dtout=0.005)
+    run = dataclasses.replace(inputs.read_input(REPO / "inputs" / "sedov" / "sph.input"),
+                              **changes)
+    p = initial.sedov(1500, nnopt=run.nnopt, gam=run.gam, ngradh=1, nkernel=run.nkernel)
+    full, part, resumed = tmp_path / "full", tmp_path / "part", tmp_path / "resumed"
+    initial.write_run(full, *p.arrays(), dataclasses.replace(run, tf=0.02))
+    initial.write_run(part, *p.arrays(), dataclasses.replace(run, tf=0.012))
+    _run(full, 1)
+    _run(part, 2)
+    resumed.mkdir()
+    shutil.copy(full / "sph.input", resumed / "sph.input")
+    for name in ("restart.sph", "restart.aux"):
+        shutil.copy(part / name, resumed / name)
+    _run(resumed, 2)
+    outs = sorted(f.name for f in resumed.glob("out*.sph"))
+    assert len(outs) >= 2
+    for name in outs:
+        assert (resumed / name).read_bytes() == (full / name).read_bytes(), name
