@@ -75,6 +75,9 @@ module gravity_short
   integer :: table_kernel = -1           !< NKERNEL of the tables
   real(dp) :: ptab(0:nt), dptab(0:nt)    !< Phi(q_k), Phi'(q_k), q_k = 2k/nt
   real(dp), allocatable :: zeta(:), sums(:)
+  !> the records of the threads' ranges in short_range_pairs (kept between calls: they hold
+  !> millions of pairs, and growing them anew at every call costs copies)
+  type(scatter_buffer), allocatable :: recs(:)
   integer, allocatable :: cell_start(:), cell_order(:), cell_of(:), sorted_position(:)
   real(dp), allocatable :: sorted_sums(:, :)   !< (potential, acceleration) by cell-order position
   !> the particles in cell order (short_range_pairs) and the squared separations of one run
@@ -374,14 +377,17 @@ contains
     real(dp) :: lo(3), csize
     integer :: nc(3), reach, t, p, i, ci(3), far, k, v
     integer, allocatable :: pfirst(:), wfirst(:), last_partner(:)
-    type(scatter_buffer), allocatable :: recs(:)
     call pair_grid(n, rcut, lo, csize, nc, reach)
     call bin_particles(n, lo, csize, nc)
     call short_range_series()
     sorted_sums(:, 1:n) = 0
     ! the owners in cell order, in nthreads contiguous ranges of positions with about equal
     ! numbers of owners; each owner's partners lie after it, up to the end of its farthest row
-    allocate(pfirst(0:nthreads), wfirst(0:nthreads), last_partner(n), recs(0:nthreads - 1))
+    allocate(pfirst(0:nthreads), wfirst(0:nthreads), last_partner(n))
+    if (allocated(recs)) then
+      if (size(recs) /= nthreads) deallocate(recs)
+    end if
+    if (.not. allocated(recs)) allocate(recs(0:nthreads - 1))
     k = 0
     t = 0
     pfirst(0) = 1
