@@ -50,7 +50,8 @@ module neighbours
   use params, only: nnopt, nnmax, hmin, hmax, quiet
   use state, only: npart, x, y, z, hp, nn
   use parallel, only: n_lower, n_upper, sum_reduce_int, max_reduce_int, is_root, stop_run
-  use threads, only: nthreads, tlo, thi, wlo, records, thread_chunks, scatter_windows, ensure_records
+  use threads, only: nthreads, tlo, thi, wlo, records, thread_chunks, scatter_windows, ensure_records, &
+       thread_id
   implicit none
   private
 
@@ -96,6 +97,11 @@ module neighbours
   !> the superset of owner slot ii, sorted by index: sup_list(sup_start(ii):sup_end(ii))
   integer, allocatable :: sup_start(:), sup_end(:), sup_list(:)
   integer, allocatable :: colstart(:)             !< scratch of sort_rows (N), zero between calls
+  !> the same for each thread of a threaded sort_rows
+  type :: int_array
+    integer, allocatable :: a(:)
+  end type int_array
+  type(int_array), allocatable :: thread_cols(:)
   real(dp), allocatable :: reach_built(:)         !< 2 h_i (1 + skin) at the build
   real(dp), allocatable :: xbuilt(:), ybuilt(:), zbuilt(:)   !< positions at the build
   real(dp), allocatable :: displ(:)               !< |r - r_built| of every particle
@@ -1257,20 +1263,34 @@ contains
         call sort_block(bfirst(ib), bfirst(ib + 1) - 1, colstart, nbr_list)
       end do
     else
-      ! the blocks are independent: each thread with its own columns and scratch
+      ! the blocks are independent: each thread with its own columns (kept between calls,
+      ! all zero like colstart) and scratch
+      if (allocated(thread_cols)) then
+        if (size(thread_cols) /= nthreads) deallocate(thread_cols)
+      end if
+      if (.not. allocated(thread_cols)) allocate(thread_cols(0:nthreads - 1))
+      do ib = 0, nthreads - 1
+        if (allocated(thread_cols(ib)%a)) then
+          if (size(thread_cols(ib)%a) /= npart) deallocate(thread_cols(ib)%a)
+        end if
+        if (.not. allocated(thread_cols(ib)%a)) then
+          allocate(thread_cols(ib)%a(npart))
+          thread_cols(ib)%a = 0
+        end if
+      end do
       !$omp parallel
       call sort_blocks_of_thread()
       !$omp end parallel
     end if
   contains
     subroutine sort_blocks_of_thread()
-      integer, allocatable :: cols(:), scratch(:)
-      integer :: kb
-      allocate(cols(npart), scratch(need))
-      cols = 0
+      integer, allocatable :: scratch(:)
+      integer :: kb, me
+      me = thread_id()
+      allocate(scratch(need))
       !$omp do schedule(dynamic, 1)
       do kb = 1, nblocks
-        call sort_block(bfirst(kb), bfirst(kb + 1) - 1, cols, scratch)
+        call sort_block(bfirst(kb), bfirst(kb + 1) - 1, thread_cols(me)%a, scratch)
       end do
       !$omp end do
     end subroutine sort_blocks_of_thread
