@@ -385,17 +385,14 @@ subroutine sc_npout(npout)
   npout = npout_grav
 end subroutine sc_npout
 
-!> The OpenMP threads of this process (OMP_NUM_THREADS; 1 where it is unset), and the thread
-!> warning line ('' when the threads do not exceed the cores; module threads).
-subroutine sc_threads(nthr, warning)
-  use threads, only: threads_init, nthreads, threads_warning
+!> The OpenMP threads of this process (OMP_NUM_THREADS; 1 where it is unset; module threads).
+subroutine sc_threads(nthr)
+  use threads, only: threads_init, nthreads
   implicit none
   integer, intent(out) :: nthr
-  character(len=300), intent(out) :: warning
-  !f2py intent(out) nthr, warning
+  !f2py intent(out) nthr
   call threads_init()
   nthr = nthreads
-  warning = threads_warning()
 end subroutine sc_threads
 
 !> How many NENE calls of this process built the neighbour lists afresh and how many

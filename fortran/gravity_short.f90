@@ -40,7 +40,7 @@ module gravity_short
   use kinds, only: dp, pi, i8
   use, intrinsic :: iso_fortran_env, only: output_unit
   use threads, only: nthreads, tlo, thi, wlo, whi, records, scatter_buffer, ensure_records, &
-       first_in_window, replay_records
+       first_in_window, replay_records, thread_chunks, scatter_windows
   use params, only: nkernel, ngr, ngrav, quiet
   use state, only: npart, t, x, y, z, am, hp, gx, gy, gz, grpot
   use parallel, only: n_lower, n_upper, sum_reduce, abort_run, is_root
@@ -75,9 +75,6 @@ module gravity_short
   integer :: table_kernel = -1           !< NKERNEL of the tables
   real(dp) :: ptab(0:nt), dptab(0:nt)    !< Phi(q_k), Phi'(q_k), q_k = 2k/nt
   real(dp), allocatable :: zeta(:), sums(:)
-  !> the records of the threads' ranges in short_range_pairs (kept between calls: they hold
-  !> millions of pairs, and growing them anew at every call costs copies)
-  type(scatter_buffer), allocatable :: recs(:)
   integer, allocatable :: cell_start(:), cell_order(:), cell_of(:), sorted_position(:)
   real(dp), allocatable :: sorted_sums(:, :)   !< (potential, acceleration) by cell-order position
   !> the particles in cell order (short_range_pairs) and the squared separations of one run
@@ -375,22 +372,20 @@ contains
     integer, intent(in) :: n
     real(dp), intent(in) :: rs, rcut
     real(dp) :: lo(3), csize
-    integer :: nc(3), reach, t, p, i, ci(3), far, k, v
-    integer, allocatable :: pfirst(:), wfirst(:), last_partner(:)
+    integer :: nc(3), reach, t, p, i, ci(3), k
+    integer, allocatable :: last_partner(:)
     call pair_grid(n, rcut, lo, csize, nc, reach)
     call bin_particles(n, lo, csize, nc)
     call short_range_series()
     sorted_sums(:, 1:n) = 0
-    ! the owners in cell order, in nthreads contiguous ranges of positions with about equal
-    ! numbers of owners; each owner's partners lie after it, up to the end of its farthest row
-    allocate(pfirst(0:nthreads), wfirst(0:nthreads), last_partner(n))
-    if (allocated(recs)) then
-      if (size(recs) /= nthreads) deallocate(recs)
-    end if
-    if (.not. allocated(recs)) allocate(recs(0:nthreads - 1))
+    ! the owners in cell order, in nthreads contiguous ranges of positions tlo(t)..thi(t)
+    ! (module threads) with about equal numbers of owners; each owner's partners lie after it,
+    ! up to the end of its farthest row
+    call thread_chunks(1, n)
+    allocate(last_partner(n))
     k = 0
     t = 0
-    pfirst(0) = 1
+    tlo(0) = 1
     do p = 1, n
       i = cell_order(p)
       last_partner(p) = p
@@ -401,33 +396,22 @@ contains
       k = k + 1
       if (t < nthreads - 1 .and. int(k, i8) * nthreads > int(t + 1, i8) * (n_upper - n_lower + 1)) then
         t = t + 1
-        pfirst(t) = p
+        tlo(t) = p
       end if
     end do
-    pfirst(t + 1:nthreads) = n + 1
-    ! the windows in positions (module threads): no owner of an earlier range reaches one
-    far = 0
-    wfirst(0) = 1
-    do t = 1, nthreads - 1
-      do p = pfirst(t - 1), pfirst(t) - 1
-        far = max(far, last_partner(p))
-      end do
-      wfirst(t) = max(far + 1, wfirst(t - 1))
-    end do
-    wfirst(nthreads) = n + 1
+    tlo(t + 1:) = n + 1
+    thi(0:nthreads - 2) = tlo(1:nthreads - 1) - 1
+    thi(nthreads - 1) = n
+    ! the windows in positions: no owner of an earlier range reaches one
+    call scatter_windows(1, n, last_partner)
     !$omp parallel do schedule(static, 1)
     do t = 0, nthreads - 1
-      call range_pairs(pfirst(t), pfirst(t + 1) - 1, wfirst(t), recs(t))
+      call range_pairs(tlo(t), thi(t), wlo(t), records(t))
     end do
     !$omp end parallel do
-    ! what each range added below its window, range by range in order
-    do t = 1, nthreads - 1
-      do k = 1, recs(t)%nrec
-        do v = 1, 4
-          sorted_sums(v, recs(t)%rec_j(k)) = sorted_sums(v, recs(t)%rec_j(k)) + recs(t)%rec_v(v, k)
-        end do
-      end do
-    end do
+    ! what each range added below its window, range by range in order (record j is the place
+    ! of sorted_sums(1, k) in memory)
+    call replay_records(sorted_sums, 1)
     do k = 1, n
       i = cell_order(k)
       call add_pair_sums(n, i, sorted_sums(1, k), sorted_sums(2, k), sorted_sums(3, k), &
@@ -549,7 +533,7 @@ contains
             sorted_sums(4, kq) = sorted_sums(4, kq) + mi * fz
           else
             rec%nrec = rec%nrec + 1
-            rec%rec_j(rec%nrec) = kq
+            rec%rec_j(rec%nrec) = 4 * (kq - 1) + 1
             rec%rec_v(1:4, rec%nrec) = [mi * phis, mi * fx, mi * fy, mi * fz]
           end if
         end do

@@ -925,7 +925,8 @@ contains
     if (nthreads == 1 .or. .not. threaded) then
       if (.not. allocated(nbr_list)) allocate(nbr_list(max(1, nlocal) * (nnopt + 8)))
       allocate(ovf(0:0), pool(0:0))
-      call filter_chunk(0, n_lower, n_upper, 0, -1, dmax, ovf(0), pool(0), nvol_chunk(0), on_block)
+      call filter_chunk(0, n_lower, n_upper, 0, -1, dmax, ovf(0), pool(0), nvol_chunk(0), &
+           .true., on_block)
       nvolatile = nvolatile + nvol_chunk(0)
       return
     end if
@@ -980,23 +981,14 @@ contains
       end do
       call scatter_windows(n_lower, npart, reach(1:nlocal), useful)
     end if
-    if (useful) then
-      !$omp parallel do schedule(static, 1)
-      do t = 0, nthreads - 1
-        call filter_chunk(t, tlo(t), thi(t), rstart(t), rend(t), dmax, ovf(t), pool(t), &
-             nvol_chunk(t), on_block)
-      end do
-      !$omp end parallel do
-    else
-      ! windows that would record most sums (particles in random memory order): the lists
-      ! only, the caller then sums them without the hook (fused = .false.)
-      !$omp parallel do schedule(static, 1)
-      do t = 0, nthreads - 1
-        call filter_chunk(t, tlo(t), thi(t), rstart(t), rend(t), dmax, ovf(t), pool(t), &
-             nvol_chunk(t))
-      end do
-      !$omp end parallel do
-    end if
+    ! where the windows would record most sums (particles in random memory order) only the
+    ! lists are filtered, and the caller sums them without the hook (hooked = .false.)
+    !$omp parallel do schedule(static, 1)
+    do t = 0, nthreads - 1
+      call filter_chunk(t, tlo(t), thi(t), rstart(t), rend(t), dmax, ovf(t), pool(t), &
+           nvol_chunk(t), useful, on_block)
+    end do
+    !$omp end parallel do
     if (present(hooked)) hooked = useful .and. present(on_block)
     nvolatile = nvolatile + sum(nvol_chunk(0:nthreads - 1))
     call append_overflow(ovf, rend(nthreads - 1), nbr_list, nbr_start, nbr_end)
@@ -1034,7 +1026,7 @@ contains
   !> The lists of owners i1..i2 (thread t) into nbr_list from position p0 on; pcap < 0: the
   !> serial filter (nbr_list grows as needed), else the region ends at pcap and the lists
   !> that do not fit go into ovf. nvol = the volatile owners searched afresh.
-  subroutine filter_chunk(t, i1, i2, p0, pcap, dmax, ovf, pool, nvol, on_block)
+  subroutine filter_chunk(t, i1, i2, p0, pcap, dmax, ovf, pool, nvol, use_hook, on_block)
     integer, intent(in) :: t, i1, i2, p0, pcap
     real(dp), intent(in) :: dmax
     type(overflow_list), intent(inout) :: ovf
@@ -1042,12 +1034,14 @@ contains
     !> at pool%list(fresh_at(ii) + 1 : fresh_at(ii) + fresh_len(ii))
     type(overflow_list), intent(in) :: pool
     integer, intent(out) :: nvol
+    logical, intent(in) :: use_hook      !< .false.: on_block is not called
     procedure(list_block_hook), optional :: on_block
     integer :: i, ii, ii0, jj, j, pos, base, need, rowlen, nfresh
-    logical :: in_ovf
+    logical :: in_ovf, hook
     real(dp) :: xi, yi, zi, h2, dx, dy, dz
     real(dp), allocatable :: r2b(:)
     allocate(r2b(filter_block * (nnopt + 8) * 2))
+    hook = use_hook .and. present(on_block)
     nvol = 0
     pos = p0
     in_ovf = .false.
@@ -1063,7 +1057,7 @@ contains
         ! the next list may not fit the region: hand the block so far to the hook, then go
         ! on in the overflow buffer
         if (pos + rowlen > pcap) then
-          if (present(on_block) .and. ii > ii0) call on_block(ii0, ii - 1, base, nbr_list, r2b, t)
+          if (hook .and. ii > ii0) call on_block(ii0, ii - 1, base, nbr_list, r2b, t)
           in_ovf = .true.
           pos = 0
           ii0 = ii
@@ -1077,7 +1071,7 @@ contains
         ovf%slots(ovf%ns) = ii
       end if
       ! without a hook the squared separations are scratch of one owner
-      if (.not. present(on_block)) base = pos
+      if (.not. hook) base = pos
       if (volatile(ii)) then
         nvol = nvol + 1
         nbr_start(ii) = pos + 1
@@ -1096,7 +1090,7 @@ contains
         end if
         nbr_end(ii) = pos
         nn(i) = pos - nbr_start(ii) + 1
-        if (present(on_block)) then
+        if (hook) then
           if (pos - base > size(r2b)) call grow_real(r2b, nbr_start(ii) - 1 - base, &
                pos - base + size(r2b) / 4)
           do jj = nbr_start(ii), pos
@@ -1131,7 +1125,7 @@ contains
         nbr_end(ii) = pos
         nn(i) = pos - nbr_start(ii) + 1
       end if
-      if (present(on_block) .and. (ii - ii0 + 1 == filter_block .or. i == i2)) then
+      if (hook .and. (ii - ii0 + 1 == filter_block .or. i == i2)) then
         if (in_ovf) then
           call on_block(ii0, ii, base, ovf%list, r2b, t)
         else

@@ -197,7 +197,7 @@ contains
   !> to arr(rec_j(k) + (v - 1) * stride), or with `last` its last value to last(rec_j(k)).
   !> The buffers are emptied.
   subroutine replay_records(arr, stride, last)
-    real(dp), intent(inout) :: arr(:)
+    real(dp), intent(inout) :: arr(*)
     integer, intent(in) :: stride
     real(dp), intent(inout), optional :: last(:)
     integer :: t, k, v, j, nv

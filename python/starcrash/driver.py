@@ -553,7 +553,7 @@ def run(
         warn(lock.note)
     if root and info is not None:
         info(f"formulation: {formulation_of(run_input)}")
-        info(f"parallel: {parallel_text(mpicomm.Get_size(), core_threads()[0])}")
+        info(f"parallel: {parallel_text(mpicomm.Get_size(), core_threads())}")
     try:
         return _run_locked(d, mpicomm, run_input, iname, restart, quiet=quiet, progress=progress,
                            progress_every=progress_every, hdf5=hdf5,
@@ -647,22 +647,20 @@ def _run_locked(d: Path, mpicomm: object, run_input: inputs.RunInput, iname: str
         amns=run_input.amns, rns=run_input.rns, wall_seconds=time.perf_counter() - start,
         nleft=int(nleft), timings=timed, timed_iterations=niter_timed,
         formulation=formulation_of(run_input), ranks=int(mpicomm.Get_size()),
-        threads=core_threads()[0],
+        threads=core_threads(),
     )
     _add_history(summary, run_input)
     return summary
 
 
-def core_threads() -> tuple[int, str]:
-    """The OpenMP threads per rank of the core (OMP_NUM_THREADS; 1 where it is unset) and
-    its warning line when they exceed the cores this process may use ('' otherwise; the core
-    prints it on standard error when the run starts)."""
+def core_threads() -> int:
+    """The OpenMP threads per rank of the core (OMP_NUM_THREADS; 1 where it is unset). The core
+    itself prints the warning when they exceed the cores this process may use."""
     from . import _core
 
     if not hasattr(_core, "sc_threads"):
-        return 1, ""
-    nthr, warning = _core.sc_threads()
-    return int(nthr), _text(warning)
+        return 1
+    return int(_core.sc_threads())
 
 
 def parallel_text(ranks: int, threads: int) -> str:
