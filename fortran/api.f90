@@ -17,7 +17,7 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
      nrelax, trelax, sep0, qdar, amns, rns, rp, vpeak, treloff, ngravrad, sol, &
      ngrav, nnmax, nitch, dumpbytes, gravself, checkmin, ndensplot, nkernel, cn, ngradh, neos, &
      nintvar, meanmu, munit, runit, profilefile, stellarevolutioncodetype, densityexponent, &
-     mco, hco, quiet)
+     mco, hco, e0, quiet)
   use kinds, only: dp
   use params, only: p_tf => tf, p_dtout => dtout, p_gam => gam, p_n => n_input, p_nnopt => nnopt, &
        p_nav => nav, p_alpha => alpha, p_beta => beta, p_eta2 => eta2, p_ngr => ngr, &
@@ -31,11 +31,11 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
        p_cn => cn, p_ngradh => ngradh, p_neos => neos, p_nintvar => nintvar, p_munit => munit, &
        p_runit => runit, p_meanmu => meanmu, p_profilefile => profilefile, &
        p_secode => stellarevolutioncodetype, p_densityexponent => densityexponent, &
-       p_mco => mco, p_hco => hco
+       p_mco => mco, p_hco => hco, p_e0 => e0
   implicit none
   real(dp), intent(in) :: tf, dtout, gam, alpha, beta, eta2, xgrmin, xgrmax, ygrmin, ygrmax, &
        zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, trelax, sep0, qdar, amns, rns, rp, &
-       vpeak, treloff, sol, checkmin, cn, meanmu, munit, runit, densityexponent, mco, hco
+       vpeak, treloff, sol, checkmin, cn, meanmu, munit, runit, densityexponent, mco, hco, e0
   integer, intent(in) :: n, nnopt, nav, ngr, nrelax, ngravrad, ngrav, nnmax, nitch, dumpbytes, &
        gravself, ndensplot, nkernel, ngradh, neos, nintvar, stellarevolutioncodetype, quiet
   character(len=*), intent(in) :: profilefile
@@ -50,7 +50,7 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
   p_checkmin = checkmin; p_ndensplot = ndensplot; p_nkernel = nkernel; p_cn = cn
   p_ngradh = ngradh; p_neos = neos; p_nintvar = nintvar; p_munit = munit; p_runit = runit
   p_meanmu = meanmu; p_profilefile = profilefile; p_secode = stellarevolutioncodetype
-  p_densityexponent = densityexponent; p_mco = mco; p_hco = hco
+  p_densityexponent = densityexponent; p_mco = mco; p_hco = hco; p_e0 = e0
 end subroutine sc_set_input
 
 !> The core's own check of the parameters (the same as starcrash.x applies).

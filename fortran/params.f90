@@ -167,7 +167,7 @@ contains
   subroutine cross_check(rule, source, need_polytrope, errmsg)
     use, intrinsic :: iso_fortran_env, only: int64
     use parallel, only: repr_real, mem_available_bytes, run_memory_bytes, format_gbytes
-    use text_case, only: istr
+    use text_case, only: istr, lower
     character(len=*), intent(in) :: rule, source
     logical, intent(in) :: need_polytrope
     character(len=*), intent(inout) :: errmsg
@@ -234,6 +234,8 @@ contains
       if (mco > 0 .and. (ngradh /= 1 .or. ngr <= 0)) call bad('MCO='//repr_real(mco)// &
            ' needs NGRADH=1 and NGR > 0 (the point masses move with the kick-drift-kick of '// &
            'NGRADH=1 and act by gravity); NGRADH='//istr(ngradh)//', NGR='//istr(ngr))
+    case ('encounter_orbit')
+      call encounter_orbit()
     case ('memory')
       ! every rank holds all particles: a new run has at least N/4 of them
       avail = mem_available_bytes()
@@ -260,6 +262,27 @@ contains
       character(len=*), intent(in) :: text
       errmsg = trim(source)//': '//text
     end subroutine bad
+
+    !> RP > 0; StarCrash 1.0's hyperbola (E0 < 0) needs SEP0 > 0 and VPEAK > 0 (the words of
+    !> the setup rules it replaces); the Kepler orbit of RP and E0 (E0 >= 0) fixes the speed
+    !> at infinity, so VPEAK stays 0 (SEP0 = 0 lets the setup choose the start).
+    subroutine encounter_orbit()
+      character(len=3) :: code
+      character(len=:), allocatable :: where
+      code = lower(adjustl(iname))
+      if (code /= 'hy1' .and. code /= 'hyq') return
+      where = " for INAME '"//code//"'"
+      if (e0 < 0 .and. .not. sep0 > 0) then
+        call bad('SEP0='//repr_real(sep0)//' must be > 0'//where)
+      else if (.not. rp > 0) then
+        call bad('RP='//repr_real(rp)//' must be > 0'//where)
+      else if (e0 < 0 .and. .not. vpeak > 0) then
+        call bad('VPEAK='//repr_real(vpeak)//' must be > 0'//where)
+      else if (e0 >= 0 .and. vpeak /= 0) then
+        call bad('VPEAK='//repr_real(vpeak)//' must be 0'//where//' with E0='// &
+             repr_real(e0)//' (RP and E0 fix the orbit and its speed at infinity)')
+      end if
+    end subroutine encounter_orbit
 
   end subroutine cross_check
 

@@ -10,7 +10,10 @@
 !>                   for one VDOTS), then v = orbital motion + the Riemann-S internal flow
 !>                   v = Omega(0, x_cm) + Omega (a1^2-a2^2)/(a1^2+a2^2) (y, x0)   (spec §9.9)
 !>   hy1, hyq        hyperbolic encounter with periastron RP and speed at infinity VPEAK, the
-!>                   stars on the box diagonal at separation SEP0                 (spec §9.10)
+!>                   stars on the box diagonal at separation SEP0                 (spec §9.10);
+!>                   with E0 >= 0 (StarSmasher's name) instead the Kepler orbit of periastron
+!>                   RP and eccentricity E0 (bound, parabolic or hyperbolic), starting at SEP0
+!>                   or, for SEP0 = 0, where the stars are undisturbed (encounter_separation)
 !>   pos.sph         header (2I6,4E15.7) N, NNOPT, HMIN, HMAX, GAM, field 6; then N lines
 !>                   (7E15.7) x, y, z, m, h, rho, A                                (spec §9.11)
 !> Every setup ends with LFSTART (§8.3); 2cs..2qr start at rest in the corotating frame.
@@ -35,13 +38,13 @@
 !> * 2i1 and 2iq force NRELAX = 0 with a message (the original did it silently, B27) and keep
 !>       the TRELAX of sph.input. 2i1 keeps star 1 at +x (B27, documented).
 !>
-!> Run-time parameters (params): N, NNOPT, GAM, AMNS, RNS, SEP0, QDAR, RP, VPEAK, NAV, NRELAX,
-!> TRELAX, HMIN, HMAX. Constants: seed -2391, 10 (OPTHP2) and 5 (OPTHP3) (NENE, ADJUST)
+!> Run-time parameters (params): N, NNOPT, GAM, AMNS, RNS, SEP0, QDAR, RP, VPEAK, E0, NAV,
+!> NRELAX, TRELAX, HMIN, HMAX. Constants: seed -2391, 10 (OPTHP2) and 5 (OPTHP3) (NENE, ADJUST)
 !> passes, TRELAX = 1000 for the Omega estimate (spec Appendix A).
 module setups_binary
   use, intrinsic :: ieee_arithmetic, only: ieee_is_finite
   use kinds, only: dp, sp
-  use params, only: n_input, nnopt, gam, amns, rns, sep0, qdar, rp, vpeak, hmin, hmax, &
+  use params, only: n_input, nnopt, gam, amns, rns, sep0, qdar, rp, vpeak, e0, hmin, hmax, &
        nav, nrelax, trelax, quiet, neos, nintvar, munit, runit, meanmu, ngradh, ngr
   use state, only: allocate_state, npart, nleft, x, y, z, am, hp, a, rho, vx, vy, vz, omega2, &
        molweight, ensure_molweight, por2, add_point_mass, nptm, ptm_vx, ptm_vy, ptm_vz
@@ -76,12 +79,17 @@ module setups_binary
   end type pos_header_t
 
   public :: setup2cs, setup2cm, setup2cr, setup2qs, setup2qm, setup2qr, setup2i1, setup2iq, &
-       setuphyp1, setuphypq, opthp3, read_pos, read_axes, secondary_radius, hyperbolic_orbit
+       setuphyp1, setuphypq, opthp3, read_pos, read_axes, secondary_radius, hyperbolic_orbit, &
+       kepler_orbit, encounter_separation
 
   integer,  parameter :: opthp2_passes = 10     !< OPTHP2 (NENE, ADJUST) passes (§9.3)
   integer,  parameter :: opthp3_passes = 5      !< OPTHP3 passes (§9.4)
   integer,  parameter :: irr_passes = 10        !< passes before the Omega estimate (§9.9)
   real(dp), parameter :: trelax_omega = 1000.0_dp  !< TRELAX of the Omega estimate (§9.9)
+  !> An encounter on the Kepler orbit of E0 >= 0 with SEP0 = 0 starts where the companion's
+  !> tidal acceleration across each star, 2 M_j R_i / r^3, is this fraction of the star's
+  !> surface gravity M_i / R_i^2 (r = 5.8 R for two equal stars)
+  real(dp), parameter :: tide_start = 0.01_dp
   integer,  parameter :: linelen = 2048
   !> the A of the adopted stars is u (stars from pos.sph files of NINTVAR = 2 runs): LFSTART
   !> keeps it
@@ -153,6 +161,101 @@ contains
     ierr = 0
     errmsg = ''
   end subroutine hyperbolic_orbit
+
+  !> The relative Kepler orbit of total mass mt with periastron rperi and eccentricity
+  !> ecc >= 0 (< 1 bound, 1 parabolic, > 1 hyperbolic) at a separation r between rperi and
+  !> the apocentre: the relative speed v from the vis-viva v^2 = mt (2/r - (1-ecc)/rperi),
+  !> its transverse part vt = l/r with l^2 = mt rperi (1+ecc) and its radial part vr
+  !> (approaching), and the time tperi until periastron: Kepler's equation
+  !> t = sqrt(a^3/mt) (E - ecc sin E), r = a (1 - ecc cos E) for ecc < 1; Barker's equation
+  !> t = sqrt(2 rperi^3/mt) (D + D^3/3), D^2 = r/rperi - 1 for ecc = 1; and
+  !> t = sqrt(a^3/mt) (ecc sinh F - F), r = a (ecc cosh F - 1) for ecc > 1 (Murray & Dermott
+  !> 1999, sect. 2.4-2.6). A circular orbit (ecc = 0) has tperi = 0.
+  pure subroutine kepler_orbit(mt, rperi, ecc, r, v, vt, vr, tperi)
+    real(dp), intent(in)  :: mt, rperi, ecc, r
+    real(dp), intent(out) :: v, vt, vr, tperi
+    real(dp) :: sma, anomaly, d
+    v = sqrt(max(mt * (2.0_dp / r - (1.0_dp - ecc) / rperi), 0.0_dp))
+    vt = sqrt(mt * rperi * (1.0_dp + ecc)) / r
+    vr = sqrt(max(v**2 - vt**2, 0.0_dp))
+    ! at the turning points exactly (not the square root of a round-off difference)
+    if (r <= rperi) vr = 0
+    if (ecc < 1) then
+      if (r >= rperi * (1.0_dp + ecc) / (1.0_dp - ecc)) vr = 0
+    end if
+    if (ecc == 0) then
+      tperi = 0
+    else if (ecc < 1) then
+      sma = rperi / (1.0_dp - ecc)
+      anomaly = acos(min(max((1.0_dp - r / sma) / ecc, -1.0_dp), 1.0_dp))
+      tperi = sqrt(sma**3 / mt) * (anomaly - ecc * sin(anomaly))
+    else if (ecc == 1) then
+      d = sqrt(max(r / rperi - 1.0_dp, 0.0_dp))
+      tperi = sqrt(2.0_dp * rperi**3 / mt) * (d + d**3 / 3.0_dp)
+    else
+      sma = rperi / (ecc - 1.0_dp)
+      anomaly = acosh(max((r / sma + 1.0_dp) / ecc, 1.0_dp))
+      tperi = sqrt(sma**3 / mt) * (ecc * sinh(anomaly) - anomaly)
+    end if
+  end subroutine kepler_orbit
+
+  !> The separation r0 at which an encounter on the Kepler orbit of periastron rperi and
+  !> eccentricity ecc starts, for stars of masses m1, m2 and radii r1, r2 (their outermost
+  !> particles). sep_given > 0 is taken as it is, if it lies on the orbit (rperi <= r0 <= the
+  !> apocentre rperi (1+ecc)/(1-ecc) of a bound orbit). sep_given = 0 chooses where each
+  !> star is undisturbed: the companion's tidal acceleration across it, 2 m_j r_i/r0^3, is
+  !> tide_start of its surface gravity m_i/r_i^2, so r0 = max_i r_i (2 m_j/(tide_start
+  !> m_i))^(1/3); at least rperi, and at most the apocentre (how = 'apocentre': the stars then
+  !> start closer than undisturbed, which the setup reports). how says which: 'given',
+  !> 'undisturbed', 'periastron' or 'apocentre'.
+  pure subroutine encounter_separation(m1, m2, r1, r2, rperi, ecc, sep_given, r0, how, ierr, &
+       errmsg)
+    real(dp),         intent(in)  :: m1, m2, r1, r2, rperi, ecc, sep_given
+    real(dp),         intent(out) :: r0
+    character(len=*), intent(out) :: how
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    real(dp) :: apo
+    ierr = 0
+    errmsg = ''
+    apo = huge(apo)
+    if (ecc < 1) apo = rperi * (1.0_dp + ecc) / (1.0_dp - ecc)
+    if (sep_given > 0) then
+      r0 = sep_given
+      how = 'given'
+      if (.not. r0 >= rperi) then
+        ierr = 1
+        write(errmsg, '(a,es12.5,a,es12.5,a)') '&INPUT SEP0 =', r0, ' must be >= RP =', rperi, &
+             ' (the stars start on the orbit)'
+      else if (r0 > apo) then
+        ierr = 1
+        write(errmsg, '(a,es12.5,a,es12.5,a,es12.5,a)') '&INPUT SEP0 =', r0, &
+             ' must be <= the apocentre RP (1+E0)/(1-E0) =', apo, ' of the orbit of E0 =', ecc, &
+             ' (or 0: the setup chooses it)'
+      end if
+      return
+    end if
+    r0 = max(r1 * (2.0_dp * m2 / (tide_start * m1))**(1.0_dp / 3.0_dp), &
+         r2 * (2.0_dp * m1 / (tide_start * m2))**(1.0_dp / 3.0_dp))
+    how = 'undisturbed'
+    if (r0 < rperi) then
+      r0 = rperi
+      how = 'periastron'
+    end if
+    if (r0 > apo) then
+      r0 = apo
+      how = 'apocentre'
+    end if
+  end subroutine encounter_separation
+
+  !> Distance of a star's outermost particle from its centre of mass (point masses included
+  !> in the centre).
+  pure real(dp) function star_radius(s)
+    type(star_t), intent(in) :: s
+    real(dp) :: mass, c(3)
+    call star_com(s, mass, c)
+    star_radius = sqrt(maxval((s%x - c(1))**2 + (s%y - c(2))**2 + (s%z - c(3))**2))
+  end function star_radius
 
   !> Mass and mass-weighted centre of a star.
   pure subroutine star_com(s, mass, c)
@@ -1070,13 +1173,18 @@ contains
     call star_com(s1, m1, c)
     call star_com(s2, m2, c)
     mt = m1 + m2
-    call hyperbolic_orbit(mt, rp, vpeak, sep0, b, vperi, rmin, v0, vt, vr, ierr, errmsg)
-    if (ierr /= 0) then
-      errmsg = who//': '//trim(errmsg)
-      return
+    if (e0 >= 0) then
+      call kepler_start(who, s1, s2, m1, m2, vt, vr, ierr, errmsg)
+      if (ierr /= 0) return
+    else
+      call hyperbolic_orbit(mt, rp, vpeak, sep0, b, vperi, rmin, v0, vt, vr, ierr, errmsg)
+      if (ierr /= 0) then
+        errmsg = who//': '//trim(errmsg)
+        return
+      end if
     end if
     vrel = [vr / s3 - vt / s6, vr / s3 - vt / s6, vr / s3 + 2.0_dp * vt / s6]
-    if (talk()) then
+    if (talk() .and. e0 < 0) then
       write(*, *) 'Impact Parameter: ', real(b, sp)
       write(*, *) 'Rmin and check: ', real(rmin, sp), real(rp, sp)
       write(*, *) 'v(rmin): ', real(vperi, sp), '  v(sep0) ', real(v0, sp)
@@ -1101,5 +1209,45 @@ contains
     if (talk()) write(*, '(1x,a,a,i0,a,i0)') who, ': NLEFT= ', n1, '   N= ', n
     call lfstart(a_is_entropic=.not. stars_hold_u)
   end subroutine hyperbolic_start
+
+  !> The start of an encounter on the Kepler orbit of RP and E0 (E0 >= 0): SEP0 becomes the
+  !> separation it starts at (encounter_separation; the dumps' header then holds it), and the
+  !> transverse and radial (approaching) relative speeds vt, vr there (kepler_orbit). The
+  !> log gives the orbit, why it starts where it does and the point-mass time to periastron.
+  subroutine kepler_start(who, s1, s2, m1, m2, vt, vr, ierr, errmsg)
+    character(len=*), intent(in)  :: who
+    type(star_t),     intent(in)  :: s1, s2
+    real(dp),         intent(in)  :: m1, m2
+    real(dp),         intent(out) :: vt, vr
+    integer,          intent(out) :: ierr
+    character(len=*), intent(out) :: errmsg
+    real(dp) :: r1, r2, r0, v0, tperi, tide
+    character(len=12) :: how
+    r1 = star_radius(s1)
+    r2 = star_radius(s2)
+    vt = 0; vr = 0
+    call encounter_separation(m1, m2, r1, r2, rp, e0, sep0, r0, how, ierr, errmsg)
+    if (ierr /= 0) then
+      errmsg = who//': '//trim(errmsg)
+      return
+    end if
+    sep0 = r0
+    call kepler_orbit(m1 + m2, rp, e0, r0, v0, vt, vr, tperi)
+    if (.not. talk()) return
+    write(*, '(1x,a,a,es14.6,a,es14.6,a,es14.6,a,es14.6)') who, ': Kepler orbit E0=', e0, &
+         ' RP=', rp, '  star radii', r1, ',', r2
+    if (e0 < 1) then
+      write(*, '(1x,a,a,es14.6,a,es14.6)') who, ': bound, semi-major axis', &
+           rp / (1.0_dp - e0), '  apocentre', rp * (1.0_dp + e0) / max(1.0_dp - e0, tiny(e0))
+    else
+      write(*, '(1x,a,a,es14.6)') who, ': speed at infinity', sqrt((m1 + m2) * (e0 - 1) / rp)
+    end if
+    ! the tidal acceleration across each star in units of its surface gravity, at the start
+    tide = max(2.0_dp * m2 * r1**3 / (m1 * r0**3), 2.0_dp * m1 * r2**3 / (m2 * r0**3))
+    write(*, '(1x,a,a,es14.6,a,a,a,es10.3,a)') who, ': SEP0=', r0, ' (', trim(how), &
+         '; tide/surface gravity', tide, ')'
+    write(*, '(1x,a,a,es14.6,a,es14.6,a,es14.6,a,es14.6)') who, ': v=', v0, ' vt=', vt, &
+         ' vr=', -vr, '  point-mass periastron at t=', tperi
+  end subroutine kepler_start
 
 end module setups_binary

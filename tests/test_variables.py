@@ -34,6 +34,7 @@ RULE_CASES: dict[str, list[str]] = {
     "neos_needs_nintvar": ["input_neos_without_nintvar"],
     "hco_with_mco": ["input_mco_without_hco"],
     "mco_needs_gradh": ["input_mco_without_gradh"],
+    "encounter_orbit": ["setup_hy1_vpeak_with_e0"],
     "memory": ["input_memory_particles", "input_memory_gravity_grid"],
     "nnopt_below_restart_n": ["dump_nnopt_above_n"],
 }
@@ -43,7 +44,8 @@ def test_every_cross_rule_is_implemented_by_both_readers() -> None:
     """inputs._CROSS_CHECKS and params.cross_check name exactly the CROSS_RULES."""
     names = set(variables.CROSS_RULES)
     in_drivers = {"nnopt_below_restart_n"}  # checked once the dump is read (both drivers)
-    assert set(inputs._CROSS_CHECKS) == names - in_drivers
+    assert not set(inputs._CROSS_CHECKS) & set(inputs._SETUP_CROSS_CHECKS)
+    assert set(inputs._CROSS_CHECKS) | set(inputs._SETUP_CROSS_CHECKS) == names - in_drivers
     src = (REPO / "fortran" / "params.f90").read_text()
     body = src[src.index("subroutine cross_check("):src.index("end subroutine cross_check")]
     assert set(re.findall(r"case \('([a-z0-9_]+)'\)", body)) == names - in_drivers
@@ -63,8 +65,12 @@ def test_every_cross_rule_has_a_refused_case(rule: str) -> None:
             assert "must be below the N=" in expected
             continue
         run = inputs.read_input(CORPUS / case / "sph.input", check=False)
-        check = inputs._CROSS_CHECKS[rule]
-        msg = check(run, False) or check(run, True)  # a restart's validation, a new run's
+        if rule in inputs._SETUP_CROSS_CHECKS:  # a rule of the setup named in sph.init
+            code = inputs.read_init(CORPUS / case / "sph.init", check_files=False)
+            msg = inputs._SETUP_CROSS_CHECKS[rule](run, code)
+        else:
+            check = inputs._CROSS_CHECKS[rule]
+            msg = check(run, False) or check(run, True)  # a restart's validation, a new run's
         assert msg is not None, case
         assert expected in f"sph.input: {msg}", (case, msg)
 

@@ -427,28 +427,31 @@ def _cmd_remnant(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------------------------
 
 _INIT_OPTIONS: tuple[tuple[str, type, str], ...] = (
-    ("n", int, "requested particle count N (lattice setups keep about 0.49 N per star)"),
+    ("n", int, "requested particle count N (lattice setups keep about 0.49 N per star; erg: "
+     "about N, default 20000)"),
     ("nnopt", int, "target neighbour count, self included (default from the particle count)"),
-    ("gam", float, "adiabatic index GAM (default 2: n = 1 polytrope)"),
+    ("gam", float, "adiabatic index GAM (default 2: n = 1 polytrope; erg with --neos 0: 5/3)"),
     ("amns", float, "mass of the (primary) star (default 1)"),
     ("rns", float, "radius of the (primary) star (default 1)"),
-    ("tf", float, "end time (default 10 t_dyn when relaxing, 20 t_dyn otherwise)"),
-    ("dtout", float, "time between outNNN.sph dumps (default TF/10)"),
+    ("tf", float, "end time (default 10 t_dyn when relaxing, 20 t_dyn otherwise; erg: 5 t_dyn)"),
+    ("dtout", float, "time between outNNN.sph dumps (default TF/10; erg: TF/5)"),
     ("nrelax", int, "single stars: 1 relax with drag (default), 0 dynamics"),
-    ("trelax", float, "drag time scale (default t_dyn = sqrt(R^3/M))"),
+    ("trelax", float, "drag time scale (default t_dyn = sqrt(R^3/M); erg: t_dyn/2)"),
     ("treloff", float, "time relaxation is switched off (default TF + 0.05: the whole run)"),
     ("sep0", float, "binaries: initial separation (default 3 R; 3.5 R hyperbolic)"),
     ("qdar", float, "unequal-mass setups: mass ratio M2/M1 <= 1 (default 0.5)"),
     ("rp", float, "hyperbolic: periastron distance (default 0.5 R)"),
     ("vpeak", float, "hyperbolic: relative speed at infinity (default 0.3 sqrt(M/R))"),
+    ("e0", float, "hyperbolic: the Kepler orbit of periastron RP and eccentricity E0 >= 0 "
+     "instead (< 1 bound, 1 parabolic; no --vpeak; the start is chosen unless --sep0)"),
     ("nav", int, "artificial viscosity 0-4 (default 0 while relaxing, else 4 = Monaghan with "
      "the Cullen-Dehnen switch; 2 = Monaghan with --legacy)"),
     ("alpha", float, "AV alpha (NAV=4: its maximum)"),
     ("beta", float, "AV beta"),
     ("eta2", float, "AV eta^2"),
-    ("ngr", int, "gravity mode (default 1 = fixed box; 2 for hyperbolic runs)"),
+    ("ngr", int, "gravity mode (default 1 = fixed box; 2 for hyperbolic runs and erg)"),
     ("hmin", float, "lower clamp on h (<= 0: off, default)"),
-    ("hmax", float, "upper clamp on h (default R)"),
+    ("hmax", float, "upper clamp on h (default R; erg: off)"),
     ("ngravrad", int, "1 = radiation reaction (dynamical runs only)"),
     ("sol", float, "speed of light in code units (default 1000)"),
     ("ngrav", int, "gravity grid nodes per dimension (default 64)"),
@@ -457,6 +460,14 @@ _INIT_OPTIONS: tuple[tuple[str, type, str], ...] = (
     ("ndensplot", int, "DENSPLOT grid densNNNN.dat every K iterations (default 0: off)"),
     ("ngradh", int, "hydrodynamics: 1 variational grad-h SPH (default), 0 StarCrash 1.0"),
     ("nkernel", int, "kernel: 2 Wendland C4 (default), 1 Wendland C6, 0 cubic spline"),
+    ("neos", int, "erg: equation of state, 1 ideal gas + radiation (default), 0 P = (GAM-1) rho u"),
+    ("densityexponent", float, "erg: particle number density ~ rho^DENSITYEXPONENT, in (0, 1] "
+     "(default 0.5; 1: equal masses)"),
+    ("mco", float, "erg: core point mass replacing the profile's innermost MCO [MUNIT] (default "
+     "0: none; needs --hco)"),
+    ("hco", float, "erg: softening length of the core point mass [RUNIT], > 0 with --mco"),
+    ("munit", float, "erg: the code's mass unit [g] (default 1 Msun = 1.9891e33)"),
+    ("runit", float, "erg: the code's length unit [cm] (default 1 Rsun = 6.9599e10)"),
 )
 
 
@@ -473,7 +484,7 @@ def _cmd_init(args: argparse.Namespace) -> int:
             raise CliError(f"--box takes one half-width L or three LX LY LZ, got {len(args.box)}"
                            f" values")
         choices["box"] = args.box
-    for name in ("pos", "pos2"):
+    for name in ("pos", "pos2", "profile"):
         if getattr(args, name) is not None:
             choices[name] = getattr(args, name)
     for name in ("axes1", "axes2"):
@@ -516,7 +527,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("init", help="write sph.input and sph.init for a new run",
                        description="Write sph.input, sph.init (and axes1.sph/axes2.sph for the "
-                       "irrotational setups) into DIR, from options or --interactive questions."
+                       "irrotational setups, a copy of the MESA profile for erg) into DIR, "
+                       "from options or --interactive questions."
                        " Unset values get defaults suited to the setup; the chosen values are "
                        "summarised. Unknown or contradictory choices are refused (exit 2). New "
                        "runs get the modern formulation: variational grad-h SPH (NGRADH=1), the "
@@ -526,7 +538,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("directory", metavar="DIR", help="run folder (created if missing)")
     i.add_argument("--setup", metavar="NAME", help="INAME: 1es, 1em (single stars), 2cs, 2cm, "
                    "2cr, 2qs, 2qm, 2qr (corotating binaries), 2i1, 2iq (irrotational), hy1, "
-                   "hyq (hyperbolic)")
+                   "hyq (hyperbolic), erg (a star from a MESA profile: --profile)")
     i.add_argument("--interactive", action="store_true",
                    help="ask for the values the setup needs (Enter keeps the default)")
     i.add_argument("--force", action="store_true", help="overwrite existing input files")
@@ -541,6 +553,8 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--pos", metavar="FILE", help="relaxed star 1 (pos.sph) for 2cr/2qr/2i1/2iq/"
                    "hy1/hyq (default DIR/pos.sph; copied into DIR)")
     i.add_argument("--pos2", metavar="FILE", help="relaxed star 2 (pos2.sph) for 2qr/2iq/hyq")
+    i.add_argument("--profile", metavar="FILE", help="erg: the MESA profile (profileN.data) of "
+                   "the star (copied into DIR; PROFILEFILE = its name)")
     i.add_argument("--axes1", type=float, nargs=3, metavar=("A1", "A2", "A3"),
                    help="axis ratios of star 1 for 2i1/2iq (default 1 1 1)")
     i.add_argument("--axes2", type=float, nargs=3, metavar=("B1", "B2", "B3"),

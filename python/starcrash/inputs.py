@@ -646,6 +646,33 @@ _CROSS_CHECKS: dict[str, Callable[[RunInput, bool], str | None]] = {
 }
 
 
+def _encounter_orbit(r: RunInput, code: str) -> str | None:
+    """Cross rule encounter_orbit of the hyperbolic setups: RP > 0; StarCrash 1.0's hyperbola
+    (E0 < 0) needs SEP0 > 0 and VPEAK > 0 (the setup rules these replace, same words); the
+    Kepler orbit of RP and E0 (E0 >= 0) fixes the speed at infinity, so VPEAK must stay 0
+    (SEP0 = 0 lets the setup choose the start)."""
+    if code not in _table.HYPERBOLIC_SETUPS:
+        return None
+    where = f" for INAME {code!r}"
+    if r.e0 < 0 and not r.sep0 > 0:
+        return f"{_shown(r, 'sep0')} must be > 0{where}"
+    if not r.rp > 0:
+        return f"{_shown(r, 'rp')} must be > 0{where}"
+    if r.e0 < 0 and not r.vpeak > 0:
+        return f"{_shown(r, 'vpeak')} must be > 0{where}"
+    if r.e0 >= 0 and r.vpeak != 0:
+        return (f"{_shown(r, 'vpeak')} must be 0{where} with {_shown(r, 'e0')} (RP and E0 fix "
+                f"the orbit and its speed at infinity)")
+    return None
+
+
+#: The cross rules that depend on the setup (run only with an INAME, as the setup rules):
+#: (run, setup code) -> the message, or None when the rule holds.
+_SETUP_CROSS_CHECKS: dict[str, Callable[[RunInput, str], str | None]] = {
+    "encounter_orbit": _encounter_orbit,
+}
+
+
 def validate(run: RunInput, source: str, iname: str | None = None,
              need_polytrope: bool = True) -> None:
     """Check the values of ``run``; raise :class:`InputError` on the first problem.
@@ -662,20 +689,26 @@ def validate(run: RunInput, source: str, iname: str | None = None,
     every MPI rank needs at least 300 + 4 NNOPT bytes per particle (a new run has at least N/4
     particles) plus 8 (2 NGRAV)^3 bytes for the gravity grid, against MemAvailable of
     /proc/meminfo), and with ``iname`` the
-    setup rules of the table (binaries: SEP0 > 0; 2q*: 0 < QDAR <= 1 and GAM > 4/3;
-    hyperbolic: RP > 0, VPEAK > 0).
+    setup rules of the table (binaries: SEP0 > 0; 2q*: 0 < QDAR <= 1 and GAM > 4/3) and the
+    setup's cross rules (hyperbolic: RP > 0, and SEP0 > 0 with VPEAK > 0 for StarCrash 1.0's
+    hyperbola, VPEAK = 0 for the Kepler orbit of E0 >= 0).
     """
     _check_types(run, source)
     code: str | None = None
     for check in _table.check_sequence():
         msg: str | None = None
-        if check.endswith("@setup"):
+        if check.endswith("@setup") or check in _SETUP_CROSS_CHECKS:
             if iname is not None and code is None:
                 code = validate_iname(iname, source)
-            v = _table.by_name(check[:-len("@setup")])
-            rule = v.parsed_setup
-            if code is not None and rule is not None and code in v.setup_rule_for:
-                msg = _rule_problem(run, v.name, rule, f" for INAME {code!r}")
+            if code is None:
+                continue
+            if check in _SETUP_CROSS_CHECKS:
+                msg = _SETUP_CROSS_CHECKS[check](run, code)
+            else:
+                v = _table.by_name(check[:-len("@setup")])
+                rule = v.parsed_setup
+                if rule is not None and code in v.setup_rule_for:
+                    msg = _rule_problem(run, v.name, rule, f" for INAME {code!r}")
         elif check in _CROSS_CHECKS:
             msg = _CROSS_CHECKS[check](run, need_polytrope)
         else:

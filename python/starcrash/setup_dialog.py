@@ -4,14 +4,15 @@ Spec §10.10 describes the interactive generator of StarCrash 1.0; this module d
 job from options or from a short dialogue, with sensible defaults, and refuses unknown or
 contradictory choices with the reason (:class:`SetupError`, a ``ValueError``):
 
-* :data:`SETUPS` -- the twelve setups (INAME) and what each needs (stars, files, forced NRELAX).
+* :data:`SETUPS` -- the twelve setups (INAME) of StarCrash 1.0 and 'erg' (a star from a MESA
+  profile, StarSmasher's setup), and what each needs (stars, files, forced NRELAX).
 * :func:`build_setup` -- a validated :class:`starcrash.inputs.RunInput` (+ axes) for one setup
   from a dict of choices; missing choices get defaults.
 * :func:`star_layout` -- the centres and extents of the stars a setup will build (used here for
   the default gravity box and by ``starcrash run`` to check that the box covers the stars).
 * :func:`ask` -- the interactive dialogue (asks only what the chosen setup needs).
 * :func:`write_setup` -- write sph.input, sph.init, axes1.sph / axes2.sph (and copy pos.sph /
-  pos2.sph) into a folder.
+  pos2.sph, or the MESA profile of 'erg') into a folder.
 
 Defaults (code units, G = 1): GAM = 2, AMNS = RNS = 1, N = 16000 for the lattice setups (about
 0.49 N particles per star, spec §9.6) and 8000 for the Monte Carlo ones; NNOPT from the
@@ -34,6 +35,17 @@ The choice ``legacy`` (``starcrash init --legacy``) writes StarCrash 1.0's, :dat
 NGRADH = 0, the cubic spline, NNOPT from the particle count (:func:`default_nnopt`), NNMAX =
 200 and Monaghan AV (NAV = 2), exactly the files ``starcrash init`` wrote before issue 18
 (tests/init_legacy). Relaxed setups take NNOPT from pos.sph either way.
+
+'erg' (README "Stars from MESA profiles"): the star of the MESA profile ``profile`` (copied into
+the folder, PROFILEFILE = its file name), in the code units MUNIT [g], RUNIT [cm] (defaults 1
+Msun, 1 Rsun, G = 1); AMNS and RNS are written as the profile's mass and radius (4 digits, for
+the reports: the setup takes the star from the profile). Always the modern formulation (StarCrash
+1.0 has no such setup), NINTVAR = 2, NEOS = 1 (gas + radiation; 0: P = (GAM - 1) rho u with GAM =
+5/3 on the profile's P/rho^GAM), STELLAREVOLUTIONCODETYPE = 1, N = 20000 (the stretched
+lattice's target count), DENSITYEXPONENT = 0.5, no h clamp, NGR = 2 (XGRLIM.. = 3 R for the limit
+modes), and with t_dyn = sqrt(R^3/M) of the profile's star: TRELAX = t_dyn/2, TF = 5 t_dyn,
+DTOUT = TF/5 (the Sun: TRELAX = 0.5, TF = 5, DTOUT = 1). MCO > 0 (a core point mass, MUNIT) needs
+HCO > 0 (its softening, RUNIT) and must be below the star's mass.
 """
 
 from __future__ import annotations
@@ -48,7 +60,7 @@ from typing import Any, Union
 
 import numpy as np
 
-from . import inputs, variables
+from . import inputs, mesa, variables
 from . import io as scio
 
 PathLike = Union[str, "os.PathLike[str]"]
@@ -90,13 +102,18 @@ class SetupKind:
     description: str
     stars: int                 #: 1 or 2
     unequal: bool              #: q = QDAR < 1 (2q*, 2iq, hyq)
-    method: str                #: 'lattice', 'montecarlo' or 'relaxed' (from pos.sph)
+    method: str                #: 'lattice', 'montecarlo', 'relaxed' (from pos.sph) or 'profile'
     motion: str                #: 'single', 'corotating', 'irrotational' or 'hyperbolic'
 
     @property
     def needs_pos(self) -> bool:
         """Reads the relaxed star 1 from pos.sph."""
         return self.method == "relaxed"
+
+    @property
+    def needs_profile(self) -> bool:
+        """Builds its star from a stellar-evolution profile (PROFILEFILE, INAME 'erg')."""
+        return self.method == "profile"
 
     @property
     def needs_pos2(self) -> bool:
@@ -142,6 +159,8 @@ SETUPS: dict[str, SetupKind] = {k.iname: k for k in (
               False, "relaxed", "hyperbolic"),
     SetupKind("hyq", "hyperbolic encounter of the relaxed stars in pos.sph and pos2.sph", 2,
               True, "relaxed", "hyperbolic"),
+    SetupKind("erg", "single star from a MESA profile (StarSmasher's setup), stretched lattice",
+              1, False, "profile", "single"),
 )}
 
 
@@ -199,6 +218,30 @@ def secondary_radius(run: inputs.RunInput) -> float:
     return run.rns * run.qdar ** ((run.gam - 2.0) / (3.0 * run.gam - 4.0))
 
 
+#: An encounter on the Kepler orbit of E0 >= 0 with SEP0 = 0 starts where the companion's
+#: tidal acceleration across each star is this fraction of its surface gravity (the core's
+#: setups_binary.tide_start).
+TIDE_START = 0.01
+
+
+def encounter_start(run: inputs.RunInput, pos: scio.Pos, pos2: scio.Pos | None = None) -> float:
+    """The separation at which hy1 / hyq start (length units): SEP0, unless E0 >= 0 and
+    SEP0 = 0; then where the companion's tide across each star, 2 m_j r_i / r^3, is
+    :data:`TIDE_START` of its surface gravity m_i / r_i^2 (r_i: its outermost particle), but at
+    least RP and at most a bound orbit's apocentre RP (1+E0)/(1-E0) (the core's
+    setups_binary.encounter_separation). ``pos2`` is star 2 (hyq; None: a copy of ``pos``)."""
+    if run.e0 < 0 or run.sep0 > 0:
+        return float(run.sep0)
+    second = pos if pos2 is None else pos2
+    m1, m2 = pos.total_mass, second.total_mass
+    r1, r2 = _star_radius(pos), _star_radius(second)
+    r0 = max(r1 * (2.0 * m2 / (TIDE_START * m1)) ** (1.0 / 3.0),
+             r2 * (2.0 * m1 / (TIDE_START * m2)) ** (1.0 / 3.0), run.rp)
+    if run.e0 < 1:
+        r0 = min(r0, run.rp * (1.0 + run.e0) / (1.0 - run.e0))
+    return r0
+
+
 def star_layout(kind: SetupKind | str, run: inputs.RunInput, pos: scio.Pos | None = None,
                 pos2: scio.Pos | None = None, axes1: tuple[float, float, float] | None = None,
                 axes2: tuple[float, float, float] | None = None) -> list[StarBox]:
@@ -217,13 +260,14 @@ def star_layout(kind: SetupKind | str, run: inputs.RunInput, pos: scio.Pos | Non
         if pos is None or (k.unequal and pos2 is None):
             raise SetupError(f"INAME '{k.iname}' needs pos.sph"
                              f"{' and pos2.sph' if k.unequal else ''}")
+        sep = encounter_start(run, pos, pos2 if k.unequal else None)
         if k.unequal:
             qf = pos2.total_mass / pos.total_mass
-            rd = run.sep0 / math.sqrt(3.0)
+            rd = sep / math.sqrt(3.0)
             s1, s2 = -rd * qf / (1 + qf) * one, rd / (1 + qf) * one
             b1, b2 = pos, pos2
         else:
-            rd = run.sep0 / math.sqrt(12.0)
+            rd = sep / math.sqrt(12.0)
             s1, s2 = -rd * one, rd * one
             b1 = b2 = pos
         return [StarBox("star 1", *_pos_extent(b1, s1)), StarBox("star 2", *_pos_extent(b2, s2))]
@@ -297,10 +341,13 @@ def expected_particles(kind: SetupKind, run: inputs.RunInput) -> tuple[int, int]
 
     Lattice: the exact SETUP1ES count from the core when it is built, else 0.49 N (§9.6);
     star 2 of 2qs scales with (R2/RNS)^3. Monte Carlo: N (and INT(QDAR N) for 2qm). Relaxed
-    setups: the counts of pos.sph / pos2.sph are not known here (0).
+    setups: the counts of pos.sph / pos2.sph are not known here (0). 'erg': N, the target of
+    its stretched lattice in the unit ball (20000 gives 20113).
     """
     if kind.method == "relaxed":
         return 0, 0
+    if kind.method == "profile":
+        return run.n, 0
     if kind.method == "lattice":
         n1 = _lattice_count(run.n, run.gam, run.amns, run.rns)
         n2 = 0
@@ -335,13 +382,34 @@ def _round_sig(x: float, digits: int = 3) -> float:
 # ---------------------------------------------------------------------------------------------
 
 #: Choices accepted by build_setup (lower-case RunInput names plus 'box', 'pos', 'pos2',
-#: 'axes1', 'axes2').
+#: 'axes1', 'axes2', 'legacy' and 'profile').
 CHOICES: tuple[str, ...] = (
     "n", "nnopt", "gam", "amns", "rns", "tf", "dtout", "nrelax", "trelax", "treloff", "sep0",
-    "qdar", "rp", "vpeak", "nav", "alpha", "beta", "eta2", "ngr", "box", "hmin", "hmax",
+    "qdar", "rp", "vpeak", "e0", "nav", "alpha", "beta", "eta2", "ngr", "box", "hmin", "hmax",
     "ngravrad", "sol", "ngrav", "nnmax", "dumpbytes", "ndensplot", "pos", "pos2", "axes1",
-    "axes2", "ngradh", "nkernel", "legacy",
+    "axes2", "ngradh", "nkernel", "legacy", "profile", "neos", "densityexponent", "mco", "hco",
+    "munit", "runit",
 )
+
+#: The choices only the profile setup 'erg' takes (the profile, its physics and code units).
+PROFILE_CHOICES: tuple[str, ...] = ("profile", "neos", "densityexponent", "mco", "hco", "munit",
+                                    "runit")
+
+#: 'erg' defaults: N (the stretched lattice's target count), GAM (NEOS = 0; written for NEOS = 1
+#: too), and TF, TRELAX in units of the profile star's t_dyn = sqrt(R^3/M), DTOUT = TF/5 (the
+#: Sun of README "Stars from MESA profiles": TF = 5, TRELAX = 0.5, DTOUT = 1), the half-width of
+#: the limit box XGRLIM.. in units of its radius.
+ERG_N = 20000
+ERG_GAM = 5.0 / 3.0
+ERG_TF_TDYN = 5.0
+ERG_TRELAX_TDYN = 0.5
+ERG_DUMPS = 5
+ERG_LIMIT_RADII = 3.0
+
+#: The variables of an 'erg' sph.input written even at their defaults (so that the file shows
+#: the star's setup: the reader, the EOS and thermal variable, the placement).
+ERG_WRITTEN: tuple[str, ...] = ("neos", "nintvar", "profilefile", "stellarevolutioncodetype",
+                                "densityexponent")
 
 
 @dataclass
@@ -357,6 +425,8 @@ class SetupResult:
     pos: scio.Pos | None = None
     pos2: scio.Pos | None = None
     notes: tuple[str, ...] = ()
+    profile_path: Path | None = None           #: 'erg': the MESA profile given (copied)
+    profile: mesa.MesaProfile | None = None    #: 'erg': that profile, read
 
     @property
     def iname(self) -> str:
@@ -376,12 +446,33 @@ def _check_allowed(kind: SetupKind, given: dict[str, Any]) -> None:
     """Refuse options that mean nothing for this setup (spec §10.10 asks only what it needs)."""
     code = kind.iname
     single = kind.stars == 1
+    if kind.needs_profile:
+        if given.get("legacy"):
+            _refuse(f"--legacy is not possible for '{code}': StarCrash 1.0 has no setup from a "
+                    f"stellar profile (StarSmasher's INAME 'erg'); leave --legacy out")
+        if "profile" not in given:
+            _refuse(f"--profile PATH is needed for '{code}': the MESA profile (profileN.data) "
+                    f"of the star")
+        for name in ("amns", "rns"):
+            if name in given:
+                _refuse(f"{_opt(name)} cannot be chosen for '{code}': the star's mass and "
+                        f"radius come from the profile (in MUNIT, RUNIT: --munit, --runit)")
+        if "gam" in given and int(given.get("neos", 1)) == 1:
+            _refuse(f"--gam means nothing for '{code}' with NEOS=1 (gas + radiation has its "
+                    f"own Gamma_1); --neos 0 takes P = (GAM-1) rho u")
+        if "hco" in given and not float(given.get("mco", 0.0)) > 0:
+            _refuse("--hco means nothing without --mco > 0 (HCO softens the core point mass "
+                    "MCO)")
+    else:
+        for name in PROFILE_CHOICES:
+            if name in given:
+                _refuse(f"{_opt(name)} is only for the MESA-profile setup 'erg', not '{code}'")
     for name in ("sep0",):
         if single and name in given:
             _refuse(f"{_opt(name)} is meaningless for the single-star setup '{code}'")
     if "qdar" in given and not kind.unequal:
         _refuse(f"--qdar is only for unequal-mass setups (2qs, 2qm, 2qr, 2iq, hyq), not '{code}'")
-    for name in ("rp", "vpeak"):
+    for name in ("rp", "vpeak", "e0"):
         if name in given and kind.motion != "hyperbolic":
             _refuse(f"{_opt(name)} is only for the hyperbolic setups (hy1, hyq), not '{code}'")
     if "pos" in given and not kind.needs_pos:
@@ -425,6 +516,14 @@ def _load_pos(path: PathLike, label: str) -> scio.Pos:
         raise SetupError(str(exc)) from None
 
 
+def _load_profile(path: PathLike) -> mesa.MesaProfile:
+    """Read the MESA profile of 'erg'; a bad one is refused with the reader's one line."""
+    try:
+        return mesa.read_mesa_profile(path)
+    except mesa.MesaProfileError as exc:
+        raise SetupError(str(exc)) from None
+
+
 def _star_radius(pos: scio.Pos) -> float:
     p = pos.pos
     c = (p * pos.am[:, None]).sum(axis=0) / pos.am.sum()
@@ -439,7 +538,8 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
     choice names them. Raises :class:`SetupError` for an unknown INAME, an option the setup
     does not use, contradictory values or values the run would refuse (the message says why).
     The formulation is :data:`MODERN` unless the choice ``legacy`` is true (:data:`LEGACY`);
-    the choices ``ngradh``, ``nkernel`` and ``nav`` override it.
+    the choices ``ngradh``, ``nkernel`` and ``nav`` override it. 'erg' reads its star from the
+    choice ``profile`` (a MESA profile; a bad one is refused with :mod:`starcrash.mesa`'s line).
     """
     code = str(iname).strip().lower()
     if code not in SETUPS:
@@ -464,6 +564,20 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
     # --- the stars
     pos = pos2 = None
     pos_path = pos2_path = None
+    profile: mesa.MesaProfile | None = None
+    profile_path: Path | None = None
+    mstar = rstar = 0.0
+    if kind.needs_profile:
+        profile_path = Path(os.fspath(given["profile"]))
+        profile = _load_profile(profile_path)
+        munit = float(given.get("munit", variables.by_name("munit").default))
+        runit = float(given.get("runit", variables.by_name("runit").default))
+        if not (munit > 0 and runit > 0 and math.isfinite(munit) and math.isfinite(runit)):
+            _refuse(f"--munit {munit:g} and --runit {runit:g} must be > 0 (the code's mass unit "
+                    f"in g and length unit in cm)")
+        # the core's numbers (setups_profile): the mass column at the surface, the surface radius
+        mstar = float(profile.mass_g[-1]) / munit
+        rstar = float(profile.star_radius_cm) / runit
     if kind.needs_pos:
         pos_path = Path(os.fspath(given.get("pos", base / "pos.sph")))
         pos = _load_pos(pos_path, "pos.sph")
@@ -483,6 +597,12 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
         rns = _round_sig(_star_radius(pos), 2)
         n = pos.n
         nnopt_default = pos.nnopt
+    elif profile is not None:
+        gam = float(given.get("gam", ERG_GAM))
+        amns = _round_sig(mstar, 4)   # for the reports; the setup takes the profile's
+        rns = _round_sig(rstar, 4)
+        n = int(given.get("n", ERG_N))
+        nnopt_default = 0
     else:
         gam = float(given.get("gam", 2.0))
         amns = float(given.get("amns", 1.0))
@@ -514,24 +634,34 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
     else:
         q = 1.0
 
-    tdyn = _round_sig(math.sqrt(rns**3 / amns), 2)   # dynamical time, 2 digits for the defaults
+    if profile is not None:
+        tdyn = _round_sig(math.sqrt(rstar**3 / mstar), 2)
+    else:
+        tdyn = _round_sig(math.sqrt(rns**3 / amns), 2)   # dynamical time, 2 digits for the defaults
     nnmax = int(given.get("nnmax", form.nnmax))
 
     # relaxation and times
     forced = kind.forced_nrelax
     nrelax = forced if forced is not None else int(given.get("nrelax", 1))
     relaxing = nrelax > 0
-    tf = float(given.get("tf", _round_sig((10.0 if relaxing else 20.0) * tdyn)))
+    if profile is not None:
+        tf_default = _round_sig(ERG_TF_TDYN * tdyn)
+        trelax_default = _round_sig(ERG_TRELAX_TDYN * tdyn)
+    else:
+        tf_default = _round_sig((10.0 if relaxing else 20.0) * tdyn)
+        trelax_default = _round_sig(tdyn)
+    tf = float(given.get("tf", tf_default))
     if not tf > 0:
         _refuse(f"--tf {tf} must be > 0")
-    trelax = float(given.get("trelax", _round_sig(tdyn))) if relaxing else 0.0
+    trelax = float(given.get("trelax", trelax_default)) if relaxing else 0.0
     if relaxing and not trelax > 0:
         _refuse(f"--trelax {trelax} must be > 0")
     treloff = float(given.get("treloff", tf + 0.05)) if relaxing else tf + 0.05
     if relaxing and not treloff > 0:
         _refuse(f"--treloff {treloff} must be > 0")
     dynamical = (not relaxing) or treloff < tf
-    dtout = float(given.get("dtout", _round_sig(tf / 10.0)))
+    dtout = float(given.get("dtout", _round_sig(tf / (ERG_DUMPS if profile is not None
+                                                      else 10.0))))
     if not dtout > 0:
         _refuse(f"--dtout {dtout} must be > 0 (time between outNNN.sph dumps; testinput "
                 f"requires it too)")
@@ -554,17 +684,31 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
     # hyperbolic orbit
     sep0 = 0.0
     rp = vpeak = 0.0
+    e0 = float(given.get("e0", -1.0))
+    kepler = "e0" in given  # the Kepler orbit of RP and E0 (hy1, hyq)
+    if kepler and not e0 >= 0:
+        _refuse(f"--e0 {e0} must be >= 0 (the eccentricity of the orbit)")
+    if kepler and "vpeak" in given:
+        _refuse("--vpeak and --e0 both given: RP and E0 fix the orbit and its speed at infinity")
     if kind.stars == 2:
-        sep0 = float(given.get("sep0", (3.5 if kind.motion == "hyperbolic" else 3.0) * rns))
-        if not sep0 > 0:
-            _refuse(f"--sep0 {sep0} must be > 0 for the binary setup '{code}'")
+        # SEP0 = 0 with --e0: the setup starts the stars where they are undisturbed
+        sep0 = float(given.get("sep0", 0.0 if kepler else
+                               (3.5 if kind.motion == "hyperbolic" else 3.0) * rns))
+        if not (sep0 > 0 or (kepler and sep0 == 0)):
+            _refuse(f"--sep0 {sep0} must be > 0 for the binary setup '{code}'"
+                    + (" (or 0 with --e0: the setup chooses it)" if kepler else ""))
     if kind.motion == "hyperbolic":
         rp = float(given.get("rp", _round_sig(0.5 * rns)))
-        vpeak = float(given.get("vpeak", _round_sig(0.3 * math.sqrt(amns / rns))))
-        if not (rp > 0 and vpeak > 0):
+        vpeak = 0.0 if kepler else float(given.get("vpeak", _round_sig(0.3 * math.sqrt(amns
+                                                                                    / rns))))
+        if not (rp > 0 and (vpeak > 0 or kepler)):
             _refuse(f"--rp {rp} and --vpeak {vpeak} must be > 0 for '{code}'")
-        if rp >= sep0:
+        if sep0 > 0 and rp >= sep0:
             _refuse(f"--rp {rp} must be < --sep0 {sep0}: the stars start outside periastron")
+        if kepler and sep0 > 0 and e0 < 1 and sep0 > rp * (1 + e0) / (1 - e0):
+            _refuse(f"--sep0 {sep0} must be <= the apocentre RP (1+E0)/(1-E0) = "
+                    f"{rp * (1 + e0) / (1 - e0):.6g} of the orbit of --e0 {e0} (or 0: the setup "
+                    f"chooses it)")
     elif kind.stars == 2:
         r2 = rns
         if kind.unequal:
@@ -593,19 +737,23 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
                 f"(raise --n)")
 
     hmin = float(given.get("hmin", pos.hmin if pos is not None else -1.0))
-    hmax = float(given.get("hmax", pos.hmax if pos is not None else rns))
+    # no h clamp for a profile star (its envelope's h grow with the falling density)
+    hmax = float(given.get("hmax", pos.hmax if pos is not None else
+                           (-1.0 if profile is not None else rns)))
     if hmin > 0 and hmax > 0 and hmax < hmin:
         _refuse(f"--hmax {hmax} must be >= --hmin {hmin} (a value <= 0 switches a clamp off)")
 
     run = replace(run, dtout=dtout, nnopt=nnopt, nav=nav, alpha=alpha, beta=beta, eta2=eta2,
                   hmin=hmin, hmax=hmax, nrelax=nrelax, trelax=trelax, sep0=sep0, rp=rp,
-                  vpeak=vpeak, treloff=treloff,
+                  vpeak=vpeak, e0=e0, treloff=treloff,
                   ngravrad=int(given.get("ngravrad", 0)), sol=float(given.get("sol", 1000.0)),
                   ngrav=int(given.get("ngrav", 64)), dumpbytes=int(given.get("dumpbytes", 4)),
                   ndensplot=int(given.get("ndensplot", 0)), ngradh=ngradh, nkernel=nkernel)
     if run.ngravrad == 1 and relaxing and treloff >= tf:
         _refuse("--ngravrad 1 with relaxation over the whole run: radiation reaction acts only "
                 "while NRELAX=0")
+    if profile is not None:
+        run = _profile_physics(run, given, profile_path, mstar)
 
     # axes
     axes1 = axes2 = None
@@ -619,7 +767,8 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
 
     # gravity box
     boxes = star_layout(kind, run, pos, pos2, axes1, axes2)
-    ngr = int(given.get("ngr", 2 if kind.motion == "hyperbolic" else 1))
+    ngr = int(given.get("ngr", 2 if kind.motion == "hyperbolic" or profile is not None
+                        else 1))
     box = given.get("box")
     lo = np.min([b.lo for b in boxes], axis=0)
     hi = np.max([b.hi for b in boxes], axis=0)
@@ -647,6 +796,10 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
             _refuse(f"--box means nothing with --ngr {ngr} (the box follows the particles)")
         run = replace(run, ngr=ngr, xgrmin=0.0, xgrmax=0.0, ygrmin=0.0, ygrmax=0.0, zgrmin=0.0,
                       zgrmax=0.0, xgrlim=0.0, ygrlim=0.0, zgrlim=0.0)
+        if profile is not None and ngr == 2:
+            # the particle extent is the box; limits of 3 R ready for NGR = 21, 9x, 29x
+            lim = _round_sig(ERG_LIMIT_RADII * rstar, 2)
+            run = replace(run, xgrlim=lim, ygrlim=lim, zgrlim=lim)
     if ngr == 1:
         for b in boxes:
             for ax, name in enumerate("xyz"):
@@ -654,6 +807,10 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
                     _refuse(f"--box {half[ax]:g} in {name} does not cover {b.name} "
                             f"({name} from {b.lo[ax]:.4g} to {b.hi[ax]:.4g}); widen --box or use "
                             f"--ngr 2")
+        if profile is not None and rstar > float(np.min(half)):
+            _refuse(f"--box {float(np.min(half)):g} does not hold the star of "
+                    f"{profile_path.name} (radius {rstar:.6g} in RUNIT); widen --box or use "
+                    f"--ngr 2")
     try:
         inputs.validate(run, "sph.input", iname=code)
     except inputs.InputError as exc:
@@ -663,7 +820,44 @@ def build_setup(iname: str, choices: dict[str, Any] | None = None,
                      f"(built: {', '.join(inputs.BUILT_INAMES)})")
     return SetupResult(kind=kind, run=run, axes1=axes1, axes2=axes2,  # type: ignore[arg-type]
                        pos_path=pos_path, pos2_path=pos2_path, pos=pos, pos2=pos2,
-                       notes=tuple(notes))
+                       notes=tuple(notes), profile_path=profile_path, profile=profile)
+
+
+def _profile_physics(run: inputs.RunInput, given: dict[str, Any], profile_path: Path,
+                     mstar: float) -> inputs.RunInput:
+    """The 'erg' variables of ``run``: PROFILEFILE (the file name: the copy in the run folder),
+    STELLAREVOLUTIONCODETYPE = 1 (MESA), NINTVAR = 2, NEOS (default 1), DENSITYEXPONENT, MCO
+    [MUNIT] and HCO [RUNIT] (the core's rules, with the option named: MCO below the star's
+    mass ``mstar`` [MUNIT], HCO > 0 with MCO > 0), MUNIT [g] and RUNIT [cm]."""
+    neos = int(given.get("neos", 1))
+    if neos not in (0, 1):
+        _refuse(f"--neos {neos} not one of 0 (P = (GAM-1) rho u), 1 (ideal gas + radiation)")
+    name = profile_path.name
+    if name in ("sph.input", "sph.init", "restart.sph"):
+        _refuse(f"--profile {profile_path}: its copy in the run folder would replace {name}; "
+                f"rename the profile")
+    if len(name) > variables.by_name("profilefile").length:
+        _refuse(f"--profile {profile_path}: the file name has more than "
+                f"{variables.by_name('profilefile').length} characters (PROFILEFILE)")
+    mco = float(given.get("mco", 0.0))
+    if not mco >= 0:
+        _refuse(f"--mco {mco:g}: MCO must be >= 0 (the core point mass in MUNIT; 0: none)")
+    if mco >= mstar:
+        _refuse(f"--mco {mco:g}: MCO must be below the mass {mstar:.6g} (in MUNIT) of the star "
+                f"of PROFILEFILE={name}")
+    hco = float(given.get("hco", 0.0))
+    if mco > 0 and "hco" not in given:
+        _refuse(f"--mco {mco:g} needs --hco: HCO must be > 0 with MCO > 0 (the softening length "
+                f"of the core point mass in RUNIT)")
+    if mco > 0 and not hco > 0:
+        _refuse(f"--hco {hco:g}: HCO must be > 0 with MCO = {mco:g} (the softening length of "
+                f"the core point mass in RUNIT)")
+    return replace(run, profilefile=name, stellarevolutioncodetype=1, nintvar=2, neos=neos,
+                   densityexponent=float(given.get("densityexponent",
+                                                   variables.by_name("densityexponent").default)),
+                   mco=mco, hco=hco,
+                   munit=float(given.get("munit", variables.by_name("munit").default)),
+                   runit=float(given.get("runit", variables.by_name("runit").default)))
 
 
 def _axes_default(base: Path, name: str) -> tuple[float, float, float]:
@@ -690,16 +884,26 @@ _QUESTIONS: tuple[tuple[str, str, type], ...] = (
     ("tf", "End time TF", float),
     ("treloff", "Switch relaxation off at TRELOFF (> TF: relax the whole run)", float),
     ("dtout", "Time between dumps DTOUT (> 0)", float),
+    ("neos", "Equation of state NEOS (0 P = (GAM-1) rho u, 1 ideal gas + radiation)", int),
     ("gam", "Adiabatic index GAM", float),
     ("nav", "Artificial viscosity NAV (0 none, 1 Balsara, 2 Monaghan, 3 Hernquist-Katz, "
      "4 Cullen-Dehnen switch)", int),
+    ("densityexponent", "Particle number density ~ rho^DENSITYEXPONENT (1: equal masses)",
+     float),
 )
 
 
 def _needed(kind: SetupKind, name: str, sofar: dict[str, Any]) -> bool:
     single = kind.stars == 1
     relaxed = kind.method == "relaxed"
-    if name in ("amns", "rns", "n"):
+    profile = kind.needs_profile
+    if name in ("neos", "densityexponent"):
+        return profile
+    if name == "gam" and profile:
+        return int(sofar.get("neos", 1)) == 0
+    if name in ("amns", "rns"):
+        return not relaxed and not profile
+    if name == "n":
         return not relaxed
     if name == "qdar":
         return kind.unequal and not relaxed
@@ -743,6 +947,21 @@ def ask(iname: str | None, given: dict[str, Any], folder: PathLike,
             write(f"  unknown setup {ans!r}; choose one of {', '.join(SETUPS)}")
     kind = SETUPS[iname]
     choices = dict(given)
+    if kind.needs_profile and "profile" not in choices:
+        if choices.get("legacy"):
+            _check_allowed(kind, choices)   # refuses --legacy before asking anything
+        while True:
+            ans = prompt("MESA profile (profileN.data) of the star, PROFILEFILE: ")
+            if not ans:
+                write("  the setup 'erg' needs the path of a MESA profile")
+                continue
+            try:
+                _load_profile(ans)
+            except SetupError as exc:
+                write(f"  {exc}")
+                continue
+            choices["profile"] = ans
+            break
     for name, question, typ in _QUESTIONS:
         if name in choices or not _needed(kind, name, choices):
             continue
@@ -784,6 +1003,25 @@ def ask(iname: str | None, given: dict[str, Any], folder: PathLike,
                         break
                     except ValueError:
                         write(f"  {ans!r} is not a number")
+    if kind.needs_profile and "mco" not in choices:
+        while True:
+            ans = prompt("Core point mass MCO in MUNIT (0 = none) [0]: ")
+            try:
+                mco = float(ans) if ans else 0.0
+            except ValueError:
+                write(f"  {ans!r} is not a number")
+                continue
+            if mco == 0:
+                break
+            ans = prompt("  Its softening length HCO in RUNIT (> 0): ")
+            try:
+                hco = float(ans)
+                build_setup(iname, dict(choices, mco=mco, hco=hco), folder)
+            except (ValueError, SetupError) as exc:
+                write(f"  {exc}")
+                continue
+            choices.update(mco=mco, hco=hco)
+            break
     if kind.axes_files:
         for nm in ("axes1", "axes2")[:len(kind.axes_files)]:
             if nm in choices:
@@ -812,9 +1050,10 @@ def ask(iname: str | None, given: dict[str, Any], folder: PathLike,
 
 
 def write_setup(folder: PathLike, result: SetupResult, force: bool = False) -> list[Path]:
-    """Write sph.input, sph.init, the axes files and copies of pos.sph / pos2.sph (when they
-    come from elsewhere) into ``folder`` (created if missing). Existing files are refused
-    (:class:`SetupError`) unless ``force``. Returns the files written."""
+    """Write sph.input, sph.init, the axes files and copies of pos.sph / pos2.sph and of the
+    MESA profile of 'erg' (when they come from elsewhere) into ``folder`` (created if missing).
+    Existing files are refused (:class:`SetupError`) unless ``force``. Returns the files
+    written."""
     d = Path(os.fspath(folder))
     if d.exists() and not d.is_dir():
         raise SetupError(f"{d}: exists and is not a directory")
@@ -827,12 +1066,18 @@ def write_setup(folder: PathLike, result: SetupResult, force: bool = False) -> l
             phys = scio.pos_physics_path(src)
             if phys.exists():
                 copies.append((phys, scio.pos_physics_path(d / name)))
+    src = result.profile_path
+    if src is not None and src.resolve() != (d / src.name).resolve():
+        copies.append((src, d / src.name))   # PROFILEFILE is relative to the run folder
     if not force:
         for t in targets + [c[1] for c in copies]:
             if t.exists():
                 raise SetupError(f"{t}: already exists (use --force to overwrite)")
     d.mkdir(parents=True, exist_ok=True)
-    inputs.write_input(d / "sph.input", result.run)
+    if result.kind.needs_profile:
+        _write_input_showing(d / "sph.input", result.run, ERG_WRITTEN)
+    else:
+        inputs.write_input(d / "sph.input", result.run)
     inputs.write_init(d / "sph.init", result.iname)
     written = [d / "sph.input", d / "sph.init"]
     if result.axes1 is not None:
@@ -847,6 +1092,17 @@ def write_setup(folder: PathLike, result: SetupResult, force: bool = False) -> l
     return written
 
 
+def _write_input_showing(path: Path, run: inputs.RunInput, names: tuple[str, ...]) -> None:
+    """:func:`starcrash.inputs.write_input` of ``run``, with the variables ``names`` written
+    even at their defaults (in the table's order; reading back gives the same values)."""
+    inputs.write_input(path, run)
+    kept = {ln.split("=", 1)[0].strip().lower() for ln in path.read_text().splitlines()}
+    inputs.write_input(path, run, include_defaults=True)
+    lines = [ln for ln in path.read_text().splitlines()
+             if "=" not in ln or ln.split("=", 1)[0].strip().lower() in kept.union(names)]
+    scio.atomic_write_bytes(path, ("\n".join(lines) + "\n").encode("ascii"))
+
+
 def summary(result: SetupResult, folder: PathLike, written: list[Path]) -> str:
     """The printed summary of ``starcrash init``: setup, stars, times, box, files, next step."""
     r, k = result.run, result.kind
@@ -856,7 +1112,17 @@ def summary(result: SetupResult, folder: PathLike, written: list[Path]) -> str:
         n1 = result.pos.n
         n2 = result.pos2.n if result.pos2 is not None else (result.pos.n if k.stars == 2 else 0)
     lines = [f"starcrash init: {k.iname} -- {k.description}"]
-    if k.stars == 1:
+    if result.profile is not None:
+        msun = r.munit / variables.by_name("munit").default
+        rsun = r.runit / variables.by_name("runit").default
+        units = "" if (msun, rsun) == (1.0, 1.0) else \
+            f" (MUNIT = {r.munit:.6g} g, RUNIT = {r.runit:.6g} cm)"
+        lines.append(f"  star        {r.profilefile}: M = {r.amns:g}, R = {r.rns:g}{units}, "
+                     f"about {n1} particles (DENSITYEXPONENT = {r.densityexponent:g})")
+        eos = {0: f"P = (GAM-1) rho u, GAM = {r.gam:.6g}", 1: "ideal gas + radiation"}[r.neos]
+        lines.append(f"  physics     NEOS = {r.neos} ({eos}), NINTVAR = 2 (u)" + (
+            f", core point mass MCO = {r.mco:g}, HCO = {r.hco:g}" if r.mco > 0 else ""))
+    elif k.stars == 1:
         lines.append(f"  star        M = {r.amns:g}, R = {r.rns:g}, GAM = {r.gam:g} "
                      f"(polytrope n = {1 / (r.gam - 1):.3g}), about {n1} particles")
     else:
@@ -866,9 +1132,15 @@ def summary(result: SetupResult, folder: PathLike, written: list[Path]) -> str:
         lines.append(f"  star 1      M = {r.amns:.4g}, R = {r.rns:.4g}, {n1 or '?'} particles")
         lines.append(f"  star 2      M = {m2 if k.unequal else r.amns:.4g}, "
                      f"R = {r2:.4g}, {n2 or '?'} particles   (GAM = {r.gam:g})")
-        lines.append(f"  orbit       SEP0 = {r.sep0:g}" + (
-            f", RP = {r.rp:g}, VPEAK = {r.vpeak:g}" if k.motion == "hyperbolic" else "")
-            + (f", QDAR = {r.qdar:g}" if k.unequal else ""))
+        if k.motion == "hyperbolic" and r.e0 >= 0:
+            start = encounter_start(r, result.pos, result.pos2)
+            orbit = (f"  orbit       Kepler, RP = {r.rp:g}, E0 = {r.e0:g}, starting at "
+                     f"SEP0 = {start:.4g}" + (" (chosen: the stars undisturbed)"
+                                              if r.sep0 == 0 else ""))
+        else:
+            orbit = f"  orbit       SEP0 = {r.sep0:g}" + (
+                f", RP = {r.rp:g}, VPEAK = {r.vpeak:g}" if k.motion == "hyperbolic" else "")
+        lines.append(orbit + (f", QDAR = {r.qdar:g}" if k.unequal else ""))
     lines.append(f"  neighbours  NNOPT = {r.nnopt} (NNMAX = {r.nnmax})")
     relax = "no relaxation (NRELAX = 0)" if r.nrelax == 0 else (
         f"NRELAX = {r.nrelax}, TRELAX = {r.trelax:g}, " + (

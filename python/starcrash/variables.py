@@ -49,6 +49,9 @@ BINARY_SETUPS: tuple[str, ...] = ("2cs", "2cm", "2cr", "2qs", "2qm", "2qr", "2i1
 QBINARY_SETUPS: tuple[str, ...] = ("2qs", "2qm", "2qr")
 #: Hyperbolic encounters.
 HYPERBOLIC_SETUPS: tuple[str, ...] = ("hy1", "hyq")
+#: Binaries whose SEP0 is always given (the hyperbolic setups check theirs by the rule
+#: encounter_orbit: with E0 >= 0 a zero SEP0 chooses the start).
+_ORBIT_FIXED = tuple(s for s in BINARY_SETUPS if s not in HYPERBOLIC_SETUPS)
 _ALL = KNOWN_INAMES
 _NEW_STAR = ("1em", "1es", "2cs", "2cm", "2qs", "2qm")  # setups that build a polytrope from N
 _PROFILE_STAR = ("erg",)  # the setup that builds a star from a stellar-evolution profile
@@ -175,8 +178,9 @@ VARIABLES: tuple[Variable, ...] = (
     _V("nrelax", "int", 0, "0 dynamics, 1 single-star drag, 2 corotating binary relaxation",
        rule="in 0,1,2", setup_rule="in 0,1", setup_rule_for=("1em", "1es")),
     _V("trelax", "real", 0.0, "drag time scale [time] (> 0 when NRELAX >= 1)"),
-    _V("sep0", "real", 0.0, "initial (for NRELAX = 2 enforced) binary separation [length]",
-       rule=">= 0", setup_rule="> 0", setup_rule_for=BINARY_SETUPS, setups=BINARY_SETUPS),
+    _V("sep0", "real", 0.0, "initial (for NRELAX = 2 enforced) binary separation [length]; "
+       "hy1, hyq with E0 >= 0: 0 chooses it (the stars start undisturbed)",
+       rule=">= 0", setup_rule="> 0", setup_rule_for=_ORBIT_FIXED, setups=BINARY_SETUPS),
     _V("qdar", "real", 1.0, "mass ratio q = M2/M1 (<= 1)", setup_rule="in (0, 1]",
        setup_rule_for=QBINARY_SETUPS, setups=QBINARY_SETUPS + ("2iq", "hyq")),
     _V("amns", "real", 1.0, "mass of the (primary) star [mass]", rule="> 0", new_run_only=True,
@@ -184,10 +188,9 @@ VARIABLES: tuple[Variable, ...] = (
     _V("rns", "real", 1.0, "radius of the (primary) star [length]", rule="> 0",
        new_run_only=True, setups=_NEW_STAR),
     _V("rp", "real", 0.0, "periastron distance of the hyperbolic setups [length]", rule=">= 0",
-       setup_rule="> 0", setup_rule_for=HYPERBOLIC_SETUPS, setups=HYPERBOLIC_SETUPS),
-    _V("vpeak", "real", 0.0, "relative speed at infinity of the hyperbolic setups [length/time]",
-       rule=">= 0", setup_rule="> 0", setup_rule_for=HYPERBOLIC_SETUPS,
        setups=HYPERBOLIC_SETUPS),
+    _V("vpeak", "real", 0.0, "relative speed at infinity of the hyperbolic setups [length/time] "
+       "(0 with E0 >= 0)", rule=">= 0", setups=HYPERBOLIC_SETUPS),
     _V("treloff", "real", 1.0e30, "time at which relaxation is switched off [time]"),
     _V("ngravrad", "int", 0, "1: radiation reaction on (while NRELAX = 0)", rule="in 0,1"),
     _V("sol", "real", 1000.0, "speed of light [length/time]", rule="> 0"),
@@ -237,6 +240,10 @@ VARIABLES: tuple[Variable, ...] = (
     _V("hco", "real", 0.0, "INAME 'erg': softening length of the core point mass [RUNIT] "
        "(StarSmasher's name; the kernel's support is 2 HCO)", rule=">= 0", setups=("erg",),
        origin=_S),
+    _V("e0", "real", -1.0, "hy1, hyq: eccentricity of the relative orbit (StarSmasher's name); "
+       ">= 0: the Kepler orbit of periastron RP and eccentricity E0 (< 1 bound, 1 parabolic, "
+       "> 1 hyperbolic); < 0: the hyperbola of RP and VPEAK (StarCrash 1.0)",
+       setups=HYPERBOLIC_SETUPS, origin=_S),
     _V("iname", "str", None, "the setup, a three-letter code (spec §9.13)", rule="one of KNOWN",
        group="initt", length=3),
 )
@@ -258,6 +265,8 @@ CROSS_RULES: dict[str, str] = {
     "hco_with_mco": "MCO > 0: HCO > 0",
     "mco_needs_gradh": "MCO > 0: NGRADH = 1 and NGR > 0 (the point masses move with the "
                        "kick-drift-kick of NGRADH = 1 and act by gravity)",
+    "encounter_orbit": "INAME hy1, hyq: RP > 0, and E0 < 0 (StarCrash 1.0's hyperbola): SEP0 > 0 "
+                       "and VPEAK > 0; E0 >= 0 (the Kepler orbit of RP and E0): VPEAK = 0",
     "memory": "the particles (a new run: N/4 at least) and the gravity grid fit MemAvailable",
     "nnopt_below_restart_n": "a restart: NNOPT < the N of restart.sph (checked where the dump "
                              "is read: driver.prepare, dump_io's restart read)",
@@ -274,7 +283,7 @@ CHECK_ORDER: tuple[str, ...] = (
     "nnopt_above_self_count", "neos", "nintvar", "meanmu", "munit", "runit", "nintvar_needs_gradh",
     "neos_needs_nintvar", "stellarevolutioncodetype", "densityexponent", "mco", "hco",
     "hco_with_mco", "mco_needs_gradh", "memory",
-    "sep0@setup", "qdar@setup", "gam@setup", "rp@setup", "vpeak@setup", "nrelax@setup",
+    "sep0@setup", "encounter_orbit", "qdar@setup", "gam@setup", "nrelax@setup",
 )
 
 

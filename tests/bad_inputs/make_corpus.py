@@ -241,6 +241,15 @@ def cases() -> dict[str, tuple[dict[str, str | bytes], list[str]]]:
                             "pos.sph": pos_text(4, 4),
                             "axes1.sph": "  0.1000000E+01  0.0000000E+00  0.8000000E+00\n"},
         "axes1.sph: the axis ratios must be finite and > 0")
+    hy1 = {"sph.init": sph_init("hy1"), "pos.sph": pos_text(60, 60)}
+    add("setup_hy1_vpeak_with_e0",
+        {"sph.input": sph_input(e0="0.5", rp="0.5", vpeak="0.3", ngr="2"), **hy1},
+        "sph.input: VPEAK=0.3 must be 0 for INAME 'hy1' with E0=0.5 (RP and E0 fix the orbit "
+        "and its speed at infinity)")
+    add("setup_hy1_sep0_beyond_apocentre",
+        {"sph.input": sph_input(e0="0.5", rp="1.0", sep0="5.0", ngr="2", nrelax="0"), **hy1},
+        "hy1: &INPUT SEP0 = 5.00000E+00 must be <= the apocentre RP (1+E0)/(1-E0) = "
+        "3.00000E+00 of the orbit of E0 = 5.00000E-01 (or 0: the setup chooses it)")
     # --- restart.sph
     good = small_dump()
     rin = {"sph.input": sph_input(nnopt="2")}  # NNOPT below the N=3 of the dumps
