@@ -39,7 +39,7 @@ module driver
        ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, nrelax, trelax, sep0, &
        ngravrad, sol, ngrav, treloff, quiet, checkmin, nitch, ngradh, nintvar
   use state, only: npart, t, dt, nit, nout, omega2, initgr, x, y, z, vx, vy, vz, hp, rho, a, &
-       vxdot, vydot, vzdot
+       vxdot, vydot, vzdot, nptm, ptm_x, ptm_y, ptm_vx, ptm_vy, ptm_vz
   use, intrinsic :: iso_fortran_env, only: error_unit
   use threads, only: nthreads, threads_warning
   use parallel, only: parallel_init, gravquant, is_root, comm, nprocs, n_lower, n_upper, &
@@ -199,6 +199,11 @@ contains
       vx(1:npart) = -omega * y(1:npart)
       vy(1:npart) = omega * x(1:npart)
       vz(1:npart) = 0
+      if (nptm > 0) then
+        ptm_vx = -omega * ptm_y
+        ptm_vy = omega * ptm_x
+        ptm_vz = 0
+      end if
       nrelax = 0
       trelax = 0
       omega2 = 0

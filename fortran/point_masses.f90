@@ -10,9 +10,10 @@
 !> GRPOT of the gas includes the point masses, ptm_pot is the potential at each point mass
 !> (gas and the other point masses), and the potential energy of the whole system is
 !> W = sum_i m_i GRPOT_i/2 + sum_c m_c ptm_pot_c/2 (history_io).
-!> Motion: kick-drift-kick with the gas (NGRADH = 1, module integrator); while relaxing
-!> (NRELAX = 1) a point mass stays at rest where the setup put it (the star's centre, where
-!> CMADJ keeps the gas's centre of mass).
+!> Motion: kick-drift-kick with the gas (NGRADH = 1, module integrator); while relaxing a point
+!> mass stays at rest where the setup put it (NRELAX = 1: the star's centre, where CMADJ keeps
+!> the gas's centre of mass; NRELAX = 2: CMADJ moves it with its star, module relaxation), and
+!> at TRELOFF it gets the rigid rotation of the gas (driver).
 !> Their state (nptm, ptm_*) is in module state; saved in the physics record of the dumps
 !> (dump_io): m, x, y, z, vx, vy, vz, h, ax, ay, az.
 !> Run-time parameters: MCO, HCO (the setup of INAME 'erg' makes the point mass), NKERNEL.

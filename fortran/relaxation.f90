@@ -5,26 +5,104 @@
 !> x-forces of both stars, a += -v/TRELAX + Omega^2 (x, y, 0); CMADJ holds the
 !> separation at SEP0 along x with the system's centre of mass at the origin.
 !> Run-time parameters: NRELAX, TRELAX, SEP0.
+!>
+!> Point masses (module point_masses; the cores of relaxed MESA stars) belong to the star whose
+!> gas centre of mass is nearer (point_mass_star: no dump field needed). With NRELAX = 2 a
+!> star's mass, centre of mass and net force include its point masses, which CMADJ moves with
+!> the star's gas; they are otherwise at rest while relaxing (module integrator).
 module relaxation
   use kinds, only: dp
   use params, only: nrelax, trelax, sep0, quiet
-  use state, only: npart, nleft, x, y, z, vx, vy, vz, vxdot, vydot, vzdot, gx, am, omega2
+  use state, only: npart, nleft, x, y, z, vx, vy, vz, vxdot, vydot, vzdot, gx, am, omega2, &
+       nptm, ptm_m, ptm_x, ptm_y, ptm_z, ptm_ax
   use parallel, only: is_root, abort_run
   implicit none
   private
-  public :: relax, cmadj
+  public :: relax, cmadj, point_mass_star
 
 contains
 
   !> Mass and centre of mass of particles i1..i2.
-  pure subroutine star_com(i1, i2, mass, cx, cy, cz)
+  pure subroutine gas_com(i1, i2, mass, cx, cy, cz)
     integer, intent(in) :: i1, i2
     real(dp), intent(out) :: mass, cx, cy, cz
     mass = sum(am(i1:i2))
     cx = sum(am(i1:i2) * x(i1:i2)) / mass
     cy = sum(am(i1:i2) * y(i1:i2)) / mass
     cz = sum(am(i1:i2) * z(i1:i2)) / mass
+  end subroutine gas_com
+
+  !> The star (1: particles 1..NLEFT, 2: the others) of point mass c: the one whose gas
+  !> centre of mass is nearer; 1 for a single star.
+  integer function point_mass_star(c)
+    integer, intent(in) :: c
+    real(dp) :: m1, c1(3), m2, c2(3)
+    point_mass_star = 1
+    if (nleft < 1 .or. nleft >= npart) return
+    call gas_com(1, nleft, m1, c1(1), c1(2), c1(3))
+    call gas_com(nleft + 1, npart, m2, c2(1), c2(2), c2(3))
+    if (sum(([ptm_x(c), ptm_y(c), ptm_z(c)] - c2)**2) < &
+         sum(([ptm_x(c), ptm_y(c), ptm_z(c)] - c1)**2)) point_mass_star = 2
+  end function point_mass_star
+
+  !> Mass and centre of mass of star k (1: particles i1..i2 = 1..NLEFT, 2: the others) with
+  !> its point masses; without point masses exactly gas_com.
+  subroutine star_com(k, i1, i2, mass, cx, cy, cz)
+    integer, intent(in) :: k, i1, i2
+    real(dp), intent(out) :: mass, cx, cy, cz
+    integer :: c
+    if (nptm == 0) then
+      call gas_com(i1, i2, mass, cx, cy, cz)
+      return
+    end if
+    mass = sum(am(i1:i2))
+    cx = sum(am(i1:i2) * x(i1:i2))
+    cy = sum(am(i1:i2) * y(i1:i2))
+    cz = sum(am(i1:i2) * z(i1:i2))
+    do c = 1, nptm
+      if (point_mass_star(c) /= k) cycle
+      mass = mass + ptm_m(c)
+      cx = cx + ptm_m(c) * ptm_x(c)
+      cy = cy + ptm_m(c) * ptm_y(c)
+      cz = cz + ptm_m(c) * ptm_z(c)
+    end do
+    cx = cx / mass; cy = cy / mass; cz = cz / mass
   end subroutine star_com
+
+  !> Star k's mass, mass-weighted x, gravity and total x-force sums (point masses included:
+  !> their acceleration is gravity alone).
+  subroutine star_x_sums(k, i1, i2, mass, mx, mg, mf)
+    integer, intent(in) :: k, i1, i2
+    real(dp), intent(out) :: mass, mx, mg, mf
+    integer :: c
+    mass = sum(am(i1:i2))
+    mx = sum(am(i1:i2) * x(i1:i2))
+    mg = sum(am(i1:i2) * gx(i1:i2))
+    mf = sum(am(i1:i2) * vxdot(i1:i2))
+    do c = 1, nptm
+      if (point_mass_star(c) /= k) cycle
+      mass = mass + ptm_m(c)
+      mx = mx + ptm_m(c) * ptm_x(c)
+      mg = mg + ptm_m(c) * ptm_ax(c)
+      mf = mf + ptm_m(c) * ptm_ax(c)
+    end do
+  end subroutine star_x_sums
+
+  !> CMADJ's shifts (d1 of star 1, d2 of star 2) applied to the point masses of each star.
+  subroutine shift_point_masses(d1, d2)
+    real(dp), intent(in) :: d1(3), d2(3)
+    integer :: c, owner(nptm)
+    do c = 1, nptm
+      owner(c) = point_mass_star(c)   ! all before any moves
+    end do
+    do c = 1, nptm
+      if (owner(c) == 1) then
+        ptm_x(c) = ptm_x(c) + d1(1); ptm_y(c) = ptm_y(c) + d1(2); ptm_z(c) = ptm_z(c) + d1(3)
+      else
+        ptm_x(c) = ptm_x(c) + d2(1); ptm_y(c) = ptm_y(c) + d2(2); ptm_z(c) = ptm_z(c) + d2(3)
+      end if
+    end do
+  end subroutine shift_point_masses
 
   !> RELAX (spec §8.5), called by VDOTS after gravity.
   subroutine relax()
@@ -40,13 +118,10 @@ contains
       if (nleft < 1 .or. nleft >= npart) call abort_run('RELAX: NRELAX=2 needs a binary ' &
            //'(1 <= NLEFT < N); use NRELAX=1 for a single star', 2)
       n2 = nleft + 1
-      m1 = sum(am(1:nleft)); m2 = sum(am(n2:npart))
-      xcm1 = sum(am(1:nleft) * x(1:nleft)) / m1
-      gcm1 = sum(am(1:nleft) * gx(1:nleft)) / m1
-      fcm1 = sum(am(1:nleft) * vxdot(1:nleft)) / m1
-      xcm2 = sum(am(n2:npart) * x(n2:npart)) / m2
-      gcm2 = sum(am(n2:npart) * gx(n2:npart)) / m2
-      fcm2 = sum(am(n2:npart) * vxdot(n2:npart)) / m2
+      call star_x_sums(1, 1, nleft, m1, xcm1, gcm1, fcm1)
+      call star_x_sums(2, n2, npart, m2, xcm2, gcm2, fcm2)
+      xcm1 = xcm1 / m1; gcm1 = gcm1 / m1; fcm1 = fcm1 / m1
+      xcm2 = xcm2 / m2; gcm2 = gcm2 / m2; fcm2 = fcm2 / m2
       if (is_root() .and. .not. quiet) then
         write(*, '(a,2es16.8)') ' CDRAG: GCM/XCM=', abs(gcm1 / xcm1), abs(gcm2 / xcm2)
         write(*, '(a,2es16.8)') ' CDRAG: FCM/XCM=', abs(fcm1 / xcm1), abs(fcm2 / xcm2)
@@ -63,8 +138,9 @@ contains
   !> CMADJ (spec §8.4), called by ADVANCE while relaxing.
   subroutine cmadj()
     real(dp) :: m1, c1x, c1y, c1z, m2, c2x, c2y, c2z, s1x, s2x
-    call star_com(1, nleft, m1, c1x, c1y, c1z)
     if (nrelax == 1) then
+      ! the gas alone: a single star's point mass is held at its centre
+      call gas_com(1, nleft, m1, c1x, c1y, c1z)
       x(1:nleft) = x(1:nleft) - c1x
       y(1:nleft) = y(1:nleft) - c1y
       z(1:nleft) = z(1:nleft) - c1z
@@ -72,9 +148,12 @@ contains
     else if (nrelax == 2) then
       if (nleft < 1 .or. nleft >= npart) call abort_run('CMADJ: NRELAX=2 needs a binary ' &
            //'(1 <= NLEFT < N); use NRELAX=1 for a single star', 2)
-      call star_com(nleft + 1, npart, m2, c2x, c2y, c2z)
+      call star_com(1, 1, nleft, m1, c1x, c1y, c1z)
+      call star_com(2, nleft + 1, npart, m2, c2x, c2y, c2z)
       s1x = -c1x - m2 * sep0 / (m1 + m2)
       s2x = -c2x + m1 * sep0 / (m1 + m2)
+      ! the point masses first: point_mass_star looks at the gas before the shift
+      call shift_point_masses([s1x, -c1y, -c1z], [s2x, -c2y, -c2z])
       x(1:nleft) = x(1:nleft) + s1x
       y(1:nleft) = y(1:nleft) - c1y
       z(1:nleft) = z(1:nleft) - c1z

@@ -47,7 +47,8 @@ module setups_binary
   use params, only: n_input, nnopt, gam, amns, rns, sep0, qdar, rp, vpeak, e0, hmin, hmax, &
        nav, nrelax, trelax, quiet, neos, nintvar, munit, runit, meanmu, ngradh, ngr
   use state, only: allocate_state, npart, nleft, x, y, z, am, hp, a, rho, vx, vy, vz, omega2, &
-       molweight, ensure_molweight, por2, add_point_mass, nptm, ptm_vx, ptm_vy, ptm_vz
+       molweight, ensure_molweight, por2, add_point_mass, nptm, ptm_x, ptm_y, ptm_vx, ptm_vy, &
+       ptm_vz
   use parallel, only: gravquant, is_root, repr_real
   use neighbours, only: nene, adjust
   use density, only: rhos, nene_rhos
@@ -305,14 +306,25 @@ contains
     call star_com(s2, m2, c)
     d1 = side * m2 / (m1 + m2) * sep0
     d2 = -side * m1 / (m1 + m2) * sep0
-    s1%x = s1%x + d1
-    s2%x = s2%x + d2
+    call shift_star(s1, [d1, 0.0_dp, 0.0_dp])
+    call shift_star(s2, [d2, 0.0_dp, 0.0_dp])
     if (talk()) then
       write(*, '(1x,a,a,i0,a,i0)') who, ': NLEFT= ', s1%n, '   N= ', s1%n + s2%n
       write(*, '(1x,a,a,es15.7,a,es15.7,a,es15.7)') who, ': SEP0=', sep0, &
            '  star 1 at x=', d1, '  star 2 at x=', d2
     end if
   end subroutine place_on_x
+
+  !> Move a star (its particles and point masses) by d.
+  pure subroutine shift_star(s, d)
+    type(star_t), intent(inout) :: s
+    real(dp),     intent(in)    :: d(3)
+    integer :: k
+    s%x = s%x + d(1); s%y = s%y + d(2); s%z = s%z + d(3)
+    do k = 1, s%nptm
+      s%ptm(2:4, k) = s%ptm(2:4, k) + d
+    end do
+  end subroutine shift_star
 
   !> The binary separation must be positive (&INPUT SEP0).
   subroutine check_sep0(who, ierr, errmsg)
@@ -331,7 +343,7 @@ contains
   !> Put star 1 (1..NLEFT) and star 2 into a freshly allocated state, at rest.
   subroutine adopt_binary(s1, s2)
     type(star_t), intent(in) :: s1, s2
-    integer :: n1, n
+    integer :: n1, n, k
     n1 = s1%n
     n = s1%n + s2%n
     call allocate_state(n)
@@ -350,21 +362,15 @@ contains
       if (allocated(s2%mu)) molweight(n1+1:n) = s2%mu
     end if
     stars_hold_u = s1%holds_u
+    ! the stars' point masses (pos.phys), at rest where their star put them: star 1's first
+    do k = 1, s1%nptm
+      call add_point_mass(s1%ptm(1, k), s1%ptm(2, k), s1%ptm(3, k), s1%ptm(4, k), s1%ptm(5, k))
+    end do
+    do k = 1, s2%nptm
+      call add_point_mass(s2%ptm(1, k), s2%ptm(2, k), s2%ptm(3, k), s2%ptm(4, k), s2%ptm(5, k))
+    end do
     call gravquant(npart)
   end subroutine adopt_binary
-
-  !> The point masses of star s (module state), shifted by d along (1,1,1) as its particles,
-  !> with the star's velocity v.
-  subroutine place_point_masses(s, d, v)
-    type(star_t), intent(in) :: s
-    real(dp),     intent(in) :: d, v(3)
-    integer :: k
-    do k = 1, s%nptm
-      call add_point_mass(s%ptm(1, k), s%ptm(2, k) + d, s%ptm(3, k) + d, s%ptm(4, k) + d, &
-           s%ptm(5, k))
-      ptm_vx(nptm) = v(1); ptm_vy(nptm) = v(2); ptm_vz(nptm) = v(3)
-    end do
-  end subroutine place_point_masses
 
   !> (NENE, ADJUST) passes on one star alone (the state is borrowed and left holding it);
   !> s%h is updated. who labels the printed h range.
@@ -581,10 +587,7 @@ contains
     call read_star_physics(fname, s, ierr, errmsg)
     if (ierr /= 0 .or. s%nptm == 0) return
     ierr = 1
-    if (who /= 'hy1' .and. who /= 'hyq') then
-      errmsg = who//': the star of '//fname//' has point masses (its .phys file): only hy1 '// &
-           'and hyq place them so far'
-    else if (ngradh /= 1 .or. ngr <= 0) then
+    if (ngradh /= 1 .or. ngr <= 0) then
       errmsg = who//': the star of '//fname//' has point masses: they need NGRADH=1 and NGR > 0'
     else
       ierr = 0
@@ -1002,15 +1005,21 @@ contains
   ! Irrotational binaries (spec §9.9)
   ! ------------------------------------------------------------------------------------------
 
-  !> Stretch a star (about its centre) by the axis ratios ax; x0 keeps the stretched x.
+  !> Stretch a star (about its centre) by the axis ratios ax; x0 keeps the stretched x of its
+  !> particles, then of its point masses.
   pure subroutine deform(s, ax, x0)
     type(star_t), intent(inout) :: s
     real(dp),     intent(in)    :: ax(3)
     real(dp), allocatable, intent(out) :: x0(:)
+    integer :: k
     s%x = s%x * ax(1)
     s%y = s%y * ax(2)
     s%z = s%z * ax(3)
+    do k = 1, s%nptm
+      s%ptm(2:4, k) = s%ptm(2:4, k) * ax
+    end do
     x0 = s%x
+    if (s%nptm > 0) x0 = [x0, s%ptm(2, 1:s%nptm)]
   end subroutine deform
 
   !> SETUP2I1: two copies of the centred pos.sph star, both stretched by axes1.sph; star 1
@@ -1033,7 +1042,7 @@ contains
     call deform(s2, ax, x02)
     call place_on_x('2i1', s1, s2, +1.0_dp)
     call adopt_binary(s1, s2)
-    call irrotational_start('2i1', ax, ax, [x01, x02])
+    call irrotational_start('2i1', ax, ax, s1, s2, x01, x02)
   end subroutine setup2i1
 
   !> SETUP2IQ: star 1 from pos.sph stretched by axes1.sph, star 2 from pos2.sph stretched by
@@ -1059,19 +1068,21 @@ contains
     call deform(s2, ax2, x02)
     call place_on_x('2iq', s1, s2, -1.0_dp)
     call adopt_binary(s1, s2)
-    call irrotational_start('2iq', ax1, ax2, [x01, x02])
+    call irrotational_start('2iq', ax1, ax2, s1, s2, x01, x02)
   end subroutine setup2iq
 
   !> The common end of 2i1 / 2iq (spec §9.9 steps 1-4) on the placed binary in the state:
   !> h passes, fresh lists (B8), RHOS, Omega^2 from one VDOTS with NRELAX = 2, NAV = 0,
   !> TRELAX = 1000 at v = 0, then the irrotational velocities and LFSTART.
-  !> x0: stretched x of every particle before the shift; ax1, ax2: axes of star 1, star 2.
-  subroutine irrotational_start(who, ax1, ax2, x0)
+  !> x01, x02: stretched x of star 1's, star 2's particles and then point masses before the
+  !> shift (deform); ax1, ax2: axes of star 1, star 2; s1, s2 the placed stars.
+  subroutine irrotational_start(who, ax1, ax2, s1, s2, x01, x02)
     character(len=*), intent(in) :: who
     real(dp),         intent(in) :: ax1(3), ax2(3)
-    real(dp),         intent(in) :: x0(:)
-    integer :: pass, nav_in, i
-    real(dp) :: trelax_in, om, f, c1, c2
+    type(star_t),     intent(in) :: s1, s2
+    real(dp),         intent(in) :: x01(:), x02(:)
+    integer :: pass, nav_in, i, k
+    real(dp) :: trelax_in, om, f(2), c1(2), c2(2)
 
     do pass = 1, irr_passes
       call nene(.false., h_passes=.true.)
@@ -1108,20 +1119,30 @@ contains
     om = sqrt(max(omega2, 0.0_dp))
     if (talk()) write(*, '(1x,a,a,es16.8)') who, ': Omega=', om
 
-    ! v_x = Omega y (F a1^2 - 1), v_y = Omega (x - F a2^2 x0), F = 2/(a1^2 + a2^2).
-    do i = 1, npart
-      if (i <= nleft) then
-        f = 2.0_dp / (ax1(1)**2 + ax1(2)**2)
-        c1 = f * ax1(1)**2
-        c2 = f * ax1(2)**2
-      else
-        f = 2.0_dp / (ax2(1)**2 + ax2(2)**2)
-        c1 = f * ax2(1)**2
-        c2 = f * ax2(2)**2
-      end if
-      vx(i) = om * y(i) * (c1 - 1.0_dp)
-      vy(i) = om * (x(i) - c2 * x0(i))
+    ! v_x = Omega y (F a1^2 - 1), v_y = Omega (x - F a2^2 x0), F = 2/(a1^2 + a2^2), for the
+    ! particles and the point masses of each star
+    f = [2.0_dp / (ax1(1)**2 + ax1(2)**2), 2.0_dp / (ax2(1)**2 + ax2(2)**2)]
+    c1 = f * [ax1(1)**2, ax2(1)**2]
+    c2 = f * [ax1(2)**2, ax2(2)**2]
+    do i = 1, nleft
+      vx(i) = om * y(i) * (c1(1) - 1.0_dp)
+      vy(i) = om * (x(i) - c2(1) * x01(i))
       vz(i) = 0
+    end do
+    do i = nleft + 1, npart
+      vx(i) = om * y(i) * (c1(2) - 1.0_dp)
+      vy(i) = om * (x(i) - c2(2) * x02(i - nleft))
+      vz(i) = 0
+    end do
+    do k = 1, s1%nptm + s2%nptm
+      if (k <= s1%nptm) then
+        ptm_vx(k) = om * ptm_y(k) * (c1(1) - 1.0_dp)
+        ptm_vy(k) = om * (ptm_x(k) - c2(1) * x01(s1%n + k))
+      else
+        ptm_vx(k) = om * ptm_y(k) * (c1(2) - 1.0_dp)
+        ptm_vy(k) = om * (ptm_x(k) - c2(2) * x02(s2%n + k - s1%nptm))
+      end if
+      ptm_vz(k) = 0
     end do
     omega2 = 0
     call lfstart(a_is_entropic=.not. stars_hold_u)
@@ -1196,16 +1217,18 @@ contains
     f1 = m2 / mt
     f2 = m1 / mt
     rd = sep0 / s3
-    s1%x = s1%x - rd * f1; s1%y = s1%y - rd * f1; s1%z = s1%z - rd * f1
-    s2%x = s2%x + rd * f2; s2%y = s2%y + rd * f2; s2%z = s2%z + rd * f2
+    call shift_star(s1, [-rd * f1, -rd * f1, -rd * f1])
+    call shift_star(s2, [rd * f2, rd * f2, rd * f2])
     call adopt_binary(s1, s2)
     n1 = nleft
     n = npart
     vx(1:n1) = vrel(1) * f1; vy(1:n1) = vrel(2) * f1; vz(1:n1) = vrel(3) * f1
     vx(n1+1:n) = -vrel(1) * f2; vy(n1+1:n) = -vrel(2) * f2; vz(n1+1:n) = -vrel(3) * f2
     ! the stars' point masses (pos.phys) move with their star
-    call place_point_masses(s1, -rd * f1, vrel * f1)
-    call place_point_masses(s2, rd * f2, -vrel * f2)
+    ptm_vx(1:s1%nptm) = vrel(1) * f1; ptm_vy(1:s1%nptm) = vrel(2) * f1
+    ptm_vz(1:s1%nptm) = vrel(3) * f1
+    ptm_vx(s1%nptm+1:nptm) = -vrel(1) * f2; ptm_vy(s1%nptm+1:nptm) = -vrel(2) * f2
+    ptm_vz(s1%nptm+1:nptm) = -vrel(3) * f2
     if (talk()) write(*, '(1x,a,a,i0,a,i0)') who, ': NLEFT= ', n1, '   N= ', n
     call lfstart(a_is_entropic=.not. stars_hold_u)
   end subroutine hyperbolic_start
