@@ -1,7 +1,8 @@
 """A star from a MESA profile (INAME 'erg'): relax it, release it, and print the issue's targets.
 
     python benchmarks/mesa_star.py PROFILE [--n 20000] [--relax 5] [--release 10] [--np 1]
-                                           [--nnopt 48] [--nkernel 0] [--keep DIR]
+                                           [--nnopt 48] [--nkernel 0] [--densityexponent 0.5]
+                                           [--keep DIR]
 
 Builds the star with NGRADH = 1, NINTVAR = 2, NEOS = 1 (ideal gas + radiation, mu from the
 profile's composition), MUNIT = 1 Msun, RUNIT = 1 Rsun, NGR = 2, relaxes it with the drag
@@ -60,6 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--np", type=int, default=1, dest="nranks")
     ap.add_argument("--nnopt", type=int, default=48)
     ap.add_argument("--nkernel", type=int, default=0)
+    ap.add_argument("--densityexponent", type=float, default=0.5,
+                    help="DENSITYEXPONENT: number density ~ rho^DE (1: equal masses)")
     ap.add_argument("--keep", type=Path, help="build the runs here and keep them")
     args = ap.parse_args(argv)
     prof = mesa.read_mesa_profile(args.profile)
@@ -73,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
     base = {"TF": repr(args.relax), "DTOUT": repr(args.relax), "GAM": "1.6666666666666667",
             "N": str(args.n), "NNOPT": str(args.nnopt), "NKERNEL": str(args.nkernel),
             "NGR": "2", "XGRLIM": "3.0", "YGRLIM": "3.0", "ZGRLIM": "3.0", "NGRADH": "1",
-            "NINTVAR": "2", "NEOS": "1", "DUMPBYTES": "8", "PROFILEFILE": "'star.data'"}
+            "NINTVAR": "2", "NEOS": "1", "DUMPBYTES": "8", "PROFILEFILE": "'star.data'",
+            "DENSITYEXPONENT": repr(args.densityexponent)}
     (relax / "sph.input").write_text(_input(base | {"NRELAX": "1", "TRELAX": "0.5"}))
     (relax / "sph.init").write_text(" &INITT\n INAME='erg'\n /\n")
     t_relax = _run(relax, args.nranks)
@@ -82,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     cmp = analysis.compare_to_profile(dump, prof)
     vir = analysis.virial_ratio(dump)
     print(f"{args.profile.name}: {dump.n} particles (N = {args.n}, NNOPT = {args.nnopt}, "
-          f"NKERNEL = {args.nkernel}), relaxed to t = {dump.t:g} in {t_relax:.0f} s")
+          f"NKERNEL = {args.nkernel}, DENSITYEXPONENT = {args.densityexponent:g}), relaxed to "
+          f"t = {dump.t:g} in {t_relax:.0f} s")
     print(f"  density  rms deviation over 0.05 < r/R < 0.9: {100 * cmp.rms_rho:.2f}%  "
           f"(target 4%)")
     print(f"  pressure rms deviation over 0.05 < r/R < 0.9: {100 * cmp.rms_pressure:.2f}%  "

@@ -21,7 +21,7 @@ module integrator
   use params, only: tf, nav, nrelax, cn, tiny, alpha, beta, quiet, gam, ngradh, nintvar, neos, &
        meanmu
   use state, only: npart, t, dt, initgr, x, y, z, vx, vy, vz, ux, uy, uz, hp, a, rho, nn, &
-       vxdot, vydot, vzdot, adot, uijmax, divv, alphaav, molweight, ensure_molweight, nptm, &
+       vxdot, vydot, vzdot, adot, uijmax, divv, molweight, ensure_molweight, nptm, &
        ptm_x, ptm_y, ptm_z, ptm_vx, ptm_vy, ptm_vz, ptm_ax, ptm_ay, ptm_az, ptm_h
   use parallel, only: gravquant, is_root, abort_run
   use eos, only: csound, energy_from_entropic_a
@@ -65,15 +65,17 @@ contains
       select case (nav)
       case (0)
         dtv(1:nk) = hp(i0:i0+nk-1) / cs(1:nk)
-      case (1, 2)
+      case (1, 2, 4)
         ! sane wiring (spec §11 B5): UIJMAX is a speed for both, the Monaghan max |mu_ij|
-        ! and, for Balsara, max (c_i+c_j)/2 |mu_ij| (module forces)
+        ! and, for Balsara, max (c_i+c_j)/2 |mu_ij| (module forces). The Cullen-Dehnen switch
+        ! (NAV = 4) takes the step of its maximum ALPHA, as Phantom's Courant step does not
+        ! follow the switch either: alpha_i jumps to alpha_loc within one force evaluation
+        ! when a shock arrives (module viscosity), so a step sized by the quiescent alpha_i
+        ! (and a beta term scaled by it) carried the full viscosity too far: a head-on
+        ! collision of two relaxed MESA Suns at CN = 0.6 lost 9.0e-3 of its energy, 7.5e-4
+        ! with this (1.9 times the steps)
         dtv(1:nk) = hp(i0:i0+nk-1) / (cs(1:nk) * (1 + 1.2_dp * alpha) + &
              1.2_dp * beta * uijmax(i0:i0+nk-1))
-      case (4)
-        ! the Cullen-Dehnen switch: alpha_i, and beta scaled with it (module viscosity)
-        dtv(1:nk) = hp(i0:i0+nk-1) / (cs(1:nk) * (1 + 1.2_dp * alphaav(i0:i0+nk-1)) + &
-             1.2_dp * beta * (alphaav(i0:i0+nk-1) / max(alpha, tiny)) * uijmax(i0:i0+nk-1))
       case (3)
         ! Hernquist-Katz: the compression rate h |div v| (B5)
         dtv(1:nk) = hp(i0:i0+nk-1) / (cs(1:nk) * (1 + 1.2_dp * alpha) + &

@@ -102,7 +102,7 @@ def test_corotating_binary_with_cores(cored_sun: Path, tmp_path: Path) -> None:
     assert omega2 == pytest.approx(corrected, rel=1e-2)
     assert abs(corrected / kepler - 1) < 1e-3      # centrally condensed: tides are small
     _, drift = dynamical_drift(scio.read_energy(d / "energy.sph"), 1.0)
-    assert drift < 1e-4
+    assert drift < 1e-4   # measured 5.8e-6
 
 
 # Validation V110 (README)
@@ -126,4 +126,4 @@ def test_irrotational_binary_with_cores(cored_sun: Path, tmp_path: Path) -> None
     assert first.ptmass[0, 1] > 1.4 and first.ptmass[1, 1] < -1.4
     en = scio.read_energy(d / "energy.sph")
     e = np.asarray(en.etot, float)
-    assert np.max(np.abs(e - e[0])) < 2e-4 * abs(e[0])    # measured 6.5e-5
+    assert np.max(np.abs(e - e[0])) < 2e-4 * abs(e[0])    # measured 3.1e-5

@@ -155,7 +155,7 @@ def test_relax_and_release_sun(tmp_path: Path) -> None:
     12% and 23% rms (measured 9.7% and 18.7%, the outer layers' smoothing); the 20k-particle
     targets (4%, 5%) are benchmarks/mesa_star.py's (measured 1.6% and 3.1%). The virial ratio of
     the EOS's own pressure is below 1e-3 (2.2e-4), and over the release R90 changes by less than
-    1% (0.26%) and the total energy by less than 1e-4 (5.9e-6) (the issue's targets for 10
+    1% (0.26%) and the total energy by less than 1e-4 (6.8e-6) (the issue's targets for 10
     dynamical times)."""
     relax = _erg_folder(tmp_path / "relax", N="4000", TF="3.0", DTOUT="3.0", NRELAX="1",
                         TRELAX="0.5", DUMPBYTES="8")
@@ -265,18 +265,18 @@ def test_point_mass_forces() -> None:
 def test_collisions_of_two_mesa_suns(tmp_path: Path) -> None:
     """Two relaxed MESA Suns (959 particles each; NEOS = 1, NINTVAR = 2, NAV = 4) on hy1's
     hyperbolic orbit (SEP0 = 3, VPEAK = 0.3) through `starcrash b2pos` (pos.sph + pos.phys: u
-    and composition): head-on (RP = 0.05) and grazing (RP = 0.8), to t = 4 at CN = 0.2. The
-    issue's target, total energy to 1e-3: measured 7.1e-4 head-on and below that grazing (at
-    the default CN = 0.6 the head-on impact loses 9.0e-3, 1.8e-3 at 0.3). The bound and unbound
-    masses of `starcrash remnant` sum to the total to round-off (1e-12), and the head-on
-    collision ejects more than the grazing one."""
+    and composition): head-on (RP = 0.05) and grazing (RP = 0.8), to t = 4 at the default
+    CN = 0.6. The issue's target, total energy to 1e-3: measured 7.5e-4 head-on (2.7e-4 at
+    CN = 0.3 and 0.2) and 2.7e-4 grazing. The bound and unbound masses of `starcrash remnant`
+    sum to the total to round-off (1e-12), and the head-on collision ejects more than the
+    grazing one."""
     relax = _erg_folder(tmp_path / "relax", N="1000", TF="2.0", DTOUT="2.0", NRELAX="1",
                         TRELAX="0.3")
     px = run_exe(relax)
     assert px.returncode == 0, px.stderr[-2000:]
     unbound = {}
     for tag, rp in (("headon", "0.05"), ("grazing", "0.8")):
-        d = _hy1_of(relax / "out001.sph", tmp_path / tag, rp, "4.0", CN="0.2")
+        d = _hy1_of(relax / "out001.sph", tmp_path / tag, rp, "4.0")
         assert (d / "pos.phys").read_text().startswith("SCPOSPHYS01\n1 2 959 0\n")
         first = scio.read_dump(d / "out000.sph")
         assert first.n == 2 * 959 and first.neos == 1
@@ -298,7 +298,7 @@ def test_collision_of_stars_with_cores(tmp_path: Path) -> None:
     (pos.phys carries the point mass, line 4) and hy1 (grazing, RP = 0.8, SEP0 = 3) to t = 3:
     each core starts at its star's centre (SEP0/2 from the centre of mass along (1,1,1)) with
     its star's velocity, the total mass is gas + cores, and the energy is kept to 1e-3
-    (measured 3.7e-4); `starcrash remnant` counts the bound cores in the remnant."""
+    (measured 2.1e-4); `starcrash remnant` counts the bound cores in the remnant."""
     relax = _erg_folder(tmp_path / "relax", N="2500", TF="1.0", DTOUT="1.0", NRELAX="1",
                         TRELAX="0.3", MCO="0.1", HCO="0.05")
     px = run_exe(relax)
