@@ -45,48 +45,39 @@ contains
          sum(([ptm_x(c), ptm_y(c), ptm_z(c)] - c1)**2)) point_mass_star = 2
   end function point_mass_star
 
-  !> Mass and centre of mass of star k (1: particles i1..i2 = 1..NLEFT, 2: the others) with
-  !> its point masses; without point masses exactly gas_com.
+  !> sum m f over star k (1: particles i1..i2 = 1..NLEFT, 2: the others), its point masses
+  !> included: gas values f_gas(i1:i2), point-mass values f_ptm (mass: both 1). Without point
+  !> masses exactly sum(am(i1:i2) * f_gas(i1:i2)).
+  real(dp) function star_sum(k, i1, i2, f_gas, f_ptm)
+    integer, intent(in) :: k, i1, i2
+    real(dp), intent(in) :: f_gas(:), f_ptm(:)
+    integer :: c
+    star_sum = sum(am(i1:i2) * f_gas(i1:i2))
+    do c = 1, nptm
+      if (point_mass_star(c) == k) star_sum = star_sum + ptm_m(c) * f_ptm(c)
+    end do
+  end function star_sum
+
+  !> Mass of star k with its point masses.
+  real(dp) function star_mass(k, i1, i2)
+    integer, intent(in) :: k, i1, i2
+    integer :: c
+    star_mass = sum(am(i1:i2))
+    do c = 1, nptm
+      if (point_mass_star(c) == k) star_mass = star_mass + ptm_m(c)
+    end do
+  end function star_mass
+
+  !> Mass and centre of mass of star k with its point masses; without point masses exactly
+  !> gas_com.
   subroutine star_com(k, i1, i2, mass, cx, cy, cz)
     integer, intent(in) :: k, i1, i2
     real(dp), intent(out) :: mass, cx, cy, cz
-    integer :: c
-    if (nptm == 0) then
-      call gas_com(i1, i2, mass, cx, cy, cz)
-      return
-    end if
-    mass = sum(am(i1:i2))
-    cx = sum(am(i1:i2) * x(i1:i2))
-    cy = sum(am(i1:i2) * y(i1:i2))
-    cz = sum(am(i1:i2) * z(i1:i2))
-    do c = 1, nptm
-      if (point_mass_star(c) /= k) cycle
-      mass = mass + ptm_m(c)
-      cx = cx + ptm_m(c) * ptm_x(c)
-      cy = cy + ptm_m(c) * ptm_y(c)
-      cz = cz + ptm_m(c) * ptm_z(c)
-    end do
-    cx = cx / mass; cy = cy / mass; cz = cz / mass
+    mass = star_mass(k, i1, i2)
+    cx = star_sum(k, i1, i2, x, ptm_x) / mass
+    cy = star_sum(k, i1, i2, y, ptm_y) / mass
+    cz = star_sum(k, i1, i2, z, ptm_z) / mass
   end subroutine star_com
-
-  !> Star k's mass, mass-weighted x, gravity and total x-force sums (point masses included:
-  !> their acceleration is gravity alone).
-  subroutine star_x_sums(k, i1, i2, mass, mx, mg, mf)
-    integer, intent(in) :: k, i1, i2
-    real(dp), intent(out) :: mass, mx, mg, mf
-    integer :: c
-    mass = sum(am(i1:i2))
-    mx = sum(am(i1:i2) * x(i1:i2))
-    mg = sum(am(i1:i2) * gx(i1:i2))
-    mf = sum(am(i1:i2) * vxdot(i1:i2))
-    do c = 1, nptm
-      if (point_mass_star(c) /= k) cycle
-      mass = mass + ptm_m(c)
-      mx = mx + ptm_m(c) * ptm_x(c)
-      mg = mg + ptm_m(c) * ptm_ax(c)
-      mf = mf + ptm_m(c) * ptm_ax(c)
-    end do
-  end subroutine star_x_sums
 
   !> CMADJ's shifts (d1 of star 1, d2 of star 2) applied to the point masses of each star.
   subroutine shift_point_masses(d1, d2)
@@ -118,10 +109,15 @@ contains
       if (nleft < 1 .or. nleft >= npart) call abort_run('RELAX: NRELAX=2 needs a binary ' &
            //'(1 <= NLEFT < N); use NRELAX=1 for a single star', 2)
       n2 = nleft + 1
-      call star_x_sums(1, 1, nleft, m1, xcm1, gcm1, fcm1)
-      call star_x_sums(2, n2, npart, m2, xcm2, gcm2, fcm2)
-      xcm1 = xcm1 / m1; gcm1 = gcm1 / m1; fcm1 = fcm1 / m1
-      xcm2 = xcm2 / m2; gcm2 = gcm2 / m2; fcm2 = fcm2 / m2
+      ! each star's centre, gravity and net force, its point masses included (their
+      ! acceleration is gravity alone)
+      m1 = star_mass(1, 1, nleft); m2 = star_mass(2, n2, npart)
+      xcm1 = star_sum(1, 1, nleft, x, ptm_x) / m1
+      gcm1 = star_sum(1, 1, nleft, gx, ptm_ax) / m1
+      fcm1 = star_sum(1, 1, nleft, vxdot, ptm_ax) / m1
+      xcm2 = star_sum(2, n2, npart, x, ptm_x) / m2
+      gcm2 = star_sum(2, n2, npart, gx, ptm_ax) / m2
+      fcm2 = star_sum(2, n2, npart, vxdot, ptm_ax) / m2
       if (is_root() .and. .not. quiet) then
         write(*, '(a,2es16.8)') ' CDRAG: GCM/XCM=', abs(gcm1 / xcm1), abs(gcm2 / xcm2)
         write(*, '(a,2es16.8)') ' CDRAG: FCM/XCM=', abs(fcm1 / xcm1), abs(fcm2 / xcm2)
