@@ -57,6 +57,18 @@ def test_sedov_energy_second_order(tmp_path: Path) -> None:
     assert fine < coarse / 3.0
 
 
+# Validation V111 (README)
+@pytest.mark.parametrize("nav,measured", [(2, 1.65e-4), (4, 1.67e-4)])
+def test_sedov_energy_with_the_energy_equation(tmp_path: Path, nav: int, measured: float) -> None:
+    """Issue 18's Sedov target: 20k particles (19986), NGRADH = 1, ALPHA = 1, BETA = 2, CN = 0.3,
+    to t = 0.15, max |dE/E| <= 2e-4 (Phantom's test tolerance). Met with the energy equation
+    (NINTVAR = 2, u evolved with its corrector): 1.65e-4 with NAV = 2 and 1.67e-4 with NAV = 4,
+    in about twice the steps (its u/|du/dt| limit); the entropy form takes 119 steps and loses
+    9.4e-4 (8.2e-4 with NAV = 4), 2.2e-4 at CN = 0.15."""
+    drift = _max_drift(_sedov(tmp_path / "u", 20000, tf=0.15, cn=0.3, nav=nav, nintvar=2))
+    assert drift < 2e-4, (drift, measured)
+
+
 # Validation V81 (README)
 @pytest.mark.parametrize("nav", [2, 4])
 def test_rank_independence(tmp_path: Path, nav: int) -> None:
