@@ -43,9 +43,11 @@ def _write_inputs(d: Path, settings: dict[str, str], iname: str) -> None:
     (d / "sph.init").write_text(f" &INITT\n INAME='{iname}'\n /\n")
 
 
-def _hy1_of(relaxed_dump: Path, d: Path, rp: str, tf: str, **values: str) -> Path:
+def _hy1_of(relaxed_dump: Path, d: Path, rp: str, tf: str, nranks: int = 1,
+            **values: str) -> Path:
     """Folder d with two copies of a relaxed star (`starcrash b2pos` of relaxed_dump: pos.sph and
-    pos.phys) on hy1's orbit (SEP0 = 3, VPEAK = 0.3, periastron rp; NAV = 4), run to tf."""
+    pos.phys) on hy1's orbit (SEP0 = 3, VPEAK = 0.3, periastron rp; NAV = 4), run to tf on
+    nranks."""
     d.mkdir()
     pr = run_cli(["b2pos", str(relaxed_dump), "-o", str(d / "pos.sph")])
     assert pr.returncode == 0, pr.stderr
@@ -54,7 +56,7 @@ def _hy1_of(relaxed_dump: Path, d: Path, rp: str, tf: str, **values: str) -> Pat
                     ZGRLIM="6.0", SEP0="3.0", RP=rp, VPEAK="0.3", NGRADH="1", NINTVAR="2",
                     NEOS="1")
     _write_inputs(d, settings | values, "hy1")
-    px = run_exe(d)
+    px = run_exe(d, nranks=nranks)
     assert px.returncode == 0, px.stderr[-2000:]
     return d
 
@@ -263,23 +265,23 @@ def test_point_mass_forces() -> None:
 
 # Validation V105 (README)
 def test_collisions_of_two_mesa_suns(tmp_path: Path) -> None:
-    """Two relaxed MESA Suns (959 particles each; NEOS = 1, NINTVAR = 2, NAV = 4) on hy1's
-    hyperbolic orbit (SEP0 = 3, VPEAK = 0.3) through `starcrash b2pos` (pos.sph + pos.phys: u
-    and composition): head-on (RP = 0.05) and grazing (RP = 0.8), to t = 4 at the default
-    CN = 0.6. The issue's target, total energy to 1e-3: measured 7.5e-4 head-on (2.7e-4 at
-    CN = 0.3 and 0.2) and 2.7e-4 grazing. The bound and unbound masses of `starcrash remnant`
-    sum to the total to round-off (1e-12), and the head-on collision ejects more than the
-    grazing one."""
-    relax = _erg_folder(tmp_path / "relax", N="1000", TF="2.0", DTOUT="2.0", NRELAX="1",
+    """Two relaxed MESA Suns (2491 particles each, the issue's "a few thousand"; NEOS = 1,
+    NINTVAR = 2, NAV = 4) on hy1's hyperbolic orbit (SEP0 = 3, VPEAK = 0.3) through `starcrash
+    b2pos` (pos.sph + pos.phys: u and composition): head-on (RP = 0.05) and grazing (RP = 0.8),
+    to t = 4 at the default CN = 0.6, on 2 ranks. The issue's target, total energy to 1e-3:
+    measured 3.4e-4 head-on and 1.5e-4 grazing (959 particles each: 7.5e-4 and 2.7e-4). The
+    bound and unbound masses of `starcrash remnant` sum to the total to round-off (1e-12), and
+    the head-on collision ejects more than the grazing one (7.6% against 0.20%)."""
+    relax = _erg_folder(tmp_path / "relax", N="2500", TF="2.0", DTOUT="2.0", NRELAX="1",
                         TRELAX="0.3")
     px = run_exe(relax)
     assert px.returncode == 0, px.stderr[-2000:]
     unbound = {}
     for tag, rp in (("headon", "0.05"), ("grazing", "0.8")):
-        d = _hy1_of(relax / "out001.sph", tmp_path / tag, rp, "4.0")
-        assert (d / "pos.phys").read_text().startswith("SCPOSPHYS01\n1 2 959 0\n")
+        d = _hy1_of(relax / "out001.sph", tmp_path / tag, rp, "4.0", nranks=2)
+        assert (d / "pos.phys").read_text().startswith("SCPOSPHYS01\n1 2 2491 0\n")
         first = scio.read_dump(d / "out000.sph")
-        assert first.n == 2 * 959 and first.neos == 1
+        assert first.n == 2 * 2491 and first.neos == 1
         # the composition of the pos.phys file, not MEANMU
         assert float(np.max(first.molweight)) > 0.8 > float(np.min(first.molweight))
         en = scio.read_energy(d / "energy.sph")
