@@ -60,9 +60,13 @@ def main(argv: list[str] | None = None) -> int:
     from starcrash import io as scio
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--tf", type=float, default=48.0, help="end of the dynamical phase (48)")
+    ap.add_argument("--tf", type=float, default=None,
+                    help="end of the dynamical phase (default TRELOFF + 46, two orbits)")
+    ap.add_argument("--treloff", type=float, default=2.0,
+                    help="end of the corotating relaxation (2, the 2cr reference inputs')")
     ap.add_argument("--workdir", type=Path, help="keep the runs here (default: a temporary folder)")
     a = ap.parse_args(argv)
+    tf = a.treloff + 46.0 if a.tf is None else a.tf
     ref = reference()
     work = a.workdir or Path(tempfile.mkdtemp(prefix="av_binary_"))
     work.mkdir(parents=True, exist_ok=True)
@@ -78,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
                     "-o", str(pair / "pos.sph")], check=True, capture_output=True)
     for f in ("sph.input", "sph.init"):
         shutil.copy(ref / "2cr" / f, pair / f)
-    edit(pair / "sph.input", SOL="1000.0 ,\n NGRADH= 1 ,\n DUMPBYTES= 8", TF="2.0")
+    edit(pair / "sph.input", SOL="1000.0 ,\n NGRADH= 1 ,\n DUMPBYTES= 8", TF=str(a.treloff),
+         TRELOFF=str(a.treloff))
     run(pair)
     procs = {}
     for nav in (2, 4):
@@ -86,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         d.mkdir(exist_ok=True)
         for f in ("restart.sph", "restart.aux", "sph.init", "sph.input"):
             shutil.copy(pair / f, d / f)
-        edit(d / "sph.input", TF=str(a.tf), NAV=str(nav), ALPHA="1.0", BETA="2.0", DTOUT="4.0")
+        edit(d / "sph.input", TF=str(tf), NAV=str(nav), ALPHA="1.0", BETA="2.0", DTOUT="4.0")
         procs[nav] = run(d, wait=False)
     for nav, p in procs.items():
         if p.wait() != 0:

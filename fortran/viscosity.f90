@@ -10,6 +10,9 @@
 !> evaluation of a dynamical step at the new positions (switch_update):
 !>   A_i = xi_i max(0, -d(div v_i)/dt),  d(div v)/dt = div a - G_ab G_ba (G_ab = d v_b/d x_a, the
 !>   accelerations of the last force evaluation: Cullen & Dehnen's eq. 9; switch_gradients),
+!>   G and grad a by the linearly exact estimate (Cullen & Dehnen sect. 2.3, Phantom's exact
+!>   linear interpolation): the SPH sums times the inverse of the particles' own second moment,
+!>   so that rigid rotation and any linear flow give d(div v)/dt = 0 exactly, also at a surface,
 !>   xi_i = (div v)^2 / ((div v)^2 + |curl v|^2 + (1e-5 c_i/h_i)^2)   (shear limiter),
 !>   alpha_loc = ALPHA h_i^2 A_i / (vsig_i^2 + h_i^2 A_i),
 !>   alpha_i = alpha_loc where alpha_loc >= alpha_i, else alpha_i decays to alpha_loc on the
@@ -37,7 +40,8 @@ module viscosity
   !> Cullen & Dehnen's decay: tau = h/(decay_sigma c) (their 2 l = 0.1; Phantom's 0.1)
   real(dp), parameter, public :: decay_sigma = 0.1_dp
   real(dp), allocatable :: vsig(:)        !< the switch's signal speeds (signal_speeds)
-  real(dp), allocatable :: gwork(:)       !< the sums of switch_gradients (10 N)
+  integer, parameter :: ngsum = 24        !< the sums per particle of switch_gradients
+  real(dp), allocatable :: gwork(:)       !< the sums of switch_gradients (ngsum N)
   real(dp), allocatable, public :: ddivv(:) !< d(div v)/dt along the flow (switch_gradients)
 
   real(dp), allocatable :: work(:)
@@ -179,15 +183,21 @@ contains
     end if
   end function shear_limiter
 
-  !> The velocity gradient G_ab = d v_b/d x_a and div a of every particle by the SPH estimate on
-  !> the symmetrised kernel gradient (as CALCDIVV: G_ab = -(1/rho_i) sum_j m_j (v_ij)_b
-  !> (grad_a Wbar_ij), the accelerations those of the last force evaluation); then DIVV = tr G,
-  !> CURLV = |curl v| and ddivv_i = div a - G_ab G_ba, the rate of change of div v along the flow
-  !> (Cullen & Dehnen 2010, eq. 9; Price et al. 2018 do the same), for switch_update.
+  !> The velocity gradient G_ab = d v_b/d x_a and the acceleration gradient of every particle
+  !> (the accelerations of the last force evaluation), linearly exact: with the sums on the
+  !> symmetrised kernel gradient (as CALCDIVV)
+  !>   T_ab = -sum_j m_j Dbar_ij (r_ij)_a (v_ij)_b,   M_ab = -sum_j m_j Dbar_ij (r_ij)_a (r_ij)_b,
+  !> a linear field v_b = G_ab x_a gives T = M G exactly, so G = M^-1 T (the standard SPH
+  !> estimate takes M = rho I, which holds only inside a uniform lattice); the same for grad a.
+  !> Where M is near singular (too few or flat neighbours: det M < 1e-3 (tr M/3)^3) the
+  !> standard estimate is kept. Then DIVV = tr G, CURLV = |curl v| and ddivv_i = div a -
+  !> G_ab G_ba, the rate of change of div v along the flow (Cullen & Dehnen 2010, eq. 9 and
+  !> sect. 2.3), for switch_update.
   subroutine switch_gradients()
     integer :: i, ii, n
+    real(dp) :: t(3, 3), ta(3, 3), m(3, 3), minv(3, 3), g(3, 3), ga(3, 3), det, tr
     n = npart
-    call sized_buffer(gwork, 10 * n, exact=.true.)
+    call sized_buffer(gwork, ngsum * n, exact=.true.)
     call sized_buffer(bdw, longest_list(), exact=.false.)
     gwork = 0
     do i = n_lower, n_upper
@@ -197,22 +207,55 @@ contains
     call sum_reduce(gwork)
     call sized_buffer(ddivv, n, exact=.true.)
     do i = 1, n
-      associate (g => gwork(i:9*n+i:n))
-        ! g(3(a-1)+b) = rho G_ab; g(10) = rho div a
-        divv(i) = (g(1) + g(5) + g(9)) / rho(i)
-        curlv(i) = sqrt((g(6) - g(8))**2 + (g(7) - g(3))**2 + (g(2) - g(4))**2) / rho(i)
-        ddivv(i) = g(10) / rho(i) - (g(1)*g(1) + g(5)*g(5) + g(9)*g(9) + &
-             2.0_dp * (g(2)*g(4) + g(3)*g(7) + g(6)*g(8))) / rho(i)**2
+      associate (s => gwork(i:(ngsum-1)*n+i:n))
+        ! s(3(a-1)+b) = T_ab, s(9+3(a-1)+b) the same for a, s(19:24) = -M (xx xy xz yy yz zz)
+        t = reshape(s(1:9), [3, 3], order=[2, 1])
+        ta = reshape(s(10:18), [3, 3], order=[2, 1])
+        m = -reshape([s(19), s(20), s(21), s(20), s(22), s(23), s(21), s(23), s(24)], [3, 3])
       end associate
+      call inverse_moment(m, minv, det)
+      tr = (m(1, 1) + m(2, 2) + m(3, 3)) / 3
+      if (tr > 0 .and. det > 1.0e-3_dp * tr**3) then
+        g = matmul(minv, t)
+        ga = matmul(minv, ta)
+      else
+        g = t / rho(i)
+        ga = ta / rho(i)
+      end if
+      divv(i) = g(1, 1) + g(2, 2) + g(3, 3)
+      curlv(i) = sqrt((g(2, 3) - g(3, 2))**2 + (g(3, 1) - g(1, 3))**2 + (g(1, 2) - g(2, 1))**2)
+      ddivv(i) = ga(1, 1) + ga(2, 2) + ga(3, 3) - sum(g * transpose(g))
     end do
   end subroutine switch_gradients
+
+  !> The inverse of a symmetric 3 x 3 matrix by its adjugate, and its determinant (minv = 0
+  !> where det = 0).
+  pure subroutine inverse_moment(m, minv, det)
+    real(dp), intent(in) :: m(3, 3)
+    real(dp), intent(out) :: minv(3, 3), det
+    minv(1, 1) = m(2, 2) * m(3, 3) - m(2, 3) * m(3, 2)
+    minv(1, 2) = m(1, 3) * m(3, 2) - m(1, 2) * m(3, 3)
+    minv(1, 3) = m(1, 2) * m(2, 3) - m(1, 3) * m(2, 2)
+    minv(2, 1) = m(2, 3) * m(3, 1) - m(2, 1) * m(3, 3)
+    minv(2, 2) = m(1, 1) * m(3, 3) - m(1, 3) * m(3, 1)
+    minv(2, 3) = m(1, 3) * m(2, 1) - m(1, 1) * m(2, 3)
+    minv(3, 1) = m(2, 1) * m(3, 2) - m(2, 2) * m(3, 1)
+    minv(3, 2) = m(1, 2) * m(3, 1) - m(1, 1) * m(3, 2)
+    minv(3, 3) = m(1, 1) * m(2, 2) - m(1, 2) * m(2, 1)
+    det = m(1, 1) * minv(1, 1) + m(1, 2) * minv(2, 1) + m(1, 3) * minv(3, 1)
+    if (det /= 0) then
+      minv = minv / det
+    else
+      minv = 0
+    end if
+  end subroutine inverse_moment
 
   !> The sums of switch_gradients over owner i's list (halves to i and j, as owner_divv).
   subroutine owner_gradients(i, k1, k2, list, n, bw, g)
     integer, intent(in) :: i, k1, k2, list(*), n
     real(dp), intent(inout) :: bw(*), g(*)
     integer :: k, j, c
-    real(dp) :: hi2inv, hi5inv, r(3), dv(3), da(3), halfmi, halfmj, dij, t(10)
+    real(dp) :: hi2inv, hi5inv, r(3), dv(3), da(3), halfmi, halfmj, dij, t(ngsum)
     hi2inv = 1.0_dp / (hp(i) * hp(i))
     hi5inv = hi2inv * hi2inv / hp(i)
     halfmi = 0.5_dp * am(i)
@@ -228,13 +271,19 @@ contains
       dv = [vx(i) - vx(j), vy(i) - vy(j), vz(i) - vz(j)]
       da = [vxdot(i) - vxdot(j), vydot(i) - vydot(j), vzdot(i) - vzdot(j)]
       dij = bw(k)
-      ! -(v_ij)_b r_a D and -(a_ij . r) D: rho_i G_ab and rho_i div a, before the masses
+      ! -(v_ij)_b r_a D, -(a_ij)_b r_a D and r_a r_b D: T, its acceleration twin and -M,
+      ! before the masses (the pair's reaction at j has the same products: r and v_ij flip)
       t(1:3) = -dv * r(1) * dij
       t(4:6) = -dv * r(2) * dij
       t(7:9) = -dv * r(3) * dij
-      t(10) = -(da(1) * r(1) + da(2) * r(2) + da(3) * r(3)) * dij
+      t(10:12) = -da * r(1) * dij
+      t(13:15) = -da * r(2) * dij
+      t(16:18) = -da * r(3) * dij
+      t(19:21) = r * r(1) * dij
+      t(22:23) = r(2:3) * r(2) * dij
+      t(24) = r(3) * r(3) * dij
       halfmj = 0.5_dp * am(j)
-      do c = 1, 10
+      do c = 1, ngsum
         g((c - 1) * n + i) = g((c - 1) * n + i) + halfmj * t(c)
         g((c - 1) * n + j) = g((c - 1) * n + j) + halfmi * t(c)
       end do

@@ -175,11 +175,12 @@ def test_cullen_dehnen_accelerations() -> None:
 
 # Validation V85 (README)
 def test_cullen_dehnen_switch() -> None:
-    """The switch's ingredients against numpy (the cloud; accelerations a = K x + noise): div v and
-    |curl v| as CALCDIVV's, d(div v)/dt = div a - G_ab G_ba with G_ab = d v_b/d x_a on the
-    symmetrised kernel gradient, to round-off; then one step of dt: alpha_i rises to alpha_loc =
-    ALPHA h^2 A/(vsig^2 + h^2 A) where compression grows, and decays as exp(-0.1 vsig dt/h)
-    elsewhere (vsig the largest sound speed among i and its neighbours)."""
+    """The switch's ingredients against numpy (the cloud; accelerations a = K x + noise): G_ab =
+    d v_b/d x_a and grad a linearly exact, M^-1 T with T and M the sums on the symmetrised
+    kernel gradient; div v = tr G, |curl v| and d(div v)/dt = div a - G_ab G_ba from them, to
+    round-off; then one step of dt: alpha_i rises to alpha_loc = ALPHA h^2 A/(vsig^2 + h^2 A)
+    where compression grows, and decays as exp(-0.1 vsig dt/h) elsewhere (vsig the largest
+    sound speed among i and its neighbours)."""
     p = _cloud()
     n = len(p.m)
     rng = np.random.default_rng(11)
@@ -191,10 +192,13 @@ def test_cullen_dehnen_switch() -> None:
     alpha_i, dv, cv, ddv = core().sc_av_switch(n, 1, dt)
     ref = GradhSums(Particles(p.x, p.v, p.m, h, p.a), GAM, 0, NNOPT)
     w = p.m[None, :] * ref.dbar
-    # G_ab(i) = -(1/rho_i) sum_j m_j Dbar_ij (r_ij)_a (v_ij)_b
-    g = -np.einsum("ij,ija,ijb->iab", w, ref.rij, ref.vij) / rho[:, None, None]
+    # T_ab(i) = -sum_j m_j Dbar_ij (r_ij)_a (v_ij)_b, M_ab(i) = -sum_j m_j Dbar_ij (r_ij)_a (r_ij)_b
+    moment = -np.einsum("ij,ija,ijb->iab", w, ref.rij, ref.rij)
+    assert np.all(np.linalg.det(moment) > 1e-3 * (np.trace(moment, axis1=1, axis2=2) / 3) ** 3)
+    g = np.linalg.solve(moment, -np.einsum("ij,ija,ijb->iab", w, ref.rij, ref.vij))
     aij = acc[:, None, :] - acc[None, :, :]
-    diva = -np.einsum("ij,ija,ija->i", w, ref.rij, aij) / rho
+    diva = np.trace(np.linalg.solve(moment, -np.einsum("ij,ija,ijb->iab", w, ref.rij, aij)),
+                    axis1=1, axis2=2)
     mag = np.einsum("ij,ij->i", np.abs(w), np.sqrt(ref.r2)) / rho
     vmag, amag = np.max(np.abs(p.v)) * 2, np.max(np.abs(acc)) * 2
     np.testing.assert_allclose(dv, np.trace(g, axis1=1, axis2=2), rtol=0,
@@ -215,3 +219,36 @@ def test_cullen_dehnen_switch() -> None:
                       aloc + (alpha0 - aloc) * np.exp(-0.1 * vsig * dt / h))
     np.testing.assert_allclose(alpha_i, expect, rtol=1e-12, atol=1e-15)
     assert np.all(alpha_i <= 1.0) and np.any(alpha_i < 1.0)
+
+
+# Validation V112 (README)
+def test_switch_gradients_are_linearly_exact() -> None:
+    """NAV = 4's velocity and acceleration gradients on the cloud (1200 particles, half of them
+    in its thin outskirts) for linear fields v = x K^T + v0, a = x L^T + a0: G = K^T and div a =
+    tr L for every particle to 1e-10 relative; rigid rotation with its centripetal acceleration
+    (v = Omega x r, a = Omega x v) gives d(div v)/dt = 0 to the same accuracy, so the switch stays
+    off in it. The standard SPH estimate (M = rho I) misses G by up to O(1) at the surface: the
+    check fails there by more than 10%."""
+    p = _cloud()
+    n = len(p.m)
+    rng = np.random.default_rng(7)
+    k, l_mat = rng.normal(size=(3, 3)), rng.normal(size=(3, 3))
+    for v, acc, want_div, want_ddiv in (
+        (p.x @ k.T + 0.2, p.x @ l_mat.T - 0.4, np.trace(k), np.trace(l_mat) - np.trace(k @ k)),
+        (np.cross([0.0, 0.0, 0.7], p.x), np.cross([0.0, 0.0, 0.7], np.cross([0.0, 0.0, 0.7], p.x)),
+         0.0, 0.0)):
+        q = Particles(p.x, v, p.m, p.h, p.a)
+        _solve(q, nav=4, alpha=1.0, beta=2.0, eta2=0.01)
+        core().sc_set_accelerations(*acc.T)
+        _, dv, cv, ddv = core().sc_av_switch(n, 1, 0.0)
+        vscale = np.max(np.abs(np.linalg.eigvals(k)))
+        np.testing.assert_allclose(dv, want_div, rtol=0, atol=1e-10 * vscale)
+        np.testing.assert_allclose(ddv, want_ddiv, rtol=0, atol=1e-10 * vscale**2 * 10)
+    # curl of the rotation: 2 Omega everywhere
+    np.testing.assert_allclose(cv, 1.4, rtol=1e-10)
+    # the uncorrected estimate on the same particles, for contrast
+    h, rho, *_ = _solve(Particles(p.x, p.x @ k.T, p.m, p.h, p.a), nav=4)
+    ref = GradhSums(Particles(p.x, p.x @ k.T, p.m, h, p.a), GAM, 0, NNOPT)
+    w = p.m[None, :] * ref.dbar
+    plain = -np.einsum("ij,ija,ija->i", w, ref.rij, ref.vij) / rho
+    assert np.max(np.abs(plain - np.trace(k))) > 0.1 * abs(np.trace(k))

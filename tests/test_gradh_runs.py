@@ -22,7 +22,7 @@ import pytest
 
 from conftest import reference_file
 from corehelp import run_exe
-from starcrash import initial, inputs
+from starcrash import analysis, initial, inputs
 from starcrash import io as scio
 
 REPO = Path(__file__).resolve().parents[1]
@@ -67,6 +67,36 @@ def test_sedov_energy_with_the_energy_equation(tmp_path: Path, nav: int, measure
     9.4e-4 (8.2e-4 with NAV = 4), 2.2e-4 at CN = 0.15."""
     drift = _max_drift(_sedov(tmp_path / "u", 20000, tf=0.15, cn=0.3, nav=nav, nintvar=2))
     assert drift < 2e-4, (drift, measured)
+
+
+def _peak_offsets(d: Path) -> list[float]:
+    """(r_peak/R - 1) at the dumps out001..out003 of a Sedov run: r_peak the maximum of the
+    spherically averaged SPH density field (analysis.spherical_density, on a 0.001 R grid)."""
+    offsets = []
+    for k in (1, 2, 3):
+        dump = scio.read_dump(d / f"out{k:03d}.sph")
+        big_r = float(initial.sedov_radius(float(dump.t)))
+        radii = big_r * np.arange(0.6, 1.3, 0.001)
+        prof = analysis.spherical_density(dump.pos, dump.am, dump.hp, radii)
+        offsets.append(float(radii[np.argmax(prof)] / big_r - 1.0))
+    return offsets
+
+
+# Validation V113 (README)
+@pytest.mark.parametrize("nav,measured", [(2, (-0.036, -0.034, -0.034)),
+                                          (4, (-0.043, -0.044, -0.039))])
+def test_sedov_density_peak(tmp_path: Path, nav: int, measured: tuple[float, ...]) -> None:
+    """Issue 18's shock position: 20k particles (19986), NGRADH = 1, ALPHA = 1, BETA = 2,
+    CN = 0.3: the density peak at t = 0.05, 0.10, 0.15 within 5% of R = 1.15167 (E t^2/rho)^(1/5).
+    The peak is that of the spherical average of the SPH density field, which is smooth in r;
+    the particles' densities averaged in shells of 0.01 (a fifth of h) sample the lattice's
+    discrete shells and put the maximum anywhere on the 0.9-1.0 R plateau of the smeared jump
+    (-0.8%, -9.6%, -6.3% for the same run). Measured -3.6%, -3.4%, -3.4% (NAV = 2) and -4.3%,
+    -4.4%, -3.9% (NAV = 4): the peak lags by 0.3 h of the shocked shell, the width of the
+    kernel's smoothing of a jump; StarCrash 1.0's formulation gives -1.6%, -3.6%, -4.2%."""
+    _sedov(tmp_path, 20000, tf=0.15, cn=0.3, nav=nav)
+    offsets = _peak_offsets(tmp_path)
+    assert all(-0.05 < o < 0.0 for o in offsets), (offsets, measured)
 
 
 # Validation V81 (README)

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from corehelp import run_exe
-from starcrash import initial, inputs
+from starcrash import analysis, initial, inputs
 from starcrash import io as scio
 
 REPO = Path(__file__).resolve().parents[1]
@@ -48,6 +48,33 @@ def shock_radii(dump: scio.Dump, rho0: float = 1.0, dr: float = 0.01) -> tuple[f
         j += 1
     r_half = rc[j] + (rc[j + 1] - rc[j]) * (prof[j] - half) / (prof[j] - prof[j + 1])
     return float(rc[k]), float(r_half)
+
+
+# Validation V114 (README)
+def test_spherical_density() -> None:
+    """analysis.spherical_density: for single particles at r_j = 0.3 and 0 (h = 0.15) against
+    the average over the sphere by quadrature in cos(theta) (2e5 midpoints) to 1e-6, and the
+    mass, int 4 pi r^2 rho dr = m (trapezoids of 2.5e-5), to 1e-8; inside a uniform FCC
+    sphere of density 1 the field is 1 within the SPH estimate's own error (1%)."""
+    h = np.array([0.15])
+    mu = (np.arange(200000) + 0.5) / 100000 - 1.0
+    for rj in (0.3, 0.0):
+        pos = np.array([[rj, 0.0, 0.0]])
+        for r in (0.05, 0.2, 0.37, 0.449):
+            dist = np.sqrt(np.maximum(r * r + rj * rj - 2 * r * rj * mu, 0.0))
+            want = 2.0 * np.mean(analysis.kernel_w(dist / h[0]) / h[0] ** 3)
+            got = analysis.spherical_density(pos, np.array([2.0]), h, np.array([r]))[0]
+            assert abs(got - want) <= 1e-6 * want, (rj, r, got, want)
+        r = np.linspace(0.0, 0.7, 28001)
+        mass = np.trapezoid(4 * np.pi * r**2 * analysis.spherical_density(
+            pos, np.array([2.0]), h, r), r)
+        assert abs(mass - 2.0) < 1e-8
+    pos = initial.uniform_sphere_lattice(8000, 1.0)
+    n = len(pos)
+    m = np.full(n, 4.0 * np.pi / 3.0 / n)
+    hs = initial.smoothing_lengths(m, np.ones(n), 48)
+    prof = analysis.spherical_density(pos, m, hs, np.linspace(0.1, 0.6, 11))
+    assert np.max(np.abs(prof - 1.0)) < 0.01, prof
 
 
 # ---------------------------------------------------------------------------------------------

@@ -10,6 +10,8 @@ and times in the units of the run's AMNS and RNS).
 * :func:`lane_emden`, :func:`polytrope_density` -- numerical Lane-Emden solution for any
   index 0 <= n < 5 and the density profile of a polytrope of given mass and radius.
 * :func:`radial_profile` -- the SPH density of the particles binned in radius.
+* :func:`spherical_density` -- the spherical average of the SPH density field at given radii
+  (exact for the cubic spline; no binning, so no lattice-shell noise), e.g. a blast's peak.
 * :func:`read_densplot` -- the densNNNN.dat grids of DENSPLOT (spec §10.8).
 * :func:`specific_internal_energy`, :func:`dump_velocities` -- u and the synchronous velocities
   of a dump.
@@ -64,6 +66,7 @@ __all__ = [
     "ring_asymmetry",
     "specific_internal_energy",
     "sph_map",
+    "spherical_density",
     "virial_ratio",
 ]
 
@@ -415,6 +418,48 @@ def radial_profile(pos: np.ndarray, m: np.ndarray, rho: np.ndarray, nbins: int =
     return RadialProfile(r=0.5 * (edges[1:] + edges[:-1]), rho_mean=mean, rho_std=std,
                          count=count, rho_shell=ms / vol, r_particles=r, rho_particles=rho,
                          centre=c)
+
+
+def _spline_moment(q: np.ndarray) -> np.ndarray:
+    """P(q) = int_0^q w(s) s ds for the cubic spline w of :func:`kernel_w` (support q < 2)."""
+    q = np.clip(np.asarray(q, dtype=np.float64), 0.0, 2.0)
+    inner = (q * q / 2.0 - 3.0 * q**4 / 8.0 + 3.0 * q**5 / 20.0) / math.pi
+    u = 2.0 - q
+    outer = (0.275 + 0.25 * (0.3 - (u**4 / 2.0 - u**5 / 5.0))) / math.pi
+    return np.where(q < 1.0, inner, outer)
+
+
+def spherical_density(pos: np.ndarray, m: np.ndarray, h: np.ndarray, radii: np.ndarray,
+                      centre: np.ndarray | None = None) -> np.ndarray:
+    """The SPH density field rho(x) = sum_j m_j W(|x - x_j|, h_j) (cubic spline, support 2 h)
+    averaged over the sphere |x - centre| = r, for every r in ``radii`` [mass/length^3].
+
+    Exact for each particle: the average of W over a sphere of radius r about a particle at
+    distance r_j is (P(q+) - P(q-)) / (2 r r_j h_j) with q+- = (r + r_j)/h_j and |r - r_j|/h_j,
+    P(q) = int_0^q w(s) s ds. Unlike shell averages of the particles' densities (which sample
+    the discrete shells of a lattice when the shells are thinner than h) it is smooth in r, so
+    the radius of its maximum is where the SPH solution puts a density peak. ``centre`` defaults
+    to the origin.
+    """
+    pos = np.asarray(pos, dtype=np.float64)
+    m = np.asarray(m, dtype=np.float64)
+    h = np.asarray(h, dtype=np.float64)
+    c = np.zeros(3) if centre is None else np.asarray(centre, dtype=np.float64)
+    rj = np.sqrt(((pos - c) ** 2).sum(axis=1))
+    radii = np.asarray(radii, dtype=np.float64)
+    out = np.zeros(radii.shape)
+    for k, r in np.ndenumerate(radii):
+        near = np.abs(r - rj) < 2.0 * h
+        rn, hn, mn = rj[near], h[near], m[near]
+        if r <= 0.0:
+            out[k] = np.sum(mn * kernel_w(rn / hn) / hn**3)
+            continue
+        tiny = rn < 1e-12 * hn   # a particle at the centre: W itself
+        rs = np.where(tiny, 1.0, rn)
+        ring = (_spline_moment((r + rn) / hn) - _spline_moment(np.abs(r - rn) / hn)) / (
+            2.0 * r * rs * hn)
+        out[k] = np.sum(mn * np.where(tiny, kernel_w(r / hn) / hn**3, ring))
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
