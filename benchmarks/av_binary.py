@@ -64,16 +64,19 @@ def main(argv: list[str] | None = None) -> int:
                     help="end of the dynamical phase (default TRELOFF + 46, two orbits)")
     ap.add_argument("--treloff", type=float, default=2.0,
                     help="end of the corotating relaxation (2, the 2cr reference inputs')")
+    ap.add_argument("--star", choices=("1es", "1em"), default="1es",
+                    help="the reference star the pair is made of (1es: the 2cr reference inputs' "
+                         "lattice star; 1em: 4000 equal-mass particles off a lattice)")
     ap.add_argument("--workdir", type=Path, help="keep the runs here (default: a temporary folder)")
     a = ap.parse_args(argv)
     tf = a.treloff + 46.0 if a.tf is None else a.tf
     ref = reference()
     work = a.workdir or Path(tempfile.mkdtemp(prefix="av_binary_"))
     work.mkdir(parents=True, exist_ok=True)
-    star = work / "1es"
+    star = work / a.star
     star.mkdir(exist_ok=True)
     for f in ("sph.input", "sph.init"):
-        shutil.copy(ref / "1es" / f, star / f)
+        shutil.copy(ref / a.star / f, star / f)
     edit(star / "sph.input", SOL="1000.0 ,\n NGRADH= 1")
     run(star)
     pair = work / "2cr"
@@ -82,8 +85,9 @@ def main(argv: list[str] | None = None) -> int:
                     "-o", str(pair / "pos.sph")], check=True, capture_output=True)
     for f in ("sph.input", "sph.init"):
         shutil.copy(ref / "2cr" / f, pair / f)
+    # DTOUT = 4 already here, so that the dynamical runs' dumps fall every 4 time units
     edit(pair / "sph.input", SOL="1000.0 ,\n NGRADH= 1 ,\n DUMPBYTES= 8", TF=str(a.treloff),
-         TRELOFF=str(a.treloff))
+         TRELOFF=str(a.treloff), DTOUT="4.0")
     run(pair)
     procs = {}
     for nav in (2, 4):
@@ -91,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         d.mkdir(exist_ok=True)
         for f in ("restart.sph", "restart.aux", "sph.init", "sph.input"):
             shutil.copy(pair / f, d / f)
-        edit(d / "sph.input", TF=str(tf), NAV=str(nav), ALPHA="1.0", BETA="2.0", DTOUT="4.0")
+        edit(d / "sph.input", TF=str(tf), NAV=str(nav), ALPHA="1.0", BETA="2.0")
         procs[nav] = run(d, wait=False)
     for nav, p in procs.items():
         if p.wait() != 0:

@@ -49,7 +49,7 @@ module driver
   use density, only: pressure_factors
   use neighbours, only: nene, adjust, reset_neighbour_warning
   use integrator, only: tstep, advance
-  use viscosity, only: switch_resume
+  use viscosity, only: switch_resume, switch_from_local
   use gradh, only: gradh_start_run
   use gravity_fft, only: qgrav_setup, qgrav_release
   use setups, only: run_setup
@@ -207,6 +207,8 @@ contains
       nrelax = 0
       trelax = 0
       omega2 = 0
+      ! the AV comes on now: the Cullen-Dehnen alpha_i from the relaxed flow, not ALPHA
+      if (nav == 4) call switch_from_local()
     end if
     ! CHECKPT last, so that restart.sph is the state the next iteration starts from
     timed = .false.

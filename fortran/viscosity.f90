@@ -20,14 +20,15 @@
 !>   vsig_i the largest sound speed among i and its neighbours (signal_speeds).
 !> ALPHA is the maximum; the beta term scales with alpha_i/ALPHA (Cullen & Dehnen use
 !> beta = 2 alpha), so both terms switch off in shear flows. A new run starts from alpha_i =
-!> ALPHA; restart.aux keeps alpha_i (the accelerations are in the dump), so 8-byte restarts stay
-!> bit-exact.
+!> ALPHA; where the AV comes on after a relaxation (TRELOFF), or in a restart without alpha_i,
+!> alpha_i starts at alpha_loc (switch_from_local); restart.aux keeps alpha_i (the
+!> accelerations are in the dump), so 8-byte restarts stay bit-exact.
 !> Run-time parameters: GAM, ALPHA, BETA, NKERNEL, NAV (module params).
 module viscosity
   use kinds, only: dp, pi
   use params, only: alpha, beta, nkernel
-  use state, only: npart, x, y, z, vx, vy, vz, vxdot, vydot, vzdot, am, hp, a, rho, divv, curlv, &
-       alphaav, ensure_alphaav
+  use state, only: npart, nit, x, y, z, vx, vy, vz, vxdot, vydot, vzdot, am, hp, a, rho, divv, &
+       curlv, alphaav, ensure_alphaav
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list
   use buffers, only: sized_buffer
@@ -35,10 +36,12 @@ module viscosity
   implicit none
   private
   public :: calcdivv, balsara_factor, hk_pressure
-  public :: switch_start, switch_resume, switch_update, shear_limiter, switch_gradients
+  public :: switch_start, switch_resume, switch_from_local, switch_update, shear_limiter, &
+       switch_gradients
 
   !> Cullen & Dehnen's decay: tau = h/(decay_sigma c) (their 2 l = 0.1; Phantom's 0.1)
   real(dp), parameter, public :: decay_sigma = 0.1_dp
+  logical :: start_local = .false.        !< the next update starts alpha_i at alpha_loc
   real(dp), allocatable :: vsig(:)        !< the switch's signal speeds (signal_speeds)
   integer, parameter :: ngsum = 24        !< the sums per particle of switch_gradients
   real(dp), allocatable :: gwork(:)       !< the sums of switch_gradients (ngsum N)
@@ -109,18 +112,34 @@ contains
     end do
   end subroutine owner_divv
 
-  !> A new run (LFSTART): alpha_i = ALPHA.
+  !> A new run (LFSTART): alpha_i = ALPHA (its first flow is unknown: a blast or a shock tube
+  !> starts with its discontinuity).
   subroutine switch_start()
     call ensure_alphaav(alpha)
     alphaav(1:npart) = alpha
+    start_local = .false.
   end subroutine switch_start
 
-  !> A restart: alpha_i came from restart.aux (found), or alpha_i = ALPHA (not bit-exact then).
+  !> A restart: alpha_i came from restart.aux (found). Else a dump of iteration 0 (the first
+  !> state of a new run, e.g. written by LFSTART for `starcrash.initial.write_run`) starts
+  !> from alpha_i = ALPHA as a new run does, and a later one from the switch's own alpha_loc
+  !> at its first update (switch_from_local; not bit-exact then).
   subroutine switch_resume(found)
     logical, intent(in) :: found
     call ensure_alphaav(alpha)
-    if (.not. found) alphaav(1:npart) = alpha
+    if (.not. found) then
+      alphaav(1:npart) = alpha
+      start_local = (nit > 0)
+    end if
   end subroutine switch_resume
+
+  !> Where the AV comes on only now, after a relaxation (TRELOFF) or in a restart that has no
+  !> alpha_i: the next switch_update sets alpha_i = alpha_loc instead of keeping the larger of
+  !> the two. A relaxed star or binary is in equilibrium and needs no viscosity; alpha_i = ALPHA
+  !> would heat it for the decay time h/(0.1 vsig), tens of time units in a cool envelope.
+  subroutine switch_from_local()
+    start_local = .true.
+  end subroutine switch_from_local
 
   !> After switch_gradients at the end of a step of length dtstep: the new alpha_i (module
   !> header); dtstep = 0 (LFSTART) changes nothing.
@@ -141,12 +160,13 @@ contains
       else
         aloc = 0
       end if
-      if (aloc >= alphaav(i)) then
+      if (start_local .or. aloc >= alphaav(i)) then
         alphaav(i) = aloc
       else if (vs > 0) then
         alphaav(i) = aloc + (alphaav(i) - aloc) * exp(-decay_sigma * vs * dtstep / hi)
       end if
     end do
+    start_local = .false.
   end subroutine switch_update
 
   !> vsig_i = the largest sound speed among particle i and its neighbours (both ways of every

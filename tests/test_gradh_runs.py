@@ -58,11 +58,11 @@ def test_sedov_energy_second_order(tmp_path: Path) -> None:
 
 
 # Validation V111 (README)
-@pytest.mark.parametrize("nav,measured", [(2, 1.65e-4), (4, 1.67e-4)])
+@pytest.mark.parametrize("nav,measured", [(2, 1.65e-4), (4, 1.68e-4)])
 def test_sedov_energy_with_the_energy_equation(tmp_path: Path, nav: int, measured: float) -> None:
     """Issue 18's Sedov target: 20k particles (19986), NGRADH = 1, ALPHA = 1, BETA = 2, CN = 0.3,
     to t = 0.15, max |dE/E| <= 2e-4 (Phantom's test tolerance). Met with the energy equation
-    (NINTVAR = 2, u evolved with its corrector): 1.65e-4 with NAV = 2 and 1.67e-4 with NAV = 4,
+    (NINTVAR = 2, u evolved with its corrector): 1.65e-4 with NAV = 2 and 1.68e-4 with NAV = 4,
     in about twice the steps (its u/|du/dt| limit); the entropy form takes 119 steps and loses
     9.4e-4 (8.2e-4 with NAV = 4), 2.2e-4 at CN = 0.15."""
     drift = _max_drift(_sedov(tmp_path / "u", 20000, tf=0.15, cn=0.3, nav=nav, nintvar=2))
@@ -163,6 +163,35 @@ def _relaxed(d: Path, star: str, **changes: str) -> tuple[float, float, float]:
     w, t, u = float(en.epot[-1]), float(en.ekin[-1]), float(en.eint[-1])
     # (3(G-1)U + W + 2T)/|W|, the virial ratio of `starcrash run`; GAM = 2 (n = 1)
     return w, (3.0 * u + w + 2.0 * t) / abs(w), (rg - w) / abs(w)
+
+
+# Validation V115 (README)
+def test_switch_starts_from_the_relaxed_flow(tmp_path: Path) -> None:
+    """NAV = 4 where the AV comes on only after a relaxation: the 1es inputs (959 particles,
+    NGRADH = 1) relaxed (NRELAX = 1) to TRELOFF = 2, then free to t = 2.3. alpha_i starts at
+    the switch's alpha_loc of the relaxed star, not at ALPHA = 1: measured mean 3.0e-3, max
+    0.027 at t = 2.3 (starting at ALPHA, as before, alpha_i was still 0.86-0.90). Resumed from
+    that restart.sph without its restart.aux (no alpha_i), alpha_i starts from alpha_loc again."""
+    extra = {"SOL": "1000.0 ,\n NGRADH= 1 ,\n DUMPBYTES= 8 ,\n NITCH= 2", "N": "2000",
+             "TF": "2.3", "TRELOFF": "2.0", "NAV": "4", "ALPHA": "1.0", "BETA": "2.0",
+             "ETA2": "0.01"}
+    d = tmp_path / "relaxed"
+    _relaxed(d, "1es", **extra)
+    aux = scio.read_restart_aux(d / "restart.aux")
+    dump = scio.read_dump(d / "restart.sph")
+    assert aux.t == float(dump.t) > 2.2 and aux.alpha is not None
+    assert float(np.mean(aux.alpha)) < 0.01 and float(np.max(aux.alpha)) < 0.1, aux.alpha
+    resumed = tmp_path / "resumed"
+    resumed.mkdir()
+    for f in ("restart.sph", "sph.init", "sph.input"):
+        shutil.copy(d / f, resumed / f)
+    (resumed / "sph.input").write_text((d / "sph.input").read_text().replace(
+        " TF= 2.3", " TF= 2.4"))
+    proc = run_exe(resumed)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    again = scio.read_restart_aux(resumed / "restart.aux")
+    assert again.t > aux.t and again.alpha is not None
+    assert float(np.mean(again.alpha)) < 0.01 and float(np.max(again.alpha)) < 0.1, again.alpha
 
 
 # Validation V83 (README)

@@ -595,3 +595,30 @@ def test_pos_whitespace_header(tmp_path):
     p = scio.read_pos(path)
     assert (p.n, p.nnopt, p.trelax) == (2, 48, 1.0)
     assert list(p.z) == [3.0, -3.0] and p.total_mass == 1.0
+
+
+# Validation V116 (README)
+def test_read_restart_aux(tmp_path: Path) -> None:
+    """io.read_restart_aux on restart.aux files built from the layout of fortran/dump_io.f90:
+    SCAUX001 (UIJMAX, DIVV) and SCAUX002 with FLAGS 3 (ALPHA_i and HPREV) give the arrays back
+    exactly; another magic, a truncated file and a wrong length are refused naming the file."""
+    n = 5
+    rng = np.random.default_rng(3)
+    arrays = rng.normal(size=(4, n))
+    head1 = b"SCAUX001" + np.array([n, 7], "=i8").tobytes() + np.array([1.25], "=f8").tobytes()
+    (tmp_path / "a1").write_bytes(head1 + arrays[:2].tobytes())
+    aux = scio.read_restart_aux(tmp_path / "a1")
+    assert (aux.n, aux.nit, aux.t, aux.dt, aux.alpha, aux.hprev) == (n, 7, 1.25, None, None, None)
+    np.testing.assert_array_equal(aux.divv, arrays[1])
+    head2 = (b"SCAUX002" + np.array([n, 9], "=i8").tobytes() + np.array([2.5, 0.01], "=f8")
+             .tobytes() + np.array([3], "=i8").tobytes())
+    (tmp_path / "a2").write_bytes(head2 + arrays.tobytes())
+    aux = scio.read_restart_aux(tmp_path / "a2")
+    assert (aux.nit, aux.t, aux.dt) == (9, 2.5, 0.01)
+    np.testing.assert_array_equal(aux.alpha, arrays[2])
+    np.testing.assert_array_equal(aux.hprev, arrays[3])
+    for name, data in (("bad", b"SCAUX003" + head2[8:]), ("short", head2[:20]),
+                       ("long", head2 + arrays.tobytes() + b"x")):
+        (tmp_path / name).write_bytes(data)
+        with pytest.raises(scio.DumpError, match=name):
+            scio.read_restart_aux(tmp_path / name)

@@ -49,6 +49,7 @@ __all__ = [
     "HistoryError",
     "Pos",
     "PosError",
+    "RestartAux",
     "atomic_write_bytes",
     "checksum_path",
     "commit_with_checksum",
@@ -66,6 +67,7 @@ __all__ = [
     "read_gwdata",
     "read_history",
     "read_pos",
+    "read_restart_aux",
     "read_spin",
     "verify_checksum",
     "write_biout",
@@ -719,6 +721,55 @@ def iter_dumps(dirpath: PathLike) -> list[Path]:
             found.append((int(m.group(1)), entry.name, entry))
     found.sort()
     return [e for _, _, e in found]
+
+
+@dataclass
+class RestartAux:
+    """The contents of ``restart.aux`` (written beside restart.sph with DUMPBYTES = 8 and
+    artificial viscosity, NGRADH = 1 or NAV = 4; README "Checksums" and fortran/dump_io.f90)."""
+
+    n: int                  #: particle count of the restart.sph it belongs to
+    nit: int                #: its iteration number
+    t: float                #: its time [code time], bit-identical to the dump's
+    dt: float | None        #: the last step (SCAUX002 only)
+    uijmax: np.ndarray      #: the AV's largest mu_ij of each particle (TSTEP, NAV = 1, 2, 4)
+    divv: np.ndarray        #: div v of each particle (NAV = 3) [1/time]
+    alpha: np.ndarray | None   #: the Cullen-Dehnen alpha_i (NAV = 4)
+    hprev: np.ndarray | None   #: h of the solve before the last (NGRADH = 1) [length]
+
+
+def read_restart_aux(path: PathLike) -> RestartAux:
+    """Read a ``restart.aux`` (native byte order, 8-byte values): magic 'SCAUX001' or
+    'SCAUX002', N, NIT (int64), T, [DT (float64), FLAGS (int64)], UIJMAX(N), DIVV(N), then for
+    SCAUX002 ALPHA_i(N) if FLAGS has 1 and HPREV(N) if it has 2. Raises :class:`DumpError`
+    naming the file when it is not such a file."""
+    p = os.fspath(path)
+    try:
+        data = Path(p).read_bytes()
+    except OSError as exc:
+        raise _fail(p, f"cannot read: {exc.strerror or exc}") from None
+    magic = data[:8]
+    if magic not in (b"SCAUX001", b"SCAUX002"):
+        raise _fail(p, f"not a restart.aux (magic {magic!r})")
+    if len(data) < 32:
+        raise _fail(p, "truncated header")
+    n, nit = (int(v) for v in np.frombuffer(data, "=i8", 2, 8))
+    t = float(np.frombuffer(data, "=f8", 1, 24)[0])
+    dt, flags, off = None, 0, 32
+    if magic == b"SCAUX002":
+        if len(data) < 48:
+            raise _fail(p, "truncated header")
+        dt = float(np.frombuffer(data, "=f8", 1, 32)[0])
+        flags = int(np.frombuffer(data, "=i8", 1, 40)[0])
+        off = 48
+    narr = 2 + (flags & 1) + ((flags >> 1) & 1)
+    if n < 0 or len(data) != off + 8 * n * narr:
+        raise _fail(p, f"{len(data)} bytes, not the {off + 8 * max(n, 0) * narr} of N = {n}")
+    arrays = np.frombuffer(data, "=f8", n * narr, off).reshape(narr, n).copy()
+    alpha = arrays[2] if flags & 1 else None
+    hprev = arrays[2 + (flags & 1)] if flags & 2 else None
+    return RestartAux(n=n, nit=nit, t=t, dt=dt, uijmax=arrays[0], divv=arrays[1], alpha=alpha,
+                      hprev=hprev)
 
 
 # ---------------------------------------------------------------------------------------------
