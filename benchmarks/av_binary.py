@@ -1,18 +1,19 @@
 """Dissipation of the artificial viscosity in a corotating binary: NAV = 4 (Cullen-Dehnen switch)
 against NAV = 2 (Monaghan, constant alpha), both with NGRADH = 1 and the same ALPHA = 1, BETA = 2.
 
-The workflow a user follows (README "Conservative SPH"): the reference 1es star relaxed with
-NGRADH = 1 to t = 10, `starcrash b2pos`, the 2cr reference inputs (corotating relaxation of the
-pair at SEP0 = 3 to TRELOFF = 2), then the dynamical phase for two orbits (t = 2 .. 48, the
-orbital period is 22.8) once with each NAV from the same relaxed state. In a binary in
-equilibrium the AV has nothing to capture: every bit of entropy it adds is spurious heating of
-the shear and rotation flow. Printed per dump: the entropy gained, sum m (A - A0) / sum m A0, in all
-and in the half of the particles above the median density (the stars' bodies, without their
-surfaces), and the largest distance of a particle from the centre of mass.
+The workflow a user follows (README "Conservative SPH"): a reference star (1es, the star of the
+2cr reference pos.sph, or 1em with --star 1em) relaxed with NGRADH = 1 to t = 10, `starcrash
+b2pos`, the 2cr reference inputs (corotating relaxation of the pair at SEP0 = 3 to TRELOFF = 2,
+or --treloff), then the dynamical phase for two orbits (to TRELOFF + 46, the orbital period is
+22.8) once with each NAV from the same relaxed state. In a binary in equilibrium the AV has
+nothing to capture: every bit of entropy it adds is spurious heating. Printed per dump: the
+entropy gained, sum m (A - A0) / sum m A0, in all and in the half of the particles above the
+median density (the stars' bodies, without their surfaces), and the largest distance of a
+particle from the centre of mass.
 
-    python benchmarks/av_binary.py [--tf 48] [--workdir DIR]
+    python benchmarks/av_binary.py [--star 1es|1em] [--treloff 2] [--tf T] [--workdir DIR]
 
-About 10 minutes on 2 cores (the two dynamical runs in parallel).
+About 10 minutes on 2 cores for 1es (the two dynamical runs in parallel), 5 for 1em.
 """
 
 from __future__ import annotations

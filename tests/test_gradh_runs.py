@@ -194,6 +194,62 @@ def test_switch_starts_from_the_relaxed_flow(tmp_path: Path) -> None:
     assert float(np.mean(again.alpha)) < 0.01 and float(np.max(again.alpha)) < 0.1, again.alpha
 
 
+def _edited(src: Path, dst: Path, **values: str) -> None:
+    """Copy the sph.input `src` to `dst` with `values` (sph.input spellings) set."""
+    text = src.read_text()
+    for name, value in values.items():
+        text, count = re.subn(rf"^ {name}= [^,]*", f" {name}= {value}", text, flags=re.M)
+        assert count == 1, name
+    dst.write_text(text)
+
+
+def _run(d: Path) -> None:
+    proc = run_exe(d)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+
+
+# Validation V117 (README)
+def test_switch_in_a_corotating_binary(tmp_path: Path) -> None:
+    """Issue 18's shear-flow target on a small corotating binary: two 1em stars (the reference
+    inputs with 2000 equal-mass particles, NGRADH = 1, relaxed to t = 10, b2pos), the 2cr
+    reference inputs (SEP0 = 3) relaxed in corotation to TRELOFF = 6, then one orbit (to t = 29)
+    with ALPHA = 1, BETA = 2 and NAV = 2 or 4 from the same state. The binary is in equilibrium:
+    all the entropy the AV adds, sum m (A - A0)/sum m A0, is spurious. Measured NAV = 2 5.3e-4,
+    NAV = 4 3.8e-7 (1400 times less; the issue asks for at least 10). Before alpha_i started from
+    the relaxed flow at TRELOFF (V115) NAV = 4 began at ALPHA, which cost it most of its gain
+    (NAV = 4 with 4000-particle stars: 7.1e-5 against 3.8e-4 of NAV = 2 over two orbits)."""
+    star = tmp_path / "star"
+    star.mkdir()
+    _edited(reference_file("1em", "sph.input"), star / "sph.input", N="2000",
+            SOL="1000.0 ,\n NGRADH= 1")
+    shutil.copy(reference_file("1em", "sph.init"), star / "sph.init")
+    _run(star)
+    pair = tmp_path / "pair"
+    pair.mkdir()
+    subprocess.run([sys.executable, "-m", "starcrash.cli", "b2pos", str(star / "out010.sph"),
+                    "-o", str(pair / "pos.sph")], check=True, capture_output=True)
+    _edited(reference_file("2cr", "sph.input"), pair / "sph.input", TF="6.0", TRELOFF="6.0",
+            DTOUT="1.0", SOL="1000.0 ,\n NGRADH= 1 ,\n DUMPBYTES= 8")
+    shutil.copy(reference_file("2cr", "sph.init"), pair / "sph.init")
+    _run(pair)
+    start = scio.read_dump(pair / "out006.sph")
+    m = np.asarray(start.am, dtype=float)
+    a0 = np.asarray(start.a, dtype=float)
+    gain = {}
+    for nav in (2, 4):
+        d = tmp_path / f"nav{nav}"
+        d.mkdir()
+        for f in ("restart.sph", "restart.aux", "sph.init"):
+            shutil.copy(pair / f, d / f)
+        _edited(pair / "sph.input", d / "sph.input", TF="29.0", NAV=str(nav), ALPHA="1.0",
+                BETA="2.0")
+        _run(d)
+        end = scio.read_dump(d / "out029.sph")
+        assert abs(float(end.t) - 29.0) < 0.1
+        gain[nav] = float(np.sum(m * (np.asarray(end.a, dtype=float) - a0)) / np.sum(m * a0))
+    assert gain[2] > 0 and 0 <= gain[4] < gain[2] / 10.0, gain
+
+
 # Validation V83 (README)
 def test_relaxed_polytropes(tmp_path: Path) -> None:
     """The reference 1es inputs (7803 particles, NNOPT = 48) and 1em with 6000 particles and
