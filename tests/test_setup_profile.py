@@ -269,9 +269,10 @@ def test_collisions_of_two_mesa_suns(tmp_path: Path) -> None:
     NINTVAR = 2, NAV = 4) on hy1's hyperbolic orbit (SEP0 = 3, VPEAK = 0.3) through `starcrash
     b2pos` (pos.sph + pos.phys: u and composition): head-on (RP = 0.05) and grazing (RP = 0.8),
     to t = 4 at the default CN = 0.6, on 2 ranks. The issue's target, total energy to 1e-3:
-    measured 3.4e-4 head-on and 1.5e-4 grazing (959 particles each: 7.5e-4 and 2.7e-4). The
-    bound and unbound masses of `starcrash remnant` sum to the total to round-off (1e-12), and
-    the head-on collision ejects more than the grazing one (7.6% against 0.20%)."""
+    measured 5.3e-4 head-on and 1.5e-4 grazing (959 particles each, before the switch's
+    gradients were linearly exact: 7.5e-4 and 2.7e-4). The bound and unbound masses of
+    `starcrash remnant` sum to the total to round-off (1e-12), and the head-on collision ejects
+    more than the grazing one (7.8% against 0.18%)."""
     relax = _erg_folder(tmp_path / "relax", N="2500", TF="2.0", DTOUT="2.0", NRELAX="1",
                         TRELAX="0.3")
     px = run_exe(relax)
