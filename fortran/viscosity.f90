@@ -12,7 +12,7 @@
 !>   accelerations of the last force evaluation: Cullen & Dehnen's eq. 9; switch_gradients),
 !>   G and grad a by the linearly exact estimate (Cullen & Dehnen sect. 2.3, Phantom's exact
 !>   linear interpolation): the SPH sums times the inverse of the particles' own second moment,
-!>   so that rigid rotation and any linear flow give d(div v)/dt = 0 exactly, also at a surface,
+!>   so that any linear flow gets its exact d(div v)/dt (0 in rigid rotation), also at a surface,
 !>   xi_i = (div v)^2 / ((div v)^2 + |curl v|^2 + (1e-5 c_i/h_i)^2)   (shear limiter),
 !>   alpha_loc = ALPHA h_i^2 A_i / (vsig_i^2 + h_i^2 A_i),
 !>   alpha_i = alpha_loc where alpha_loc >= alpha_i, else alpha_i decays to alpha_loc on the
