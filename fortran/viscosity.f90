@@ -222,12 +222,12 @@ contains
     gwork = 0
     do i = n_lower, n_upper
       ii = i - n_lower + 1
-      call owner_gradients(i, nbr_start(ii), nbr_end(ii), nbr_list, n, bdw, gwork)
+      call owner_gradients(i, nbr_start(ii), nbr_end(ii), nbr_list, bdw, gwork)
     end do
     call sum_reduce(gwork)
     call sized_buffer(ddivv, n, exact=.true.)
     do i = 1, n
-      associate (s => gwork(i:(ngsum-1)*n+i:n))
+      associate (s => gwork((i - 1) * ngsum + 1:i * ngsum))
         ! s(3(a-1)+b) = T_ab, s(9+3(a-1)+b) the same for a, s(19:24) = -M (xx xy xz yy yz zz)
         t = reshape(s(1:9), [3, 3], order=[2, 1])
         ta = reshape(s(10:18), [3, 3], order=[2, 1])
@@ -270,12 +270,13 @@ contains
     end if
   end subroutine inverse_moment
 
-  !> The sums of switch_gradients over owner i's list (halves to i and j, as owner_divv).
-  subroutine owner_gradients(i, k1, k2, list, n, bw, g)
-    integer, intent(in) :: i, k1, k2, list(*), n
+  !> The sums of switch_gradients over owner i's list (halves to i and j, as owner_divv), the
+  !> ngsum sums of a particle side by side in g (one or two cache lines per particle).
+  subroutine owner_gradients(i, k1, k2, list, bw, g)
+    integer, intent(in) :: i, k1, k2, list(*)
     real(dp), intent(inout) :: bw(*), g(*)
-    integer :: k, j, c
-    real(dp) :: hi2inv, hi5inv, r(3), dv(3), da(3), halfmi, halfmj, dij, t(ngsum)
+    integer :: k, j, bj
+    real(dp) :: hi2inv, hi5inv, r(3), dv(3), da(3), halfmi, halfmj, dij, t(ngsum), own(ngsum)
     hi2inv = 1.0_dp / (hp(i) * hp(i))
     hi5inv = hi2inv * hi2inv / hp(i)
     halfmi = 0.5_dp * am(i)
@@ -284,6 +285,7 @@ contains
       bw(k) = (x(i) - x(j))**2 + (y(i) - y(j))**2 + (z(i) - z(j))**2
     end do
     call kernel_dw_block(nkernel, k2 - k1 + 1, hi2inv, hi5inv, bw)
+    own = 0
     do k = 1, k2 - k1 + 1
       j = list(k1 + k - 1)
       if (j == i) cycle
@@ -303,11 +305,11 @@ contains
       t(22:23) = r(2:3) * r(2) * dij
       t(24) = r(3) * r(3) * dij
       halfmj = 0.5_dp * am(j)
-      do c = 1, ngsum
-        g((c - 1) * n + i) = g((c - 1) * n + i) + halfmj * t(c)
-        g((c - 1) * n + j) = g((c - 1) * n + j) + halfmi * t(c)
-      end do
+      own = own + halfmj * t
+      bj = (j - 1) * ngsum
+      g(bj + 1:bj + ngsum) = g(bj + 1:bj + ngsum) + halfmi * t
     end do
+    g((i - 1) * ngsum + 1:i * ngsum) = g((i - 1) * ngsum + 1:i * ngsum) + own
   end subroutine owner_gradients
 
 
