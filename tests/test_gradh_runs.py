@@ -143,18 +143,28 @@ def test_exact_restart(tmp_path: Path) -> None:
         assert same == with_aux, (with_aux, outs)
 
 
+def _edited(src: Path, dst: Path, **values: str) -> None:
+    """Copy the sph.input `src` to `dst` with `values` (sph.input spellings) set."""
+    text = src.read_text()
+    for name, value in values.items():
+        text, count = re.subn(rf"^ {name}= [^,]*", f" {name}= {value}", text, flags=re.M)
+        assert count == 1, name
+    dst.write_text(text)
+
+
+def _run(d: Path) -> None:
+    proc = run_exe(d)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+
+
 def _relaxed(d: Path, star: str, **changes: str) -> tuple[float, float, float]:
     """Relax the reference `star` (1es or 1em) inputs with NGRADH = 1 and `changes` (sph.input
     spellings); (W, virial ratio, (sum m r.g - W)/|W|) of the final state."""
     d.mkdir()
-    text = reference_file(star, "sph.input").read_text()
-    for name, value in ({"SOL": "1000.0 ,\n NGRADH= 1"} | changes).items():
-        text, count = re.subn(rf"^ {name}= [^,]*", f" {name}= {value}", text, flags=re.M)
-        assert count == 1, name
-    (d / "sph.input").write_text(text)
+    _edited(reference_file(star, "sph.input"), d / "sph.input",
+            **({"SOL": "1000.0 ,\n NGRADH= 1"} | changes))
     shutil.copy(reference_file(star, "sph.init"), d / "sph.init")
-    proc = run_exe(d)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    _run(d)
     en = scio.read_energy(d / "energy.sph")
     dump = scio.read_dump(d / "restart.sph")
     m = np.asarray(dump.am, dtype=float)
@@ -183,29 +193,13 @@ def test_switch_starts_from_the_relaxed_flow(tmp_path: Path) -> None:
     assert float(np.mean(aux.alpha)) < 0.01 and float(np.max(aux.alpha)) < 0.1, aux.alpha
     resumed = tmp_path / "resumed"
     resumed.mkdir()
-    for f in ("restart.sph", "sph.init", "sph.input"):
+    for f in ("restart.sph", "sph.init"):
         shutil.copy(d / f, resumed / f)
-    (resumed / "sph.input").write_text((d / "sph.input").read_text().replace(
-        " TF= 2.3", " TF= 2.4"))
-    proc = run_exe(resumed)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    _edited(d / "sph.input", resumed / "sph.input", TF="2.4")
+    _run(resumed)
     again = scio.read_restart_aux(resumed / "restart.aux")
     assert again.t > aux.t and again.alpha is not None
     assert float(np.mean(again.alpha)) < 0.01 and float(np.max(again.alpha)) < 0.1, again.alpha
-
-
-def _edited(src: Path, dst: Path, **values: str) -> None:
-    """Copy the sph.input `src` to `dst` with `values` (sph.input spellings) set."""
-    text = src.read_text()
-    for name, value in values.items():
-        text, count = re.subn(rf"^ {name}= [^,]*", f" {name}= {value}", text, flags=re.M)
-        assert count == 1, name
-    dst.write_text(text)
-
-
-def _run(d: Path) -> None:
-    proc = run_exe(d)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
 
 
 # Validation V117 (README)
