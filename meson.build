@@ -110,6 +110,7 @@ core_sources = files(
   'fortran/buffers.f90',
   'fortran/eos.f90',
   'fortran/gradh.f90',
+  'fortran/particle_order.f90',
   'fortran/density.f90',
   'fortran/viscosity.f90',
   'fortran/forces.f90',

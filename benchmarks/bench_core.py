@@ -66,16 +66,17 @@ BASE_INPUT: dict[str, float | int] = dict(
 )
 
 
-def core_arguments(n_request: int, ngr: int) -> dict[str, float | int]:
+def core_arguments(n_request: int, ngr: int, particleorder: int = 1) -> dict[str, float | int]:
     """Keyword arguments of ``_core.sc_set_input`` (as starcrash.driver builds them).
 
-    The environment variable STARCRASH_BENCH_NNMAX, when set, replaces NNMAX
-    (the --nnmax option of the command line passes it to the workers).
+    particleorder: PARTICLEORDER (1, the default: the core keeps the particles in Morton order;
+    0: in the order they were given). The environment variable STARCRASH_BENCH_NNMAX, when set,
+    replaces NNMAX (the --nnmax option of the command line passes it to the workers).
     """
     from starcrash import inputs
 
     base = dict(BASE_INPUT)
-    base.update(n=n_request, ngr=ngr)
+    base.update(n=n_request, ngr=ngr, particleorder=particleorder)
     if os.environ.get("STARCRASH_BENCH_NNMAX"):
         base["nnmax"] = int(os.environ["STARCRASH_BENCH_NNMAX"])
     run = inputs.RunInput(**base)  # the other settings take the package defaults
@@ -169,7 +170,8 @@ def morton_order(x: np.ndarray, y: np.ndarray, z: np.ndarray, bits: int = 10) ->
 
 
 def _reload(comm: object, n_request: int, ngr: int, order: str) -> None:
-    """Take the particles of the set-up run, permute them, and start again from them (INAME 'arr').
+    """Take the particles of the set-up run, permute them, and start again from them (INAME 'arr')
+    with PARTICLEORDER = 0, so that the core keeps that order.
 
     order: 'none' (the set-up's own order), 'morton' or 'random'. The physics is
     unchanged (a relabelling); only the memory order of the particle arrays differs.
@@ -185,7 +187,7 @@ def _reload(comm: object, n_request: int, ngr: int, order: str) -> None:
         perm = np.random.default_rng(12345).permutation(n)
     else:
         perm = np.arange(n)
-    _core.sc_set_input(**core_arguments(n_request, ngr))
+    _core.sc_set_input(**core_arguments(n_request, ngr, particleorder=0))
     _core.sc_load_particles(comm.py2f(), *(v[perm] for v in (x, y, z, vx, vy, vz, am, hp, a)))
     ierr, msg = _core.sc_start(comm.py2f(), "arr", "")
     if ierr != 0:
@@ -195,8 +197,10 @@ def _reload(comm: object, n_request: int, ngr: int, order: str) -> None:
 def worker(setup: str, n_request: int, iters: int, ngr: int, out: Path, order: str = "") -> None:
     """Set up one run, time `iters` iterations, reduce over ranks, rank 0 writes JSON to `out`.
 
-    order ('', 'none', 'morton', 'random'): when given, the particles of the setup
-    are reloaded in that order before the timing (see _reload).
+    order ('', 'none', 'morton', 'random', 'core'): 'none', 'morton' and 'random' reload the
+    particles of the setup in that order before the timing, kept by PARTICLEORDER = 0 (see
+    _reload); 'core' and '' are the setup's particles in the core's own order (PARTICLEORDER = 1,
+    the default: Morton order, renewed every 25 iterations).
     """
     from mpi4py import MPI
 
@@ -220,7 +224,7 @@ def worker(setup: str, n_request: int, iters: int, ngr: int, out: Path, order: s
             raise SystemExit(f"bench_core: sc_start: {msg.decode(errors='replace').strip()}")
         comm.Barrier()
         setup_wall = time.perf_counter() - w0
-        if order:
+        if order and order != "core":
             _reload(comm, n_request, ngr, order)
         npart, _ = _core.sc_npart()
 
@@ -862,7 +866,8 @@ def print_report(rep: Report) -> None:
               f"faster than 1 here.")
     if rep.orders:
         print("Particle order (memory locality): the set-up's particles reloaded "
-              "(INAME 'arr') in another order:")
+              "(INAME 'arr') in another order and kept so (PARTICLEORDER=0), and 'core': "
+              "the core's own Morton order (PARTICLEORDER=1, the default):")
         for r in rep.orders:
             print(f"  {r.setup} N={r.npart} ranks={r.ranks} {r.order:7s} {r.cpu_per_iter:.4f} "
                   f"CPU s/it  {r.wall_per_iter:.4f} wall s/it  (c/w "
@@ -900,7 +905,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n", type=int, default=16000, help=argparse.SUPPRESS)
     p.add_argument("--ngr", type=int, default=1, help=argparse.SUPPRESS)
     p.add_argument("--out", type=Path, help=argparse.SUPPRESS)
-    p.add_argument("--order", default="", choices=["", "none", "morton", "random"],
+    p.add_argument("--order", default="", choices=["", "none", "morton", "random", "core"],
                    help=argparse.SUPPRESS)
     p.add_argument("--iters", type=int, default=20, help="timed iterations per configuration (20)")
     p.add_argument("--setups", default="1es,1em", help="comma-separated setups (1es,1em)")
@@ -923,7 +928,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-ceiling", action="store_true",
                    help="skip the two-independent-processes check of what 2 cores can give")
     p.add_argument("--no-order", action="store_true",
-                   help="skip the particle-order check (as built / Morton / random, 1 rank)")
+                   help="skip the particle-order check (as built / Morton / random / the core's)")
     p.add_argument("--profile", action="store_true",
                    help="perf breakdown at ~100k per setup and rank count")
     p.add_argument("--profile-only", action="store_true", help="only the perf breakdown")
@@ -989,8 +994,8 @@ def main(argv: list[str] | None = None) -> int:
             setup = setups[0]
             rep.ceiling = ceiling(setup, sizes[setup][-1], iters, a.idle_wait)
         if not a.no_order and not a.quick:
-            plan = [(1, o) for o in ("none", "morton", "random")]
-            plan += [(2, o) for o in ("none", "morton") if 2 in ranks]
+            plan = [(1, o) for o in ("none", "morton", "random", "core")]
+            plan += [(2, o) for o in ("none", "morton", "core") if 2 in ranks]
             for setup in setups:
                 for nr, order in plan:
                     try:

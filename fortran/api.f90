@@ -4,7 +4,7 @@
 !>
 !> Run control:  sc_set_input, sc_check_input, sc_start, sc_step, sc_finish, sc_energies,
 !>               sc_write_start_dump, sc_write_dump
-!> State access: sc_npart, sc_get_particles, sc_get_gravity, sc_load_particles,
+!> State access: sc_npart, sc_get_particles, sc_get_gravity, sc_load_particles, sc_particle_order,
 !>               sc_set_accelerations
 !> Pieces for tests: sc_kernel, sc_tables, sc_nene, sc_rhos, sc_nene_rhos, sc_hydro, sc_adots,
 !>               sc_viscosity_fields, sc_av_switch, sc_gradh_tolerance, sc_adjust
@@ -15,9 +15,9 @@
 subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
      xgrmin, xgrmax, ygrmin, ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, &
      nrelax, trelax, sep0, qdar, amns, rns, rp, vpeak, treloff, ngravrad, sol, &
-     ngrav, nnmax, nitch, dumpbytes, gravself, checkmin, ndensplot, nkernel, cn, ngradh, neos, &
-     nintvar, meanmu, munit, runit, profilefile, stellarevolutioncodetype, densityexponent, &
-     mco, hco, e0, quiet)
+     ngrav, nnmax, nitch, dumpbytes, gravself, checkmin, ndensplot, particleorder, nkernel, cn, &
+     ngradh, neos, nintvar, meanmu, munit, runit, profilefile, stellarevolutioncodetype, &
+     densityexponent, mco, hco, e0, quiet)
   use kinds, only: dp
   use params, only: p_tf => tf, p_dtout => dtout, p_gam => gam, p_n => n_input, p_nnopt => nnopt, &
        p_nav => nav, p_alpha => alpha, p_beta => beta, p_eta2 => eta2, p_ngr => ngr, &
@@ -31,13 +31,15 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
        p_cn => cn, p_ngradh => ngradh, p_neos => neos, p_nintvar => nintvar, p_munit => munit, &
        p_runit => runit, p_meanmu => meanmu, p_profilefile => profilefile, &
        p_secode => stellarevolutioncodetype, p_densityexponent => densityexponent, &
-       p_mco => mco, p_hco => hco, p_e0 => e0
+       p_mco => mco, p_hco => hco, p_e0 => e0, &
+       p_particleorder => particleorder
   implicit none
   real(dp), intent(in) :: tf, dtout, gam, alpha, beta, eta2, xgrmin, xgrmax, ygrmin, ygrmax, &
        zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, trelax, sep0, qdar, amns, rns, rp, &
        vpeak, treloff, sol, checkmin, cn, meanmu, munit, runit, densityexponent, mco, hco, e0
   integer, intent(in) :: n, nnopt, nav, ngr, nrelax, ngravrad, ngrav, nnmax, nitch, dumpbytes, &
-       gravself, ndensplot, nkernel, ngradh, neos, nintvar, stellarevolutioncodetype, quiet
+       gravself, ndensplot, nkernel, ngradh, neos, nintvar, stellarevolutioncodetype, &
+       particleorder, quiet
   character(len=*), intent(in) :: profilefile
   p_tf = tf; p_dtout = dtout; p_gam = gam; p_n = n; p_nnopt = nnopt; p_nav = nav
   p_alpha = alpha; p_beta = beta; p_eta2 = eta2; p_ngr = ngr
@@ -51,6 +53,7 @@ subroutine sc_set_input(tf, dtout, gam, n, nnopt, nav, alpha, beta, eta2, ngr, &
   p_ngradh = ngradh; p_neos = neos; p_nintvar = nintvar; p_munit = munit; p_runit = runit
   p_meanmu = meanmu; p_profilefile = profilefile; p_secode = stellarevolutioncodetype
   p_densityexponent = densityexponent; p_mco = mco; p_hco = hco; p_e0 = e0
+  p_particleorder = particleorder
 end subroutine sc_set_input
 
 !> The core's own check of the parameters (the same as starcrash.x applies).
@@ -119,22 +122,26 @@ end subroutine sc_npart
 !> Set the accelerations of the state (VXDOT, VYDOT, VZDOT: what the next step starts from).
 subroutine sc_set_accelerations(n, ax, ay, az)
   use kinds, only: dp
-  use state, only: vxdot, vydot, vzdot
+  use state, only: vxdot, vydot, vzdot, reordered, slot_of
   implicit none
   integer, intent(in) :: n
   real(dp), intent(in), dimension(n) :: ax, ay, az
-  vxdot(1:n) = ax; vydot(1:n) = ay; vzdot(1:n) = az
+  if (reordered) then
+    vxdot(slot_of(1:n)) = ax; vydot(slot_of(1:n)) = ay; vzdot(slot_of(1:n)) = az
+  else
+    vxdot(1:n) = ax; vydot(1:n) = ay; vzdot(1:n) = az
+  end if
 end subroutine sc_set_accelerations
 
 !> The self-gravity acceleration of the last QGRAV (GX, GY, GZ; zeros with NGR = 0).
 subroutine sc_get_gravity(n, gx, gy, gz)
   use kinds, only: dp
-  use state, only: sgx => gx, sgy => gy, sgz => gz
+  use state, only: sgx => gx, sgy => gy, sgz => gz, in_user_order
   implicit none
   integer, intent(in) :: n
   real(dp), intent(out), dimension(n) :: gx, gy, gz
   !f2py intent(out) gx, gy, gz
-  gx = sgx(1:n); gy = sgy(1:n); gz = sgz(1:n)
+  gx = in_user_order(sgx, n); gy = in_user_order(sgy, n); gz = in_user_order(sgz, n)
 end subroutine sc_get_gravity
 
 !> Copy of the particle state (arrays of length n = current N).
@@ -142,15 +149,17 @@ subroutine sc_get_particles(n, x, y, z, vx, vy, vz, am, hp, a, rho, vxdot, vydot
   use kinds, only: dp
   use state, only: sx => x, sy => y, sz => z, svx => vx, svy => vy, svz => vz, sam => am, &
        shp => hp, sa => a, srho => rho, sax => vxdot, say => vydot, saz => vzdot, &
-       spot => grpot, snn => nn
+       spot => grpot, snn => nn, in_user_order
   implicit none
   integer, intent(in) :: n
   real(dp), intent(out), dimension(n) :: x, y, z, vx, vy, vz, am, hp, a, rho, vxdot, vydot, vzdot, grpot
   integer, intent(out) :: nn(n)
   !f2py intent(out) x, y, z, vx, vy, vz, am, hp, a, rho, vxdot, vydot, vzdot, grpot, nn
-  x = sx(1:n); y = sy(1:n); z = sz(1:n); vx = svx(1:n); vy = svy(1:n); vz = svz(1:n)
-  am = sam(1:n); hp = shp(1:n); a = sa(1:n); rho = srho(1:n)
-  vxdot = sax(1:n); vydot = say(1:n); vzdot = saz(1:n); grpot = spot(1:n); nn = snn(1:n)
+  x = in_user_order(sx, n); y = in_user_order(sy, n); z = in_user_order(sz, n)
+  vx = in_user_order(svx, n); vy = in_user_order(svy, n); vz = in_user_order(svz, n)
+  am = in_user_order(sam, n); hp = in_user_order(shp, n); a = in_user_order(sa, n)
+  rho = in_user_order(srho, n); vxdot = in_user_order(sax, n); vydot = in_user_order(say, n)
+  vzdot = in_user_order(saz, n); grpot = in_user_order(spot, n); nn = in_user_order(snn, n)
 end subroutine sc_get_particles
 
 !> Put n particles into the state (for tests and Python-built initial conditions). With
@@ -205,48 +214,50 @@ end subroutine sc_tables
 !> NENE on the loaded particles; the lists of this rank's owners as a dense
 !> (maxnb, n) table of global indices (0-padded), and NN of every particle.
 subroutine sc_nene(n, maxnb, nn, lists)
-  use state, only: snn => nn
+  use state, only: snn => nn, in_user_order, user_number
   use parallel, only: n_lower, n_upper
   use neighbours, only: nene, nbr_start, nbr_end, nbr_list
   implicit none
   integer, intent(in) :: n, maxnb
   integer, intent(out) :: nn(n), lists(maxnb, n)
   !f2py intent(out) nn, lists
-  integer :: i, ii, k
+  integer :: i, ii, k, c
   call nene(.false.)
-  nn = snn(1:n)
+  nn = in_user_order(snn, n)
   lists = 0
   do i = n_lower, n_upper
     ii = i - n_lower + 1
     k = min(maxnb, nbr_end(ii) - nbr_start(ii) + 1)
-    lists(1:k, i) = nbr_list(nbr_start(ii):nbr_start(ii) + k - 1)
+    do c = 1, k
+      lists(c, user_number(i)) = user_number(nbr_list(nbr_start(ii) + c - 1))
+    end do
   end do
 end subroutine sc_nene
 
 !> RHOS on the current lists.
 subroutine sc_rhos(n, rho, por2)
   use kinds, only: dp
-  use state, only: srho => rho, spor2 => por2
+  use state, only: srho => rho, spor2 => por2, in_user_order
   use density, only: rhos
   implicit none
   integer, intent(in) :: n
   real(dp), intent(out) :: rho(n), por2(n)
   !f2py intent(out) rho, por2
   call rhos()
-  rho = srho(1:n); por2 = spor2(1:n)
+  rho = in_user_order(srho, n); por2 = in_user_order(spor2, n)
 end subroutine sc_rhos
 
 !> Hydrodynamic accelerations on the current lists and densities.
 subroutine sc_hydro(n, ax, ay, az)
   use kinds, only: dp
-  use state, only: vxdot, vydot, vzdot
+  use state, only: vxdot, vydot, vzdot, in_user_order
   use forces, only: hydro_accelerations
   implicit none
   integer, intent(in) :: n
   real(dp), intent(out) :: ax(n), ay(n), az(n)
   !f2py intent(out) ax, ay, az
   call hydro_accelerations()
-  ax = vxdot(1:n); ay = vydot(1:n); az = vzdot(1:n)
+  ax = in_user_order(vxdot, n); ay = in_user_order(vydot, n); az = in_user_order(vzdot, n)
 end subroutine sc_hydro
 
 !> NENE and the density of every iteration (density%nene_rhos: with NGRADH = 1 the joint
@@ -255,7 +266,7 @@ end subroutine sc_hydro
 subroutine sc_nene_rhos(n, hp, rho, nn, psi)
   use kinds, only: dp
   use params, only: ngradh
-  use state, only: shp => hp, srho => rho, snn => nn
+  use state, only: shp => hp, srho => rho, snn => nn, in_user_order
   use density, only: nene_rhos
   use gradh, only: gpsi => psi
   implicit none
@@ -264,9 +275,9 @@ subroutine sc_nene_rhos(n, hp, rho, nn, psi)
   integer, intent(out) :: nn(n)
   !f2py intent(out) hp, rho, nn, psi
   call nene_rhos(.false.)
-  hp = shp(1:n); rho = srho(1:n); nn = snn(1:n)
+  hp = in_user_order(shp, n); rho = in_user_order(srho, n); nn = in_user_order(snn, n)
   psi = 0
-  if (ngradh == 1) psi = gpsi(1:n)
+  if (ngradh == 1) psi = in_user_order(gpsi, n)
 end subroutine sc_nene_rhos
 
 !> The Cullen-Dehnen switch (NAV = 4, module viscosity) on the current lists and densities:
@@ -274,7 +285,7 @@ end subroutine sc_nene_rhos
 !> switch update for a step of length dtstep. Returns alpha_i, div v, |curl v| and d(div v)/dt.
 subroutine sc_av_switch(n, start, dtstep, alpha_i, dv, cv, ddv)
   use kinds, only: dp
-  use state, only: alphaav, divv, curlv
+  use state, only: alphaav, divv, curlv, in_user_order
   use viscosity, only: switch_gradients, switch_start, switch_update, ddivv
   implicit none
   integer, intent(in) :: n, start
@@ -284,7 +295,8 @@ subroutine sc_av_switch(n, start, dtstep, alpha_i, dv, cv, ddv)
   if (start /= 0) call switch_start()
   call switch_gradients()
   call switch_update(dtstep)
-  alpha_i = alphaav(1:n); dv = divv(1:n); cv = curlv(1:n); ddv = ddivv(1:n)
+  alpha_i = in_user_order(alphaav, n); dv = in_user_order(divv, n)
+  cv = in_user_order(curlv, n); ddv = in_user_order(ddivv, n)
 end subroutine sc_av_switch
 
 !> The relative tolerance of the NGRADH = 1 h-density solve on the neighbour number (module
@@ -304,14 +316,14 @@ end subroutine sc_gradh_tolerance
 !> ADJUST on the current NN; returns the new h.
 subroutine sc_adjust(n, hp)
   use kinds, only: dp
-  use state, only: shp => hp
+  use state, only: shp => hp, in_user_order
   use neighbours, only: adjust
   implicit none
   integer, intent(in) :: n
   real(dp), intent(out) :: hp(n)
   !f2py intent(out) hp
   call adjust()
-  hp = shp(1:n)
+  hp = in_user_order(shp, n)
 end subroutine sc_adjust
 
 !> Start from the loaded particles (sc_load_particles) without running: LFSTART
@@ -347,14 +359,14 @@ end subroutine sc_write_dump
 !> ADOTS (dA/dt from the artificial viscosity, spec §5.0) on the current lists and densities.
 subroutine sc_adots(n, da)
   use kinds, only: dp
-  use state, only: adot
+  use state, only: adot, in_user_order
   use forces, only: adots
   implicit none
   integer, intent(in) :: n
   real(dp), intent(out) :: da(n)
   !f2py intent(out) da
   call adots()
-  da = adot(1:n)
+  da = in_user_order(adot, n)
 end subroutine sc_adots
 
 !> The AV ingredients on the current lists, densities and velocities (spec §5.1-5.5):
@@ -362,18 +374,20 @@ end subroutine sc_adots
 !> Hernquist-Katz's q, each from the function the pair loops use (module viscosity).
 subroutine sc_viscosity_fields(n, dv, cv, cs, fbal, qhk)
   use kinds, only: dp
-  use state, only: divv, curlv, a, rho, hp
+  use state, only: divv, curlv, a, rho, hp, in_user_order
   use viscosity, only: calcdivv, balsara_factor, hk_pressure
   use eos, only: sound_speeds
   implicit none
   integer, intent(in) :: n
   real(dp), intent(out) :: dv(n), cv(n), cs(n), fbal(n), qhk(n)
   !f2py intent(out) dv, cv, cs, fbal, qhk
+  real(dp), allocatable :: ua(:), urho(:), uh(:)
   call calcdivv()
-  dv = divv(1:n); cv = curlv(1:n)
-  call sound_speeds(n, a, rho, cs)
-  fbal = balsara_factor(dv, cv, cs, hp(1:n))
-  qhk = hk_pressure(dv, cs, hp(1:n), rho(1:n))
+  dv = in_user_order(divv, n); cv = in_user_order(curlv, n)
+  ua = in_user_order(a, n); urho = in_user_order(rho, n); uh = in_user_order(hp, n)
+  call sound_speeds(n, ua, urho, cs)
+  fbal = balsara_factor(dv, cv, cs, uh)
+  qhk = hk_pressure(dv, cs, uh, urho)
 end subroutine sc_viscosity_fields
 
 !> Particles off the gravity grid at the last QGRAV (NPOUT, spec §6.6), for progress lines.
@@ -461,11 +475,15 @@ end subroutine sc_timers_report
 !> lists included: tests of their reuse).
 subroutine sc_set_positions(n, x, y, z)
   use kinds, only: dp
-  use state, only: sx => x, sy => y, sz => z
+  use state, only: sx => x, sy => y, sz => z, reordered, slot_of
   implicit none
   integer, intent(in) :: n
   real(dp), intent(in) :: x(n), y(n), z(n)
-  sx(1:n) = x; sy(1:n) = y; sz(1:n) = z
+  if (reordered) then
+    sx(slot_of(1:n)) = x; sy(slot_of(1:n)) = y; sz(slot_of(1:n)) = z
+  else
+    sx(1:n) = x; sy(1:n) = y; sz(1:n) = z
+  end if
 end subroutine sc_set_positions
 
 !> Entries held and allocated by the neighbour lists of this rank: the filtered lists
@@ -524,3 +542,19 @@ subroutine sc_gas_rad(n, rho, tk, mu, p, u, g1, s, t_u, t_p, t_s)
   t_p = temperature_from_p(rho, p, mu, rg, ar)
   t_s = temperature_from_s(rho, s, mu, rg, ar)
 end subroutine sc_gas_rad
+
+!> The memory order of the particles (module particle_order): users(i) is the user's number of
+!> the particle in slot i (1..n when nothing was reordered). For tests and benchmarks.
+subroutine sc_particle_order(n, users)
+  use state, only: reordered, user_of
+  implicit none
+  integer, intent(in) :: n
+  integer, intent(out) :: users(n)
+  !f2py intent(out) users
+  integer :: i
+  if (reordered) then
+    users = user_of(1:n)
+  else
+    users = [(i, i = 1, n)]
+  end if
+end subroutine sc_particle_order

@@ -39,7 +39,8 @@ module driver
        ygrmax, zgrmin, zgrmax, xgrlim, ygrlim, zgrlim, hmin, hmax, nrelax, trelax, sep0, &
        ngravrad, sol, ngrav, treloff, quiet, checkmin, nitch, ngradh, nintvar
   use state, only: npart, t, dt, nit, nout, omega2, initgr, x, y, z, vx, vy, vz, hp, rho, a, &
-       vxdot, vydot, vzdot, nptm, ptm_x, ptm_y, ptm_vx, ptm_vy, ptm_vz
+       vxdot, vydot, vzdot, nptm, ptm_x, ptm_y, ptm_vx, ptm_vy, ptm_vz, user_number, slot_number
+  use particle_order, only: order_particles, reorder_every
   use, intrinsic :: iso_fortran_env, only: error_unit
   use threads, only: nthreads, threads_warning
   use parallel, only: parallel_init, gravquant, is_root, comm, nprocs, n_lower, n_upper, &
@@ -66,6 +67,9 @@ module driver
   real(dp) :: last_checkpoint_wtime = 0
   !> NIT of the last restart.sph written (-1: none in this run)
   integer :: last_checkpoint_nit = -1
+  !> the next step is the first of a run resumed from a dump without restart.aux's order (an
+  !> outNNN.sph): the dump it writes is that dump again, and the particle order stays
+  logical :: rewrites_dump = .false.
 
 contains
 
@@ -95,6 +99,7 @@ contains
     logical, intent(in), optional :: open_history
 
     logical :: restart, found_aux
+    integer, allocatable :: saved_order(:)
 
     call parallel_init(fcomm)
     if (is_root() .and. len(threads_warning()) > 0) then
@@ -114,7 +119,7 @@ contains
       ! the AV signal speeds of the last iteration (8-byte checkpoints), for an exact
       ! first TSTEP; restart.aux sits next to the dump
       if (dump_realsize == 8) then
-        call read_restart_aux(aux_name(trim(restart_file)), found_aux)
+        call read_restart_aux(aux_name(trim(restart_file)), found_aux, saved_order)
         if (nav > 0 .and. .not. found_aux .and. is_root() .and. .not. quiet) write(*, '(a)') &
              ' INIT: no matching restart.aux: the first step after this restart uses no AV '// &
              'signal speeds (not bit-exact)'
@@ -140,6 +145,14 @@ contains
       if (ierr /= 0) return
       call gradh_start_run(.false.)
     end if
+    ! PARTICLEORDER = 1: the memory order of the run that wrote restart.aux, else one from the
+    ! positions read or set up
+    if (allocated(saved_order)) then
+      call order_particles(saved_order)
+    else
+      call order_particles()
+    end if
+    rewrites_dump = restart .and. .not. allocated(saved_order)
     call nene(.not. quiet)
     if (is_root() .and. .not. quiet) call print_parameters()
     ierr = 0
@@ -210,6 +223,14 @@ contains
       ! the AV comes on now: the Cullen-Dehnen alpha_i from the relaxed flow, not ALPHA
       if (nav == 4) call switch_from_local()
     end if
+    ! PARTICLEORDER = 1: the memory order is renewed from the positions at fixed iterations and
+    ! after each outNNN.sph, never at a checkpoint (NITCH and CHECKMIN change no result):
+    ! restart.aux keeps it for a run resumed from restart.sph, a run resumed from outNNN.sph
+    ! makes it from the dump's positions (as its writer did after writing it), and the first
+    ! step of that run writes the same dump number again (B23), after which it keeps its order
+    if ((nout /= nout_before .and. .not. rewrites_dump) .or. mod(nit, reorder_every) == 0) &
+         call order_particles()
+    rewrites_dump = .false.
     ! CHECKPT last, so that restart.sph is the state the next iteration starts from
     timed = .false.
     if (checkmin > 0) then
@@ -278,15 +299,16 @@ contains
       do q = 1, nq
         if (.not. ieee_is_finite(v(q))) exit
       end do
-      key(1) = (npart + 1 - i) * nq + (nq - q)
-      exit
+      ! the lowest number in the user's numbering (slots may be in another order)
+      key(1) = max(key(1), (npart + 1 - user_number(i)) * nq + (nq - q))
     end do
     call max_reduce_int(key)
     if (key(1) == 0) return
 
     ibad = npart + 1 - key(1) / nq
     qbad = nq - mod(key(1), nq)
-    v = [x(ibad), y(ibad), z(ibad), vx(ibad), vy(ibad), vz(ibad), hp(ibad), rho(ibad), a(ibad)]
+    i = slot_number(ibad)
+    v = [x(i), y(i), z(i), vx(i), vy(i), vz(i), hp(i), rho(i), a(i)]
     if (ieee_is_nan(v(qbad))) then
       what = 'NaN'
     else
@@ -326,10 +348,7 @@ contains
       end if
       if (.not. (ieee_is_finite(c2) .and. c2 >= 0 .and. ieee_is_finite(hp(i)) .and. &
            ieee_is_finite(vxdot(i)) .and. ieee_is_finite(vydot(i)) .and. &
-           ieee_is_finite(vzdot(i)))) then
-        key(1) = npart + 1 - i
-        exit
-      end if
+           ieee_is_finite(vzdot(i)))) key(1) = max(key(1), npart + 1 - user_number(i))
     end do
     call max_reduce_int(key)
     nit = nit + 1
@@ -338,9 +357,10 @@ contains
     if (nprocs > 1) call MPI_Bcast(ios, 1, MPI_INTEGER, 0, comm, mpierr)
     if (key(1) > 0) then
       ibad = npart + 1 - key(1)
+      i = slot_number(ibad)
       write(msg, '(a,i0,a,a,a,a,a,a,a,a,a,i0,a,a)') 'TSTEP: DT is not finite: particle ', ibad, &
-           ' has A=', repr_real(a(ibad)), ', RHO=', repr_real(rho(ibad)), ', HP=', &
-           repr_real(hp(ibad)), ', VXDOT=', repr_real(vxdot(ibad)), ' at NIT=', nit, &
+           ' has A=', repr_real(a(i)), ', RHO=', repr_real(rho(i)), ', HP=', &
+           repr_real(hp(i)), ', VXDOT=', repr_real(vxdot(i)), ' at NIT=', nit, &
            '; the state is in ', trim(fname)
     else
       write(msg, '(a,i0,a,a)') 'TSTEP: DT is not finite at NIT=', nit, '; the state is in ', &

@@ -56,7 +56,9 @@
 !> step: the variable-step kick of module integrator and gradh's extrapolation of h need it)
 !> and FLAGS (int64), then UIJMAX(N), DIVV(N) and the arrays FLAGS names, in this order:
 !> 1 = the Cullen-Dehnen ALPHA_i(N) (NAV = 4), 2 = HPREV(N), the h of the solve before the last
-!> (NGRADH = 1).
+!> (NGRADH = 1), 4 = the memory order of the particles (PARTICLEORDER = 1, module
+!> particle_order: the user's number of the particle in each slot, N int64), which the resumed
+!> run takes over; a run that reordered its particles writes SCAUX002 for it.
 !>
 !> Timing (module timing): DUMP, CHECKPT and DUOUT are timed as I/O (ph_io), the
 !> broadcast of the outcome included.
@@ -74,7 +76,8 @@ module dump_io
   use state, only: npart, nleft, nit, nout, initgr, t, dt, omega2, q2, q3, allocate_state, &
        x, y, z, am, hp, rho, vx, vy, vz, vxdot, vydot, vzdot, a, adot, gx, gy, gz, grpot, &
        ux, uy, uz, uijmax, divv, alphaav, ensure_alphaav, hprev, molweight, ensure_molweight, &
-       nptm, ptm_fields, point_mass_record, set_point_masses, clear_point_masses
+       nptm, ptm_fields, point_mass_record, set_point_masses, clear_point_masses, slot_number, &
+       in_user_order, reordered, user_of
   use parallel, only: comm, nprocs, is_root, abort_run, stop_run, mem_available_bytes, &
        run_memory_bytes, format_gbytes, repr_real
   use timing, only: timer_push, timer_pop, ph_io
@@ -88,7 +91,7 @@ module dump_io
   public :: dump, checkpt, duout, read_restart, read_restart_aux
 
   !> restart.aux SCAUX002 flags: which optional arrays follow DIVV, in this order
-  integer(int64), parameter :: aux_alpha = 1, aux_hprev = 2
+  integer(int64), parameter :: aux_alpha = 1, aux_hprev = 2, aux_order = 4
 
   !> Values of the last dump read by read_restart that sph.input overrides
   !> (§9.13): the lead may compare them with params and warn.
@@ -198,19 +201,22 @@ contains
     integer(int64) :: flags
     tmpname = '.'//filename//'.tmp'
     iom = ''
-    if (nav == 4 .or. ngradh == 1) then
+    if (nav == 4 .or. ngradh == 1 .or. reordered) then
       flags = 0
       if (nav == 4) flags = flags + aux_alpha
       if (ngradh == 1) flags = flags + aux_hprev
+      if (reordered) flags = flags + aux_order
       buf = [transfer('SCAUX002', mold), transfer(int(npart, int64), mold), &
            transfer(int(nit, int64), mold), transfer(t, mold), transfer(dt, mold), &
-           transfer(flags, mold), transfer(uijmax(1:npart), mold), transfer(divv(1:npart), mold)]
-      if (nav == 4) buf = [buf, transfer(alphaav(1:npart), mold)]
-      if (ngradh == 1) buf = [buf, transfer(hprev(1:npart), mold)]
+           transfer(flags, mold), transfer(in_user_order(uijmax, npart), mold), &
+           transfer(in_user_order(divv, npart), mold)]
+      if (nav == 4) buf = [buf, transfer(in_user_order(alphaav, npart), mold)]
+      if (ngradh == 1) buf = [buf, transfer(in_user_order(hprev, npart), mold)]
+      if (reordered) buf = [buf, transfer(int(user_of(1:npart), int64), mold)]
     else
       buf = [transfer('SCAUX001', mold), transfer(int(npart, int64), mold), &
-           transfer(int(nit, int64), mold), transfer(t, mold), transfer(uijmax(1:npart), mold), &
-           transfer(divv(1:npart), mold)]
+           transfer(int(nit, int64), mold), transfer(t, mold), &
+           transfer(in_user_order(uijmax, npart), mold), transfer(in_user_order(divv, npart), mold)]
     end if
     digest = sha256_of(buf)
     open(newunit=unit, file=tmpname, access='stream', form='unformatted', status='replace', &
@@ -241,9 +247,11 @@ contains
   !> After read_restart: load UIJMAX and DIVV from `filename` if it belongs to the dump
   !> just read (same N, NIT and T); found = .false. otherwise (missing, stale, other
   !> byte order). Collective over `comm` when nprocs > 1.
-  subroutine read_restart_aux(filename, found)
+  subroutine read_restart_aux(filename, found, order)
     character(len=*), intent(in) :: filename
     logical, intent(out) :: found
+    !> the memory order of the run that wrote it (slot -> user; module particle_order), if kept
+    integer, allocatable, intent(out) :: order(:)
     character(len=8) :: magic
     character(len=512) :: cmsg
     integer(int64) :: n8, nit8, fsize
@@ -251,7 +259,7 @@ contains
     real(dp) :: t8
     integer :: unit, ios, mpierr, status, k0, nextra
     integer(int64) :: flags
-    logical :: exists
+    logical :: exists, has_order
     found = .false.
     if (is_root()) then
       inquire(file=filename, exist=exists)
@@ -280,6 +288,7 @@ contains
                   flags = transfer(buf(41:48), flags)
                   if (iand(flags, aux_alpha) /= 0) nextra = nextra + 1
                   if (iand(flags, aux_hprev) /= 0) nextra = nextra + 1
+                  if (iand(flags, aux_order) /= 0) nextra = nextra + 1
                 end if
                 if ((magic == 'SCAUX001' .or. magic == 'SCAUX002') .and. &
                      fsize == k0 + 8 * (2 + nextra) * int(npart, int64) .and. n8 == npart .and. &
@@ -298,7 +307,10 @@ contains
                     if (allocated(hprev)) deallocate(hprev)
                     allocate(hprev(npart))
                     hprev(1:npart) = transfer(buf(k0+1:k0+8*npart), 0.0_dp, npart)
+                    k0 = k0 + 8 * npart
                   end if
+                  if (iand(flags, aux_order) /= 0) &
+                       order = int(transfer(buf(k0+1:k0+8*npart), 0_int64, npart))
                   found = .true.
                 end if
               else if (.not. quiet) then
@@ -328,6 +340,12 @@ contains
         end if
         call MPI_Bcast(uijmax, npart, MPI_DOUBLE_PRECISION, 0, comm, mpierr)
         call MPI_Bcast(divv, npart, MPI_DOUBLE_PRECISION, 0, comm, mpierr)
+        has_order = allocated(order)
+        call MPI_Bcast(has_order, 1, MPI_LOGICAL, 0, comm, mpierr)
+        if (has_order) then
+          if (.not. allocated(order)) allocate(order(npart))
+          call MPI_Bcast(order, npart, MPI_INTEGER, 0, comm, mpierr)
+        end if
       end if
     end if
   end subroutine read_restart_aux
@@ -503,7 +521,7 @@ contains
   subroutine build_particles(realsize, buf)
     integer, intent(in) :: realsize
     integer(int8), allocatable, intent(out) :: buf(:)
-    integer :: i, plen, rlen
+    integer :: i, k, plen, rlen
     integer(int64) :: o
     integer(int8) :: mold(1), mk(4)
     real(dp) :: rec(nfield)
@@ -512,8 +530,10 @@ contains
     rlen = plen + 8
     allocate(buf(int(rlen, int64) * npart))
     mk = transfer(int(plen, i4), mold, 4)
-    do i = 1, npart
-      o = int(i - 1, int64) * rlen
+    ! record k is the particle the user numbers k (module particle_order)
+    do k = 1, npart
+      i = slot_number(k)
+      o = int(k - 1, int64) * rlen
       rec = [x(i), y(i), z(i), am(i), hp(i), rho(i), vx(i), vy(i), vz(i), &
            vxdot(i), vydot(i), vzdot(i), a(i), adot(i), gx(i), gy(i), gz(i), grpot(i), &
            ux(i), uy(i), uz(i)]
@@ -542,7 +562,7 @@ contains
     vals(1:2) = [munit, runit]
     o = 2
     if (neos == 1) then
-      vals(3:2+npart) = molweight(1:npart)
+      vals(3:2+npart) = in_user_order(molweight, npart)
       o = 2 + npart
     end if
     if (nptm > 0) vals(o+1:nv) = reshape(point_mass_record(), [ptm_fields * nptm])

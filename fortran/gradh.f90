@@ -35,7 +35,7 @@
 module gradh
   use kinds, only: dp, pi
   use params, only: nnopt, nkernel, hmin, hmax
-  use state, only: npart, nit, t, dt, x, y, z, am, hp, rho, nn, hprev
+  use state, only: npart, nit, t, dt, x, y, z, am, hp, rho, nn, hprev, user_number
   use kernel, only: self_bias_fraction, kernel_w
   use parallel, only: n_lower, n_upper, nprocs, sum_reduce, sum_reduce_int, &
        max_reduce_int, is_root, stop_run
@@ -156,10 +156,8 @@ contains
       if (round == max_widenings) then
         key = 0
         do ii = 1, nlocal
-          if (status(ii) == needs_wider) then
-            key(1) = npart + 1 - (ii + n_lower - 1)
-            exit
-          end if
+          if (status(ii) == needs_wider) key(1) = max(key(1), &
+               npart + 1 - user_number(ii + n_lower - 1))
         end do
         call max_reduce_int(key)
         call stop_unsolved(npart + 1 - key(1), 'h is beyond 10^4 times its last value')
@@ -218,7 +216,7 @@ contains
     integer, intent(in) :: ii, m
     integer, intent(inout) :: list(:)
     type(solve_scratch), intent(inout) :: sc
-    integer :: i, k1, it, st
+    integer :: i, k1, it, st, kbad
     real(dp) :: h, hlo, hhi, hup, f, fp, rhoi, drho, dhfac, hn, hs
     logical :: bracketed, lo_known
     i = ii + n_lower - 1
@@ -283,9 +281,11 @@ contains
       hsearch(i) = hsearch(i) * widen
       return
     else if (st == no_root) then
-      ! the lowest such i (a max, so that the order the threads meet them does not matter)
+      ! the lowest such i of the user's numbering (a max, so that the order the threads meet
+      ! them does not matter)
+      kbad = npart + 1 - user_number(i)
       !$omp atomic update
-      key(1) = max(key(1), npart + 1 - i)
+      key(1) = max(key(1), kbad)
       return
     end if
     hold(i) = h

@@ -146,7 +146,7 @@ module neighbours
   end interface
 
   public :: nene, adjust, neighbour_stats, reset_neighbour_warning, list_sizes, longest_list
-  public :: list_block_hook, list_scatter_windows, reserve_records
+  public :: list_block_hook, list_scatter_windows, reserve_records, invalidate_lists
 
 contains
 
@@ -156,6 +156,12 @@ contains
     warned = .false.
     first_build = .true.
   end subroutine reset_neighbour_warning
+
+  !> The particles were renumbered (module particle_order): the lists and supersets name the old
+  !> slots, so the next NENE builds afresh (as the first NENE of a restart does).
+  subroutine invalidate_lists()
+    built_npart = -1
+  end subroutine invalidate_lists
 
   !> NENE: build the neighbour lists of this rank's owner particles; NN on all ranks.
   !> h_passes = .true. for the OPTHP smoothing-length passes of a setup: the first guesses

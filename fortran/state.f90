@@ -34,6 +34,14 @@ module state
   real(dp), allocatable, public :: xm2(:), ym2(:), zm2(:)     !< output scratch (ENOUT, GWOUT)
   integer,  allocatable, public :: nn(:)                      !< neighbours incl. self; 0 = off the cell grid
 
+  ! --- the memory order of the particles (module particle_order, PARTICLEORDER): slot i of
+  ! every array above holds the particle the user numbers user_of(i), user k sits in slot
+  ! slot_of(k); both are allocated only once the particles were reordered (reordered = .true.;
+  ! before that slot = user number). Every output (dumps, restart.aux, the messages that name a
+  ! particle, the Python API) goes through them, so the user's numbering never changes.
+  logical, public :: reordered = .false.
+  integer, allocatable, public :: user_of(:), slot_of(:)
+
   ! --- softened point masses (MCO; their gravity: module point_masses)
   integer, public :: nptm = 0   !< the number of point masses
   real(dp), allocatable, public :: ptm_m(:), ptm_x(:), ptm_y(:), ptm_z(:), ptm_vx(:), &
@@ -41,6 +49,12 @@ module state
   integer, parameter, public :: ptm_fields = 11   !< values per point mass in the dumps
 
   public :: allocate_state, free_state, ensure_freac, ensure_alphaav, ensure_molweight
+  public :: user_number, slot_number, in_user_order
+
+  !> The first n values of a per-particle array in the user's numbering (real or integer).
+  interface in_user_order
+    module procedure in_user_order_real, in_user_order_int
+  end interface in_user_order
   public :: clear_point_masses, add_point_mass, point_mass_record, set_point_masses
 
 contains
@@ -69,9 +83,47 @@ contains
     if (allocated(alphaav)) deallocate(alphaav)
     if (allocated(hprev)) deallocate(hprev)
     if (allocated(molweight)) deallocate(molweight)
+    if (allocated(user_of)) deallocate(user_of, slot_of)
+    reordered = .false.
     call clear_point_masses()
     npart = 0
   end subroutine free_state
+
+  !> The user's number of the particle in slot i (what every message and output names).
+  integer function user_number(i)
+    integer, intent(in) :: i
+    user_number = i
+    if (reordered) user_number = user_of(i)
+  end function user_number
+
+  !> The slot of the particle the user numbers k.
+  integer function slot_number(k)
+    integer, intent(in) :: k
+    slot_number = k
+    if (reordered) slot_number = slot_of(k)
+  end function slot_number
+
+  function in_user_order_real(values, n) result(out)
+    real(dp), intent(in) :: values(:)
+    integer, intent(in) :: n
+    real(dp), allocatable :: out(:)
+    if (reordered) then
+      out = values(slot_of(1:n))
+    else
+      out = values(1:n)
+    end if
+  end function in_user_order_real
+
+  function in_user_order_int(values, n) result(out)
+    integer, intent(in) :: values(:)
+    integer, intent(in) :: n
+    integer, allocatable :: out(:)
+    if (reordered) then
+      out = values(slot_of(1:n))
+    else
+      out = values(1:n)
+    end if
+  end function in_user_order_int
 
   !> The radiation-reaction force FREAC exists only in runs that use it (NGRAVRAD = 1:
   !> 24 bytes per particle less elsewhere); zero when first made.

@@ -21,6 +21,7 @@ DEFAULTS: dict[str, float | int] = dict(
     ngrav=64, nnmax=200, nitch=25, dumpbytes=4, gravself=1, checkmin=0.0, ndensplot=0, nkernel=0,
     ngradh=0, cn=0.6, neos=0, nintvar=1, meanmu=0.62, munit=1.9891e33, runit=6.9599e10,
     profilefile="", stellarevolutioncodetype=1, densityexponent=0.5, mco=0.0, hco=0.0, e0=-1.0,
+    particleorder=1,
     quiet=1,
 )
 

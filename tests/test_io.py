@@ -600,8 +600,9 @@ def test_pos_whitespace_header(tmp_path):
 # Validation V116 (README)
 def test_read_restart_aux(tmp_path: Path) -> None:
     """io.read_restart_aux on restart.aux files built from the layout of fortran/dump_io.f90:
-    SCAUX001 (UIJMAX, DIVV) and SCAUX002 with FLAGS 3 (ALPHA_i and HPREV) give the arrays back
-    exactly; another magic, a truncated file and a wrong length are refused naming the file."""
+    SCAUX001 (UIJMAX, DIVV), SCAUX002 with FLAGS 3 (ALPHA_i and HPREV) and FLAGS 7 (and the memory
+    order) give the arrays back exactly; another magic, a truncated file and a wrong length are
+    refused naming the file."""
     n = 5
     rng = np.random.default_rng(3)
     arrays = rng.normal(size=(4, n))
@@ -617,6 +618,14 @@ def test_read_restart_aux(tmp_path: Path) -> None:
     assert (aux.nit, aux.t, aux.dt) == (9, 2.5, 0.01)
     np.testing.assert_array_equal(aux.alpha, arrays[2])
     np.testing.assert_array_equal(aux.hprev, arrays[3])
+    assert aux.order is None
+    # FLAGS 7: the memory order (PARTICLEORDER = 1) follows as N int64
+    order = np.array([3, 1, 5, 2, 4], "=i8")
+    head7 = head2[:40] + np.array([7], "=i8").tobytes()
+    (tmp_path / "a7").write_bytes(head7 + arrays.tobytes() + order.tobytes())
+    aux = scio.read_restart_aux(tmp_path / "a7")
+    np.testing.assert_array_equal(aux.hprev, arrays[3])
+    np.testing.assert_array_equal(aux.order, order)
     for name, data in (("bad", b"SCAUX003" + head2[8:]), ("short", head2[:20]),
                        ("long", head2 + arrays.tobytes() + b"x")):
         (tmp_path / name).write_bytes(data)

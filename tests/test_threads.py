@@ -101,13 +101,16 @@ def test_collision_with_av_same_bits(tmp_path: Path) -> None:
 
 
 # Validation V107 (README)
-def test_random_order_and_two_ranks_same_bits(tmp_path: Path) -> None:
-    """1em (Monte Carlo particles in random memory order: nearly every contribution of the second
-    thread is recorded and replayed) on 1 rank with 1 and 2 threads, and on 2 ranks with 1 and 2
-    threads each."""
+@pytest.mark.parametrize("particleorder", [0, 1])
+def test_random_order_and_two_ranks_same_bits(tmp_path: Path, particleorder: int) -> None:
+    """1em on 1 rank with 1 and 2 threads, and on 2 ranks with 1 and 2 threads each: with
+    PARTICLEORDER = 0 its Monte Carlo particles stay in random memory order (nearly every
+    contribution of the second thread is recorded and replayed); with 1 the core keeps them in
+    Morton order, renewed every 25 iterations (past NIT = 25 here)."""
     src = tmp_path / "src"
     src.mkdir()
-    write_input(src / "sph.input", n=3000, tf=0.5, dtout=0.5, nnopt=32)
+    write_input(src / "sph.input", n=3000, tf=0.8, dtout=0.4, nnopt=32,
+                particleorder=particleorder)
     write_init(src / "sph.init", "1em")
     _compare_threads(src, tmp_path, (1, 2))
     _compare_threads(src, tmp_path, (1, 2), nranks=2)

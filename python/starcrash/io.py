@@ -736,13 +736,16 @@ class RestartAux:
     divv: np.ndarray        #: div v of each particle (NAV = 3) [1/time]
     alpha: np.ndarray | None   #: the Cullen-Dehnen alpha_i (NAV = 4)
     hprev: np.ndarray | None   #: h of the solve before the last (NGRADH = 1) [length]
+    #: the memory order (PARTICLEORDER = 1): order[i] is the particle number (1-based) that the
+    #: run held in memory slot i (the dump itself is in particle-number order)
+    order: np.ndarray | None = None
 
 
 def read_restart_aux(path: PathLike) -> RestartAux:
     """Read a ``restart.aux`` (native byte order, 8-byte values): magic 'SCAUX001' or
     'SCAUX002', N, NIT (int64), T, [DT (float64), FLAGS (int64)], UIJMAX(N), DIVV(N), then for
-    SCAUX002 ALPHA_i(N) if FLAGS has 1 and HPREV(N) if it has 2. Raises :class:`DumpError`
-    naming the file when it is not such a file."""
+    SCAUX002 ALPHA_i(N) if FLAGS has 1, HPREV(N) if it has 2 and the memory order (N int64) if
+    it has 4. Raises :class:`DumpError` naming the file when it is not such a file."""
     p = os.fspath(path)
     try:
         data = Path(p).read_bytes()
@@ -762,14 +765,16 @@ def read_restart_aux(path: PathLike) -> RestartAux:
         dt = float(np.frombuffer(data, "=f8", 1, 32)[0])
         flags = int(np.frombuffer(data, "=i8", 1, 40)[0])
         off = 48
-    narr = 2 + (flags & 1) + ((flags >> 1) & 1)
+    nreal = 2 + (flags & 1) + ((flags >> 1) & 1)
+    narr = nreal + ((flags >> 2) & 1)
     if n < 0 or len(data) != off + 8 * n * narr:
         raise _fail(p, f"{len(data)} bytes, not the {off + 8 * max(n, 0) * narr} of N = {n}")
-    arrays = np.frombuffer(data, "=f8", n * narr, off).reshape(narr, n).copy()
+    arrays = np.frombuffer(data, "=f8", n * nreal, off).reshape(nreal, n).copy()
     alpha = arrays[2] if flags & 1 else None
     hprev = arrays[2 + (flags & 1)] if flags & 2 else None
+    order = (np.frombuffer(data, "=i8", n, off + 8 * n * nreal).copy() if flags & 4 else None)
     return RestartAux(n=n, nit=nit, t=t, dt=dt, uijmax=arrays[0], divv=arrays[1], alpha=alpha,
-                      hprev=hprev)
+                      hprev=hprev, order=order)
 
 
 # ---------------------------------------------------------------------------------------------

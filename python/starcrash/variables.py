@@ -206,6 +206,10 @@ VARIABLES: tuple[Variable, ...] = (
        "(0: off)", rule=">= 0", origin=_S),
     _V("ndensplot", "int", 0, "DENSPLOT grids every NDENSPLOT iterations (0: off)", rule=">= 0",
        origin=_S),
+    _V("particleorder", "int", 1, "memory order of the particles: 1 along a Morton curve, star by "
+       "star, renewed every 25 iterations and after each outNNN.sph (every output keeps the "
+       "user's numbering; sums in another order, so results move by round-off), 0 the order of "
+       "the setup or file (StarCrash 1.0's)", rule="in 0,1", origin=_S),
     _V("nkernel", "int", 0, "smoothing kernel, StarSmasher's numbering: 0 cubic spline "
        "(StarCrash), 1 Wendland C6, 2 Wendland C4; support 2h for all", rule="in 0,1,2",
        origin=_S),
@@ -279,10 +283,10 @@ CHECK_ORDER: tuple[str, ...] = (
     "tf", "gam", "n", "nnmax", "nnopt", "nnopt_below_nnmax", "nav", "alpha", "beta", "eta2",
     "ngr", "grid_box_ordered", "grid_limits_positive", "hmax_not_below_hmin", "nrelax",
     "trelax_when_relaxing", "sep0", "rp", "vpeak", "amns", "rns", "ngravrad", "sol", "ngrav",
-    "nitch", "dumpbytes", "gravself", "checkmin", "ndensplot", "nkernel", "cn", "ngradh",
-    "nnopt_above_self_count", "neos", "nintvar", "meanmu", "munit", "runit", "nintvar_needs_gradh",
-    "neos_needs_nintvar", "stellarevolutioncodetype", "densityexponent", "mco", "hco",
-    "hco_with_mco", "mco_needs_gradh", "memory",
+    "nitch", "dumpbytes", "gravself", "checkmin", "ndensplot", "particleorder", "nkernel", "cn",
+    "ngradh", "nnopt_above_self_count", "neos", "nintvar", "meanmu", "munit", "runit",
+    "nintvar_needs_gradh", "neos_needs_nintvar", "stellarevolutioncodetype", "densityexponent",
+    "mco", "hco", "hco_with_mco", "mco_needs_gradh", "memory",
     "sep0@setup", "encounter_orbit", "qdar@setup", "gam@setup", "nrelax@setup",
 )
 

@@ -173,6 +173,7 @@ def cases() -> dict[str, tuple[dict[str, str | bytes], list[str]]]:
     inp("input_cn_zero", "sph.input: CN=0.0 must be in (0, 1]", cn="0.0")
     inp("input_cn_above_1", "sph.input: CN=1.5 must be in (0, 1]", cn="1.5")
     inp("input_ngradh_2", "sph.input: NGRADH=2 not one of 0,1", ngradh="2")
+    inp("input_particleorder_2", "sph.input: PARTICLEORDER=2 not one of 0,1", particleorder="2")
     # NGRADH = 1 solves h for the neighbour number, to which the particle adds (32 pi/3) w(0)
     why = "to the neighbour number (4 pi/3)(2h)^3 n that h is solved for"
     inp("input_gradh_nnopt_20_c4",
