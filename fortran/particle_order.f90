@@ -1,7 +1,8 @@
 !> particle_order: the memory order of the particles (issue 15), chosen by PARTICLEORDER:
 !>   0 = the order of the setup or the file (StarCrash 1.0's),
 !>   1 = (default) the user's numbering while it is local (consecutive particles are mostly
-!>       neighbours: a lattice setup), else along a Morton (Z-order) curve; chosen at the start
+!>       neighbours: a lattice setup), else a spatial order (slabs across the star, a Morton
+!>       Z-order curve within each); chosen at the start
 !>       of a run, every reorder_every (25) iterations and after each outNNN.sph (module
 !>       driver), with the permutation hidden from every output.
 !> Why: the pair loops gather the data of each particle's neighbours. Where neighbours in space
@@ -12,10 +13,11 @@
 !> module threads cannot split the pair sums.
 !> How: each star's particles (1..NLEFT and NLEFT+1..N, or all of them for a single star) stay
 !> in their own block of slots, so every per-star loop (RELAX, CMADJ, BIOUT, the history of each
-!> star) keeps working on index ranges. Within a block the particles are ranked by the Morton key
-!> of their position on a 2^21 grid over the block's bounding cube, ties broken by the user's
-!> number, so the order is a function of the positions alone, never of the order before. The
-!> keys are sorted by a stable least-significant-digit radix sort (four passes of 16 bits, O(N)).
+!> star) keeps working on index ranges. Within a block the particles are ranked by slabs 2 <h>
+!> thick across the block's longest side, then by the Morton key of their position (order_keys),
+!> ties broken by the user's number, so the order is a function of the positions and h alone,
+!> never of the order before. The keys are sorted by a stable least-significant-digit radix sort
+!> (four passes of 16 bits, O(N)).
 !> Restarts stay bit-exact with 8-byte dumps: restart.aux keeps the order of the run that wrote
 !> restart.sph (at any moment: NITCH, CHECKMIN, a signal) and the resumed run takes it over; a
 !> run resumed from outNNN.sph makes its order from the dump's positions, as the run that wrote
@@ -41,7 +43,7 @@ module particle_order
   use neighbours, only: invalidate_lists
   implicit none
   private
-  public :: order_particles, morton_keys
+  public :: order_particles
 
   !> the order is renewed when NIT is a multiple of this: particles move by less than a
   !> smoothing length in 25 steps (Courant), and the renewal (keys, sort, permutation and one
@@ -53,8 +55,9 @@ module particle_order
   !> end at t = 6 (0.47; there Morton order is 5% faster per iteration) keep their order and
   !> their bits, the Monte Carlo stars (0.014: Morton order 1.5 times faster) are reordered
   real(dp), parameter, public :: local_fraction = 0.4_dp
-  integer, parameter :: key_bits = 21             !< grid cells per axis: 2^21
-  integer, parameter :: digit_bits = 16, ndigit = 4   !< radix sort: 4 x 16 bits >= 3 x 21
+  integer, parameter :: morton_bits = 17          !< Morton grid cells per axis: 2^17
+  integer, parameter :: max_slabs = 1024          !< slabs: the key's top 10 bits
+  integer, parameter :: digit_bits = 16, ndigit = 4   !< radix sort: 4 x 16 bits >= 10 + 3 x 17
 
 contains
 
@@ -118,8 +121,8 @@ contains
     else
       call morton_order(users)
       if (.not. reordered .and. is_root() .and. .not. quiet) write(*, '(a,f5.1,a)') &
-           ' ORDER: the particles go in Morton order in memory (of consecutive particle numbers ', &
-           100 * f, '% are neighbours); every output keeps their numbers'
+           ' ORDER: the particles go in spatial order in memory (of consecutive particle '// &
+           'numbers', 100 * f, '% are neighbours); every output keeps their numbers'
     end if
   end subroutine choose_order
 
@@ -180,55 +183,69 @@ contains
     integer, intent(in) :: i1, i2
     integer, intent(inout) :: users(:)
     integer :: m, k, s
-    real(dp), allocatable :: px(:), py(:), pz(:)
+    real(dp), allocatable :: px(:), py(:), pz(:), ph(:)
     integer(i8), allocatable :: keys(:)
     integer, allocatable :: idx(:)
     m = i2 - i1 + 1
-    allocate(px(m), py(m), pz(m))
+    allocate(px(m), py(m), pz(m), ph(m))
     do k = 1, m
       s = i1 - 1 + k
       if (reordered) s = slot_of(s)
-      px(k) = x(s); py(k) = y(s); pz(k) = z(s)
+      px(k) = x(s); py(k) = y(s); pz(k) = z(s); ph(k) = hp(s)
     end do
-    keys = morton_keys(px, py, pz)
+    keys = order_keys(px, py, pz, ph)
     idx = [(k, k = 1, m)]
     call radix_sort(keys, idx)
     users(i1:i2) = i1 - 1 + idx
   end subroutine order_block
 
-  !> Morton keys of points on a 2^21 grid over their bounding cube (interleaved bits x, y, z
-  !> from the top; a non-finite coordinate counts as the cube's lower corner).
-  function morton_keys(px, py, pz) result(keys)
-    real(dp), intent(in) :: px(:), py(:), pz(:)
+  !> The sort keys of points with smoothing lengths ph: slabs across the longest side of their
+  !> bounding box, 2 <h> thick (at most max_slabs of them), first, so that the contiguous index
+  !> ranges of the threads (module threads) meet their neighbours' ranges only in one slab and
+  !> their scatter windows keep most pair sums (a pure Morton order puts the particles next to
+  !> the plane between two halves all over the second half's indices); then the Morton key on a
+  !> 2^17 grid over the bounding cube (interleaved bits x, y, z from the top), so that neighbours
+  !> within a slab are near in memory. A non-finite coordinate counts as the lower corner.
+  function order_keys(px, py, pz, ph) result(keys)
+    real(dp), intent(in) :: px(:), py(:), pz(:), ph(:)
     integer(i8), allocatable :: keys(:)
-    real(dp) :: lo(3), span, scale
-    integer(i8) :: c(3)
-    integer :: k, b, d
+    real(dp) :: lo(3), hi(3), span, scale, thick
+    integer(i8) :: c(3), slab
+    integer :: k, b, d, axis
     real(dp) :: p(3)
     allocate(keys(size(px)))
     lo = [minval(px, mask=ieee_is_finite(px)), minval(py, mask=ieee_is_finite(py)), &
          minval(pz, mask=ieee_is_finite(pz))]
-    span = max(maxval(px, mask=ieee_is_finite(px)) - lo(1), &
-         maxval(py, mask=ieee_is_finite(py)) - lo(2), maxval(pz, mask=ieee_is_finite(pz)) - lo(3))
+    hi = [maxval(px, mask=ieee_is_finite(px)), maxval(py, mask=ieee_is_finite(py)), &
+         maxval(pz, mask=ieee_is_finite(pz))]
+    axis = maxloc(hi - lo, dim=1)
+    span = hi(axis) - lo(axis)
     scale = 0
-    if (span > 0 .and. ieee_is_finite(span)) scale = (2.0_dp**key_bits - 1) / span
+    thick = 0
+    if (span > 0 .and. ieee_is_finite(span)) then
+      scale = (2.0_dp**morton_bits - 1) / span
+      thick = max(2 * sum(ph, mask=ieee_is_finite(ph)) / size(ph), span / max_slabs)
+    end if
     do k = 1, size(px)
       p = [px(k), py(k), pz(k)]
       do d = 1, 3
         if (ieee_is_finite(p(d))) then
-          c(d) = min(int((p(d) - lo(d)) * scale, i8), 2_i8**key_bits - 1)
+          c(d) = min(int((p(d) - lo(d)) * scale, i8), 2_i8**morton_bits - 1)
         else
           c(d) = 0
         end if
       end do
-      keys(k) = 0
-      do b = key_bits - 1, 0, -1
+      slab = 0
+      if (thick > 0 .and. ieee_is_finite(p(axis))) &
+           slab = min(int((p(axis) - lo(axis)) / thick, i8), int(max_slabs - 1, i8))
+      keys(k) = slab
+      do b = morton_bits - 1, 0, -1
         do d = 1, 3
           keys(k) = ior(ishft(keys(k), 1), iand(ishft(c(d), -b), 1_i8))
         end do
       end do
     end do
-  end function morton_keys
+  end function order_keys
 
   !> Sort idx by keys (non-negative), stably: least-significant digit first, 16 bits a pass.
   subroutine radix_sort(keys, idx)

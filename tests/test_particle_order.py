@@ -1,13 +1,14 @@
 """The memory order of the particles (PARTICLEORDER, fortran/particle_order.f90).
 
-With PARTICLEORDER = 1 (the default) the core keeps the particles in Morton order along their
-positions, star by star, renewed every 25 iterations and after each outNNN.sph; the user's
-numbering is kept by every output. These tests check that the order is a spatial one and hidden
-(the dumps and the Python API give the user's numbering), that it changes the results by
-round-off only (against PARTICLEORDER = 0, StarCrash 1.0's order), that a binary's stars keep
-their blocks of slots, and that 8-byte restarts stay bit-exact from a checkpoint at any
+With PARTICLEORDER = 1 (the default) the core keeps particles whose numbering is not local in
+space (Monte Carlo stars) in a spatial order (slabs, a Morton curve within each), star by star,
+renewed every 25 iterations and after each outNNN.sph; a local numbering (lattice stars) is
+kept; every output gives the user's numbering. These tests check that the order is a spatial
+one and hidden (the dumps and the Python API give the user's numbering), that it changes the
+results by round-off only (against PARTICLEORDER = 0, StarCrash 1.0's order), that a binary's
+stars keep their blocks of slots, that 8-byte restarts stay bit-exact from a checkpoint at any
 iteration (restart.aux keeps the order) and from an outNNN.sph (the order is made from its
-positions).
+positions), and that a lattice star keeps its order and its bits.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ def _dumps(d: Path) -> dict[str, bytes]:
 def test_order_is_spatial_and_hidden(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """1em (Monte Carlo particles: the setup's order is random in space), 2000 particles: the
     core's order is a permutation whose neighbours in memory are neighbours in space (more than
-    60% of the particles in consecutive slots within 2 h of each other, against less than 5% in
+    80% of the particles in consecutive slots within 2 h of each other, against less than 5% in
     the user's numbering, a random order), and after a step the Python API (sc_get_particles)
     and the dump out000.sph both give the values in the user's numbering, equal to each other to
     the bit (8-byte dump) and to a PARTICLEORDER = 0 run's to round-off."""
@@ -75,7 +76,7 @@ def test_order_is_spatial_and_hidden(tmp_path: Path, monkeypatch: pytest.MonkeyP
         step = np.linalg.norm(np.diff(pos[order - 1], axis=0), axis=1)
         return float(np.mean(step < 2 * h[order[:-1] - 1]))
 
-    assert near(np.arange(1, 2001)) < 0.05 and near(users) > 0.6
+    assert near(np.arange(1, 2001)) < 0.05 and near(users) > 0.8
     names = ("x", "y", "z", "vx", "vy", "vz", "am", "hp", "a", "rho")
     np.testing.assert_array_equal(api, np.stack([np.asarray(getattr(dump, k)) for k in names]))
     legacy = results[0][2]
@@ -87,9 +88,9 @@ def test_order_is_spatial_and_hidden(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
 # Validation V119 (README)
 def test_reordered_run_agrees_with_the_given_order(tmp_path: Path) -> None:
-    """1em, 3000 particles, NAV = 2, to t = 1.5 (past the renewals at NIT = 25, 50 and after
-    each dump), on 2 ranks: every dump and energy.sph agree with the PARTICLEORDER = 0 run to
-    round-off, and the two runs' 1 and 2 ranks agree as they always did."""
+    """1em, 3000 particles, NAV = 2, to t = 1.5 (74 steps, past the renewals at NIT = 25, 50
+    and after each dump), on 2 ranks: every dump agrees with the PARTICLEORDER = 0 run's to
+    round-off (1e-10 of each field's largest value), energy.sph to its 7 printed digits."""
     out = {}
     for po in (1, 0):
         d = tmp_path / f"po{po}"
@@ -97,7 +98,10 @@ def test_reordered_run_agrees_with_the_given_order(tmp_path: Path) -> None:
         write_input(d / "sph.input", n=3000, tf=1.5, dtout=0.5, nav=2, alpha=1.0, beta=2.0,
                     eta2=0.01, nrelax=0, dumpbytes=8, particleorder=po)
         write_init(d / "sph.init", "1em")
-        _ok(run_exe(d, nranks=2))
+        proc = run_exe(d, nranks=2)
+        _ok(proc)
+        # the log says so, once
+        assert proc.stdout.count(" ORDER: the particles go in spatial order") == po
         out[po] = d
     e1 = scio.read_energy(out[1] / "energy.sph")
     e0 = scio.read_energy(out[0] / "energy.sph")
@@ -109,7 +113,7 @@ def test_reordered_run_agrees_with_the_given_order(tmp_path: Path) -> None:
         a = _fields(scio.read_dump(out[1] / name))
         b = _fields(scio.read_dump(out[0] / name))
         scale = np.max(np.abs(b), axis=1, keepdims=True)
-        assert np.max(np.abs(a - b) / scale) < 1e-7, name
+        assert np.max(np.abs(a - b) / scale) < 1e-10, name
 
 
 # Validation V120 (README)
@@ -198,3 +202,25 @@ def test_binary_stars_keep_their_blocks(tmp_path: Path, monkeypatch: pytest.Monk
         for field in ([col] if col else r0.dtype.names):
             np.testing.assert_allclose(r1[field], r0[field], rtol=1e-6, atol=1e-9,
                                        err_msg=f"{name} {field}")
+
+
+# Validation V122 (README)
+def test_local_numbering_keeps_its_order_and_bits(tmp_path: Path) -> None:
+    """A 1es lattice star (N = 4000 requested, 1961 particles; 89% of consecutive particles are
+    neighbours, above the 40% below which the core reorders) relaxed to t = 1 on 2 ranks: with
+    PARTICLEORDER = 1 every file is byte for byte that of PARTICLEORDER = 0 (the legacy order and
+    bits), and the log says nothing of an order."""
+    out = {}
+    for po in (1, 0):
+        d = tmp_path / f"po{po}"
+        d.mkdir()
+        write_input(d / "sph.input", n=4000, tf=1.0, dtout=0.5, particleorder=po)
+        write_init(d / "sph.init", "1es")
+        proc = run_exe(d, nranks=2)
+        _ok(proc)
+        assert "ORDER:" not in proc.stdout
+        out[po] = {p.name: p.read_bytes() for p in sorted(d.iterdir())
+                   if p.is_file() and p.name != "sph.input"}
+    assert sorted(out[1]) == sorted(out[0]) and any(n.startswith("out") for n in out[0])
+    for name, data in out[0].items():
+        assert out[1][name] == data, name

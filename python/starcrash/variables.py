@@ -206,10 +206,11 @@ VARIABLES: tuple[Variable, ...] = (
        "(0: off)", rule=">= 0", origin=_S),
     _V("ndensplot", "int", 0, "DENSPLOT grids every NDENSPLOT iterations (0: off)", rule=">= 0",
        origin=_S),
-    _V("particleorder", "int", 1, "memory order of the particles: 1 along a Morton curve, star by "
-       "star, renewed every 25 iterations and after each outNNN.sph (every output keeps the "
-       "user's numbering; sums in another order, so results move by round-off), 0 the order of "
-       "the setup or file (StarCrash 1.0's)", rule="in 0,1", origin=_S),
+    _V("particleorder", "int", 1, "memory order of the particles: 1 the numbering while it is "
+       "local in space (lattice stars: the bits of 0), else a spatial order (slabs, a Morton "
+       "curve in each), star by star, renewed every 25 iterations and after each outNNN.sph "
+       "(outputs keep the numbering; results move by round-off); 0 the order of the setup or "
+       "file (StarCrash 1.0's)", rule="in 0,1", origin=_S),
     _V("nkernel", "int", 0, "smoothing kernel, StarSmasher's numbering: 0 cubic spline "
        "(StarCrash), 1 Wendland C6, 2 Wendland C4; support 2h for all", rule="in 0,1,2",
        origin=_S),
