@@ -38,6 +38,21 @@ def _dumps(d: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(d.glob("out*.sph"))}
 
 
+def _start(code: str, **overrides: float | int) -> tuple[int, int, np.ndarray]:
+    """sc_start of a new run with setup `code` in the current folder (the DEFAULTS, overridden):
+    N, NLEFT and the core's memory order (sc_particle_order: the user's number in each slot)."""
+    from mpi4py import MPI
+
+    c = core()
+    args = dict(DEFAULTS)
+    args.update(overrides)
+    c.sc_set_input(**args)
+    ierr, msg = c.sc_start(MPI.COMM_WORLD.py2f(), code, "")
+    assert ierr == 0, msg
+    n, nleft = c.sc_npart()
+    return int(n), int(nleft), np.asarray(c.sc_particle_order(n))
+
+
 # Validation V118 (README)
 def test_order_is_spatial_and_hidden(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """1em (Monte Carlo particles: the setup's order is random in space), 2000 particles: the
@@ -47,20 +62,12 @@ def test_order_is_spatial_and_hidden(tmp_path: Path, monkeypatch: pytest.MonkeyP
     and the dump out000.sph both give the values in the user's numbering, equal to each other to
     the bit (8-byte dump) and to a PARTICLEORDER = 0 run's to round-off."""
     c = core()
-    from mpi4py import MPI
-
     results = {}
     for po in (1, 0):
         d = tmp_path / f"po{po}"
         d.mkdir()
         monkeypatch.chdir(d)
-        args = dict(DEFAULTS)
-        args.update(n=2000, tf=10.0, dtout=-1, dumpbytes=8, particleorder=po)
-        c.sc_set_input(**args)
-        ierr, msg = c.sc_start(MPI.COMM_WORLD.py2f(), "1em", "")
-        assert ierr == 0, msg
-        n, _ = c.sc_npart()
-        users = np.asarray(c.sc_particle_order(n))
+        n, _, users = _start("1em", n=2000, tf=10.0, dtout=-1, dumpbytes=8, particleorder=po)
         c.sc_step()
         api = np.stack(c.sc_get_particles(n)[:10])
         c.sc_finish()
@@ -169,21 +176,12 @@ def test_binary_stars_keep_their_blocks(tmp_path: Path, monkeypatch: pytest.Monk
     the reordered slots 1..NLEFT hold exactly star 1's particles (so RELAX, CMADJ and BIOUT keep
     their index ranges), and energy.sph and biout.sph agree with the PARTICLEORDER = 0 run's to
     round-off."""
-    c = core()
-    from mpi4py import MPI
-
     corot = dict(n=800, nrelax=2, trelax=1.0, sep0=3.0, ngr=1, xgrmin=-2.7, xgrmax=2.7,
                  ygrmin=-2.7, ygrmax=2.7, zgrmin=-1.3, zgrmax=1.3, xgrlim=2.7, ygrlim=2.7,
                  zgrlim=1.3, nnopt=32)
     monkeypatch.chdir(tmp_path)
-    args = dict(DEFAULTS)
-    args.update(tf=1.0, **corot)
-    c.sc_set_input(**args)
-    ierr, msg = c.sc_start(MPI.COMM_WORLD.py2f(), "2cm", "")
-    assert ierr == 0, msg
-    n, nleft = c.sc_npart()
-    users = np.asarray(c.sc_particle_order(n))
-    c.sc_finish()
+    n, nleft, users = _start("2cm", tf=1.0, **corot)
+    core().sc_finish()
     assert (n, nleft) == (1600, 800)
     assert sorted(users[:nleft]) == list(range(1, nleft + 1))
     assert not np.array_equal(users, np.arange(1, n + 1))
