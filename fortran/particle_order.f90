@@ -2,15 +2,14 @@
 !>   0 = the order of the setup or the file (StarCrash 1.0's),
 !>   1 = (default) the user's numbering while it is local (consecutive particles are mostly
 !>       neighbours: a lattice setup), else a spatial order (slabs across the star, a Morton
-!>       Z-order curve within each); chosen at the start
-!>       of a run, every reorder_every (25) iterations and after each outNNN.sph (module
-!>       driver), with the permutation hidden from every output.
+!>       Z-order curve within each); chosen at the start of a run, every reorder_every (25)
+!>       iterations and after each outNNN.sph (module driver), with the permutation hidden from
+!>       every output.
 !> Why: the pair loops gather the data of each particle's neighbours. Where neighbours in space
-!> are near in memory, those gathers hit the cache; a Monte Carlo setup (1em), the radius-ranked
-!> lattice of a MESA star or a remnant whose stars have mixed puts them anywhere (1em at 97.7k:
-!> 1.5 times slower per iteration than the same particles in Morton order, benchmarks/README),
-!> and a thread's owners then reach all over the index range, so that the scatter windows of
-!> module threads cannot split the pair sums.
+!> are near in memory, those gathers hit the cache; a Monte Carlo setup (1em, 2cm) or a remnant
+!> whose stars have mixed puts them anywhere (1em at 97.7k: 1.67 times slower per iteration than
+!> in the spatial order, README "Performance"), and a thread's owners then reach all over the
+!> index range, so that the scatter windows of module threads cannot split the pair sums.
 !> How: each star's particles (1..NLEFT and NLEFT+1..N, or all of them for a single star) stay
 !> in their own block of slots, so every per-star loop (RELAX, CMADJ, BIOUT, the history of each
 !> star) keeps working on index ranges. Within a block the particles are ranked by slabs 2 <h>
@@ -51,9 +50,9 @@ module particle_order
   integer, parameter, public :: reorder_every = 25
 
   !> the user's numbering is kept where at least this fraction of consecutive particles are
-  !> neighbours (numbering_locality): the lattice stars (0.93) and the hy1_ngr2 collision to its
-  !> end at t = 6 (0.47; there Morton order is 5% faster per iteration) keep their order and
-  !> their bits, the Monte Carlo stars (0.014: Morton order 1.5 times faster) are reordered
+  !> neighbours (numbering_locality): the lattice stars (0.89-0.93) and the hy1_ngr2 collision to
+  !> its end at t = 6 (0.47; there a Morton order is 5% faster per iteration) keep their order and
+  !> their bits, the Monte Carlo stars (0.01-0.03: 1.67 times faster reordered) are reordered
   real(dp), parameter, public :: local_fraction = 0.4_dp
   integer, parameter :: morton_bits = 17          !< Morton grid cells per axis: 2^17
   integer, parameter :: max_slabs = 1024          !< slabs: the key's top 10 bits
@@ -62,11 +61,10 @@ module particle_order
 contains
 
   !> Renew the memory order (PARTICLEORDER = 1; nothing for 0): the user's numbering where it is
-  !> local, else the Morton order of the positions (choose_order); or `saved` (slot -> user, the
+  !> local, else the spatial order of the positions (choose_order); or `saved` (slot -> user, the
   !> order restart.aux kept) where it is one that this module could have made (a permutation
-  !> that keeps each star's block). Collective in effect:
-  !> every rank holds the same positions and computes the same permutation, with no
-  !> communication.
+  !> that keeps each star's block). Collective in effect: every rank holds the same positions
+  !> and computes the same permutation, with no communication.
   subroutine order_particles(saved)
     integer, intent(in), optional :: saved(:)
     integer, allocatable :: perm(:), users(:)
@@ -110,7 +108,7 @@ contains
   end subroutine order_particles
 
   !> users: the user's numbering where it is already local (a lattice setup: its particles keep
-  !> their order and their bits), else the Morton order.
+  !> their order and their bits), else the spatial order.
   subroutine choose_order(users)
     integer, intent(out) :: users(:)
     integer :: k
@@ -119,7 +117,7 @@ contains
     if (f >= local_fraction) then
       users = [(k, k = 1, npart)]
     else
-      call morton_order(users)
+      call spatial_order(users)
       if (.not. reordered .and. is_root() .and. .not. quiet) write(*, '(a,f5.1,a)') &
            ' ORDER: the particles go in spatial order in memory (of consecutive particle '// &
            'numbers', 100 * f, '% are neighbours); every output keeps their numbers'
@@ -127,8 +125,8 @@ contains
   end subroutine choose_order
 
   !> The fraction of the particles k = 1..N-1 whose successor k+1 in the user's numbering (the
-  !> same star) lies within 2 h_k: about 0.93 for the lattice stars of 1es and 2cr, 0.014 for the
-  !> Monte Carlo 1em, 0.81 for the hy1_ngr2 collision at t = 3 and 0.47 at t = 6. A function of
+  !> same star) lies within 2 h_k: 0.89-0.93 for the lattice stars of 1es and 2cr, 0.01-0.03 for
+  !> the Monte Carlo 1em, 0.81 for the hy1_ngr2 collision at t = 3 and 0.47 at t = 6. A function of
   !> the positions and h only, so a resumed run decides as the run that wrote its dump.
   real(dp) function numbering_locality() result(f)
     integer :: k, s1, s2, nnear, npairs
@@ -147,8 +145,8 @@ contains
     f = real(nnear, dp) / real(max(npairs, 1), dp)
   end function numbering_locality
 
-  !> users: the Morton order, star by star.
-  subroutine morton_order(users)
+  !> users: the spatial order (order_keys), star by star.
+  subroutine spatial_order(users)
     integer, intent(out) :: users(:)
     if (nleft >= 1 .and. nleft < npart) then
       call order_block(1, nleft, users)
@@ -156,7 +154,7 @@ contains
     else
       call order_block(1, npart, users)
     end if
-  end subroutine morton_order
+  end subroutine spatial_order
 
   !> Whether `order` (slot -> user) is a permutation of 1..N that keeps the users 1..NLEFT of a
   !> binary in slots 1..NLEFT.
@@ -178,7 +176,7 @@ contains
     ok = .true.
   end function keeps_blocks
 
-  !> users(i1:i2): the users i1..i2 (one star) in Morton order of their positions.
+  !> users(i1:i2): the users i1..i2 (one star) in the spatial order of their positions.
   subroutine order_block(i1, i2, users)
     integer, intent(in) :: i1, i2
     integer, intent(inout) :: users(:)
