@@ -157,10 +157,13 @@ contains
     first_build = .true.
   end subroutine reset_neighbour_warning
 
-  !> The particles were renumbered (module particle_order): the lists and supersets name the old
-  !> slots, so the next NENE builds afresh (as the first NENE of a restart does).
+  !> The particles are renumbered (module particle_order): the lists and supersets name the old
+  !> slots, so they are freed (their memory is most of a run's) and the next NENE builds afresh
+  !> (as the first NENE of a restart does).
   subroutine invalidate_lists()
     built_npart = -1
+    if (allocated(nbr_list)) deallocate(nbr_list)
+    if (allocated(sup_list)) deallocate(sup_list)
   end subroutine invalidate_lists
 
   !> NENE: build the neighbour lists of this rank's owner particles; NN on all ranks.

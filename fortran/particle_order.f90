@@ -61,68 +61,60 @@ module particle_order
 contains
 
   !> Renew the memory order (PARTICLEORDER = 1; nothing for 0): the user's numbering where it is
-  !> local, else the spatial order of the positions (choose_order); or `saved` (slot -> user, the
-  !> order restart.aux kept) where it is one that this module could have made (a permutation
-  !> that keeps each star's block). Collective in effect: every rank holds the same positions
-  !> and computes the same permutation, with no communication.
+  !> local (numbering_locality), else the spatial order of the positions; or `saved` (slot ->
+  !> user, the order restart.aux kept) where it is one that this module could have made (a
+  !> permutation that keeps each star's block). Collective in effect: every rank holds the same
+  !> positions and computes the same permutation, with no communication.
   subroutine order_particles(saved)
     integer, intent(in), optional :: saved(:)
     integer, allocatable :: perm(:), users(:)
     integer :: s
-    if (particleorder /= 1 .or. npart < 2) return
-    allocate(users(npart))
-    if (present(saved)) then
-      if (keeps_blocks(saved)) then
-        users = saved
-      else
-        call choose_order(users)
-      end if
-    else
-      call choose_order(users)
-    end if
-    if (all(users == [(s, s = 1, npart)])) then
-      ! the user's own order: nothing is permuted (the bits of PARTICLEORDER = 0)
-      if (reordered) then
-        perm = slot_of
-        call permute_state(perm)
-        call invalidate_lists()
-      end if
-      if (allocated(user_of)) deallocate(user_of, slot_of)
-      reordered = .false.
-      return
-    end if
-    ! perm(new slot) = old slot of the particle that goes there
-    allocate(perm(npart))
-    if (reordered) then
-      perm = slot_of(users)
-    else
-      perm = users
-    end if
-    if (all(perm == [(s, s = 1, npart)])) then
-      call set_numbering(users)
-      return
-    end if
-    call permute_state(perm)
-    call set_numbering(users)
-    call invalidate_lists()
-  end subroutine order_particles
-
-  !> users: the user's numbering where it is already local (a lattice setup: its particles keep
-  !> their order and their bits), else the spatial order.
-  subroutine choose_order(users)
-    integer, intent(out) :: users(:)
-    integer :: k
+    logical :: use_saved
     real(dp) :: f
-    f = numbering_locality()
-    if (f >= local_fraction) then
-      users = [(k, k = 1, npart)]
+    if (particleorder /= 1 .or. npart < 2) return
+    use_saved = .false.
+    if (present(saved)) use_saved = keeps_blocks(saved)
+    if (.not. use_saved) then
+      f = numbering_locality()
+      if (f >= local_fraction) then
+        ! the user's own order: nothing is permuted (the bits of PARTICLEORDER = 0)
+        if (reordered) then
+          call invalidate_lists()
+          perm = slot_of
+          call permute_state(perm)
+          deallocate(user_of, slot_of)
+          reordered = .false.
+        end if
+        return
+      end if
+    end if
+    ! the lists name the slots: they go first (and with them most of the memory they hold, so
+    ! that the keys and the permutation never set the peak)
+    call invalidate_lists()
+    allocate(users(npart))
+    if (use_saved) then
+      users = saved
     else
       call spatial_order(users)
       if (.not. reordered .and. is_root() .and. .not. quiet) write(*, '(a,f5.1,a)') &
            ' ORDER: the particles go in spatial order in memory (of consecutive particle '// &
            'numbers', 100 * f, '% are neighbours); every output keeps their numbers'
     end if
-  end subroutine choose_order
+    ! perm(new slot) = old slot of the particle that goes there
+    if (reordered) then
+      perm = slot_of(users)
+    else
+      perm = users
+    end if
+    if (.not. all(perm == [(s, s = 1, npart)])) call permute_state(perm)
+    deallocate(perm)
+    if (all(users == [(s, s = 1, npart)])) then
+      if (allocated(user_of)) deallocate(user_of, slot_of)
+      reordered = .false.
+    else
+      call set_numbering(users)
+    end if
+  end subroutine order_particles
 
   !> The fraction of the particles k = 1..N-1 whose successor k+1 in the user's numbering (the
   !> same star) lies within 2 h_k: 0.89-0.93 for the lattice stars of 1es and 2cr, 0.01-0.03 for
