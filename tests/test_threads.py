@@ -106,10 +106,10 @@ def test_random_order_and_two_ranks_same_bits(tmp_path: Path, particleorder: int
     """1em on 1 rank with 1 and 2 threads, and on 2 ranks with 1 and 2 threads each: with
     PARTICLEORDER = 0 its Monte Carlo particles stay in random memory order (nearly every
     contribution of the second thread is recorded and replayed); with 1 the core keeps them in
-    Morton order, renewed every 25 iterations (past NIT = 25 here)."""
+    spatial order, renewed every 25 iterations and after each dump (31 steps here)."""
     src = tmp_path / "src"
     src.mkdir()
-    write_input(src / "sph.input", n=3000, tf=0.8, dtout=0.4, nnopt=32,
+    write_input(src / "sph.input", n=3000, tf=1.2, dtout=0.4, nnopt=32,
                 particleorder=particleorder)
     write_init(src / "sph.init", "1em")
     _compare_threads(src, tmp_path, (1, 2))
