@@ -122,15 +122,12 @@ end subroutine sc_npart
 !> Set the accelerations of the state (VXDOT, VYDOT, VZDOT: what the next step starts from).
 subroutine sc_set_accelerations(n, ax, ay, az)
   use kinds, only: dp
-  use state, only: vxdot, vydot, vzdot, reordered, slot_of
+  use state, only: vxdot, vydot, vzdot, store_in_user_order
   implicit none
   integer, intent(in) :: n
   real(dp), intent(in), dimension(n) :: ax, ay, az
-  if (reordered) then
-    vxdot(slot_of(1:n)) = ax; vydot(slot_of(1:n)) = ay; vzdot(slot_of(1:n)) = az
-  else
-    vxdot(1:n) = ax; vydot(1:n) = ay; vzdot(1:n) = az
-  end if
+  call store_in_user_order(ax, vxdot); call store_in_user_order(ay, vydot)
+  call store_in_user_order(az, vzdot)
 end subroutine sc_set_accelerations
 
 !> The self-gravity acceleration of the last QGRAV (GX, GY, GZ; zeros with NGR = 0).
@@ -475,15 +472,12 @@ end subroutine sc_timers_report
 !> lists included: tests of their reuse).
 subroutine sc_set_positions(n, x, y, z)
   use kinds, only: dp
-  use state, only: sx => x, sy => y, sz => z, reordered, slot_of
+  use state, only: sx => x, sy => y, sz => z, store_in_user_order
   implicit none
   integer, intent(in) :: n
   real(dp), intent(in) :: x(n), y(n), z(n)
-  if (reordered) then
-    sx(slot_of(1:n)) = x; sy(slot_of(1:n)) = y; sz(slot_of(1:n)) = z
-  else
-    sx(1:n) = x; sy(1:n) = y; sz(1:n) = z
-  end if
+  call store_in_user_order(x, sx); call store_in_user_order(y, sy)
+  call store_in_user_order(z, sz)
 end subroutine sc_set_positions
 
 !> Entries held and allocated by the neighbour lists of this rank: the filtered lists

@@ -36,7 +36,7 @@ module particle_order
   use parallel, only: is_root
   use state, only: npart, nleft, reordered, user_of, slot_of, x, y, z, vx, vy, vz, ux, uy, uz, &
        am, hp, a, rho, por2, grpot, vxdot, vydot, vzdot, adot, gx, gy, gz, divv, curlv, uijmax, &
-       freacx, freacy, freacz, alphaav, hprev, molweight, nn
+       freacx, freacy, freacz, alphaav, hprev, molweight, nn, slot_number
   use eos, only: csound, temperature
   use gradh, only: psi, dh_factor
   use neighbours, only: invalidate_lists
@@ -82,8 +82,7 @@ contains
           call invalidate_lists()
           perm = slot_of
           call permute_state(perm)
-          deallocate(user_of, slot_of)
-          reordered = .false.
+          call clear_numbering()
         end if
         return
       end if
@@ -109,8 +108,7 @@ contains
     if (.not. all(perm == [(s, s = 1, npart)])) call permute_state(perm)
     deallocate(perm)
     if (all(users == [(s, s = 1, npart)])) then
-      if (allocated(user_of)) deallocate(user_of, slot_of)
-      reordered = .false.
+      call clear_numbering()
     else
       call set_numbering(users)
     end if
@@ -126,10 +124,7 @@ contains
     npairs = 0
     do k = 1, npart - 1
       if (k == nleft .and. nleft < npart) cycle
-      s1 = k; s2 = k + 1
-      if (reordered) then
-        s1 = slot_of(k); s2 = slot_of(k + 1)
-      end if
+      s1 = slot_number(k); s2 = slot_number(k + 1)
       npairs = npairs + 1
       if ((x(s1) - x(s2))**2 + (y(s1) - y(s2))**2 + (z(s1) - z(s2))**2 < 4 * hp(s1)**2) &
            nnear = nnear + 1
@@ -179,8 +174,7 @@ contains
     m = i2 - i1 + 1
     allocate(px(m), py(m), pz(m), ph(m))
     do k = 1, m
-      s = i1 - 1 + k
-      if (reordered) s = slot_of(s)
+      s = slot_number(i1 - 1 + k)
       px(k) = x(s); py(k) = y(s); pz(k) = z(s); ph(k) = hp(s)
     end do
     keys = order_keys(px, py, pz, ph)
@@ -308,5 +302,11 @@ contains
     end do
     reordered = .true.
   end subroutine set_numbering
+
+  !> Slot = the user's number again (no maps).
+  subroutine clear_numbering()
+    if (allocated(user_of)) deallocate(user_of, slot_of)
+    reordered = .false.
+  end subroutine clear_numbering
 
 end module particle_order

@@ -49,7 +49,7 @@ module state
   integer, parameter, public :: ptm_fields = 11   !< values per point mass in the dumps
 
   public :: allocate_state, free_state, ensure_freac, ensure_alphaav, ensure_molweight
-  public :: user_number, slot_number, in_user_order
+  public :: user_number, slot_number, in_user_order, store_in_user_order
 
   !> The first n values of a per-particle array in the user's numbering (real or integer).
   interface in_user_order
@@ -113,6 +113,19 @@ contains
       out = values(1:n)
     end if
   end function in_user_order_real
+
+  !> The inverse of in_user_order: dest(slot of k) = values(k), k = 1..size(values).
+  subroutine store_in_user_order(values, dest)
+    real(dp), intent(in) :: values(:)
+    real(dp), intent(inout) :: dest(:)
+    integer :: n
+    n = size(values)
+    if (reordered) then
+      dest(slot_of(1:n)) = values
+    else
+      dest(1:n) = values
+    end if
+  end subroutine store_in_user_order
 
   function in_user_order_int(values, n) result(out)
     integer, intent(in) :: values(:)
