@@ -34,6 +34,7 @@ module threads
   !> One thread's records: rec_j(k) gets rec_v(1:nv, k) added (at rec_j, rec_j + n, ...).
   type, public :: scatter_buffer
     integer :: nrec = 0
+    integer :: nv = 0               !< values per record of the current loop (<= size(rec_v, 1))
     integer, allocatable :: rec_j(:)
     real(dp), allocatable :: rec_v(:, :)
   end type scatter_buffer
@@ -167,28 +168,30 @@ contains
     k = hi
   end function first_in_window
 
-  !> Room in buffer b for `more` records of nv values beyond its nrec.
+  !> Room in buffer b for `more` records of nv values beyond its nrec. An empty buffer keeps
+  !> its memory when nv changes (the density loops record 1 value, the force loops 3 or 4, and
+  !> they alternate every step): only rows 1..nv of rec_v are used, so a buffer is reallocated
+  !> only when it is too short or has fewer rows than nv.
   subroutine ensure_records(b, nv, more)
     type(scatter_buffer), intent(inout) :: b
     integer, intent(in) :: nv, more
     integer, allocatable :: jtmp(:)
     real(dp), allocatable :: vtmp(:, :)
-    integer :: cap
+    integer :: cap, rows
     if (allocated(b%rec_j)) then
-      if (size(b%rec_v, 1) /= nv) then
-        deallocate(b%rec_j, b%rec_v)
-        b%nrec = 0
-      end if
+      if (b%nrec == 0 .and. size(b%rec_v, 1) < nv) deallocate(b%rec_j, b%rec_v)
     end if
+    b%nv = nv
     if (.not. allocated(b%rec_j)) then
       allocate(b%rec_j(max(more, 4096)), b%rec_v(nv, max(more, 4096)))
       return
     end if
     if (b%nrec + more <= size(b%rec_j)) return
     cap = max(b%nrec + more, size(b%rec_j) + size(b%rec_j) / 2)
-    allocate(jtmp(cap), vtmp(nv, cap))
+    rows = size(b%rec_v, 1)
+    allocate(jtmp(cap), vtmp(rows, cap))
     jtmp(1:b%nrec) = b%rec_j(1:b%nrec)
-    vtmp(:, 1:b%nrec) = b%rec_v(:, 1:b%nrec)
+    vtmp(1:nv, 1:b%nrec) = b%rec_v(1:nv, 1:b%nrec)
     call move_alloc(jtmp, b%rec_j)
     call move_alloc(vtmp, b%rec_v)
   end subroutine ensure_records
@@ -203,7 +206,7 @@ contains
     integer :: t, k, v, j, nv
     do t = 0, nthreads - 1
       if (records(t)%nrec == 0) cycle
-      nv = size(records(t)%rec_v, 1)
+      nv = records(t)%nv
       if (present(last)) nv = nv - 1
       do k = 1, records(t)%nrec
         j = records(t)%rec_j(k)

@@ -246,21 +246,24 @@ def test_switch_in_a_corotating_binary(tmp_path: Path) -> None:
 
 # Validation V83 (README)
 def test_relaxed_polytropes(tmp_path: Path) -> None:
-    """The reference 1es inputs (7803 particles, NNOPT = 48) and 1em with 6000 particles and
-    NNOPT = 64, relaxed to t = 10 with NGRADH = 1. The grad-h pressure force obeys the virial
-    identity sum m r.a_P = 3 sum m P/rho exactly (tests/test_gradh.py), and the gravity of
-    NGRADH = 1 nearly so (sum m r.g - W is what the softening leaves: measured -1.8e-5 and
-    -3.5e-5 of W; StarCrash's CIC mesh left 3.2e-3), so what the virial ratio keeps is the
-    relaxation not yet finished. Measured: 1es W -0.749827 (0.023% from -0.75), virial -1.4e-4
-    (StarCrash 1.0: -5.6e-4 at t = 3, the original's reference run 1.1e-3); 1em W -0.749935
-    (0.009%), virial 1.3e-3 (StarCrash 1.0's formulation: W 0.95% off, virial 1.2e-2)."""
+    """The reference 1es inputs (7803 particles, NNOPT = 48, relaxed to their TF = 10) and 1em
+    with 6000 particles and NNOPT = 64 (relaxed to t = 20), NGRADH = 1. The grad-h pressure
+    force obeys the virial identity sum m r.a_P = 3 sum m P/rho exactly (tests/test_gradh.py),
+    and the gravity of NGRADH = 1 nearly so (sum m r.g - W is what the softening leaves:
+    measured -1.8e-5 and -1.8e-7 of W; StarCrash's CIC mesh left 3.2e-3), so what the virial
+    ratio keeps is the relaxation not yet finished. The 1em star, a Monte Carlo start, breathes
+    while it relaxes: its virial ratio swings through +-1.3e-3 at t = 10 (the reference TF) and
+    is damped by NRELAX's drag to 1e-4 at t = 15 and 5e-6 at t = 20. Measured: 1es W -0.749827
+    (0.023% from -0.75), virial -1.4e-4 (StarCrash 1.0: -5.6e-4 at t = 3, the original's
+    reference run 1.1e-3); 1em W -0.749600 (0.053%), virial 4.9e-6 (StarCrash 1.0's
+    formulation at t = 10: W 0.95% off, virial 1.2e-2). The issue's target: 1e-3 for both."""
     w, vir, grav = _relaxed(tmp_path / "1es", "1es")
     assert abs(w / -0.75 - 1) < 1e-3
     assert abs(vir) < 5e-4
     assert abs(grav) < 1e-4
-    w, vir, grav = _relaxed(tmp_path / "1em", "1em", N="6000", NNOPT="64")
+    w, vir, grav = _relaxed(tmp_path / "1em", "1em", N="6000", NNOPT="64", TF="20.0")
     assert abs(w / -0.75 - 1) < 1e-3
-    assert abs(vir) < 2.5e-3
+    assert abs(vir) < 1e-3
     assert abs(grav) < 1e-4
 
 
