@@ -18,11 +18,11 @@ module density
   use parallel, only: n_lower, n_upper, sum_reduce, abort_run, repr_real
   use eos, only: thermal_factors
   use neighbours, only: nene, nbr_start, nbr_end, nbr_list, longest_list, list_scatter_windows, &
-       reserve_records
+       reserve_records, reserve_owner_records
   use timing, only: timer_push, timer_pop, ph_nene, ph_rhos
   use gradh, only: gradh_nene_rhos
   use threads, only: nthreads, tlo, thi, wlo, whi, records, scatter_buffer, replay_records, &
-       first_in_window
+       first_in_window, contested, adds_directly
   implicit none
   private
   public :: rhos, nene_rhos, pressure_factors
@@ -86,6 +86,7 @@ contains
       call reserve_records(t, 1, tlo(t) - n_lower + 1, thi(t) - n_lower + 1, nbr_list)
       do i = tlo(t), thi(t)
         ii = i - n_lower + 1
+        call reserve_owner_records(t, ii)
         call owner_separations(i, nbr_start(ii), nbr_end(ii), nbr_list, x, y, z, r2)
         call owner_density(i, nbr_start(ii), nbr_end(ii), nbr_list, r2, am, hp, w, rho, &
              wlo(t), whi(t), records(t))
@@ -188,8 +189,9 @@ contains
     halfmi = 0.5_dp * pm(i)
     call kernel_w_block(nkernel, k2 - k1 + 1, r2, hi2inv, hi3inv, w)
     rhoi = 0
-    ! the list is sorted by index and never reaches past wh: the entries below the window
-    ! come first (recorded), the rest is added directly, without a branch
+    ! the list is sorted by index and never reaches past wh (but with contested windows, where
+    ! what lies beyond is contested): the entries below the window come first (recorded), the
+    ! rest is added directly, without a branch unless some are contested
     kw = first_in_window(list(k1:k2), wl)
     do k = 1, kw - 1
       j = list(k1 + k - 1)
@@ -198,12 +200,26 @@ contains
       rec%rec_j(rec%nrec) = j
       rec%rec_v(1, rec%nrec) = halfmi * w(k)
     end do
-    do k = kw, k2 - k1 + 1
-      j = list(k1 + k - 1)
-      rhoi = rhoi + 0.5_dp * pm(j) * w(k)
-      dens(j) = dens(j) + halfmi * w(k)
-    end do
-    if (i >= wl .and. i <= wh) then
+    if (rec%check_contested) then
+      do k = kw, k2 - k1 + 1
+        j = list(k1 + k - 1)
+        rhoi = rhoi + 0.5_dp * pm(j) * w(k)
+        if (contested(j)) then
+          rec%nrec = rec%nrec + 1
+          rec%rec_j(rec%nrec) = j
+          rec%rec_v(1, rec%nrec) = halfmi * w(k)
+        else
+          dens(j) = dens(j) + halfmi * w(k)
+        end if
+      end do
+    else
+      do k = kw, k2 - k1 + 1
+        j = list(k1 + k - 1)
+        rhoi = rhoi + 0.5_dp * pm(j) * w(k)
+        dens(j) = dens(j) + halfmi * w(k)
+      end do
+    end if
+    if (adds_directly(i, wl, wh, rec)) then
       dens(i) = dens(i) + rhoi
     else
       rec%nrec = rec%nrec + 1

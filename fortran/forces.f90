@@ -42,7 +42,7 @@ module forces
        nptm
   use parallel, only: n_lower, n_upper, sum_reduce, max_reduce, abort_run
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list, list_scatter_windows, &
-       reserve_records
+       reserve_records, reserve_owner_records
   use viscosity, only: calcdivv, balsara_factor, hk_pressure, switch_update, switch_gradients
   use eos, only: sound_speeds
   use gradh, only: psi
@@ -53,7 +53,7 @@ module forces
   use point_masses, only: point_mass_gravity
   use timing, only: timer_push, timer_pop, ph_hydro, ph_grav
   use threads, only: nthreads, tlo, thi, wlo, whi, records, scatter_buffer, replay_records, &
-       first_in_window
+       first_in_window, contested, adds_directly
   implicit none
   private
 
@@ -232,6 +232,7 @@ contains
     call reserve_records(t, nv, tlo(t) - n_lower + 1, thi(t) - n_lower + 1, nbr_list)
     do i = tlo(t), thi(t)
       ii = i - n_lower + 1
+      call reserve_owner_records(t, ii)
       if (with_heat) then
         call owner_gradh_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, with_av, &
              nintvar == 2, x, y, z, vx, vy, vz, am, hp, por2, rho, cs, fac, rgm1, psi, bx, &
@@ -260,6 +261,7 @@ contains
     call reserve_records(t, nv, tlo(t) - n_lower + 1, thi(t) - n_lower + 1, nbr_list)
     do i = tlo(t), thi(t)
       ii = i - n_lower + 1
+      call reserve_owner_records(t, ii)
       if (want_acc .and. .not. (with_av .or. want_adot)) then
         call owner_pressure_pairs(i, nbr_start(ii), nbr_end(ii), nbr_list, n, x, y, z, am, &
              hp, por2, bx, by, bz, bw, bh, acc, wlo(t), whi(t), records(t))
@@ -291,13 +293,17 @@ contains
     integer :: k, j, nlist
     real(dp) :: hi, dx, dy, dz, r2, dij, wij, hij, mu, pij, cij, sij, axi, ayi, azi, adi, &
          halfmi, halfmj, ci2, aij
+    logical :: check, direct
     hi = ph(i)
     halfmi = 0.5_dp * pm(i)
     axi = 0; ayi = 0; azi = 0; adi = 0; umax = 0
     nlist = k2 - k1 + 1
+    check = rec%check_contested
     call owner_separations(i, k1, nlist, list, px, py, pz, ph(i), bx, by, bz, bw)
     do k = 1, nlist
       j = list(k1 + k - 1)
+      direct = (j >= wl .and. j <= wh)
+      if (check .and. direct) direct = .not. contested(j)
       dx = bx(k); dy = by(k); dz = bz(k)
       r2 = dx*dx + dy*dy + dz*dz
       dij = bw(k)
@@ -310,7 +316,7 @@ contains
             sij = 0.5_dp * heat_factor * pij * dij * wij
             halfmj = 0.5_dp * pm(j)
             adi = adi + halfmj * sij
-            if (j >= wl .and. j <= wh) then
+            if (direct) then
               acc(j) = acc(j) + halfmi * sij / prgm1(j)
             else
               rec%nrec = rec%nrec + 1
@@ -326,7 +332,7 @@ contains
         axi = axi - halfmj * cij * dx
         ayi = ayi - halfmj * cij * dy
         azi = azi - halfmj * cij * dz
-        if (j >= wl .and. j <= wh) then
+        if (direct) then
           acc(j)       = acc(j)       + halfmi * cij * dx
           acc(n + j)   = acc(n + j)   + halfmi * cij * dy
           acc(2*n + j) = acc(2*n + j) + halfmi * cij * dz
@@ -341,7 +347,7 @@ contains
     end do
     if (want_acc) call add_own(acc, n, i, axi, ayi, azi, wl, wh, rec)
     if (want_adot) then
-      if (i >= wl .and. i <= wh) then
+      if (adds_directly(i, wl, wh, rec)) then
         acc(i) = acc(i) + adi / prgm1(i)
       else
         rec%nrec = rec%nrec + 1
@@ -358,7 +364,7 @@ contains
     integer, intent(in) :: n, i, wl, wh
     real(dp), intent(in) :: ax, ay, az
     type(scatter_buffer), intent(inout) :: rec
-    if (i >= wl .and. i <= wh) then
+    if (adds_directly(i, wl, wh, rec)) then
       acc(i) = acc(i) + ax
       acc(n + i) = acc(n + i) + ay
       acc(2*n + i) = acc(2*n + i) + az
@@ -399,6 +405,8 @@ contains
     integer :: k, j, nlist, kw
     real(dp) :: hi, dx, dy, dz, r2, wij, hij, mu, pij, ci2, fij, axi, ayi, azi, mi, mipi, psii, &
          sij, adi, aij, pdv, hj
+    logical :: check, direct
+    check = rec%check_contested
     hi = ph(i)
     mi = pm(i)
     mipi = mi * pp(i)
@@ -410,6 +418,8 @@ contains
     kw = first_in_window(list(k1:k2), wl)
     do k = 1, nlist
       j = list(k1 + k - 1)
+      direct = (k >= kw)
+      if (check .and. direct) direct = .not. contested(j)
       dx = bx(k); dy = by(k); dz = bz(k)
       pij = 0
       hj = 0
@@ -422,14 +432,14 @@ contains
         sij = 0.5_dp * heat_factor * pij * bw(k) * wij
         adi = adi + 0.5_dp * pm(j) * sij
         hj = 0.5_dp * mi * sij / prgm1(j)
-        if (k >= kw) heat(j) = heat(j) + hj
+        if (direct) heat(j) = heat(j) + hj
       end if
       if (energy) pdv = pdv + (pm(j) - psii) * bw(k) * wij
       fij = (mipi * (pm(j) - psii) + 0.5_dp * mi * pm(j) * pij) * bw(k)
       axi = axi - fij * dx
       ayi = ayi - fij * dy
       azi = azi - fij * dz
-      if (k >= kw) then
+      if (direct) then
         acc(j)       = acc(j)       + fij * dx
         acc(n + j)   = acc(n + j)   + fij * dy
         acc(2*n + j) = acc(2*n + j) + fij * dz
@@ -443,7 +453,7 @@ contains
     ! heat(i) gets (heat(i) + adi) + POR2_i pdv with NINTVAR = 2: recorded as two records
     hj = adi
     if (.not. energy) hj = adi / prgm1(i)
-    if (i >= wl .and. i <= wh) then
+    if (adds_directly(i, wl, wh, rec)) then
       acc(i) = acc(i) + axi
       acc(n + i) = acc(n + i) + ayi
       acc(2*n + i) = acc(2*n + i) + azi
@@ -541,8 +551,9 @@ contains
     integer :: k, j, kw
     real(dp) :: dx, dy, dz, axi, ayi, azi
     axi = 0; ayi = 0; azi = 0
-    ! the list is sorted by index and never reaches past wh: the entries below the window
-    ! come first (recorded), the rest is added directly, without a branch
+    ! the list is sorted by index and never reaches past wh (but with contested windows, where
+    ! what lies beyond is contested): the entries below the window come first (recorded), the
+    ! rest is added directly, without a branch unless some are contested
     kw = first_in_window(list(k1:k1 + m - 1), wl)
     do k = 1, kw - 1
       j = list(k1 + k - 1)
@@ -556,16 +567,37 @@ contains
       rec%rec_v(2, rec%nrec) = fnbr(k) * dy
       rec%rec_v(3, rec%nrec) = fnbr(k) * dz
     end do
-    do k = kw, m
-      j = list(k1 + k - 1)
-      dx = bx(k); dy = by(k); dz = bz(k)
-      axi = axi - fown(k) * dx
-      ayi = ayi - fown(k) * dy
-      azi = azi - fown(k) * dz
-      acc(j)       = acc(j)       + fnbr(k) * dx
-      acc(n + j)   = acc(n + j)   + fnbr(k) * dy
-      acc(2*n + j) = acc(2*n + j) + fnbr(k) * dz
-    end do
+    if (rec%check_contested) then
+      do k = kw, m
+        j = list(k1 + k - 1)
+        dx = bx(k); dy = by(k); dz = bz(k)
+        axi = axi - fown(k) * dx
+        ayi = ayi - fown(k) * dy
+        azi = azi - fown(k) * dz
+        if (contested(j)) then
+          rec%nrec = rec%nrec + 1
+          rec%rec_j(rec%nrec) = j
+          rec%rec_v(1, rec%nrec) = fnbr(k) * dx
+          rec%rec_v(2, rec%nrec) = fnbr(k) * dy
+          rec%rec_v(3, rec%nrec) = fnbr(k) * dz
+        else
+          acc(j)       = acc(j)       + fnbr(k) * dx
+          acc(n + j)   = acc(n + j)   + fnbr(k) * dy
+          acc(2*n + j) = acc(2*n + j) + fnbr(k) * dz
+        end if
+      end do
+    else
+      do k = kw, m
+        j = list(k1 + k - 1)
+        dx = bx(k); dy = by(k); dz = bz(k)
+        axi = axi - fown(k) * dx
+        ayi = ayi - fown(k) * dy
+        azi = azi - fown(k) * dz
+        acc(j)       = acc(j)       + fnbr(k) * dx
+        acc(n + j)   = acc(n + j)   + fnbr(k) * dy
+        acc(2*n + j) = acc(2*n + j) + fnbr(k) * dz
+      end do
+    end if
     call add_own(acc, n, i, axi, ayi, azi, wl, wh, rec)
   end subroutine scatter_pairs
 

@@ -40,12 +40,12 @@ module gravity_short
   use kinds, only: dp, pi, i8
   use, intrinsic :: iso_fortran_env, only: output_unit
   use threads, only: nthreads, tlo, thi, wlo, whi, records, scatter_buffer, ensure_records, &
-       first_in_window, replay_records, thread_chunks, scatter_windows
+       first_in_window, replay_records, thread_chunks, scatter_windows, contested, adds_directly
   use params, only: nkernel, ngr, ngrav, quiet
   use state, only: npart, t, x, y, z, am, hp, gx, gy, gz, grpot
   use parallel, only: n_lower, n_upper, sum_reduce, abort_run, is_root
   use neighbours, only: nbr_start, nbr_end, nbr_list, longest_list, list_scatter_windows, &
-       reserve_records
+       reserve_records, reserve_owner_records
   use gradh, only: dh_factor
   use gravity_fft, only: qgrav_long, qgrav_band, long_range_pair, split_shift, &
        long_range_shifted
@@ -282,14 +282,17 @@ contains
       real(dp) :: hi, hi2inv, hi5inv, ci, r2, r, q, p, dp_, dphi, ddphi, gij, mi, ax, ay, az, &
            pot, hj
       real(dp), allocatable :: bx(:), by(:), bz(:), bw(:)
+      logical :: check, direct
       allocate(bx(longest_list()), by(longest_list()), bz(longest_list()), bw(longest_list()))
       records(t)%nrec = 0
       call reserve_records(t, 4, tlo(t) - n_lower + 1, thi(t) - n_lower + 1, nbr_list)
+      check = records(t)%check_contested
       do i = tlo(t), thi(t)
         ii = i - n_lower + 1
         k1 = nbr_start(ii)
         m = nbr_end(ii) - k1 + 1
         if (m < 1) cycle
+        call reserve_owner_records(t, ii)
         hi = hp(i)
         mi = am(i)
         hi2inv = 1.0_dp / (hi * hi)
@@ -309,6 +312,8 @@ contains
         do k = 1, m
           j = nbr_list(k1 + k - 1)
           if (j == i) cycle
+          direct = (k >= kw)
+          if (check .and. direct) direct = .not. contested(j)
           r2 = bx(k)**2 + by(k)**2 + bz(k)**2
           if (r2 <= 0.0_dp) cycle
           r = sqrt(r2)
@@ -322,12 +327,12 @@ contains
             gij = gij - 0.5_dp * mi * am(j) * ddphi / r
             pot = pot + 0.5_dp * am(j) * dphi
             hj = 0.5_dp * mi * dphi
-            if (k >= kw) sums(3*n + j) = sums(3*n + j) + hj
+            if (direct) sums(3*n + j) = sums(3*n + j) + hj
           end if
           ax = ax + gij * bx(k)
           ay = ay + gij * by(k)
           az = az + gij * bz(k)
-          if (k >= kw) then
+          if (direct) then
             sums(j) = sums(j) - gij * bx(k)
             sums(n + j) = sums(n + j) - gij * by(k)
             sums(2*n + j) = sums(2*n + j) - gij * bz(k)
@@ -338,7 +343,7 @@ contains
             records(t)%rec_v(1:4, records(t)%nrec) = [-gij * bx(k), -gij * by(k), -gij * bz(k), hj]
           end if
         end do
-        if (i >= wlo(t) .and. i <= whi(t)) then
+        if (adds_directly(i, wlo(t), whi(t), records(t))) then
           sums(i) = sums(i) + ax
           sums(n + i) = sums(n + i) + ay
           sums(2*n + i) = sums(2*n + i) + az

@@ -51,7 +51,7 @@ module neighbours
   use state, only: npart, x, y, z, hp, nn
   use parallel, only: n_lower, n_upper, sum_reduce_int, max_reduce_int, is_root, stop_run
   use threads, only: nthreads, tlo, thi, wlo, records, thread_chunks, scatter_windows, ensure_records, &
-       thread_id
+       thread_id, contested_windows, pair_loops, contested_loops
   implicit none
   private
 
@@ -146,7 +146,8 @@ module neighbours
   end interface
 
   public :: nene, adjust, neighbour_stats, reset_neighbour_warning, list_sizes, longest_list
-  public :: list_block_hook, list_scatter_windows, reserve_records, invalidate_lists
+  public :: list_block_hook, list_scatter_windows, reserve_records, reserve_owner_records, &
+       invalidate_lists
 
 contains
 
@@ -1381,16 +1382,23 @@ contains
   end function scale_from_environment
 
   !> The owner chunks and scatter windows of module threads for the current lists (each
-  !> sorted by index, so its last entry is its farthest).
+  !> sorted by index, so its last entry is its farthest); where those windows would leave the
+  !> later chunks most of their sums to record, the windows of contested particles.
   subroutine list_scatter_windows()
     integer :: ii, nlocal
+    logical :: useful
     nlocal = max(0, n_upper - n_lower + 1)
     call thread_chunks(n_lower, n_upper)
     call sized_reach(nlocal)
     do ii = 1, nlocal
       reach(ii) = nbr_list(nbr_end(ii))
     end do
-    call scatter_windows(n_lower, npart, reach(1:nlocal), collapse=.true.)
+    call scatter_windows(n_lower, npart, reach(1:nlocal), useful)
+    pair_loops = pair_loops + 1
+    if (.not. useful) then
+      call contested_windows(n_lower, npart, nbr_start, nbr_end, nbr_list)
+      contested_loops = contested_loops + 1
+    end if
   end subroutine list_scatter_windows
 
   !> reach (kept between calls: a fresh array of N integers per call costs page faults) with
@@ -1411,6 +1419,11 @@ contains
   subroutine reserve_records(t, nv, ii0, ii1, list)
     integer, intent(in) :: t, nv, ii0, ii1, list(:)
     integer :: ii, more
+    ! contested windows: each owner's room is made before it (reserve_owner_records)
+    if (records(t)%check_contested) then
+      call ensure_records(records(t), nv, 0)
+      return
+    end if
     if (t == 0) return
     more = 0
     do ii = ii0, ii1
@@ -1418,6 +1431,14 @@ contains
     end do
     call ensure_records(records(t), nv, more)
   end subroutine reserve_records
+
+  !> With contested windows (module threads), room in thread t's records for all that owner
+  !> slot ii can record: its list and two records of its own.
+  subroutine reserve_owner_records(t, ii)
+    integer, intent(in) :: t, ii
+    if (records(t)%check_contested) call ensure_records(records(t), records(t)%nv, &
+         nbr_end(ii) - nbr_start(ii) + 3)
+  end subroutine reserve_owner_records
 
   !> The longest list of this rank's owners (at least 1): the size of per-list buffers.
   integer function longest_list()

@@ -15,6 +15,13 @@
 !> sequential order of its additions, so 1, 2, ... threads give the same bits as the serial
 !> loop (which is the one-thread case: one window 1..N, no record). The replayed share is
 !> small where particles are stored in spatial order (a few planes of a lattice per chunk).
+!> Where an earlier chunk reaches far (two stars in contact, numbered star by star: the contact
+!> layer of the first star has neighbours all through the second's numbers), such windows would
+!> leave the later chunks nearly everything to record, and contested_windows is used instead:
+!> each chunk's window is its own range of owners, and a particle j that an earlier chunk has in
+!> a list is contested: its window's chunk records its additions to j as well, so that all of
+!> j's additions are replayed, thread by thread, in owner order (the chunks reaching beyond their
+!> window record those additions anyway). Again the serial order for every j, with any threads.
 !> Without OpenMP (a build with -Dopenmp=disabled) nthreads = 1.
 !> Run-time parameters: OMP_NUM_THREADS (the environment; unset: 1 thread; more than the cores
 !> this process may run on is a warning, not a failure).
@@ -35,12 +42,20 @@ module threads
   type, public :: scatter_buffer
     integer :: nrec = 0
     integer :: nv = 0               !< values per record of the current loop (<= size(rec_v, 1))
+    !> the windows are contested_windows': an addition to a contested particle is recorded, and
+    !> the loop makes room for each owner's records before it (ensure_records)
+    logical :: check_contested = .false.
     integer, allocatable :: rec_j(:)
     real(dp), allocatable :: rec_v(:, :)
   end type scatter_buffer
   type(scatter_buffer), allocatable, public :: records(:)
+  !> contested(j) (contested_windows): an earlier chunk than j's window's adds to particle j
+  logical(1), allocatable, public :: contested(:)
+  !> the pair loops over the neighbour lists of this rank, and those that had contested windows
+  integer, public :: pair_loops = 0, contested_loops = 0
 
-  public :: threads_init, thread_chunks, scatter_windows, ensure_records, replay_records
+  public :: threads_init, thread_chunks, scatter_windows, contested_windows, ensure_records, &
+       replay_records, adds_directly
   public :: threads_warning, first_in_window, thread_id
 
 contains
@@ -112,6 +127,7 @@ contains
     logical, intent(out), optional :: useful
     logical, intent(in), optional :: collapse
     integer :: t, far, ii, below, owners
+    records(:)%check_contested = .false.
     far = 0
     wlo(0) = 1
     do t = 1, nthreads - 1
@@ -145,6 +161,47 @@ contains
       end if
     end if
   end subroutine scatter_windows
+
+  !> The windows of the chunks when scatter_windows' would not be useful (module header): chunk
+  !> t's window is its own owners, wlo(t) = tlo(t) (the first from 1, the last to n), and every
+  !> particle j beyond the window of a chunk that has j in a list of its owners (lists sorted by
+  !> index: owner slot ii = i - lo + 1 holds list(starts(ii):ends(ii))) is contested.
+  subroutine contested_windows(lo, n, starts, ends, list)
+    integer, intent(in) :: lo, n, starts(:), ends(:), list(:)
+    integer :: t, i, k
+    if (allocated(contested)) then
+      if (size(contested) < n) deallocate(contested)
+    end if
+    if (.not. allocated(contested)) allocate(contested(n))
+    contested(1:n) = .false.
+    wlo(0) = 1
+    do t = 1, nthreads - 1
+      wlo(t) = min(max(tlo(t), wlo(t - 1)), n + 1)
+    end do
+    do t = 0, nthreads - 2
+      whi(t) = wlo(t + 1) - 1
+    end do
+    whi(nthreads - 1) = n
+    do t = 0, nthreads - 2
+      do i = tlo(t), thi(t)
+        do k = ends(i - lo + 1), starts(i - lo + 1), -1
+          if (list(k) <= whi(t)) exit
+          contested(list(k)) = .true.
+        end do
+      end do
+    end do
+    records(:)%check_contested = .true.
+  end subroutine contested_windows
+
+  !> Whether an addition to particle j goes directly into the sums (inside the window wl..wh
+  !> and not contested) rather than into the records rec.
+  pure logical function adds_directly(j, wl, wh, rec)
+    integer, intent(in) :: j, wl, wh
+    type(scatter_buffer), intent(in) :: rec
+    adds_directly = (j >= wl .and. j <= wh)
+    ! (contested is allocated only where some buffer checks it)
+    if (adds_directly .and. rec%check_contested) adds_directly = .not. contested(j)
+  end function adds_directly
 
   !> The first position k of the increasing list with list(k) >= wl (size(list) + 1 if none):
   !> a list below the window of its thread is recorded up to k - 1 (module header).

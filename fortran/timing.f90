@@ -26,7 +26,7 @@ module timing
        MPI_DOUBLE_PRECISION, MPI_MAX, MPI_SUM, MPI_COMM_NULL
   use, intrinsic :: iso_fortran_env, only: output_unit
   use kinds, only: dp
-  use threads, only: nthreads
+  use threads, only: nthreads, pair_loops, contested_loops
   implicit none
   private
 
@@ -209,6 +209,9 @@ contains
       write(output_unit, '(3x,a11,2f12.4,f11.5,f7.1,a)') 'total      ', vm(nphase + 1), &
            vx(nphase + 1), vm(nphase + 1) / nd, 100.0_dp, '%  (wall '//seconds(vx(nphase + 2)) &
            //' s; setup '//seconds(vx(ph_setup))//' s, not in the total)'
+      if (nthreads > 1) write(output_unit, '(3x,a,i0,a,i0,a)') 'threads: ', contested_loops, &
+           ' of ', pair_loops, ' pair loops had contested windows (neighbours far apart in '// &
+           'the particle numbering: their sums recorded and replayed in order)'
       flush(output_unit)
     end if
     call timer_pop()

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -55,21 +56,32 @@ def _outputs(d: Path) -> dict[str, bytes]:
 
 
 def _compare_threads(src: Path, tmp: Path, threads: tuple[int, ...], nranks: int = 1,
-                     region_scale: float = 0.0) -> None:
-    """Run the folder src with each thread count in a copy; all outputs equal byte for byte."""
+                     region_scale: float = 0.0) -> dict[int, str]:
+    """Run the folder src with each thread count in a copy; all outputs equal byte for byte.
+    Returns the stdout of each thread count."""
     results = {}
+    logs = {}
     for t in threads:
         d = tmp / f"r{nranks}t{t}s{region_scale}"
         shutil.copytree(src, d)
         proc = _run(d, t, nranks, region_scale=region_scale if t > 1 else 0.0)
         assert f"x {t} OpenMP thread" in proc.stdout
         results[t] = _outputs(d)
+        logs[t] = proc.stdout
     first = results[threads[0]]
     assert any(name.startswith("out") for name in first)
     for t in threads[1:]:
         assert sorted(results[t]) == sorted(first)
         for name, data in first.items():
             assert results[t][name] == data, f"{name} differs between {threads[0]} and {t} threads"
+    return logs
+
+
+def _contested_loops(log: str) -> tuple[int, int]:
+    """(pair loops with contested windows, pair loops) from the last TIMING table of a log."""
+    found = re.findall(r"threads: (\d+) of (\d+) pair loops had contested windows", log)
+    assert found, log[-2000:]
+    return int(found[-1][0]), int(found[-1][1])
 
 
 # Validation V107 (README)
@@ -88,16 +100,22 @@ def test_relaxing_star_same_bits(tmp_path: Path) -> None:
 
 # Validation V107 (README)
 def test_collision_with_av_same_bits(tmp_path: Path) -> None:
-    """The hy1_ngr2 reference collision (2 x 7803 particles, NAV = 2, NGR = 2) to t = 0.3:
-    pair sums with AV, dA/dt, the box that follows the particles."""
+    """The hy1_ngr2 reference collision (2 x 7803 particles, NAV = 2, NGR = 2) to t = 1.4:
+    pair sums with AV, dA/dt, the box that follows the particles. The stars touch from t ~ 1.1
+    on, and their particles are numbered star by star, so that the first star's contact layer
+    has neighbours all through the second's numbers: the pair loops then run with contested
+    windows (module threads; counted in the log), and still give the serial bits."""
     src = tmp_path / "src"
     src.mkdir()
     for name in ("sph.init", "pos.sph"):
         shutil.copy(reference_file("hy1_ngr2", name), src / name)
-    run = dataclasses.replace(inputs.read_input(reference_file("hy1_ngr2", "sph.input")), tf=0.3,
-                              dtout=0.15)
+    run = dataclasses.replace(inputs.read_input(reference_file("hy1_ngr2", "sph.input")), tf=1.4,
+                              dtout=0.35)
     inputs.write_input(src / "sph.input", run)
-    _compare_threads(src, tmp_path, (1, 2))
+    logs = _compare_threads(src, tmp_path, (1, 2))
+    contested, loops = _contested_loops(logs[2])
+    assert 0 < contested < loops, (contested, loops)
+    assert "contested" not in logs[1]
 
 
 # Validation V107 (README)
