@@ -1396,8 +1396,8 @@ contains
     call scatter_windows(n_lower, npart, reach(1:nlocal), useful)
     pair_loops = pair_loops + 1
     if (.not. useful) then
-      call contested_windows(n_lower, npart, nbr_start, nbr_end, nbr_list)
-      contested_loops = contested_loops + 1
+      call contested_windows(n_lower, npart, nbr_start, nbr_end, nbr_list, nn)
+      if (records(0)%check_contested) contested_loops = contested_loops + 1
     end if
   end subroutine list_scatter_windows
 

@@ -28,7 +28,7 @@
 module threads
   !$ use omp_lib, only: omp_get_max_threads, omp_get_num_procs, omp_get_thread_num, &
   !$      omp_set_num_threads
-  use kinds, only: dp
+  use kinds, only: dp, i8
   implicit none
   private
 
@@ -53,6 +53,10 @@ module threads
   logical(1), allocatable, public :: contested(:)
   !> the pair loops over the neighbour lists of this rank, and those that had contested windows
   integer, public :: pair_loops = 0, contested_loops = 0
+  !> contested windows are taken where the additions to contested particles (all recorded, 28-36
+  !> bytes each) are at most this fraction of all pairs: the reference collision hy1_ngr2 reaches
+  !> 0.23 at t = 6, Monte Carlo particles in random memory order 0.5 and more
+  real(dp), parameter :: contested_fraction = 1.0_dp / 3.0_dp
 
   public :: threads_init, thread_chunks, scatter_windows, contested_windows, ensure_records, &
        replay_records, adds_directly
@@ -149,26 +153,35 @@ contains
     end do
     if (present(useful)) useful = (2 * below <= owners)
     if (present(collapse)) then
-      if (collapse .and. 2 * below > owners) then
-        ! the serial order in one chunk (the others empty): the same bits, no replay
-        thi(0) = thi(nthreads - 1)
-        tlo(1:) = thi(0) + 1
-        thi(1:) = thi(0)
-        wlo(0) = 1
-        whi(0) = n
-        wlo(1:) = n + 1
-        whi(1:) = n
-      end if
+      if (collapse .and. 2 * below > owners) call one_chunk(n)
     end if
   end subroutine scatter_windows
+
+  !> All owners in the first chunk, the others empty: the serial order, no replay.
+  subroutine one_chunk(n)
+    integer, intent(in) :: n
+    records(:)%check_contested = .false.
+    thi(0) = thi(nthreads - 1)
+    tlo(1:) = thi(0) + 1
+    thi(1:) = thi(0)
+    wlo(0) = 1
+    whi(0) = n
+    wlo(1:) = n + 1
+    whi(1:) = n
+  end subroutine one_chunk
 
   !> The windows of the chunks when scatter_windows' would not be useful (module header): chunk
   !> t's window is its own owners, wlo(t) = tlo(t) (the first from 1, the last to n), and every
   !> particle j beyond the window of a chunk that has j in a list of its owners (lists sorted by
-  !> index: owner slot ii = i - lo + 1 holds list(starts(ii):ends(ii))) is contested.
-  subroutine contested_windows(lo, n, starts, ends, list)
-    integer, intent(in) :: lo, n, starts(:), ends(:), list(:)
+  !> index: owner slot ii = i - lo + 1 holds list(starts(ii):ends(ii))) is contested. All
+  !> additions to a contested j are recorded, about nn(j) of them (the length of its own list):
+  !> where that is more than contested_fraction of all pairs (particles in random memory order:
+  !> half of them contested), the threads would replay most of the sums, with records of up to
+  !> 9 times the lists' memory, and all owners go in one chunk instead (one_chunk).
+  subroutine contested_windows(lo, n, starts, ends, list, nn)
+    integer, intent(in) :: lo, n, starts(:), ends(:), list(:), nn(:)
     integer :: t, i, k
+    integer(i8) :: expected, pairs
     if (allocated(contested)) then
       if (size(contested) < n) deallocate(contested)
     end if
@@ -190,6 +203,16 @@ contains
         end do
       end do
     end do
+    expected = 0
+    pairs = 0
+    do i = 1, n
+      pairs = pairs + nn(i)
+      if (contested(i)) expected = expected + nn(i)
+    end do
+    if (real(expected, dp) > contested_fraction * real(pairs, dp)) then
+      call one_chunk(n)
+      return
+    end if
     records(:)%check_contested = .true.
   end subroutine contested_windows
 

@@ -104,7 +104,8 @@ def test_collision_with_av_same_bits(tmp_path: Path) -> None:
     pair sums with AV, dA/dt, the box that follows the particles. The stars touch from t ~ 1.1
     on, and their particles are numbered star by star, so that the first star's contact layer
     has neighbours all through the second's numbers: the pair loops then run with contested
-    windows (module threads; counted in the log), and still give the serial bits."""
+    windows (module threads; counted in the log), and still give the serial bits, on 1 and 2
+    ranks."""
     src = tmp_path / "src"
     src.mkdir()
     for name in ("sph.init", "pos.sph"):
@@ -112,10 +113,11 @@ def test_collision_with_av_same_bits(tmp_path: Path) -> None:
     run = dataclasses.replace(inputs.read_input(reference_file("hy1_ngr2", "sph.input")), tf=1.4,
                               dtout=0.35)
     inputs.write_input(src / "sph.input", run)
-    logs = _compare_threads(src, tmp_path, (1, 2))
-    contested, loops = _contested_loops(logs[2])
-    assert 0 < contested < loops, (contested, loops)
-    assert "contested" not in logs[1]
+    for nranks in (1, 2):
+        logs = _compare_threads(src, tmp_path, (1, 2), nranks=nranks)
+        contested, loops = _contested_loops(logs[2])
+        assert 0 < contested < loops, (nranks, contested, loops)
+        assert "contested" not in logs[1]
 
 
 # Validation V107 (README)
