@@ -184,6 +184,7 @@ contains
     type(scatter_buffer), intent(inout) :: rec
     integer :: j, k, kw
     real(dp) :: hi2inv, hi3inv, rhoi, halfmi
+    logical :: check
     hi2inv = 1.0_dp / (ph(i) * ph(i))
     hi3inv = hi2inv / ph(i)
     halfmi = 0.5_dp * pm(i)
@@ -200,25 +201,21 @@ contains
       rec%rec_j(rec%nrec) = j
       rec%rec_v(1, rec%nrec) = halfmi * w(k)
     end do
-    if (rec%check_contested) then
-      do k = kw, k2 - k1 + 1
-        j = list(k1 + k - 1)
-        rhoi = rhoi + 0.5_dp * pm(j) * w(k)
+    check = rec%check_contested
+    do k = kw, k2 - k1 + 1
+      j = list(k1 + k - 1)
+      rhoi = rhoi + 0.5_dp * pm(j) * w(k)
+      ! (check is the same for the whole loop: the compiler takes it out, -funswitch-loops)
+      if (check) then
         if (contested(j)) then
           rec%nrec = rec%nrec + 1
           rec%rec_j(rec%nrec) = j
           rec%rec_v(1, rec%nrec) = halfmi * w(k)
-        else
-          dens(j) = dens(j) + halfmi * w(k)
+          cycle
         end if
-      end do
-    else
-      do k = kw, k2 - k1 + 1
-        j = list(k1 + k - 1)
-        rhoi = rhoi + 0.5_dp * pm(j) * w(k)
-        dens(j) = dens(j) + halfmi * w(k)
-      end do
-    end if
+      end if
+      dens(j) = dens(j) + halfmi * w(k)
+    end do
     if (adds_directly(i, wl, wh, rec)) then
       dens(i) = dens(i) + rhoi
     else

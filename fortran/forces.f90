@@ -550,6 +550,7 @@ contains
     type(scatter_buffer), intent(inout) :: rec
     integer :: k, j, kw
     real(dp) :: dx, dy, dz, axi, ayi, azi
+    logical :: check
     axi = 0; ayi = 0; azi = 0
     ! the list is sorted by index and never reaches past wh (but with contested windows, where
     ! what lies beyond is contested): the entries below the window come first (recorded), the
@@ -567,37 +568,28 @@ contains
       rec%rec_v(2, rec%nrec) = fnbr(k) * dy
       rec%rec_v(3, rec%nrec) = fnbr(k) * dz
     end do
-    if (rec%check_contested) then
-      do k = kw, m
-        j = list(k1 + k - 1)
-        dx = bx(k); dy = by(k); dz = bz(k)
-        axi = axi - fown(k) * dx
-        ayi = ayi - fown(k) * dy
-        azi = azi - fown(k) * dz
+    check = rec%check_contested
+    do k = kw, m
+      j = list(k1 + k - 1)
+      dx = bx(k); dy = by(k); dz = bz(k)
+      axi = axi - fown(k) * dx
+      ayi = ayi - fown(k) * dy
+      azi = azi - fown(k) * dz
+      ! (check is the same for the whole loop: the compiler takes it out, -funswitch-loops)
+      if (check) then
         if (contested(j)) then
           rec%nrec = rec%nrec + 1
           rec%rec_j(rec%nrec) = j
           rec%rec_v(1, rec%nrec) = fnbr(k) * dx
           rec%rec_v(2, rec%nrec) = fnbr(k) * dy
           rec%rec_v(3, rec%nrec) = fnbr(k) * dz
-        else
-          acc(j)       = acc(j)       + fnbr(k) * dx
-          acc(n + j)   = acc(n + j)   + fnbr(k) * dy
-          acc(2*n + j) = acc(2*n + j) + fnbr(k) * dz
+          cycle
         end if
-      end do
-    else
-      do k = kw, m
-        j = list(k1 + k - 1)
-        dx = bx(k); dy = by(k); dz = bz(k)
-        axi = axi - fown(k) * dx
-        ayi = ayi - fown(k) * dy
-        azi = azi - fown(k) * dz
-        acc(j)       = acc(j)       + fnbr(k) * dx
-        acc(n + j)   = acc(n + j)   + fnbr(k) * dy
-        acc(2*n + j) = acc(2*n + j) + fnbr(k) * dz
-      end do
-    end if
+      end if
+      acc(j)       = acc(j)       + fnbr(k) * dx
+      acc(n + j)   = acc(n + j)   + fnbr(k) * dy
+      acc(2*n + j) = acc(2*n + j) + fnbr(k) * dz
+    end do
     call add_own(acc, n, i, axi, ayi, azi, wl, wh, rec)
   end subroutine scatter_pairs
 

@@ -5,10 +5,19 @@
  * (sc_sha256_state_bytes returns the size), so Fortran needs no struct layout:
  *   sc_sha256_init(state); sc_sha256_update(state, data, n) ...; sc_sha256_final(state, hex)
  * writes the digest as 64 lower-case hexadecimal characters (no terminator), the form
- * of `sha256sum`. Plain portable C: unsigned 32-bit arithmetic, big-endian words.
+ * of `sha256sum`. Portable C (unsigned 32-bit arithmetic, big-endian words), and on x86-64
+ * CPUs with the SHA extensions (Intel since Goldmont/Ice Lake, AMD since Zen) the same
+ * compression function with the SHA-NI instructions, chosen once at run time (CPUID): the
+ * portable one hashes about 180-250 MB/s, so a 15 MB dump of 97.7k particles spent 60-90 ms
+ * in it, more than in writing the file. Both give the digest of FIPS 180-4, bit for bit.
  */
 #include <stdint.h>
 #include <string.h>
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#define SC_SHA_NI 1
+#include <cpuid.h>
+#include <immintrin.h>
+#endif
 
 typedef struct {
   uint32_t h[8];
@@ -51,6 +60,89 @@ static void compress(uint32_t h[8], const unsigned char *p) {
   h[0] += a; h[1] += b; h[2] += c; h[3] += d; h[4] += e; h[5] += f; h[6] += g; h[7] += hh;
 }
 
+#ifdef SC_SHA_NI
+/* Four rounds t..t+3 with the message words w (W[t..t+3] + K[t..t+3] added here): SHA256RNDS2
+ * does two rounds on the state split as (A, B, E, F) and (C, D, G, H), taking the two low words
+ * of its third operand, and returns the new (A, B, E, F); the old one is the new (C, D, G, H). */
+#define SC_ROUNDS4(abef, cdgh, w, t)                                                    \
+  do {                                                                                  \
+    __m128i wk_ = _mm_add_epi32((w), _mm_loadu_si128((const __m128i *)&k256[(t)]));     \
+    (cdgh) = _mm_sha256rnds2_epu32((cdgh), (abef), wk_);                                \
+    (abef) = _mm_sha256rnds2_epu32((abef), (cdgh), _mm_shuffle_epi32(wk_, 0x0E));       \
+  } while (0)
+
+/* W[t..t+3] from the four groups before it (w0 = W[t-16..t-13], ..., w3 = W[t-4..t-1]):
+ * SHA256MSG1 adds sigma0 of the next words to w0, the aligned W[t-7..t-4] is added, and
+ * SHA256MSG2 adds sigma1 of W[t-2], W[t-1] and of the new words as they come. */
+#define SC_SCHEDULE(w0, w1, w2, w3)                                                     \
+  _mm_sha256msg2_epu32(_mm_add_epi32(_mm_sha256msg1_epu32((w0), (w1)),                  \
+                                     _mm_alignr_epi8((w3), (w2), 4)), (w3))
+
+__attribute__((target("sha,sse4.1,ssse3")))
+static void compress_ni(uint32_t h[8], const unsigned char *p) {
+  /* big-endian words: reverse the bytes of each 32-bit lane */
+  const __m128i swap = _mm_set_epi64x(0x0c0d0e0f08090a0bLL, 0x0405060700010203LL);
+  __m128i w[16], abef, cdgh, abef0, cdgh0, tmp;
+  int g;
+  /* h = (A, B, C, D), (E, F, G, H) into the instructions' (A, B, E, F), (C, D, G, H), each with
+   * its first word in the highest lane */
+  tmp = _mm_shuffle_epi32(_mm_loadu_si128((const __m128i *)&h[0]), 0xB1);   /* B A D C */
+  cdgh = _mm_shuffle_epi32(_mm_loadu_si128((const __m128i *)&h[4]), 0x1B);  /* H G F E */
+  abef = _mm_alignr_epi8(tmp, cdgh, 8);                                     /* F E B A */
+  cdgh = _mm_blend_epi16(cdgh, tmp, 0xF0);                                  /* H G D C */
+  abef0 = abef;
+  cdgh0 = cdgh;
+  for (g = 0; g < 4; g++) {
+    w[g] = _mm_shuffle_epi8(_mm_loadu_si128((const __m128i *)(p + 16 * g)), swap);
+    SC_ROUNDS4(abef, cdgh, w[g], 4 * g);
+  }
+  for (g = 4; g < 16; g++) {
+    w[g] = SC_SCHEDULE(w[g - 4], w[g - 3], w[g - 2], w[g - 1]);
+    SC_ROUNDS4(abef, cdgh, w[g], 4 * g);
+  }
+  abef = _mm_add_epi32(abef, abef0);
+  cdgh = _mm_add_epi32(cdgh, cdgh0);
+  /* back to (A, B, C, D), (E, F, G, H), first word in the lowest lane */
+  tmp = _mm_shuffle_epi32(abef, 0x1B);
+  cdgh = _mm_shuffle_epi32(cdgh, 0xB1);
+  _mm_storeu_si128((__m128i *)&h[0], _mm_blend_epi16(tmp, cdgh, 0xF0));
+  _mm_storeu_si128((__m128i *)&h[4], _mm_alignr_epi8(cdgh, tmp, 8));
+}
+
+/* 1 where the CPU has the SHA extensions (CPUID leaf 7: EBX bit 29) and SSE4.1 (leaf 1: ECX
+ * bit 19), 0 where not. */
+static int cpu_has_sha_ni(void) {
+  unsigned int a, b, c, d;
+  return __get_cpuid(1, &a, &b, &c, &d) && (c & (1u << 19)) &&
+         __get_cpuid_count(7, 0, &a, &b, &c, &d) && (b & (1u << 29));
+}
+#endif
+
+/* -1: not chosen yet; 1: the SHA-NI compression; 0: the portable one */
+static int use_ni = -1;
+
+/* The compression of one 64-byte block, by the SHA-NI instructions where the CPU has them. */
+static void compress_block(uint32_t h[8], const unsigned char *p) {
+#ifdef SC_SHA_NI
+  if (use_ni < 0) use_ni = cpu_has_sha_ni();
+  if (use_ni) {
+    compress_ni(h, p);
+    return;
+  }
+#endif
+  compress(h, p);
+}
+
+/* For the tests (tests/test_checksum.py): portable != 0 takes the portable compression, 0 the
+ * SHA-NI one where the CPU has it; returns 1 when the SHA-NI one is now in use. */
+int sc_sha256_select(int portable) {
+  use_ni = 0;
+#ifdef SC_SHA_NI
+  if (!portable) use_ni = cpu_has_sha_ni();
+#endif
+  return use_ni;
+}
+
 int sc_sha256_state_bytes(void) { return (int)sizeof(sc_sha256_ctx); }
 
 void sc_sha256_init(void *state) {
@@ -75,11 +167,11 @@ void sc_sha256_update(void *state, const void *data, int64_t n) {
     p += take;
     n -= take;
     if (s->nbuf < 64) return;
-    compress(s->h, s->buf);
+    compress_block(s->h, s->buf);
     s->nbuf = 0;
   }
   while (n >= 64) {
-    compress(s->h, p);
+    compress_block(s->h, p);
     p += 64;
     n -= 64;
   }
