@@ -138,6 +138,7 @@ module gravity_fft
   type :: thread_zbuf
     type(C_PTR) :: p = C_NULL_PTR
     complex(C_DOUBLE_COMPLEX), pointer, contiguous :: c(:, :) => null()
+    real(C_DOUBLE), pointer, contiguous :: r(:, :) => null()   !< the same as reals (2m, nn)
   end type thread_zbuf
   type(thread_zbuf), allocatable :: zbufs(:)
   !> the owned planes of thread t in the deposits: plane_first(t)..plane_first(t+1)-1
@@ -236,11 +237,13 @@ contains
     allocate(zbufs(0:nthreads - 1), plane_first(0:nthreads))
     zbufs(0)%p = zbufp
     zbufs(0)%c => zbuf
+    zbufs(0)%r => zreal
     do t = 1, nthreads - 1
       zbufs(t)%p = fftw_alloc_complex(m8 * nn8)
       if (.not. c_associated(zbufs(t)%p)) &
            call abort_run('QGRAV: FFTW could not allocate the gravity buffers', 2)
       call c_f_pointer(zbufs(t)%p, zbufs(t)%c, [m8, nn8])
+      call c_f_pointer(zbufs(t)%p, zbufs(t)%r, [2 * m8, nn8])
     end do
     do t = 0, nthreads
       plane_first(t) = 1 + (int(local_nz) * t) / nthreads
@@ -686,6 +689,7 @@ contains
     integer :: a, b, c, da, db, dc
 
     rc = sqrt((h(1)**2 + h(2)**2 + h(3)**2) / 3.0_dp)
+    !$omp parallel do schedule(static) private(dz2, dy2, dx, r, b, a)
     do c = 1, m
       dz2 = (real(c - 1, dp) * h(3))**2
       do b = 1, m
@@ -697,6 +701,7 @@ contains
         end do
       end do
     end do
+    !$omp end parallel do
     gred(1, 1, 1) = -1.0_dp / (pi * rc)
 
     call dct1_3d(gred)
@@ -719,47 +724,64 @@ contains
   !> In place, the 3-D DCT-I of g (FFTW's REDFT00 of size m in every dimension, unnormalised)
   !> as the r2c transform of the even extension of every line: e = (v(1..m), v(m-1..2)),
   !> length nn, whose transform is real, Re E(k) = DCT-I(v)(k), k = 1..m. Lines go m at a time
-  !> through e = zreal (the z-stage scratch, free here; FFTW-aligned like the mesh planes)
-  !> with plan_xf; one pass per dimension. (FFTW 3.3.10's own REDFT00 plans allocate a buffer
-  !> per line: 1.5 ms of malloc per spectrum at NGRAV = 64, and a moving box needs one at
-  !> every QGRAV call.)
+  !> through e = the z-stage scratch of the thread (free here; FFTW-aligned like the mesh planes,
+  !> so every thread's lines are transformed alike) with plan_xf; one pass per dimension, its
+  !> planes in threads. (FFTW 3.3.10's own REDFT00 plans allocate a buffer per line: 1.5 ms of
+  !> malloc per spectrum at NGRAV = 64, and a moving box needs one at every QGRAV call.)
   subroutine dct1_3d(g)
     real(C_DOUBLE), intent(inout) :: g(m, m, m)
     integer :: b, c
-    ! x lines g(:, b, c)
+    ! x lines g(:, b, c), then y lines g(a, :, c), then z lines g(a, b, :)
+    !$omp parallel do schedule(static)
     do c = 1, m
-      do b = 1, m
-        zreal(1:m, b) = g(:, b, c)
-        zreal(m + 1:nn, b) = g(m - 1:2:-1, b, c)
-      end do
-      call fftw_execute_dft_r2c(plan_xf, zreal, zbuf)
-      do b = 1, m
-        g(:, b, c) = zreal(1:2 * m - 1:2, b)
-      end do
+      call dct1_rows(g(:, :, c))
     end do
-    ! y lines g(a, :, c), then z lines g(a, b, :)
+    !$omp end parallel do
+    !$omp parallel do schedule(static)
     do c = 1, m
       call dct1_columns(g(:, :, c))
     end do
+    !$omp end parallel do
+    !$omp parallel do schedule(static)
     do b = 1, m
       call dct1_columns(g(:, b, :))
     end do
+    !$omp end parallel do
   end subroutine dct1_3d
 
+  !> DCT-I along the first index of s(k, b), k = 1..m, for every b (the x pass of dct1_3d).
+  subroutine dct1_rows(s)
+    real(C_DOUBLE), intent(inout) :: s(:, :)
+    real(C_DOUBLE), pointer, contiguous :: e(:, :)
+    integer :: b
+    e => zbufs(thread_id())%r
+    do b = 1, m
+      e(1:m, b) = s(:, b)
+      e(m + 1:nn, b) = s(m - 1:2:-1, b)
+    end do
+    call fftw_execute_dft_r2c(plan_xf, e, zbufs(thread_id())%c)
+    do b = 1, m
+      s(:, b) = e(1:2 * m - 1:2, b)
+    end do
+  end subroutine dct1_rows
+
   !> DCT-I along the second index of s(a, k), k = 1..m, for every a (a y or z pass of
-  !> dct1_3d): the even extensions go into the columns of zreal, one r2c of plan_xf.
+  !> dct1_3d): the even extensions go into the columns of the thread's scratch, one r2c of
+  !> plan_xf.
   subroutine dct1_columns(s)
     real(C_DOUBLE), intent(inout) :: s(:, :)
+    real(C_DOUBLE), pointer, contiguous :: e(:, :)
     integer :: k
+    e => zbufs(thread_id())%r
     do k = 1, m
-      zreal(k, 1:m) = s(:, k)
+      e(k, 1:m) = s(:, k)
     end do
     do k = m + 1, nn
-      zreal(k, 1:m) = s(:, nn + 2 - k)
+      e(k, 1:m) = s(:, nn + 2 - k)
     end do
-    call fftw_execute_dft_r2c(plan_xf, zreal, zbuf)
+    call fftw_execute_dft_r2c(plan_xf, e, zbufs(thread_id())%c)
     do k = 1, m
-      s(:, k) = zreal(2 * k - 1, 1:m)
+      s(:, k) = e(2 * k - 1, 1:m)
     end do
   end subroutine dct1_columns
 
