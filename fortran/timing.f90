@@ -72,6 +72,8 @@ contains
   subroutine timers_reset()
     acc = 0
     n_iter = 0
+    pair_loops = 0
+    contested_loops = 0
     if (clock_on) then
       t_last = MPI_Wtime()
       t_start = t_last
@@ -83,6 +85,9 @@ contains
   subroutine timers_begin_iterations()
     acc(1:nphase_iter) = 0
     n_iter = 0
+    ! the pair loops counted in the report's threads line, over the same iterations
+    pair_loops = 0
+    contested_loops = 0
     if (clock_on) then
       t_last = MPI_Wtime()
       t_start = t_last
