@@ -78,8 +78,10 @@ static void compress(uint32_t h[8], const unsigned char *p) {
   _mm_sha256msg2_epu32(_mm_add_epi32(_mm_sha256msg1_epu32((w0), (w1)),                  \
                                      _mm_alignr_epi8((w3), (w2), 4)), (w3))
 
+/* nblocks consecutive 64-byte blocks: the state goes into the instructions' layout once and
+ * back once, not per block. */
 __attribute__((target("sha,sse4.1,ssse3")))
-static void compress_ni(uint32_t h[8], const unsigned char *p) {
+static void compress_ni(uint32_t h[8], const unsigned char *p, int64_t nblocks) {
   /* big-endian words: reverse the bytes of each 32-bit lane */
   const __m128i swap = _mm_set_epi64x(0x0c0d0e0f08090a0bLL, 0x0405060700010203LL);
   __m128i w[16], abef, cdgh, abef0, cdgh0, tmp;
@@ -90,18 +92,20 @@ static void compress_ni(uint32_t h[8], const unsigned char *p) {
   cdgh = _mm_shuffle_epi32(_mm_loadu_si128((const __m128i *)&h[4]), 0x1B);  /* H G F E */
   abef = _mm_alignr_epi8(tmp, cdgh, 8);                                     /* F E B A */
   cdgh = _mm_blend_epi16(cdgh, tmp, 0xF0);                                  /* H G D C */
-  abef0 = abef;
-  cdgh0 = cdgh;
-  for (g = 0; g < 4; g++) {
-    w[g] = _mm_shuffle_epi8(_mm_loadu_si128((const __m128i *)(p + 16 * g)), swap);
-    SC_ROUNDS4(abef, cdgh, w[g], 4 * g);
+  for (; nblocks > 0; nblocks--, p += 64) {
+    abef0 = abef;
+    cdgh0 = cdgh;
+    for (g = 0; g < 4; g++) {
+      w[g] = _mm_shuffle_epi8(_mm_loadu_si128((const __m128i *)(p + 16 * g)), swap);
+      SC_ROUNDS4(abef, cdgh, w[g], 4 * g);
+    }
+    for (g = 4; g < 16; g++) {
+      w[g] = SC_SCHEDULE(w[g - 4], w[g - 3], w[g - 2], w[g - 1]);
+      SC_ROUNDS4(abef, cdgh, w[g], 4 * g);
+    }
+    abef = _mm_add_epi32(abef, abef0);
+    cdgh = _mm_add_epi32(cdgh, cdgh0);
   }
-  for (g = 4; g < 16; g++) {
-    w[g] = SC_SCHEDULE(w[g - 4], w[g - 3], w[g - 2], w[g - 1]);
-    SC_ROUNDS4(abef, cdgh, w[g], 4 * g);
-  }
-  abef = _mm_add_epi32(abef, abef0);
-  cdgh = _mm_add_epi32(cdgh, cdgh0);
   /* back to (A, B, C, D), (E, F, G, H), first word in the lowest lane */
   tmp = _mm_shuffle_epi32(abef, 0x1B);
   cdgh = _mm_shuffle_epi32(cdgh, 0xB1);
@@ -121,16 +125,17 @@ static int cpu_has_sha_ni(void) {
 /* -1: not chosen yet; 1: the SHA-NI compression; 0: the portable one */
 static int use_ni = -1;
 
-/* The compression of one 64-byte block, by the SHA-NI instructions where the CPU has them. */
-static void compress_block(uint32_t h[8], const unsigned char *p) {
+/* The compression of nblocks consecutive 64-byte blocks, by the SHA-NI instructions where the
+ * CPU has them. */
+static void compress_blocks(uint32_t h[8], const unsigned char *p, int64_t nblocks) {
 #ifdef SC_SHA_NI
   if (use_ni < 0) use_ni = cpu_has_sha_ni();
   if (use_ni) {
-    compress_ni(h, p);
+    compress_ni(h, p, nblocks);
     return;
   }
 #endif
-  compress(h, p);
+  for (; nblocks > 0; nblocks--, p += 64) compress(h, p);
 }
 
 /* For the tests (tests/test_checksum.py): portable != 0 takes the portable compression, 0 the
@@ -167,13 +172,13 @@ void sc_sha256_update(void *state, const void *data, int64_t n) {
     p += take;
     n -= take;
     if (s->nbuf < 64) return;
-    compress_block(s->h, s->buf);
+    compress_blocks(s->h, s->buf, 1);
     s->nbuf = 0;
   }
-  while (n >= 64) {
-    compress_block(s->h, p);
-    p += 64;
-    n -= 64;
+  if (n >= 64) {
+    compress_blocks(s->h, p, n / 64);
+    p += 64 * (n / 64);
+    n %= 64;
   }
   if (n > 0) {
     memcpy(s->buf, p, (size_t)n);
