@@ -302,6 +302,7 @@ contains
     call owner_separations(i, k1, nlist, list, px, py, pz, ph(i), bx, by, bz, bw)
     do k = 1, nlist
       j = list(k1 + k - 1)
+      ! threads%adds_directly, written out: a call per pair would not be inlined across modules
       direct = (j >= wl .and. j <= wh)
       if (check .and. direct) direct = .not. contested(j)
       dx = bx(k); dy = by(k); dz = bz(k)
@@ -418,6 +419,7 @@ contains
     kw = first_in_window(list(k1:k2), wl)
     do k = 1, nlist
       j = list(k1 + k - 1)
+      ! threads%adds_directly, written out: a call per pair would not be inlined across modules
       direct = (k >= kw)
       if (check .and. direct) direct = .not. contested(j)
       dx = bx(k); dy = by(k); dz = bz(k)

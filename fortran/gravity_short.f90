@@ -312,6 +312,7 @@ contains
         do k = 1, m
           j = nbr_list(k1 + k - 1)
           if (j == i) cycle
+          ! threads%adds_directly, written out: a call per pair would not be inlined across modules
           direct = (k >= kw)
           if (check .and. direct) direct = .not. contested(j)
           r2 = bx(k)**2 + by(k)**2 + bz(k)**2
